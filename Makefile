@@ -1,0 +1,36 @@
+# Two set-up commands on a fresh machine: `make demo` and `make test`. Both create .venv when it is missing.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test install bench scenarios sweep clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+# Non-editable install: it also installs the ROS 2 layout (ament index, lib/<pkg>/<exe>) that `ros2 run` needs.
+$(STAMP): $(BIN)/python pyproject.toml $(shell find crawler_* params ament launch -type f 2>/dev/null)
+	$(BIN)/pip install -q ".[test]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/crawler-demo --out demo_output
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q tests
+
+bench: $(STAMP)
+	$(BIN)/python bench/run_all.py
+
+scenarios: $(STAMP)
+	$(BIN)/python -m crawler_bringup.scenario --all --out scenario_output
+
+sweep: $(STAMP)
+	$(BIN)/crawler-gait-sim sweep --out sweep_output
+
+clean:
+	rm -rf $(VENV) build *.egg-info demo_output scenario_output sweep_output
