@@ -152,6 +152,9 @@ class RobotModel:
         p_B = np.asarray(p_B, float)
         p0 = p_B @ self.R_B0            # R_B0^T p, rows
         t1 = np.arctan2(p0[..., 1], p0[..., 0])
+        # eq. 3.8 assumes the foot in front of the protraction axis; a strongly depressed leg reaches behind it
+        # (negative leg-plane x): take the other atan2 branch so th1 stays near its +-37 deg range
+        t1 = np.where(np.abs(t1) > np.pi / 2, t1 - np.pi * np.sign(t1), t1)
         x1 = np.cos(t1) * p0[..., 0] + np.sin(t1) * p0[..., 1]
         z1 = p0[..., 2]
         r = np.hypot(x1, z1)
