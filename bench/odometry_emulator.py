@@ -1,0 +1,123 @@
+"""Leg odometry on the emulator with the walking layer (ROS-free, crawler_bringup.batch.run_scenario).
+
+Runs the evaluation cases of issue 5 (thesis sec. 6.3.3-6.3.5), each through the scenario runner (which records
+log.npz), then evaluates the log with the odometry profile of the case and prints the Table 6.1/6.2 figures.
+
+    .venv/bin/python bench/odometry_emulator.py --out /tmp/odo_runs [--cases flat_30_low,turn_90] [--reuse]
+"""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+# name: (commands, duration_s, terrain, stiffness_factor, profile)
+DIST_M = 1.6
+
+
+def _forward(v):
+    return [{'t_s': 0.0, 'vx_mps': 0.0}, {'t_s': 1.0, 'vx_mps': v}], 1.0 + DIST_M / v + 2.0
+
+
+CASES = {
+    'flat_30_low': (*_forward(0.03), {'type': 'flat'}, 1.0, 'flat_slow_low'),
+    'flat_30_high': (*_forward(0.03), {'type': 'flat'}, 2.0, 'flat_slow_high'),
+    'flat_60_low': (*_forward(0.06), {'type': 'flat'}, 1.0, 'flat_fast_low'),
+    'flat_60_high': (*_forward(0.06), {'type': 'flat'}, 2.0, 'flat_fast_high'),
+    'gravel_60_low': (*_forward(0.06), {'type': 'gravel'}, 1.0, 'gravel_fast'),
+    'turn_90': ([{'t_s': 0.0}, {'t_s': 1.0, 'wz_dps': -10.0}], 1.0 + 9.0 + 1.5, {'type': 'flat'}, 1.0,
+                'flat_turning'),
+    'rectangle': ([{'t_s': 0.0}, {'t_s': 1.0, 'vx_mps': 0.06}, {'t_s': 11.0, 'wz_dps': 10.0},
+                   {'t_s': 20.0, 'vx_mps': 0.06}, {'t_s': 27.0, 'wz_dps': 10.0}, {'t_s': 36.0, 'vx_mps': 0.06},
+                   {'t_s': 46.0, 'wz_dps': 10.0}, {'t_s': 55.0, 'vx_mps': 0.06}, {'t_s': 62.0}],
+                  64.0, {'type': 'flat'}, 1.0, 'flat_fast_low'),
+}
+
+
+def simulate(name, cmds, duration, terrain, stiffness_factor, out: Path, progress=True):
+    """Emulator + walking layer in lockstep (like crawler_bringup.batch), the commanded joint stiffness scaled by
+    ``stiffness_factor`` (thesis: medium and doubled stiffness); writes out/log.npz in the scenario layout."""
+    import math
+    from crawler_hw_sim.emulator import Emulator
+    from crawler_walking.controller import WalkingController, load_walking_params
+    emu = Emulator(terrain=dict(terrain))
+    P = load_walking_params()
+    P.setdefault('commands', {})['timeout_s'] = 0.0
+    wc = WalkingController(params=P)
+    sample = emu.reset()
+    wc.reset(sample)
+    n = int(round(duration / emu.dt_s))
+    log = {k: np.zeros(s) for k, s in (('t', (n,)), ('position', (n, 18)), ('velocity', (n, 18)),
+                                       ('effort', (n, 18)), ('gt_position', (n, 3)),
+                                       ('gt_quaternion_xyzw', (n, 4)), ('contact_gt', (n, 6)))}
+    cmds = sorted(cmds, key=lambda c: c['t_s'])
+    ci = 0
+    t0 = time.time()
+    for k in range(n):
+        t = sample.stamp_s
+        while ci < len(cmds) and cmds[ci]['t_s'] <= t + 1e-9:
+            c = cmds[ci]
+            wc.set_command(c.get('vx_mps', 0.0), c.get('vy_mps', 0.0), math.radians(c.get('wz_dps', 0.0)))
+            ci += 1
+        cmd = wc.step(sample)
+        if stiffness_factor != 1.0:
+            cmd.stiffness = np.asarray(cmd.stiffness) * stiffness_factor
+        gt = emu.ground_truth()
+        log['t'][k] = t
+        log['position'][k] = sample.position.reshape(18)
+        log['velocity'][k] = sample.velocity.reshape(18)
+        log['effort'][k] = sample.effort.reshape(18)
+        log['gt_position'][k] = gt['position']
+        log['gt_quaternion_xyzw'][k] = gt['quaternion_xyzw']
+        log['contact_gt'][k] = emu.foot_contacts()
+        sample = emu.step(cmd)
+        if progress and k % 5000 == 0:
+            print(f'[{name}] t = {t:.1f}/{duration:.0f} s, x {gt["position"][0]:+.3f} m '
+                  f'(wall {time.time() - t0:.0f} s)', file=sys.stderr, flush=True)
+    emu.close()
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez(out / 'log.npz', **log)
+
+
+def run_case(name, out: Path, reuse=False, duration=None):
+    cmds, dur, terrain, kf, profile = CASES[name]
+    d = out / name
+    if not (reuse and (d / 'log.npz').is_file()):
+        simulate(name, cmds, float(duration or dur), terrain, kf, d)
+    return d, profile
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--out', default='/tmp/odo_runs')
+    ap.add_argument('--cases', default=','.join(CASES))
+    ap.add_argument('--reuse', action='store_true', help='re-evaluate existing log.npz files')
+    ap.add_argument('--duration', type=float, default=None)
+    ap.add_argument('--profile', default=None, help='evaluate with this profile instead of the case default')
+    args = ap.parse_args(argv)
+    from crawler_odometry.evaluation import evaluate_log, format_table
+    out = Path(args.out)
+    rows = {}
+    for name in args.cases.split(','):
+        t0 = time.time()
+        d, profile = run_case(name, out, args.reuse, args.duration)
+        log = dict(np.load(d / 'log.npz'))
+        r = evaluate_log(log, out_dir=d / 'odometry', params=args.profile or profile, label=name)
+        rows[name] = r
+        f, s = r['fused'], r['stage1']
+        print(f'== {name} (profile {r["profile"]}, {time.time() - t0:.0f} s wall)')
+        print(format_table(r))
+        print(f'   fused {f["position_error_pct"]:.2f} % (stage 1 {s["position_error_pct"]:.2f} %), yaw err '
+              f'{f["yaw_error_deg"]:.2f} deg, pitch/roll rms {f["pitch_rms_deg"]:.2f}/{f["roll_rms_deg"]:.2f}, '
+              f'path {f["path_length_m"]:.2f} m, gt yaw {r["gt_yaw_deg_end"]:.1f} deg, valid '
+              f'{r["valid_fraction"]:.2f}, contacts {r["mean_contacts"]:.2f}', flush=True)
+    from crawler_odometry.evaluation import _json_safe
+    (out / 'odometry_cases.json').write_text(json.dumps(_json_safe(rows), indent=1))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    raise SystemExit(main())

@@ -1,0 +1,310 @@
+"""bag_record: record topics of the graph into a rosbag2 bag (MCAP default, sqlite3 by option) with rosbags.
+
+    crawler-bag-record [-o BAG] [--storage mcap|sqlite3] [--all | TOPIC ...] [--time sim|wall] [--duration S]
+    crawler-bag-record --recover BAG [-o OUT]          # rewrite a bag whose recorder was killed
+
+- Default topics: every topic of the contract (``Topics.contract()``); ``--all`` records whatever the graph has.
+- Topics are found by name in the ROS graph (polled every 0.25 s, so a topic that appears later is picked up);
+  the type comes from the graph too. Types that cannot be imported or have no definition in the ROS 2 Jazzy
+  type store are reported and skipped, never crashed on.
+- Raw subscriptions: the callback gets the CDR bytes as received and they go into the bag untouched
+  (``serialize_message`` under Fast DDS returns buffers with trailing garbage, DESIGN.md).
+- Subscription QoS: QOS_ESTIMATOR (reliable, depth 2000: every 1 kHz sample), best-effort only if a publisher is,
+  transient-local when the publishers are latched. The publishers' QoS goes into the bag (offered_qos_profiles).
+- Writing happens in a separate thread; the executor thread only queues bytes.
+- Timestamps: ``--time sim`` (default) stamps each message with the latest /clock received (the emulator is the
+  clock, so a bag replays on sim-time pacing; without any /clock publisher for 1 s it falls back to wall time);
+  ``--time wall`` uses the receive wall time, like ros2 bag.
+- SIGINT/SIGTERM close the bag cleanly and print the message counts. The file is flushed (MCAP) or committed
+  (sqlite3) every 0.5 s, so after a SIGKILL ``--recover`` gets back everything up to the last complete chunk.
+"""
+import argparse
+import datetime
+import queue
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Dict, Iterable, List, Optional
+
+import rclpy
+from rclpy.node import Node
+
+from crawler_msgs_py.layout import Topics
+
+from .bag_common import (BagError, UnknownTypeError, clock_ns_from_cdr, has_definition, import_msg_type,
+                         qos_to_rosbags, recover_bag, subscription_qos_for, typestore)
+
+_FLUSH_PERIOD_S = 0.5
+_STOP = object()
+_ADD = object()
+_CLOCK_WAIT_NS = 1_000_000_000
+
+
+class BagRecorder(Node):
+    """Records ``topics`` (None = the contract, ``record_all`` = every topic of the graph) into ``out``."""
+
+    def __init__(self, out, topics: Optional[Iterable[str]] = None, record_all: bool = False,
+                 storage: str = 'mcap', time_source: str = 'sim', node_name: str = 'bag_record',
+                 context=None, discovery_period_s: float = 0.25, log=print, **node_kwargs):
+        super().__init__(node_name, context=context, **node_kwargs)
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        if storage not in ('mcap', 'sqlite3'):
+            raise BagError(f'unknown storage {storage!r}: expected mcap or sqlite3')
+        if time_source not in ('sim', 'wall'):
+            raise BagError(f'unknown time source {time_source!r}: expected sim or wall')
+        self._log = log
+        self.out = Path(out)
+        self.record_all = record_all
+        wanted = list(Topics.contract() if topics is None else topics)
+        self.wanted = [self._resolve(t) for t in wanted]
+        self.time_source = time_source
+        # Every writer call happens in the writer thread (sqlite3 objects are bound to the thread creating them).
+        self._writer = Writer(self.out, version=8,
+                              storage_plugin=StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3)
+        self.error: Optional[str] = None
+        self._subs: Dict[str, object] = {}
+        self._conns: Dict[str, object] = {}
+        self.received: Dict[str, int] = {}
+        self.written: Dict[str, int] = {}
+        self.types: Dict[str, str] = {}
+        self.skipped: Dict[str, str] = {}
+        self._clock_ns: Optional[int] = None
+        self._clock_in_graph = False
+        self._queue: 'queue.SimpleQueue' = queue.SimpleQueue()
+        self._closed = False
+        self._opened = threading.Event()
+        self._thread = threading.Thread(target=self._write_loop, name='bag_writer', daemon=True)
+        self._thread.start()
+        self._opened.wait()
+        if self.error:
+            raise BagError(self.error)
+        self._timer = self.create_timer(discovery_period_s, self.discover)
+        self.discover()
+
+    # ------------------------------------------------------------------ graph discovery
+    def _resolve(self, name: str) -> str:
+        try:
+            return self.resolve_topic_name(name)
+        except Exception:   # older rclpy: expand relative names against the namespace by hand
+            if name.startswith('/'):
+                return name
+            ns = self.get_namespace().rstrip('/')
+            return f'{ns}/{name}'
+
+    def discover(self):
+        """Subscribe to every wanted topic that has appeared in the graph (called periodically)."""
+        if self._closed:
+            return
+        self._clock_in_graph = self.count_publishers('/clock') > 0
+        for name, types in self.get_topic_names_and_types():
+            if name in self._subs or name in self.skipped:
+                continue
+            if not self.record_all and name not in self.wanted:
+                continue
+            if len(types) != 1:
+                self._skip(name, f'published with several types {types}')
+                continue
+            type_name = types[0]
+            try:
+                msg_cls = import_msg_type(type_name)
+            except UnknownTypeError as e:
+                self._skip(name, str(e))
+                continue
+            if not has_definition(type_name):
+                self._skip(name, f'type {type_name!r} has no definition in the ROS 2 Jazzy type store')
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if not infos:
+                continue   # only subscribers so far: wait for a publisher to learn its QoS
+            offered = [i.qos_profile for i in infos]
+            # FIFO queue: the writer thread adds the connection before any message of it arrives
+            self._queue.put((_ADD, name, type_name, [qos_to_rosbags(q) for q in offered]))
+            self.types[name] = type_name
+            self.received[name] = 0
+            self.written[name] = 0
+            is_clock = name == '/clock'
+            self._subs[name] = self.create_subscription(
+                msg_cls, name, (lambda data, n=name, k=is_clock: self._on_raw(n, k, data)),
+                subscription_qos_for(offered), raw=True)
+            self._log(f'[bag_record] recording {name} ({type_name})')
+
+    def _skip(self, name, why):
+        self.skipped[name] = why
+        self._log(f'[bag_record] not recording {name}: {why}')
+
+    # ------------------------------------------------------------------ receive (executor thread)
+    def _on_raw(self, name, is_clock, data: bytes):
+        if is_clock:
+            try:
+                self._clock_ns = clock_ns_from_cdr(data)
+            except BagError:
+                pass
+        wall = time.time_ns()
+        # None before the first /clock: the writer stamps it with the first clock
+        t = wall if self.time_source == 'wall' else self._clock_ns
+        self.received[name] += 1
+        self._queue.put((name, t, wall, data))
+
+    # ------------------------------------------------------------------ write (own thread)
+    def _write_loop(self):
+        try:
+            self._writer.open()
+        except Exception as e:   # e.g. the output directory exists: rosbags refuses to overwrite
+            self.error = f'cannot create bag {self.out}: {e}'
+            self._opened.set()
+            return
+        self._opened.set()
+        pending: List[tuple] = []
+        last_flush = time.monotonic()
+        while True:
+            try:
+                item = self._queue.get(timeout=0.1)
+            except queue.Empty:
+                item = None
+            if item is _STOP:
+                break
+            try:
+                if item is not None and item[0] is _ADD:
+                    _, name, type_name, qos = item
+                    self._conns[name] = self._writer.add_connection(name, type_name, typestore=typestore(),
+                                                                    offered_qos_profiles=qos)
+                elif item is not None:
+                    name, t, wall, data = item
+                    if t is None:
+                        pending.append(item)
+                    else:
+                        for p in pending:
+                            self._write(p[0], t, p[3])
+                        pending.clear()
+                        self._write(name, t, data)
+                if pending and not self._clock_in_graph and time.time_ns() - pending[0][2] > _CLOCK_WAIT_NS:
+                    # No /clock in the graph: sim time cannot be had, fall back to receive wall time.
+                    self.time_source = 'wall'
+                    self._log('[bag_record] no /clock publisher for 1 s: stamping with wall time')
+                    for p in pending:
+                        self._write(p[0], p[2], p[3])
+                    pending.clear()
+                if time.monotonic() - last_flush > _FLUSH_PERIOD_S:
+                    self._flush()
+                    last_flush = time.monotonic()
+            except Exception as e:     # report, keep the thread (and the bag) alive
+                self.error = f'{type(e).__name__}: {e}'
+                self._log(f'[bag_record] write failed: {self.error}')
+        try:
+            # Messages that never saw a clock (no /clock in the graph): wall time is the only stamp left.
+            for p in pending:
+                self._write(p[0], p[2], p[3])
+            self._writer.close()
+        except Exception as e:
+            self.error = f'closing the bag failed: {type(e).__name__}: {e}'
+            self._log(f'[bag_record] {self.error}')
+
+    def _write(self, name, t, data):
+        self._writer.write(self._conns[name], int(t), data)
+        self.written[name] += 1
+
+    def _flush(self):
+        """Make what is written durable for a reader after a SIGKILL (see --recover)."""
+        storage = getattr(self._writer, 'storage', None)
+        if hasattr(storage, 'bio'):
+            storage.bio.flush()
+        elif hasattr(storage, 'conn'):
+            storage.conn.commit()
+
+    # ------------------------------------------------------------------ status / close
+    @property
+    def recording(self) -> List[str]:
+        return sorted(self._subs)
+
+    def pending(self) -> int:
+        return sum(self.received.values()) - sum(self.written.values())
+
+    def close(self) -> Dict[str, int]:
+        """Stop receiving, write what is queued, close the bag; returns {topic: messages written}."""
+        if self._closed:
+            return dict(self.written)
+        self._closed = True
+        for sub in self._subs.values():
+            self.destroy_subscription(sub)
+        self._timer.cancel()
+        self._queue.put(_STOP)
+        self._thread.join()
+        missing = [t for t in self.wanted if t not in self._subs and t not in self.skipped]
+        self._log(f'[bag_record] closed {self.out}')
+        for name in sorted(self.written):
+            self._log(f'[bag_record]   {name:32s} {self.written[name]:8d} messages ({self.types[name]})')
+        for name in missing:
+            self._log(f'[bag_record]   {name:32s} never published')
+        for name, why in self.skipped.items():
+            self._log(f'[bag_record]   {name:32s} skipped: {why}')
+        return dict(self.written)
+
+
+def default_bag_name() -> str:
+    return datetime.datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog='crawler-bag-record', description=__doc__.split('\n')[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('topics', nargs='*', help='topics to record (default: every topic of the contract)')
+    p.add_argument('-o', '--output', help='bag directory to create (default: rosbag2_<date-time>)')
+    p.add_argument('-a', '--all', action='store_true', help='record every topic of the graph')
+    p.add_argument('-s', '--storage', choices=('mcap', 'sqlite3'), default='mcap')
+    p.add_argument('--time', choices=('sim', 'wall'), default='sim',
+                   help='message timestamps: latest /clock (default) or receive wall time')
+    p.add_argument('--duration', type=float, default=0.0, help='stop after this many wall seconds (0 = never)')
+    p.add_argument('--recover', metavar='BAG', help='rewrite a bag whose recorder was killed, then exit')
+    return p
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    from rclpy.utilities import remove_ros_args
+    args = build_parser().parse_args(remove_ros_args(['x'] + argv)[1:])
+    if args.recover:
+        try:
+            res = recover_bag(args.recover, args.output)
+        except BagError as e:
+            print(f'[bag_record] ERROR: {e}', file=sys.stderr)
+            return 1
+        print(f'[bag_record] recovered {res.source} -> {res.output}'
+              f' ({res.truncated_bytes} trailing bytes of an unfinished chunk dropped)')
+        for t, n in sorted(res.counts.items()):
+            print(f'[bag_record]   {t:32s} {n:8d} messages')
+        for t, why in res.skipped.items():
+            print(f'[bag_record]   {t:32s} skipped: {why}')
+        return 0
+    stop = threading.Event()
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=['crawler-bag-record'] + argv, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    rec = None
+    try:
+        rec = BagRecorder(args.output or default_bag_name(), topics=args.topics or None, record_all=args.all,
+                          storage=args.storage, time_source=args.time)
+        ex = rclpy.executors.SingleThreadedExecutor()
+        ex.add_node(rec)
+        t_end = time.monotonic() + args.duration if args.duration > 0 else float('inf')
+        while not stop.is_set() and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.1)
+    except BagError as e:
+        print(f'[bag_record] ERROR: {e}', file=sys.stderr)
+        return 1
+    except Exception as e:  # e.g. the output exists: say it in one line
+        print(f'[bag_record] ERROR: {type(e).__name__}: {e}', file=sys.stderr)
+        return 1
+    finally:
+        if rec is not None:
+            rec.close()
+            rec.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

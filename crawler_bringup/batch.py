@@ -1,0 +1,408 @@
+"""ROS-free scenario runner: emulator + WalkingController (+ odometry evaluation) in one process.
+
+``run_scenario(scenario, out_dir)`` steps the PyBullet emulator at 1 ms, answers every sample with the walking
+layer's command (lockstep, deterministic, much faster than real time), follows the scenario's timeline (velocity
+commands, safety value, leg-loss reports, emulator faults) and writes to ``out_dir``:
+
+* ``summary.json``: distance_m (ground-truth displacement along the start heading), final_pose {x, y, z, roll,
+  pitch, yaw} (m, deg), max_abs_roll_deg, max_abs_pitch_deg, fell, central_stops, neighbour_overlap_steps,
+  reflex_activations {stretch, search, elevator}, mean_speed_mps, plus crossing, leg-loss and detector figures,
+  and ``odometry`` (crawler_odometry.evaluation.evaluate_log) when that module is installed;
+* ``log.npz``: t (N,), position/velocity/effort (N, 18, JOINT_NAMES order), gt_position (N, 3),
+  gt_quaternion_xyzw (N, 4), phase (N, 6), cmd (N, 3), contact_gt (N, 6), contact_est (N, 6), reflex (N, 6, 3);
+* ``gait.png`` (gait diagram + attitude) and ``trajectory.png`` (xy path, height).
+
+Scenario files: ``params/scenarios/NAME.yaml`` (see README). Overrides (``--set``): the shorthands
+``reflexes=on|off``, ``safety_value=0|1``, ``cog_shift=on|off``, ``stiffness_factor=X``, ``duration_s=X``, and
+dotted keys into the scenario: ``walking.reflexes.stretch_speed_mps=0.05``, ``hw_sim.torque_noise_std_nm=0.01``,
+``terrain.height_m=-0.05``.
+"""
+import copy
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from crawler_msgs_py.layout import JOINT_NAMES, LEGS
+
+SHORTHANDS = ('reflexes', 'safety_value', 'cog_shift', 'stiffness_factor', 'duration_s')
+
+
+# --------------------------------------------------------------------------- scenario files
+def scenario_dir() -> Path:
+    from crawler_description.paths import params_dir
+    return params_dir() / 'scenarios'
+
+
+def list_scenarios():
+    return sorted(p.stem for p in scenario_dir().glob('*.yaml'))
+
+
+def load_scenario(name_or_path) -> dict:
+    p = Path(name_or_path)
+    if not p.suffix:
+        p = scenario_dir() / f'{name_or_path}.yaml'
+    if not p.is_file():
+        raise FileNotFoundError(f'scenario {name_or_path!r} not found ({p}); known: {", ".join(list_scenarios())}')
+    with open(p) as f:
+        sc = yaml.safe_load(f) or {}
+    sc.setdefault('name', p.stem)
+    return sc
+
+
+def _parse_value(text):
+    t = str(text).strip()
+    low = t.lower()
+    if low in ('on', 'true', 'yes'):
+        return True
+    if low in ('off', 'false', 'no'):
+        return False
+    try:
+        return yaml.safe_load(t)
+    except yaml.YAMLError:
+        return t
+
+
+def parse_overrides(items) -> dict:
+    """['a.b=1', 'reflexes=off'] -> {'a.b': 1, 'reflexes': False}"""
+    out = {}
+    for it in items or ():
+        if '=' not in it:
+            raise ValueError(f'override {it!r}: expected key=value')
+        k, v = it.split('=', 1)
+        out[k.strip()] = _parse_value(v)
+    return out
+
+
+def apply_overrides(scenario: dict, overrides) -> dict:
+    sc = copy.deepcopy(scenario)
+    if isinstance(overrides, (list, tuple)):
+        overrides = parse_overrides(overrides)
+    for key, value in (overrides or {}).items():
+        if key == 'reflexes':
+            sc['reflexes'] = bool(value) if not isinstance(value, dict) else value
+        elif key == 'safety_value':
+            sc['safety_value'] = bool(int(value))
+        elif key == 'cog_shift':
+            sc.setdefault('walking', {}).setdefault('leg_loss', {})['apply_cog_shift'] = bool(value)
+        elif key == 'stiffness_factor':
+            sc.setdefault('walking', {}).setdefault('leg_loss', {})['stiffness_factor'] = float(value)
+        elif key == 'duration_s':
+            sc['duration_s'] = float(value)
+        elif '.' in key:
+            parts = key.split('.')
+            d = sc
+            for p in parts[:-1]:
+                d = d.setdefault(p, {})
+                if not isinstance(d, dict):
+                    raise ValueError(f'override {key!r}: {p!r} is not a section')
+            d[parts[-1]] = value
+        elif key in ('name', 'terrain', 'commands', 'leg_loss', 'faults'):
+            raise ValueError(f'override {key!r}: edit the scenario file instead')
+        else:
+            sc[key] = value
+    return sc
+
+
+def scenario_walking_params(sc: dict) -> dict:
+    """The walking-layer parameter dict for a scenario: params/walking.yaml, then the scenario's ``walking``
+    section, then its reflex and safety settings."""
+    from crawler_walking.controller import _deep_update, load_walking_params
+    P = load_walking_params()
+    _deep_update(P, sc.get('walking') or {})
+    P.setdefault('commands', {})['timeout_s'] = 0.0     # the timeline is the command source
+    ref = sc.get('reflexes', True)
+    if isinstance(ref, dict):
+        P.setdefault('reflexes', {}).update({f'{k}_enabled': bool(v) for k, v in ref.items()})
+    else:
+        P.setdefault('reflexes', {}).update({f'{k}_enabled': bool(ref) for k in ('stretch', 'search', 'elevator')})
+    if 'safety_value' in sc:
+        P.setdefault('safety', {})['safety_value'] = bool(sc['safety_value'])
+    return P
+
+
+# --------------------------------------------------------------------------- runner
+def _timeline(items, key='t_s'):
+    return sorted(items or [], key=lambda e: float(e.get(key, 0.0)))
+
+
+def _rpy_deg(quat_xyzw):
+    from scipy.spatial.transform import Rotation
+    return Rotation.from_quat(quat_xyzw).as_euler('xyz', degrees=True)
+
+
+def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=True, save_log=True) -> dict:
+    from crawler_hw_sim.emulator import Emulator
+    from crawler_walking.controller import WalkingController
+    sc = apply_overrides(scenario, overrides)
+    name = sc.get('name', 'scenario')
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    duration = float(sc.get('duration_s', 30.0))
+    terrain = dict(sc.get('terrain') or {'type': 'flat'})
+    emu = Emulator(params=dict(sc.get('hw_sim') or {}), terrain=terrain)
+    wparams = scenario_walking_params(sc)
+    wc = WalkingController(params=wparams)
+    wc.set_safety_value(bool(wparams.get('safety', {}).get('safety_value', True)))
+    commands = _timeline(sc.get('commands') or [{'t_s': 0.0}])
+    losses = _timeline(sc.get('leg_loss'))
+    faults = _timeline(sc.get('faults'))
+    safety_events = _timeline(sc.get('safety_events'))
+    t0_wall = time.time()
+    sample = emu.reset()
+    wc.reset(sample)
+    gt0 = emu.ground_truth()
+    yaw0 = math.radians(_rpy_deg(gt0['quaternion_xyzw'])[2])
+    p0 = np.asarray(gt0['position'], float)
+    n = int(round(duration / emu.dt_s))
+    log = {k: np.zeros(s) for k, s in (('t', (n,)), ('position', (n, 18)), ('velocity', (n, 18)),
+                                       ('effort', (n, 18)), ('gt_position', (n, 3)),
+                                       ('gt_quaternion_xyzw', (n, 4)), ('phase', (n, 6)), ('cmd', (n, 3)),
+                                       ('contact_gt', (n, 6)), ('contact_est', (n, 6)),
+                                       ('reflex', (n, 6, 3)), ('cmd_requested', (n, 3)))}
+    ci = li = fi = si = 0
+    requested = (0.0, 0.0, 0.0)
+    fell_at = None
+    next_report = 5.0
+    for k in range(n):
+        t = sample.stamp_s
+        while ci < len(commands) and float(commands[ci].get('t_s', 0.0)) <= t + 1e-9:
+            c = commands[ci]
+            requested = (float(c.get('vx_mps', 0.0)), float(c.get('vy_mps', 0.0)),
+                         math.radians(float(c.get('wz_dps', 0.0))))
+            wc.set_command(*requested)
+            ci += 1
+        while li < len(losses) and float(losses[li]['t_s']) <= t + 1e-9:
+            wc.set_leg_loss(tuple(losses[li].get('lost') or ()))
+            li += 1
+        while fi < len(faults) and float(faults[fi]['t_s']) <= t + 1e-9:
+            f = dict(faults[fi])
+            f.pop('t_s')
+            kind = f.pop('kind')
+            if kind == 'clear':
+                emu.clear_faults(f.get('leg'))
+            else:
+                emu.inject_fault(kind, f.pop('leg'), f.pop('joint', None), **f)
+            fi += 1
+        while si < len(safety_events) and float(safety_events[si]['t_s']) <= t + 1e-9:
+            wc.set_safety_value(bool(safety_events[si]['value']))
+            si += 1
+        cmd = wc.step(sample)
+        gt = emu.ground_truth()
+        log['t'][k] = t
+        log['position'][k] = sample.position.reshape(18)
+        log['velocity'][k] = sample.velocity.reshape(18)
+        log['effort'][k] = sample.effort.reshape(18)
+        log['gt_position'][k] = gt['position']
+        log['gt_quaternion_xyzw'][k] = gt['quaternion_xyzw']
+        log['phase'][k] = wc.out.phase
+        log['cmd'][k] = wc.applied
+        log['cmd_requested'][k] = requested
+        log['contact_gt'][k] = emu.foot_contacts()
+        log['contact_est'][k] = wc.contact.support
+        rx = wc._rx
+        log['reflex'][k, :, 0] = rx.stretch_active | (wc.reflexes.ext > 1e-4)
+        log['reflex'][k, :, 1] = rx.search_active
+        log['reflex'][k, :, 2] = rx.elevator_active
+        if fell_at is None:
+            R = gt['rpy']
+            if abs(R[0]) > math.radians(50) or abs(R[1]) > math.radians(50):
+                fell_at = t
+        sample = emu.step(cmd)
+        if progress and t >= next_report:
+            next_report += 5.0
+            d = float(np.dot(gt['position'][:2] - p0[:2], [math.cos(yaw0), math.sin(yaw0)]))
+            print(f'[{name}] t = {t:5.1f}/{duration:.0f} s  distance {d:+.3f} m  '
+                  f'(wall {time.time() - t0_wall:.1f} s)', file=sys.stderr, flush=True)
+    wall = time.time() - t0_wall
+    emu_stats = dict(emu.stats)
+    emu.close()
+    summary = summarize(sc, log, wc, yaw0, p0, fell_at, wall)
+    summary['emulator'] = {k: (float(v) if isinstance(v, (float, np.floating)) else int(v))
+                           for k, v in emu_stats.items()}
+    if save_log:
+        np.savez(out / 'log.npz', **log)
+    try:
+        from crawler_odometry.evaluation import evaluate_log
+    except ImportError:
+        evaluate_log = None
+    if evaluate_log is not None:
+        try:
+            summary['odometry'] = _jsonable(evaluate_log(log, out_dir=str(out)))
+        except Exception as e:      # the walking result stays valid; say why odometry is missing
+            summary['odometry'] = {'error': f'{type(e).__name__}: {e}'}
+    with open(out / 'summary.json', 'w') as f:
+        json.dump(_jsonable(summary), f, indent=2)
+    if plots:
+        plot_run(log, out, name, sc)
+    if progress:
+        print(f'[{name}] done: distance {summary["distance_m"]:.3f} m, fell {summary["fell"]}, '
+              f'wall {wall:.1f} s ({duration / max(wall, 1e-9):.1f}x real time)', file=sys.stderr, flush=True)
+    return summary
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _jsonable(o.tolist())
+    if isinstance(o, (np.bool_, bool)):
+        return bool(o)
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating, float)):
+        return float(o) if math.isfinite(o) else None
+    return o
+
+
+def _interval_stats(t, rpy, yaw_unwrapped, t_a, t_b):
+    m = (t >= t_a) & (t < t_b)
+    if m.sum() < 10:
+        return None
+    tt = t[m]
+    yaw = yaw_unwrapped[m]
+    rate = float(np.polyfit(tt, yaw, 1)[0]) if tt[-1] > tt[0] else 0.0
+    roll, pitch = rpy[m, 0], rpy[m, 1]
+    return {'t_from_s': float(t_a), 't_to_s': float(t_b), 'yaw_drift_dps': rate,
+            'pitch_min_deg': float(pitch.min()), 'pitch_max_deg': float(pitch.max()),
+            'roll_min_deg': float(roll.min()), 'roll_max_deg': float(roll.max()),
+            'pitch_amplitude_deg': float(np.percentile(pitch, 98) - np.percentile(pitch, 2)),
+            'roll_amplitude_deg': float(np.percentile(roll, 98) - np.percentile(roll, 2))}
+
+
+def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
+    t = log['t']
+    pos = log['gt_position']
+    rpy = _rpy_deg(log['gt_quaternion_xyzw'])
+    yaw_u = np.degrees(np.unwrap(np.radians(rpy[:, 2])))
+    heading = np.array([math.cos(yaw0), math.sin(yaw0)])
+    disp = pos[-1, :2] - p0[:2]
+    dist = float(np.dot(disp, heading))
+    duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    skip = t >= min(1.0, 0.1 * duration)     # the first second: start-up transients of the gait
+    phase = log['phase']
+    counts = wc.counters
+    stance_durations = []
+    for i in range(6):
+        s = (phase[:, i] == 0).astype(int)
+        edges = np.flatnonzero(np.diff(s))
+        for a, b in zip(edges[:-1], edges[1:]):
+            if s[a + 1] == 1:
+                stance_durations.append(t[b] - t[a])
+    cstop_steps = int(0)
+    summary = {
+        'scenario': sc.get('name'),
+        'duration_s': duration,
+        'distance_m': dist,
+        'lateral_m': float(np.dot(disp, [-heading[1], heading[0]])),
+        'final_pose': {'x': float(pos[-1, 0]), 'y': float(pos[-1, 1]), 'z': float(pos[-1, 2]),
+                       'roll': float(rpy[-1, 0]), 'pitch': float(rpy[-1, 1]), 'yaw': float(rpy[-1, 2])},
+        'yaw_change_deg': float(yaw_u[-1] - yaw_u[0]),
+        'max_abs_roll_deg': float(np.abs(rpy[skip, 0]).max()),
+        'max_abs_pitch_deg': float(np.abs(rpy[skip, 1]).max()),
+        'fell': fell_at is not None,
+        'fell_at_s': fell_at,
+        'central_stops': int(counts['central_stop']),
+        'neighbour_overlap_steps': int(wc.overlap_steps),
+        'reflex_activations': dict(wc.reflexes.activations),
+        'mean_speed_mps': dist / duration if duration > 0 else 0.0,
+        'needs_higher_level': bool(wc._rx.needs_higher_level),
+        'stance_duration_mean_s': float(np.mean(stance_durations)) if stance_durations else None,
+        'stance_duration_cv': (float(np.std(stance_durations) / np.mean(stance_durations))
+                               if len(stance_durations) > 2 else None),
+        'swing_count': int(np.sum(np.diff((phase == 1).astype(int), axis=0) == 1)),
+        'safety_value': bool(wc.safety_value),
+        'reflexes': {'stretch': wc._reflex_cfg[0], 'search': wc._reflex_cfg[1], 'elevator': wc._reflex_cfg[2]},
+        'detected_lost': list(wc.detected_lost),
+        'leg_loss_detections': [e for e in wc.events if e['kind'] == 'leg_loss_detected'],
+        'events': {k: int(v) for k, v in counts.items()},
+        'contact_agreement': float(np.mean(log['contact_est'][skip] == log['contact_gt'][skip])),
+        'wall_time_s': wall,
+        'real_time_factor': duration / max(wall, 1e-9),
+    }
+    terr = sc.get('terrain') or {}
+    if terr.get('type') in ('step', 'slope'):
+        edge = float(terr.get('distance_m', 0.3))
+        # Crossed: the whole robot (hind feet ~0.17 m behind the body centre) is past the edge.
+        summary['edge_distance_m'] = edge
+        summary['crossed'] = bool(pos[-1, 0] > edge + 0.2)
+    ll = _timeline(sc.get('leg_loss'))
+    if ll:
+        t_loss = float(ll[0]['t_s'])
+        t_rec = float(ll[1]['t_s']) if len(ll) > 1 else float(t[-1])
+        # leave the first 5 s after the loss out: the adapted gait emerges within 5-15 s (sec. 5.2)
+        summary['leg_loss'] = {
+            'lost': list(ll[0].get('lost') or ()),
+            'before': _interval_stats(t, rpy, yaw_u, 5.0, t_loss),
+            'during': _interval_stats(t, rpy, yaw_u, t_loss + 5.0, t_rec),
+            'after': _interval_stats(t, rpy, yaw_u, t_rec + 5.0, float(t[-1]) + 1e-3),
+        }
+        m = (t >= t_loss) & (t < t_rec)
+        if m.any():
+            i0, i1 = np.flatnonzero(m)[[0, -1]]
+            summary['leg_loss']['distance_during_m'] = float(np.dot(pos[i1, :2] - pos[i0, :2], heading))
+    return summary
+
+
+# --------------------------------------------------------------------------- plots
+def plot_run(log, out, name, sc=None):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    t = log['t']
+    rpy = _rpy_deg(log['gt_quaternion_xyzw'])
+    fig, ax = plt.subplots(2, 1, figsize=(11, 6), sharex=True, gridspec_kw={'height_ratios': [2, 1]})
+    order = ('L1', 'L2', 'L3', 'R1', 'R2', 'R3')
+    for row, leg in enumerate(order):
+        i = LEGS.index(leg)
+        ph = log['phase'][:, i]
+        for val, color in ((1, 'k'), (2, 'r')):
+            m = ph == val
+            if m.any():
+                edges = np.flatnonzero(np.diff(np.r_[0, m.astype(int), 0]))
+                segs = [(t[a], t[min(b, len(t) - 1)] - t[a]) for a, b in zip(edges[::2], edges[1::2])]
+                ax[0].broken_barh(segs, (row - 0.4, 0.8), facecolors=color)
+        for j, (c, lab) in enumerate((('tab:red', 'stretch'), ('tab:green', 'search'), ('tab:brown', 'elevator'))):
+            m = log['reflex'][:, i, j] > 0
+            if m.any():
+                ax[0].plot(t[m], np.full(m.sum(), row + 0.45 - 0.12 * j), '.', ms=1, color=c)
+    ax[0].set_yticks(range(6))
+    ax[0].set_yticklabels(order)
+    ax[0].invert_yaxis()
+    ax[0].set_title(f'{name}: gait (black = swing, red = lost; dots: stretch red, search green, elevator brown)')
+    ax[1].plot(t, rpy[:, 0], label='roll')
+    ax[1].plot(t, rpy[:, 1], label='pitch')
+    ax[1].plot(t, rpy[:, 2] - rpy[0, 2], label='yaw - yaw0')
+    ax[1].set_ylabel('deg')
+    ax[1].set_xlabel('t [s]')
+    ax[1].legend(loc='upper left', fontsize=8)
+    fig.tight_layout()
+    fig.savefig(Path(out) / 'gait.png', dpi=90)
+    plt.close(fig)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    p = log['gt_position']
+    ax[0].plot(p[:, 0], p[:, 1])
+    ax[0].plot(p[0, 0], p[0, 1], 'go')
+    ax[0].plot(p[-1, 0], p[-1, 1], 'rs')
+    ax[0].set_aspect('equal', adjustable='datalim')
+    ax[0].set_xlabel('x [m]')
+    ax[0].set_ylabel('y [m]')
+    ax[0].set_title(f'{name}: ground-truth path')
+    ax[1].plot(p[:, 0], p[:, 2])
+    ax[1].set_xlabel('x [m]')
+    ax[1].set_ylabel('z [m]')
+    terr = (sc or {}).get('terrain') or {}
+    if terr.get('type') == 'step':
+        ax[1].axvline(float(terr.get('distance_m', 0.3)), color='gray', ls='--', label='edge')
+        ax[1].legend()
+    ax[1].set_title('body height over x')
+    fig.tight_layout()
+    fig.savefig(Path(out) / 'trajectory.png', dpi=90)
+    plt.close(fig)

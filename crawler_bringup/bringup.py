@@ -1,0 +1,294 @@
+"""bringup: start the whole graph (hw_sim, walking_layer, leg_odometry) as separate processes.
+
+    crawler-bringup [--scenario NAME|FILE] [--terrain type=step,height_m=0.04] [--mode realtime|fast|lockstep]
+                    [--only hw_sim,walking_layer] [--record BAG] [--commands FILE] [--ros-args ...]
+
+- Each node runs as ``python -c 'from <module> import main; main()'`` with robot.yaml and its own parameter file
+  (``crawler_description.paths.param_file``); walking_layer and leg_odometry run with use_sim_time (the emulator
+  is the clock and never takes use_sim_time).
+- ``--scenario``: a ROS 2 parameter file (node sections, ``ros__parameters``) is passed to every node with
+  --params-file; a plain YAML with a ``terrain:`` mapping (and optionally ``hw_sim:`` parameters) is turned into
+  ``-p`` overrides of hw_sim. ``--terrain k=v,...`` sets hw_sim's ``terrain.*`` parameters directly.
+- Every output line is prefixed with the node name. Ctrl-C or SIGTERM stops all nodes (SIGINT, then SIGTERM after
+  5 s, SIGKILL after 10 s); if one node dies, bringup says which one and with which exit code, stops the others
+  and exits with that code.
+- Arguments after ``--ros-args`` are passed to every node (e.g. ``--ros-args -r __ns:=/crawler``).
+"""
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+from crawler_description.paths import param_file, params_dir
+
+NODES = ('hw_sim', 'walking_layer', 'leg_odometry')
+MODULES = {'hw_sim': 'crawler_hw_sim.node', 'walking_layer': 'crawler_walking.node',
+           'leg_odometry': 'crawler_odometry.node'}
+PARAM_FILES = {'hw_sim': ('robot.yaml', 'hw_sim.yaml'),
+               'walking_layer': ('robot.yaml', 'walking.yaml', 'walking_reflexes.yaml'),
+               'leg_odometry': ('robot.yaml', 'odometry.yaml')}
+USES_SIM_TIME = {'hw_sim': False, 'walking_layer': True, 'leg_odometry': True}
+STOP_GRACE_S = 5.0
+
+
+@dataclass
+class ProcessSpec:
+    name: str
+    argv: List[str]
+    env: Dict[str, str] = field(default_factory=dict)
+
+
+def node_param_files(name: str) -> List[Path]:
+    """The parameter files of a node that exist in params/ (walking.yaml may be split while it is built)."""
+    return [param_file(f) for f in PARAM_FILES[name] if param_file(f).is_file()]
+
+
+def _yaml_scalar(v) -> str:
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    return str(v)
+
+
+def scenario_ros_args(path_or_name) -> Dict[str, List[str]]:
+    """{node: extra --ros-args} for a scenario file (see the module doc for the two accepted shapes)."""
+    import yaml
+    p = Path(path_or_name)
+    if not p.is_file():
+        for cand in (params_dir() / 'scenarios' / p.name, params_dir() / 'scenarios' / f'{p.name}.yaml'):
+            if cand.is_file():
+                p = cand
+                break
+        else:
+            raise FileNotFoundError(f'scenario {path_or_name!r} not found (nor in {params_dir() / "scenarios"})')
+    with open(p) as f:
+        doc = yaml.safe_load(f) or {}
+    if not isinstance(doc, dict):
+        raise ValueError(f'scenario {p}: expected a mapping')
+    is_param_file = any(isinstance(v, dict) and 'ros__parameters' in v for v in doc.values())
+    if is_param_file:
+        return {n: ['--params-file', str(p)] for n in NODES}
+    out = {n: [] for n in NODES}
+    from crawler_description.paths import flatten
+    if isinstance(doc.get('terrain'), dict):
+        out['hw_sim'] += terrain_ros_args(doc['terrain'])
+    for n in NODES:
+        sec = doc.get(n)
+        if isinstance(sec, dict):
+            for k, v in flatten(sec).items():
+                out[n] += ['-p', f'{k}:={_yaml_scalar(v)}']
+    return out
+
+
+def terrain_ros_args(terrain) -> List[str]:
+    """{'type': 'step', 'height_m': 0.04} or 'type=step,height_m=0.04' -> ['-p', 'terrain.type:=step', ...]."""
+    if isinstance(terrain, str):
+        items = {}
+        for part in terrain.split(','):
+            if not part.strip():
+                continue
+            if '=' not in part:
+                if not items:            # a bare name is the type: --terrain step
+                    items['type'] = part.strip()
+                    continue
+                raise ValueError(f'--terrain: expected key=value, got {part!r}')
+            k, v = part.split('=', 1)
+            items[k.strip()] = v.strip()
+        terrain = items
+    args = []
+    for k, v in terrain.items():
+        args += ['-p', f'terrain.{k}:={_yaml_scalar(v)}']
+    return args
+
+
+def build_specs(mode: Optional[str] = None, scenario=None, terrain=None, only: Sequence[str] = NODES,
+                ros_args: Sequence[str] = (), python: str = sys.executable) -> List[ProcessSpec]:
+    extra = scenario_ros_args(scenario) if scenario else {n: [] for n in NODES}
+    specs = []
+    for name in NODES:
+        if name not in only:
+            continue
+        code = (f'import sys; from {MODULES[name]} import main; '
+                f'sys.exit(main() or 0)')
+        argv = [python, '-c', code, '--ros-args', '-r', f'__node:={name}']
+        for pf in node_param_files(name):
+            argv += ['--params-file', str(pf)]
+        if USES_SIM_TIME[name]:
+            argv += ['-p', 'use_sim_time:=true']
+        if name == 'hw_sim':
+            if mode:
+                argv += ['-p', f'mode:={mode}']
+            if terrain:
+                argv += terrain_ros_args(terrain)
+        argv += extra[name]
+        argv += list(ros_args)
+        specs.append(ProcessSpec(name, argv, {'PYTHONUNBUFFERED': '1'}))
+    return specs
+
+
+class ProcessGroup:
+    """Runs the processes, prefixes their output, and stops them all together."""
+
+    def __init__(self, specs: Sequence[ProcessSpec], out=None, cwd=None):
+        self.specs = list(specs)
+        self.out = out or sys.stdout
+        self.cwd = cwd
+        self.procs: Dict[str, subprocess.Popen] = {}
+        self._threads: List[threading.Thread] = []
+        self._print_lock = threading.Lock()
+        self.width = max([len('bringup')] + [len(s.name) for s in self.specs])
+
+    def say(self, name: str, line: str):
+        with self._print_lock:
+            self.out.write(f'[{name:<{self.width}}] {line}\n')
+            self.out.flush()
+
+    def start(self):
+        for s in self.specs:
+            env = dict(os.environ)
+            env.update(s.env)
+            # Own session: a terminal Ctrl-C reaches bringup only, which stops the nodes in order.
+            p = subprocess.Popen(s.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=self.cwd,
+                                 start_new_session=True, bufsize=1, text=True, errors='replace',
+                                 preexec_fn=_die_with_parent)
+            self.procs[s.name] = p
+            t = threading.Thread(target=self._pump, args=(s.name, p), daemon=True)
+            t.start()
+            self._threads.append(t)
+            self.say('bringup', f'started {s.name} (pid {p.pid})')
+
+    def _pump(self, name, p):
+        for line in p.stdout:
+            self.say(name, line.rstrip('\n'))
+
+    def first_exited(self) -> Optional[str]:
+        for name, p in self.procs.items():
+            if p.poll() is not None:
+                return name
+        return None
+
+    def stop(self, grace_s: float = STOP_GRACE_S) -> Dict[str, int]:
+        """SIGINT to every live process, SIGTERM after ``grace_s``, SIGKILL after 2 x ``grace_s``."""
+        live = {n: p for n, p in self.procs.items() if p.poll() is None}
+        for p in live.values():
+            _signal(p, signal.SIGINT)
+        t0 = time.monotonic()
+        escalated = set()
+        while any(p.poll() is None for p in live.values()):
+            dt = time.monotonic() - t0
+            for n, p in live.items():
+                if p.poll() is not None:
+                    continue
+                if dt > 2 * grace_s and 'kill' not in escalated:
+                    self.say('bringup', f'{n} did not stop: SIGKILL')
+                    _signal(p, signal.SIGKILL)
+                elif dt > grace_s and n not in escalated:
+                    self.say('bringup', f'{n} did not stop on SIGINT: SIGTERM')
+                    _signal(p, signal.SIGTERM)
+                    escalated.add(n)
+            if dt > 2 * grace_s:
+                escalated.add('kill')
+            time.sleep(0.05)
+        for t in self._threads:
+            t.join(timeout=1.0)
+        return {n: p.returncode for n, p in self.procs.items()}
+
+
+def _die_with_parent():
+    """Linux: the node gets SIGTERM if bringup itself is killed (SIGKILL leaves no chance to stop them)."""
+    try:
+        import ctypes
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG = 1
+    except Exception:
+        pass
+
+
+def _signal(p, sig):
+    try:
+        p.send_signal(sig)
+    except ProcessLookupError:
+        pass
+
+
+def run(specs: Sequence[ProcessSpec], out=None, stop_event: Optional[threading.Event] = None) -> int:
+    """Start, supervise, stop. Returns 0 after a requested stop, else the exit code of the node that died."""
+    group = ProcessGroup(specs, out)
+    stop_event = stop_event or threading.Event()
+    code = 0
+    group.start()
+    try:
+        while not stop_event.is_set():
+            dead = group.first_exited()
+            if dead is not None:
+                rc = group.procs[dead].returncode
+                group.say('bringup', f'{dead} exited with code {rc}: stopping the others')
+                code = rc if rc != 0 else 1
+                break
+            stop_event.wait(0.1)
+        else:
+            group.say('bringup', 'stop requested: stopping all nodes')
+    finally:
+        codes = group.stop()
+        group.say('bringup', 'stopped: ' + ', '.join(f'{n} ({c})' for n, c in codes.items()))
+    return code
+
+
+def split_ros_args(argv: Sequence[str]):
+    argv = list(argv)
+    if '--ros-args' in argv:
+        i = argv.index('--ros-args')
+        rest = argv[i + 1:]
+        if '--' in rest:     # a ros-args block ends at a lone '--'
+            j = rest.index('--')
+            return argv[:i] + rest[j + 1:], rest[:j]
+        return argv[:i], rest
+    return argv, []
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    own, ros_args = split_ros_args(argv)
+    p = argparse.ArgumentParser(prog='crawler-bringup', description=__doc__.split('\n')[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument('--scenario', help='scenario file or name in params/scenarios/')
+    p.add_argument('--terrain', help='hw_sim terrain, e.g. "step" or "type=step,height_m=0.04,distance_m=0.3"')
+    p.add_argument('--mode', choices=('realtime', 'fast', 'lockstep'), help='emulator mode (default: hw_sim.yaml)')
+    p.add_argument('--only', default=','.join(NODES), help=f'comma-separated subset of {",".join(NODES)}')
+    p.add_argument('--record', metavar='BAG', help='also run bag_record into BAG (all contract topics)')
+    p.add_argument('--commands', metavar='FILE', help='also run command_script FILE (a timeline on sim time)')
+    p.add_argument('--dry-run', action='store_true', help='print the commands and exit')
+    args = p.parse_args(own)
+    only = [n.strip() for n in args.only.split(',') if n.strip()]
+    bad = [n for n in only if n not in NODES]
+    if bad:
+        print(f'[bringup] ERROR: unknown node(s) {bad}, expected {NODES}', file=sys.stderr)
+        return 2
+    try:
+        specs = build_specs(args.mode, args.scenario, args.terrain, only, ros_args)
+    except (FileNotFoundError, ValueError) as e:
+        print(f'[bringup] ERROR: {e}', file=sys.stderr)
+        return 2
+    tail = ['--ros-args', *ros_args] if ros_args else []
+    if args.record:
+        specs.append(ProcessSpec('bag_record', [sys.executable, '-m', 'crawler_bringup.bag_record', '-o',
+                                                args.record, *tail], {'PYTHONUNBUFFERED': '1'}))
+    if args.commands:
+        specs.append(ProcessSpec('command_script', [sys.executable, '-m', 'crawler_bringup.command_script',
+                                                    args.commands, '--hold', *tail], {'PYTHONUNBUFFERED': '1'}))
+    if args.dry_run:
+        for s in specs:
+            print(f'{s.name}: {" ".join(s.argv)}')
+        return 0
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    return run(specs, stop_event=stop)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

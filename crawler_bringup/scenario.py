@@ -1,0 +1,128 @@
+"""``crawler-scenario NAME --out DIR [--set key=value ...]``: run a physics scenario ROS-free (see batch.py).
+
+``--all`` runs every scenario of params/scenarios and its variants (the ``variants`` of each file: reflexes off,
+safety value 0/1, COG shift off, stiffness x1) and prints the table measured vs expected vs thesis, also written
+to DIR/table.md and DIR/table.json. Exit code 1 when an expected outcome is not met.
+"""
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .batch import apply_overrides, list_scenarios, load_scenario, parse_overrides, run_scenario
+
+
+def check_expect(summary: dict, expect: dict):
+    """[(key, expected, measured, ok)] for the scenario's ``expect`` block."""
+    rows = []
+    for key, exp in (expect or {}).items():
+        val = summary.get(key)
+        if isinstance(exp, (list, tuple)) and len(exp) == 2 and val is not None:
+            ok = float(exp[0]) <= float(val) <= float(exp[1])
+        else:
+            ok = val == exp
+        rows.append((key, exp, val, bool(ok)))
+    return rows
+
+
+def runs_of(name: str, with_variants=True):
+    """[(label, scenario dict, overrides list, expect)] for a scenario and its variants."""
+    sc = load_scenario(name)
+    out = [(name, sc, [], dict(sc.get('expect') or {}))]
+    if with_variants:
+        for vname, v in (sc.get('variants') or {}).items():
+            exp = dict(sc.get('expect') or {})
+            exp.update(v.get('expect') or {})
+            # ranges of the base run (e.g. distance) do not apply to a variant unless it restates them
+            exp = {k: e for k, e in exp.items() if k in (v.get('expect') or {}) or k == 'fell'}
+            out.append((f'{name}[{vname}]', sc, list(v.get('set') or []), exp))
+    return out
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f'{v:.3g}'
+    if isinstance(v, dict):
+        return ' '.join(f'{k[:2]}{_fmt(x)}' for k, x in v.items())
+    return str(v)
+
+
+def table_row(label, s, checks, thesis):
+    ll = s.get('leg_loss') or {}
+    dur = ll.get('during') or {}
+    return {
+        'run': label, 'distance_m': s.get('distance_m'), 'lateral_m': s.get('lateral_m'),
+        'yaw_change_deg': s.get('yaw_change_deg'), 'max_abs_roll_deg': s.get('max_abs_roll_deg'),
+        'max_abs_pitch_deg': s.get('max_abs_pitch_deg'), 'fell': s.get('fell'), 'crossed': s.get('crossed'),
+        'central_stops': s.get('central_stops'), 'overlaps': s.get('neighbour_overlap_steps'),
+        'reflexes': s.get('reflex_activations'), 'stance_cv': s.get('stance_duration_cv'),
+        'needs_higher_level': s.get('needs_higher_level'),
+        'loss_pitch_amp_deg': dur.get('pitch_amplitude_deg'), 'loss_roll_amp_deg': dur.get('roll_amplitude_deg'),
+        'loss_yaw_drift_dps': dur.get('yaw_drift_dps'),
+        'checks': ', '.join(f'{k}={_fmt(m)} {"ok" if ok else "FAIL (want " + _fmt(e) + ")"}'
+                            for k, e, m, ok in checks),
+        'ok': all(c[3] for c in checks), 'thesis': thesis,
+    }
+
+
+def format_table(rows) -> str:
+    cols = ('run', 'distance_m', 'yaw_change_deg', 'max_abs_roll_deg', 'max_abs_pitch_deg', 'fell', 'crossed',
+            'central_stops', 'overlaps', 'reflexes', 'stance_cv', 'loss_pitch_amp_deg', 'loss_roll_amp_deg',
+            'loss_yaw_drift_dps', 'checks', 'thesis')
+    lines = ['| ' + ' | '.join(cols) + ' |', '|' + '---|' * len(cols)]
+    for r in rows:
+        lines.append('| ' + ' | '.join(_fmt(r.get(c)) if r.get(c) is not None else '-' for c in cols) + ' |')
+    return '\n'.join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='crawler-scenario', description=__doc__.split('\n')[0])
+    ap.add_argument('name', nargs='?', help=f'scenario name (params/scenarios): {", ".join(list_scenarios())}')
+    ap.add_argument('--out', default='scenario_output', help='output directory')
+    ap.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
+                    help='override: reflexes=off, safety_value=0|1, cog_shift=off, stiffness_factor=1, '
+                         'duration_s=10, walking.reflexes.stretch_speed_mps=0.05, ...')
+    ap.add_argument('--all', action='store_true', help='run every scenario and its variants, print the table')
+    ap.add_argument('--no-variants', action='store_true', help='with --all: base scenarios only')
+    ap.add_argument('--quiet', action='store_true', help='no progress lines')
+    args = ap.parse_args(argv)
+    try:
+        extra = parse_overrides(args.overrides)
+    except ValueError as e:
+        print(f'crawler-scenario: {e}', file=sys.stderr)
+        return 2
+    if not args.all and not args.name:
+        ap.error('give a scenario NAME or --all')
+    names = list_scenarios() if args.all else [args.name]
+    out_root = Path(args.out)
+    rows = []
+    try:
+        for name in names:
+            for label, sc, sets, expect in runs_of(name, with_variants=args.all and not args.no_variants):
+                ov = parse_overrides(sets)
+                ov.update(extra)
+                run_dir = out_root / label.replace('[', '__').replace(']', '') if args.all else out_root
+                summary = run_scenario(sc, run_dir, overrides=ov, progress=not args.quiet)
+                checks = check_expect(summary, expect) if (args.all or not args.overrides) else []
+                rows.append(table_row(label, summary, checks, sc.get('thesis', '')))
+                if not args.all:
+                    print(json.dumps({k: summary[k] for k in (
+                        'distance_m', 'final_pose', 'max_abs_roll_deg', 'max_abs_pitch_deg', 'fell', 'central_stops',
+                        'neighbour_overlap_steps', 'reflex_activations', 'mean_speed_mps')}, indent=2))
+    except FileNotFoundError as e:
+        print(f'crawler-scenario: {e}', file=sys.stderr)
+        return 2
+    except ValueError as e:
+        print(f'crawler-scenario: {e}', file=sys.stderr)
+        return 2
+    table = format_table(rows)
+    if args.all:
+        out_root.mkdir(parents=True, exist_ok=True)
+        (out_root / 'table.md').write_text(table + '\n')
+        (out_root / 'table.json').write_text(json.dumps(rows, indent=2, default=str))
+    print(table)
+    return 0 if all(r['ok'] for r in rows) else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,135 @@
+"""Parameters of the hardware emulator: one table shared by the ROS-free core and the node (no rclpy import).
+
+The node turns each row into a ``node_utils.Param`` (descriptor, range, read-only); the core uses the defaults.
+``params/hw_sim.yaml`` holds the same values in ROS 2 format (node ``hw_sim``); a test keeps the two equal.
+Defaults are the thesis' where it gives one (timeout, 1 kHz, Appendix A gains via robot.yaml); sensor noise has no
+thesis figure and defaults to ideal sensors (scenarios switch it on).
+"""
+from collections import namedtuple
+from pathlib import Path
+
+Spec = namedtuple('Spec', 'name default description min max read_only choices')
+
+MODES = ('realtime', 'fast', 'lockstep')
+TERRAIN_TYPES = ('flat', 'step', 'slope', 'gravel')
+
+
+def _s(name, default, description, lo=None, hi=None, read_only=False, choices=None):
+    return Spec(name, default, description, lo, hi, read_only, choices)
+
+
+SPECS = (
+    # loop / node
+    _s('mode', 'realtime', 'realtime: paced to the wall clock at 1 kHz; fast: as fast as possible; lockstep: '
+       'wait for the command answering each joint_states sample (deterministic)', read_only=True, choices=MODES),
+    _s('gui', False, 'open the PyBullet GUI instead of DIRECT mode', read_only=True),
+    _s('duration_s', 0.0, 'sim time after which the node exits (0 = run forever)', 0.0, 1e7),
+    _s('lockstep_timeout_s', 0.2, 'lockstep: wall time to wait for the answering command before stepping '
+       'anyway (counted as a late command)', 0.001, 60.0),
+    _s('ground_truth_every_n', 1, 'publish ground_truth/odom every N physics steps', 1, 1000),
+    _s('diagnostics_period_s', 1.0, 'diagnostics period in sim time', 0.05, 60.0),
+    _s('realtime_busy_wait_s', 0.0003, 'realtime: busy-wait this long before each deadline instead of '
+       'sleeping in the executor (sleep granularity)', 0.0, 0.001),
+    _s('realtime_priority', 'fifo', 'realtime mode: raise the scheduling priority so other processes on the '
+       'cores preempt the loop less: none | nice (all threads nice -10) | fifo (nice -10 and SCHED_FIFO 10 for '
+       'the loop thread, which sleeps most of each period); needs CAP_SYS_NICE, else a warning',
+       read_only=True, choices=('none', 'nice', 'fifo')),
+    _s('executor_every_n', 10, 'spin the executor (fault topic, parameter services) every N steps; '
+       'joint_commands are taken every step directly', 1, 100),
+    # command handling (sec. 3.2 joint compliance control)
+    _s('command_timeout_s', 0.05, 'no valid joint_commands for longer than this (sim time) -> hold the '
+       'current posture with the high stiffness of Appendix A', 0.002, 10.0),
+    _s('hold_damping_scale', 1.0, 'damping of the hold posture = this x Appendix A damping', 0.1, 2.0),
+    _s('startup_stiffness', 'high', 'gains of the nominal stance held before the first command: Appendix A '
+       'low or high stiffness', read_only=True, choices=('low', 'high')),
+    _s('settle_time_s', 0.5, 'sim time the robot settles on its legs in reset(); time restarts at 0 after',
+       0.0, 10.0, read_only=True),
+    _s('start_x_m', 0.0, 'initial base position x in world', -100.0, 100.0, read_only=True),
+    _s('start_y_m', 0.0, 'initial base position y in world', -100.0, 100.0, read_only=True),
+    _s('start_yaw_deg', 0.0, 'initial base yaw in world', -180.0, 180.0, read_only=True),
+    # sensors
+    _s('joint_angle_noise_std_rad', 0.0, 'Gaussian noise on the measured joint angles', 0.0, 0.1),
+    _s('joint_velocity_noise_std_rad_s', 0.0, 'Gaussian noise on the measured joint velocities', 0.0, 10.0),
+    _s('torque_noise_std_nm', 0.0, 'Gaussian noise on the measured joint torques', 0.0, 1.0),
+    _s('torque_bias_nm', 0.0, 'constant bias added to every measured joint torque', -1.0, 1.0),
+    _s('base_sensor_offset_effect', False, 'model the base-joint torque sensor 2.8 cm distal of the axes '
+       '(sec. 3.2): j1/j2 read tau (r - s) / r for a force at the foot, r = lever arm'),
+    _s('noise_seed', 0, 'seed of the sensor noise', 0, 2 ** 31 - 1, read_only=True),
+    # physics
+    _s('physics_solver_iterations', 30, 'PyBullet constraint solver iterations per step', 5, 200,
+       read_only=True),
+    # terrain
+    _s('terrain.type', 'flat', 'flat | step (height_m, distance_m; height < 0 = step down) | slope (angle_deg, '
+       'distance_m) | gravel (amplitude_m, seed, cell_size_m)', read_only=True, choices=TERRAIN_TYPES),
+    _s('terrain.height_m', 0.04, 'step height (negative: step down)', -0.2, 0.2, read_only=True),
+    _s('terrain.distance_m', 0.3, 'distance of the step edge / slope foot ahead (+x) of the start position',
+       -10.0, 10.0, read_only=True),
+    _s('terrain.angle_deg', 15.0, 'slope angle (positive: uphill along +x)', -45.0, 45.0, read_only=True),
+    _s('terrain.amplitude_m', 0.01, 'gravel: peak height deviation of the heightfield', 0.0, 0.05,
+       read_only=True),
+    _s('terrain.seed', 1, 'gravel: random seed of the heightfield', 0, 2 ** 31 - 1, read_only=True),
+    _s('terrain.cell_size_m', 0.02, 'gravel: heightfield cell size (stone size)', 0.005, 0.2, read_only=True),
+    _s('terrain.size_m', 6.0, 'extent of the step / slope / gravel patch (square, centred on the start)',
+       0.5, 50.0, read_only=True),
+)
+
+SPEC_BY_NAME = {s.name: s for s in SPECS}
+DEFAULTS = {s.name: s.default for s in SPECS}
+TERRAIN_KEYS = tuple(s.name.split('.', 1)[1] for s in SPECS if s.name.startswith('terrain.'))
+
+
+def file_defaults(path=None) -> dict:
+    """Flat defaults: the table, overridden by params/hw_sim.yaml when present (node section ``hw_sim``)."""
+    out = dict(DEFAULTS)
+    try:
+        from crawler_description.paths import flatten, load_ros_params, param_file
+        p = Path(path) if path else param_file('hw_sim.yaml')
+        if p.is_file():
+            for k, v in flatten(load_ros_params(p, 'hw_sim')).items():
+                if k in out:
+                    out[k] = v
+    except FileNotFoundError:
+        pass
+    return out
+
+
+def check_value(name: str, value):
+    """Type/range/choice check of one parameter; returns the value (ints accepted for floats)."""
+    spec = SPEC_BY_NAME.get(name)
+    if spec is None:
+        raise ValueError(f'unknown hw_sim parameter {name!r}; known: {", ".join(sorted(SPEC_BY_NAME))}')
+    d = spec.default
+    if isinstance(d, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected a bool')
+    elif isinstance(d, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected a number')
+        value = float(value)
+    elif isinstance(d, int):
+        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float)
+                                                                      and value.is_integer())):
+            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected an integer')
+        value = int(value)
+    elif isinstance(d, str) and not isinstance(value, str):
+        raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected a string')
+    if spec.choices is not None and value not in spec.choices:
+        raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected one of {list(spec.choices)}')
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if value != value or value in (float('inf'), float('-inf')):
+            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: must be finite')
+        if spec.min is not None and value < spec.min:
+            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: below the minimum {spec.min}')
+        if spec.max is not None and value > spec.max:
+            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: above the maximum {spec.max}')
+    return value
+
+
+def resolve(params: dict = None, defaults: dict = None) -> dict:
+    """Complete, checked flat parameter dict; unknown keys raise ValueError naming the key."""
+    out = dict(defaults if defaults is not None else file_defaults())
+    for k, v in (params or {}).items():
+        out[k] = check_value(k, v)
+    for k in list(out):
+        out[k] = check_value(k, out[k])
+    return out

@@ -1,0 +1,263 @@
+"""The leg odometry core (thesis ch. 6): joint angles + joint torques + robot model -> 6-DOF pose in ``odom``.
+
+Pure Python/numpy, no rclpy: the node, the tests, the evaluation harness and the scenario runner all call
+``LegOdometry.update`` once per joint_states sample. It never sees ground truth.
+
+Frames: ``odom`` is the gravity-aligned body frame at the start (sec. 6.2.1; REP-105: continuous, never jumps),
+``base_link`` x forward, y left, z up. Orientation ``R`` maps base_link into odom, R = Rz(yaw) Ry(pitch) Rx(roll).
+"""
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from crawler_description.model import LEGS, default_model
+
+from . import config as cfgmod
+from .contact import ContactDetector
+from .stage1 import STATUS_INIT, Stage1
+from .stage2 import Stage2, tilt_from_force
+from .stage3 import TiltESKF, euler_zyx, matrix_to_quat_xyzw, orthonormalize, rot_tilt, rot_z, rotvec
+
+GRAVITY = 9.81
+_ORTHONORMALIZE_EVERY = 1000
+
+
+@dataclass
+class OdometryEstimate:
+    stamp_s: float
+    position: np.ndarray                     # (3,) fused, odom frame
+    quaternion_xyzw: np.ndarray              # (4,) fused
+    rpy: np.ndarray                          # (3,) roll, pitch, yaw [rad] (R = Rz Ry Rx)
+    stage1_position: np.ndarray              # (3,) joint-angles-only estimate (stage 1 alone)
+    stage1_quaternion_xyzw: np.ndarray       # (4,)
+    linear_velocity_body: np.ndarray         # (3,) base_link, low-passed
+    angular_velocity_body: np.ndarray        # (3,)
+    pose_covariance: np.ndarray              # (6, 6) x y z, rot x y z (ROS order)
+    twist_covariance: np.ndarray             # (6, 6)
+    contact: np.ndarray                      # (6,) bool, LEGS order
+    n_contact: int
+    valid: bool
+    discarded_increments: int                # total since the start (or reset)
+    dropped_leg: Optional[str]               # leg dropped by the slip handling in this step
+    reinitialised: bool                      # this sample re-initialised the estimator (clock jump back)
+    stage1_rpy: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    stage1_pose_covariance: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
+    tilt_measured: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))   # stage 2 (pitch, roll)
+    stage1_status: str = STATUS_INIT
+    fit_rms_m: float = 0.0
+    discards_in_window: int = 0
+    status: str = 'initialising'             # 'ok' | 'initialising' | 'invalid: ...'
+
+
+class LegOdometry:
+    """Three-stage leg odometry. ``params``: None (params/odometry.yaml), a profile name, or a nested dict."""
+
+    def __init__(self, model=None, params=None):
+        self.model = model if model is not None else default_model()
+        self.cfg, self.profiles, self.profile = cfgmod.resolve(params)
+        self._explicit = params if isinstance(params, dict) else None
+        self.weight_n = float(self.model.total_mass) * GRAVITY
+        c = self.cfg['contact']
+        self.contact = ContactDetector(c['enter_force_n'], c['stay_force_n'], len(LEGS))
+        self.stage1 = Stage1(self.cfg)
+        self.stage2 = Stage2(self.cfg, self.weight_n)
+        self.filter = TiltESKF(self.cfg)
+        self.reinit_count = 0
+        self.rejected_samples = 0
+        self.reset()
+
+    # ------------------------------------------------------------------ configuration
+    def _apply_cfg(self):
+        c = self.cfg['contact']
+        self.contact.set_thresholds(c['enter_force_n'], c['stay_force_n'])
+        self.stage1.configure(self.cfg)
+        self.stage2.configure(self.cfg)
+        P = self.filter.P
+        self.filter.configure(self.cfg)
+        self.filter.P = P                      # keep the filter's current confidence across a switch
+        cv = self.cfg['covariance']
+        self.k_trans = float(cv['translation_noise_per_m'])
+        self.min_std = float(cv['min_translation_std_m'])
+        self.k_yaw = float(cv['yaw_noise_rad_per_rad'])
+        self.twist_tau = float(self.cfg['twist_time_constant_s'])
+        self.jump_back_s = float(self.cfg['clock_jump_back_s'])
+        s2 = self.cfg['stage2']
+        self.init_from_torques = bool(s2['init_tilt_from_torques'])
+        self.init_samples = max(1, int(s2['init_samples']))
+
+    def set_profile(self, name: str):
+        """Switch the parameter set (sec. 6.3.2) at run time, without touching the pose."""
+        cfg, profs, active = cfgmod.resolve(self._explicit, profile=name)
+        self.cfg, self.profiles, self.profile = cfg, profs, active
+        self._apply_cfg()
+
+    def set_config(self, cfg: dict):
+        """Replace the (already resolved) configuration at run time, e.g. from node parameters."""
+        self.cfg = cfgmod.validate(cfgmod.deep_update(cfgmod.base_config(), cfg))
+        self._apply_cfg()
+
+    # ------------------------------------------------------------------ state
+    def reset(self):
+        """Back to the start: pose at the origin of a new odom frame."""
+        self._apply_cfg()
+        self.R = np.eye(3)
+        self.p = np.zeros(3)
+        self.R1 = np.eye(3)
+        self.p1 = np.zeros(3)
+        self.pos_cov = np.zeros((3, 3))
+        self.pos_cov1 = np.zeros((3, 3))
+        self.yaw_var = 0.0
+        self.tilt_var1 = np.zeros(2)
+        self.filter.reset()
+        self.stage1.reset()
+        self.stage1.discarded_total = 0
+        self.contact.reset()
+        self.last_stamp = None
+        self.v_body = np.zeros(3)
+        self.w_body = np.zeros(3)
+        self.twist_var = np.zeros(6)
+        self._init_force = np.zeros(3)
+        self._init_n = 0
+        self.initialised = not self.init_from_torques
+        self._n_updates = 0
+        self.last = None
+
+    def _reinitialise(self):
+        """Emulator restart (clock jumped back): new contact history, same pose (odom stays continuous)."""
+        self.stage1.reset()
+        self.contact.reset()
+        self.last_stamp = None
+        self.v_body[:] = 0.0
+        self.w_body[:] = 0.0
+        self.reinit_count += 1
+
+    # ------------------------------------------------------------------ the update
+    def update(self, sample) -> OdometryEstimate:
+        t = float(sample.stamp_s)
+        q = np.asarray(sample.position, float).reshape(6, 3)
+        tau = np.asarray(sample.effort, float).reshape(6, 3)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(tau)) and math.isfinite(t)):
+            self.rejected_samples += 1         # keep the last safe state
+            return self.last if self.last is not None else self._estimate(t, None, np.zeros(6, bool), False)
+        reinit = False
+        if self.last_stamp is not None:
+            if t < self.last_stamp - self.jump_back_s:
+                self._reinitialise()
+                reinit = True
+            elif t <= self.last_stamp:         # duplicate or slightly out of order: nothing new
+                return self.last
+        dt = None if self.last_stamp is None else t - self.last_stamp
+        self.last_stamp = t
+
+        feet = self.model.fk(q)
+        forces = self.model.foot_forces(q, tau)
+        contact = self.contact.update(forces)
+        s1 = self.stage1.step(t, feet, contact)
+        meas = self.stage2.measure(forces, contact)
+
+        if not self.initialised and meas is not None:
+            # Start frame = gravity-aligned body frame at the start: average the first torque tilts.
+            self._init_force += meas[2]
+            self._init_n += 1
+            if self._init_n >= self.init_samples:
+                beta, gamma = tilt_from_force(self._init_force / self._init_n)
+                for attr in ('R', 'R1'):
+                    yaw = euler_zyx(getattr(self, attr))[0]
+                    setattr(self, attr, rot_z(yaw) @ rot_tilt(beta, gamma))
+                self.initialised = True
+
+        R_odo = s1.R_f.T                       # body rotation during the step (feet moved by R_f)
+        # Stage 1 alone.
+        self.R1 = self.R1 @ R_odo
+        self.p1 = self.p1 - self.R1 @ s1.t_f
+        # Fused (eq. 6.22-6.27).
+        R_pred = self.R @ R_odo
+        self.filter.predict()
+        if meas is not None and self.initialised:
+            self.R, _, _ = self.filter.correct(R_pred, meas[0], meas[1])
+        else:
+            self.R = R_pred
+        d_world = -(self.R @ s1.t_f)
+        self.p = self.p + d_world
+        self._n_updates += 1
+        if self._n_updates % _ORTHONORMALIZE_EVERY == 0:
+            self.R, self.R1 = orthonormalize(self.R), orthonormalize(self.R1)
+
+        if s1.applied:
+            self._propagate_covariance(s1, R_odo, d_world)
+            self._update_twist(s1, R_odo, dt)
+        return self._estimate(t, s1, contact, reinit, meas)
+
+    def _propagate_covariance(self, s1, R_odo, d_world):
+        # Per-increment translation variance from the fit residual (shared by n feet) plus a path-proportional
+        # term; the yaw variance grows with the rotation and the residual over the cloud's lever arm.
+        step = float(np.linalg.norm(d_world))
+        dyaw = abs(float(rotvec(R_odo)[2]))
+        n = max(s1.n_used, 1)
+        var_t = s1.rms_m ** 2 / n + self.min_std ** 2 + (self.k_trans * step) ** 2
+        var_yaw = (self.k_yaw * dyaw) ** 2 + (s1.rms_m ** 2 / n) / 0.1 ** 2
+        # Yaw uncertainty swings the increment sideways: J = d(Rz(dpsi) d)/d(dpsi) = (-d_y, d_x, 0).
+        J = np.array([-d_world[1], d_world[0], 0.0])
+        add = var_t * np.eye(3) + self.yaw_var * np.outer(J, J)
+        self.pos_cov += add
+        self.pos_cov1 += add
+        self.yaw_var += var_yaw
+        # Stage 1 has no absolute tilt: its pitch/roll variance grows like the yaw variance.
+        self.tilt_var1 += var_yaw
+
+    def _update_twist(self, s1, R_odo, dt):
+        if dt is None or dt <= 0:
+            return
+        v = -s1.t_f / dt
+        w = rotvec(R_odo) / dt
+        a = dt / (self.twist_tau + dt) if self.twist_tau > 0 else 1.0
+        self.v_body += a * (v - self.v_body)
+        self.w_body += a * (w - self.w_body)
+        n = max(s1.n_used, 1)
+        var_v = (s1.rms_m ** 2 / n + self.min_std ** 2) / dt ** 2
+        var_w = var_v / 0.1 ** 2
+        raw = np.array([var_v] * 3 + [var_w] * 3)
+        # Variance of a first-order low-pass of white noise: a / (2 - a) of the input variance.
+        self.twist_var += a * (raw * a / (2.0 - a) - self.twist_var) if a < 1.0 else raw - self.twist_var
+
+    def _estimate(self, t, s1, contact, reinit, meas=None) -> OdometryEstimate:
+        yaw, pitch, roll = euler_zyx(self.R)
+        yaw1, pitch1, roll1 = euler_zyx(self.R1)
+        pose_cov = np.zeros((6, 6))
+        pose_cov[:3, :3] = self.pos_cov
+        # Filter P is (pitch, roll); ROS orders rotations about x (roll), y (pitch), z (yaw).
+        P = self.filter.P
+        pose_cov[3, 3], pose_cov[4, 4] = P[1, 1], P[0, 0]
+        pose_cov[3, 4] = pose_cov[4, 3] = P[0, 1]
+        pose_cov[5, 5] = self.yaw_var
+        cov1 = np.zeros((6, 6))
+        cov1[:3, :3] = self.pos_cov1
+        cov1[3, 3], cov1[4, 4] = self.tilt_var1[1], self.tilt_var1[0]
+        cov1[5, 5] = self.yaw_var
+        now = t if math.isfinite(t) else (self.last_stamp or 0.0)
+        in_window = self.stage1.discards_in_window(now)
+        too_many = in_window > self.stage1.invalid_after_discards
+        if too_many:
+            status = (f'invalid: {in_window} increments discarded in the last '
+                      f'{self.stage1.invalid_window_s:g} s (slip or < 3 feet in contact)')
+        elif not self.initialised:
+            status = 'initialising'
+        else:
+            status = 'ok'
+        est = OdometryEstimate(
+            stamp_s=t, position=self.p.copy(), quaternion_xyzw=matrix_to_quat_xyzw(self.R),
+            rpy=np.array([roll, pitch, yaw]), stage1_position=self.p1.copy(),
+            stage1_quaternion_xyzw=matrix_to_quat_xyzw(self.R1),
+            linear_velocity_body=self.v_body.copy(), angular_velocity_body=self.w_body.copy(),
+            pose_covariance=pose_cov, twist_covariance=np.diag(self.twist_var),
+            contact=np.asarray(contact, bool).copy(), n_contact=int(np.count_nonzero(contact)),
+            valid=(status == 'ok'), discarded_increments=int(self.stage1.discarded_total),
+            dropped_leg=(LEGS[s1.dropped_leg] if s1 is not None and s1.dropped_leg is not None else None),
+            reinitialised=bool(reinit), stage1_rpy=np.array([roll1, pitch1, yaw1]), stage1_pose_covariance=cov1,
+            tilt_measured=(np.array([meas[0], meas[1]]) if meas is not None else np.full(2, np.nan)),
+            stage1_status=(s1.status if s1 is not None else STATUS_INIT),
+            fit_rms_m=(s1.rms_m if s1 is not None else 0.0), discards_in_window=in_window, status=status)
+        self.last = est
+        return est

@@ -1,0 +1,238 @@
+"""ROS 2 node ``leg_odometry``: a thin adapter around ``crawler_odometry.estimator.LegOdometry``.
+
+In: ``joint_states`` (every sample, QOS_ESTIMATOR). Out: ``odom`` (nav_msgs/Odometry odom -> base_link, with
+covariance), ``odom/stage1`` (joint-angles-only estimate, for comparison), ``/tf`` where tf2_msgs imports, and
+``diagnostics``. Event-driven: one estimator update per received sample, stamped with the sample's time.
+Parameters come from params/odometry.yaml (``odometry.*`` base values, ``profiles.<name>.*`` per gait, terrain and
+stiffness, ``profile`` selects one; all can be changed at run time).
+"""
+import math
+
+import rclpy
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from crawler_description.paths import flatten
+from crawler_msgs_py.layout import LEGS, MessageError, Topics
+from crawler_msgs_py.node_utils import Param, ParameterError, declare_and_validate, run_node
+from crawler_msgs_py.ros import QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state, make_diagnostics, s_to_stamp
+
+from . import config as cfgmod
+from .estimator import LegOdometry
+
+try:  # not on the PyPI wheels; the same transform always travels as Odometry
+    from geometry_msgs.msg import TransformStamped
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - depends on the installation
+    TFMessage = None
+
+DIAG_NAME = 'leg_odometry: state'
+
+
+def _nested(flat: dict, prefix: str) -> dict:
+    out = {}
+    for name, value in flat.items():
+        if not name.startswith(prefix):
+            continue
+        node = out
+        parts = name[len(prefix):].split('.')
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = value
+    return out
+
+
+def _yaml_value(v):
+    # ROS parameters cannot hold mixed/empty lists; odometry values are numbers, lists of numbers or bools.
+    if isinstance(v, list):
+        return [float(x) for x in v]
+    return v
+
+
+class LegOdometryNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__('leg_odometry', **kwargs)
+        overrides = getattr(self, '_parameter_overrides', {})
+        if 'use_sim_time' not in overrides:   # the emulator is the clock (DESIGN.md)
+            self.set_parameters([Parameter('use_sim_time', value=True)])
+        file_params = cfgmod.load_file()
+        profile_names = tuple(sorted((file_params.get('profiles') or {}).keys()))
+        specs = [
+            Param('profile', file_params.get('profile', profile_names[0] if profile_names else ''),
+                  'parameter set per dominating gait / terrain / stiffness (thesis sec. 6.3.2)',
+                  choices=profile_names + ('',)),
+            Param('publish_tf', bool(file_params.get('publish_tf', True)),
+                  'publish odom -> base_link on /tf (only where tf2_msgs can be imported)'),
+            Param('diagnostics_period_s', float(file_params.get('diagnostics_period_s', 0.5)),
+                  'sim time between diagnostics messages', min=0.01, max=60.0),
+            Param('reject_log_period_s', float(file_params.get('reject_log_period_s', 2.0)),
+                  'rate limit of the log line for rejected joint_states', min=0.0, max=600.0),
+        ]
+        base = cfgmod.base_config(file_params)
+        for name, value in flatten(base, 'odometry.').items():
+            specs.append(Param(name, _yaml_value(value), f'leg odometry {name[9:]} (params/odometry.yaml)',
+                               check=_finite_check))
+        for name, value in flatten(file_params.get('profiles') or {}, 'profiles.').items():
+            specs.append(Param(name, _yaml_value(value), f'profile override {name[9:]}', check=_finite_check))
+        self.p = declare_and_validate(self, specs)
+        try:
+            self.odo = LegOdometry(params=self._estimator_params(self.p))
+        except cfgmod.ConfigError as e:
+            raise ParameterError(str(e)) from None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.pub_odom = self.create_publisher(Odometry, Topics.ODOM, QOS_DEFAULT)
+        self.pub_stage1 = self.create_publisher(Odometry, Topics.ODOM_STAGE1, QOS_DEFAULT)
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.pub_diag = self.create_publisher(DiagnosticArray, Topics.DIAGNOSTICS, QOS_DEFAULT)
+        self.pub_tf = (self.create_publisher(TFMessage, Topics.TF, QOS_DEFAULT)
+                       if TFMessage is not None and self.p['publish_tf'] else None)
+        self.sub = self.create_subscription(type(_joint_state_msg()), Topics.JOINT_STATES, self._on_joint_state,
+                                            QOS_ESTIMATOR)
+        self.rejected = 0
+        self._last_reject_log = -math.inf
+        self._last_reject_reason = ''
+        self._last_diag = -math.inf
+        self._last_reinit_s = None
+        self.n_updates = 0
+        self._msg = Odometry()
+        self._msg1 = Odometry()
+        for m in (self._msg, self._msg1):
+            m.header.frame_id = 'odom'
+            m.child_frame_id = 'base_link'
+        self.get_logger().info(f'leg odometry ready (profile {self.odo.profile!r}), listening on '
+                               f'{self.resolve_topic_name(Topics.JOINT_STATES)}')
+
+    # ------------------------------------------------------------------ parameters
+    @staticmethod
+    def _estimator_params(p: dict) -> dict:
+        return {'odometry': _nested(p, 'odometry.'), 'profiles': _nested(p, 'profiles.'),
+                'profile': p.get('profile') or None}
+
+    def _on_set_parameters(self, params):
+        new = dict(self.p)
+        for prm in params:
+            if prm.name not in new:
+                continue   # use_sim_time etc.
+            v = prm.value
+            if isinstance(self.p[prm.name], float) and isinstance(v, int) and not isinstance(v, bool):
+                v = float(v)
+            new[prm.name] = v
+        try:
+            cfg, profs, active = cfgmod.resolve(self._estimator_params(new))
+            for spec_name in ('diagnostics_period_s', 'reject_log_period_s'):
+                if not (isinstance(new[spec_name], (int, float)) and new[spec_name] >= 0):
+                    raise cfgmod.ConfigError(f'parameter {spec_name!r} must be >= 0')
+        except cfgmod.ConfigError as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        changed_profile = new['profile'] != self.p['profile']
+        self.p = new
+        self.odo._explicit = self._estimator_params(new)
+        self.odo.cfg, self.odo.profiles, self.odo.profile = cfg, profs, active
+        self.odo._apply_cfg()
+        if changed_profile:
+            self.get_logger().info(f'odometry profile -> {active!r}')
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ input
+    def _reject(self, stamp_s: float, reason: str):
+        self.rejected += 1
+        self._last_reject_reason = reason
+        now = self.get_clock().now().nanoseconds * 1e-9
+        if now - self._last_reject_log >= self.p['reject_log_period_s'] or now < self._last_reject_log:
+            self._last_reject_log = now
+            self.get_logger().warning(f'rejected joint_states ({self.rejected} so far): {reason}')
+
+    def _on_joint_state(self, msg):
+        try:
+            sample = decode_joint_state(msg)
+        except MessageError as e:
+            self._reject(0.0, str(e))
+            return
+        except Exception as e:  # malformed message of any kind: never crash the node
+            self._reject(0.0, f'{type(e).__name__}: {e}')
+            return
+        est = self.odo.update(sample)
+        if est is None:
+            return
+        if est.reinitialised:
+            self._last_reinit_s = sample.stamp_s
+            self.get_logger().warning(
+                f'clock jumped back to {sample.stamp_s:.3f} s (emulator restart?): odometry re-initialised, '
+                f'odom continues from the last pose')
+        self.n_updates += 1
+        self._publish(est)
+        if est.reinitialised or sample.stamp_s - self._last_diag >= self.p['diagnostics_period_s'] \
+                or sample.stamp_s < self._last_diag:
+            self._last_diag = sample.stamp_s
+            self._publish_diagnostics(est)
+
+    # ------------------------------------------------------------------ output
+    def _fill(self, m: Odometry, est, position, quat, cov):
+        m.header.stamp = s_to_stamp(est.stamp_s)
+        pp, o = m.pose.pose.position, m.pose.pose.orientation
+        pp.x, pp.y, pp.z = (float(v) for v in position)
+        o.x, o.y, o.z, o.w = (float(v) for v in quat)
+        m.pose.covariance = [float(v) for v in cov.ravel()]
+        lin, ang = m.twist.twist.linear, m.twist.twist.angular
+        lin.x, lin.y, lin.z = (float(v) for v in est.linear_velocity_body)
+        ang.x, ang.y, ang.z = (float(v) for v in est.angular_velocity_body)
+        m.twist.covariance = [float(v) for v in est.twist_covariance.ravel()]
+        return m
+
+    def _publish(self, est):
+        self.pub_odom.publish(self._fill(self._msg, est, est.position, est.quaternion_xyzw, est.pose_covariance))
+        self.pub_stage1.publish(self._fill(self._msg1, est, est.stage1_position, est.stage1_quaternion_xyzw,
+                                           est.stage1_pose_covariance))
+        if self.pub_tf is not None:  # pragma: no cover - needs tf2_msgs
+            tf = TransformStamped()
+            tf.header.stamp = s_to_stamp(est.stamp_s)
+            tf.header.frame_id, tf.child_frame_id = 'odom', 'base_link'
+            tr, r = tf.transform.translation, tf.transform.rotation
+            tr.x, tr.y, tr.z = (float(v) for v in est.position)
+            r.x, r.y, r.z, r.w = (float(v) for v in est.quaternion_xyzw)
+            self.pub_tf.publish(TFMessage(transforms=[tf]))
+
+    def _publish_diagnostics(self, est):
+        legs = ','.join(leg for leg, c in zip(LEGS, est.contact) if c)
+        if not est.valid and est.status.startswith('invalid'):
+            level, message = 2, est.status
+        elif est.reinitialised or (self._last_reinit_s is not None and est.stamp_s - self._last_reinit_s < 2.0):
+            level, message = 1, 're-initialised after a clock jump back (emulator restart); odom continuous'
+        elif not est.valid:
+            level, message = 1, est.status
+        elif self.rejected and self._last_reject_reason:
+            level, message = 1, f'ok; rejected joint_states: {self._last_reject_reason}'
+        else:
+            level, message = 0, 'ok'
+        values = {'legs_in_contact': legs or '-', 'n_contact': est.n_contact, 'valid': est.valid,
+                  'discarded_increments': est.discarded_increments, 'discards_in_window': est.discards_in_window,
+                  'invalid_after_discards': self.odo.stage1.invalid_after_discards,
+                  'stage1_status': est.stage1_status, 'fit_rms_m': float(est.fit_rms_m),
+                  'dropped_leg': est.dropped_leg or '-', 'profile': self.odo.profile or '-',
+                  'reinitialisations': self.odo.reinit_count, 'rejected_samples': self.rejected,
+                  'updates': self.n_updates}
+        self.pub_diag.publish(make_diagnostics(est.stamp_s, [(DIAG_NAME, level, message, values)]))
+
+
+def _finite_check(value):
+    vals = value if isinstance(value, (list, tuple)) else [value]
+    for v in vals:
+        if isinstance(v, float) and not math.isfinite(v):
+            return 'must be finite'
+    return None
+
+
+def _joint_state_msg():
+    from sensor_msgs.msg import JointState
+    return JointState()
+
+
+def main(args=None):
+    return run_node(LegOdometryNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,617 @@
+"""Cruse-rule gait coordination of the DLR Crawler (thesis sec. 4.2, 4.3, 5.2). No ROS imports.
+
+Each leg is a hybrid oscillator (stance / swing). Its foot, projected onto the common plane, moves inside the
+AEP/PEP circles centred at the leg workspace centre. Mechanisms 1-3 of the neighbours modulate its PEP radius
+(eq. 4.1-4.3); mechanism 0 lets a leg start its return stroke only when all neighbours stand. A leg held by
+mechanism 0 keeps stancing radially out of its PEP circle; at r_pep_max it stops and raises a central stop
+(all stance feet stop) until the blocking neighbour has finished its swing.
+
+``GaitBatch`` is the vectorised state machine for a batch of robots (arrays (n, 6, ...)): the kinematic gait
+simulator runs hundreds of commands at once with it. ``Coordinator`` is one robot (n = 1) with the walking
+layer's hooks (safety value, external central stops, paused swings) and the IK of the foot targets.
+"""
+from dataclasses import dataclass, field, fields
+from typing import Dict, Iterable, Optional, Sequence
+
+import numpy as np
+
+from . import network as net
+from .trajectory import aep_targets, ray_circle_distance, stance_velocity, swing_height
+
+STANCE, SWING, LOST = 0, 1, 2
+LEGS = net.LEGS
+
+# Which fields belong to which walking.yaml section (names in the file = field names minus the prefix given).
+_SECTIONS = {
+    'coordination': ('r_pep_nom_m', 'r_pep_max_m', 'r_aep_nom_m', 'v_swing_m_s', 't_m1_s', 'min_swing_time_s',
+                     'mechanisms_enabled', 'waves'),
+    'weights': ('k1_mm', 'k2_mm', 'k3_mm', 'rearward_k2_mm'),
+    'leg_loss': ('loss_k1_mm', 'loss_k2_mm', 'apply_cog_shift', 'cog_shift_lateral_m',
+                 'cog_shift_longitudinal_m', 'stiffness_factor', 'disable_reflexes', 'rest_lift_m',
+                 'rest_transition_s'),
+    'trajectory': ('step_height_m',),
+    'body': ('height_m', 'reach_m', 'adjust_rate_m_s'),
+}
+_FILE_NAME = {'loss_k1_mm': 'k1_mm', 'loss_k2_mm': 'k2_mm'}   # leg_loss.k1_mm in the file
+
+
+@dataclass
+class CoordinationParams:
+    """Parameters of sections coordination, weights, leg_loss, trajectory, body (defaults = thesis)."""
+    # coordination (Table 4.1)
+    r_pep_nom_m: float = 0.040
+    r_pep_max_m: float = 0.050
+    r_aep_nom_m: float = 0.040
+    v_swing_m_s: float = 0.100
+    t_m1_s: float = 0.1
+    min_swing_time_s: float = 0.2      # floor for very short return strokes (e.g. after a command reversal)
+    mechanisms_enabled: Sequence[bool] = (True, True, True, True)
+    waves: str = 'forward'             # 'rearward': the four k2 changes of Fig. 4.8
+    # weights (mm, sender+receiver keys)
+    k1_mm: Dict[str, float] = field(default_factory=lambda: dict(net.DEFAULT_K1_MM))
+    k2_mm: Dict[str, float] = field(default_factory=lambda: dict(net.DEFAULT_K2_MM))
+    k3_mm: Dict[str, float] = field(default_factory=lambda: dict(net.DEFAULT_K3_MM))
+    rearward_k2_mm: Dict[str, float] = field(default_factory=lambda: dict(net.REARWARD_K2_MM))
+    # leg_loss (Table 5.1, sec. 5.3)
+    loss_k1_mm: Dict[str, float] = field(default_factory=lambda: dict(net.LOSS_K1_MM))
+    loss_k2_mm: Dict[str, float] = field(default_factory=lambda: dict(net.LOSS_K2_MM))
+    apply_cog_shift: bool = True
+    cog_shift_lateral_m: float = 0.020
+    cog_shift_longitudinal_m: float = 0.020
+    stiffness_factor: float = 2.0      # applied by the walking node to the joint stiffness while a leg is lost
+    disable_reflexes: bool = False     # idem, for the reflexes of the remaining legs
+    rest_lift_m: float = 0.035         # resting pose of a lost leg: lifted this much above the stance height
+    rest_transition_s: float = 0.5
+    # trajectory (sec. 4.3)
+    step_height_m: float = 0.030
+    # body
+    height_m: float = 0.085            # body (hip plane) height above the feet; robot.yaml nominal
+    reach_m: float = 0.072             # workspace centre: foot reach along -y of B (robot.yaml nominal)
+    adjust_rate_m_s: float = 0.02      # rate limit of body height / offset changes
+
+    # ------------------------------------------------------------------ io
+    @classmethod
+    def from_dict(cls, d: Optional[dict] = None) -> 'CoordinationParams':
+        """From the nested walking.yaml dict (``ros__parameters`` content, or the whole file); missing keys keep
+        the defaults, unknown keys in the owned sections raise ValueError naming them, other sections are
+        ignored (contact, reflexes, ... belong to other parts of the walking layer)."""
+        d = dict(d or {})
+        for wrap in ('walking_layer', '/walking_layer', '/**'):
+            if wrap in d and isinstance(d[wrap], dict):
+                d = d[wrap]
+        if 'ros__parameters' in d:
+            d = d['ros__parameters']
+        kw = {}
+        for section, names in _SECTIONS.items():
+            sec = d.get(section) or {}
+            if not isinstance(sec, dict):
+                raise ValueError(f'{section}: expected a mapping, got {type(sec).__name__}')
+            known = {_FILE_NAME.get(n, n): n for n in names}
+            for key, value in sec.items():
+                if key not in known:
+                    raise ValueError(f'{section}.{key}: unknown parameter (known: {sorted(known)})')
+                kw[known[key]] = value
+        p = cls(**kw)
+        p.validate()
+        return p
+
+    @classmethod
+    def from_flat(cls, flat: dict) -> 'CoordinationParams':
+        """From ROS-style flat names {'coordination.r_pep_nom_m': 0.04, 'weights.k1_mm.L3L2': 10.0, ...}."""
+        nested: dict = {}
+        for name, v in flat.items():
+            parts = name.split('.')
+            cur = nested
+            for p_ in parts[:-1]:
+                cur = cur.setdefault(p_, {})
+            cur[parts[-1]] = v
+        return cls.from_dict(nested)
+
+    def to_dict(self) -> dict:
+        out = {}
+        for section, names in _SECTIONS.items():
+            sec = {}
+            for n in names:
+                v = getattr(self, n)
+                if isinstance(v, dict):
+                    v = {k: float(x) for k, x in v.items()}
+                elif isinstance(v, (tuple, list)):
+                    v = [bool(x) for x in v]
+                sec[_FILE_NAME.get(n, n)] = v
+            out[section] = sec
+        return out
+
+    def validate(self):
+        def pos(name):
+            v = float(getattr(self, name))
+            if not np.isfinite(v) or v <= 0:
+                raise ValueError(f'{name}: must be a positive number, got {getattr(self, name)!r}')
+            setattr(self, name, v)
+        for n in ('r_pep_nom_m', 'r_pep_max_m', 'r_aep_nom_m', 'v_swing_m_s', 'min_swing_time_s', 'height_m',
+                  'reach_m', 'adjust_rate_m_s', 'rest_transition_s', 'stiffness_factor'):
+            pos(n)
+        for n in ('t_m1_s', 'step_height_m', 'rest_lift_m', 'cog_shift_lateral_m', 'cog_shift_longitudinal_m'):
+            v = float(getattr(self, n))
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f'{n}: must be >= 0, got {getattr(self, n)!r}')
+            setattr(self, n, v)
+        if self.r_pep_max_m < self.r_pep_nom_m:
+            raise ValueError('r_pep_max_m must be >= r_pep_nom_m')
+        me = tuple(bool(x) for x in self.mechanisms_enabled)
+        if len(me) != 4:
+            raise ValueError('mechanisms_enabled: expected 4 booleans (mechanisms 0..3)')
+        self.mechanisms_enabled = me
+        if self.waves not in ('forward', 'rearward'):
+            raise ValueError(f"waves: expected 'forward' or 'rearward', got {self.waves!r}")
+        for n in ('k1_mm', 'k2_mm', 'k3_mm', 'rearward_k2_mm', 'loss_k1_mm', 'loss_k2_mm'):
+            net.table_to_matrix(getattr(self, n))   # raises on bad keys / values
+        self.apply_cog_shift = bool(self.apply_cog_shift)
+        self.disable_reflexes = bool(self.disable_reflexes)
+
+    # ------------------------------------------------------------------ derived
+    def k2_effective(self) -> dict:
+        k2 = dict(self.k2_mm)
+        if self.waves == 'rearward':
+            k2.update(self.rearward_k2_mm)
+        return k2
+
+    def weights(self, lost: Sequence[str] = ()):
+        """(W (4, 6, 6), A (6, 6)) for this set of lost legs (see network.build_weights)."""
+        return net.build_weights(self.k1_mm, self.k2_effective(), self.k3_mm, lost,
+                                 self.loss_k1_mm, self.loss_k2_mm, self.mechanisms_enabled)
+
+    def cog_shift(self, lost: Iterable[str]) -> np.ndarray:
+        """Body (COG) offset in base_link for a set of lost legs (sec. 5.3): away from each lost leg, laterally
+        and, for front/hind legs, longitudinally. Zero when apply_cog_shift is off."""
+        off = np.zeros(2)
+        if not self.apply_cog_shift:
+            return off
+        for leg in lost:
+            side = 1.0 if leg[0] == 'L' else -1.0
+            off[1] -= side * self.cog_shift_lateral_m
+            if leg[1] == '1':
+                off[0] -= self.cog_shift_longitudinal_m
+            elif leg[1] == '3':
+                off[0] += self.cog_shift_longitudinal_m
+        return off
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+class GaitBatch:
+    """Coordination state of n robots with the same parameters and lost legs, stepped together.
+
+    Foot positions are kept relative to each leg's circle centre in the common plane (``f``, (n, 6, 2));
+    in base_link a foot is at ``centre + f - offset`` (offset = body / COG shift), z = ``z`` (n, 6).
+    """
+
+    def __init__(self, centres_xy: np.ndarray, params: CoordinationParams, n: int = 1, lost: Sequence[str] = ()):
+        self.p = params
+        self.n = int(n)
+        self.c = np.asarray(centres_xy, float)[:, :2].copy()       # (6, 2)
+        self.lost = ()
+        self.lost_mask = np.zeros(6, bool)
+        self.W, self.A = params.weights(())
+        self._Wm = np.ascontiguousarray(self.W[1:])
+        self._A_f = self.A.astype(float)
+        self.reset()
+        if lost:
+            self.set_lost(lost, immediate=True)
+
+    # ------------------------------------------------------------------ state
+    def reset(self, f_xy: np.ndarray = None):
+        n = self.n
+        self.phase = np.zeros((n, 6), np.int8)
+        self.f = np.zeros((n, 6, 2)) if f_xy is None else np.broadcast_to(np.asarray(f_xy, float),
+                                                                             (n, 6, 2)).copy()
+        self.height = np.full(n, self.p.height_m)
+        self.height_target = self.height.copy()
+        self.offset = np.zeros((n, 2))
+        self.offset_target = np.zeros((n, 2))
+        self.z = np.broadcast_to(-self.height[:, None], (n, 6)).copy()
+        self.s = np.zeros((n, 6))
+        self.rate = np.zeros((n, 6))
+        self.start = np.zeros((n, 6, 2))
+        self.target = np.zeros((n, 6, 2))
+        self.z0 = self.z.copy()
+        self.t_td = np.full((n, 6), 1e9)          # time since touch-down (mechanism 1 timing)
+        self.waiting = np.zeros((n, 6), bool)
+        self.recovering = np.zeros((n, 6), bool)
+        self.held = np.zeros((n, 6), bool)
+        self.cmd = np.zeros((n, 3))
+        self.r_pep = np.full((n, 6), self.p.r_pep_nom_m)
+        self.contrib = np.zeros((n, 4, 6))
+        self.central_stop = np.zeros(n, bool)
+        self.internal_stop = np.zeros(n, bool)
+        self.swing_started = np.zeros((n, 6), bool)
+        self.touchdown = np.zeros((n, 6), bool)
+        self.stance_vel = np.zeros((n, 6, 2))
+        self.foot_vel = np.zeros((n, 6, 3))
+        self.lost_from = np.zeros((n, 6, 3))
+        self.lost_t = np.zeros((n, 6))
+        self.any_recovering = False
+        self._M = np.zeros((n, 3, 6))
+        self._no_event = np.zeros((n, 6), bool)
+        self._no_event.flags.writeable = False       # shared 'nothing happened' array, never written
+        self._no_stop = np.zeros(n, bool)
+        self._no_stop.flags.writeable = False
+        for k in np.flatnonzero(self.lost_mask):
+            self.phase[:, k] = LOST
+            self.lost_t[:, k] = 1e9
+            self.lost_from[:, k, :2] = 0.0
+            self.lost_from[:, k, 2] = -self.height
+        self._lost_pose_update(0.0)
+
+    def set_lost(self, lost: Iterable[str], immediate: bool = False):
+        """Rewire the network now (Table 5.1); newly lost legs go to rest, recovered legs step back in."""
+        lost = tuple(sorted(set(lost), key=LEGS.index))
+        for l in lost:
+            if l not in LEGS:
+                raise ValueError(f'unknown leg {l!r}, expected one of {LEGS}')
+        new_mask = np.array([l in lost for l in LEGS])
+        self.W, self.A = self.p.weights(lost)
+        self._Wm = np.ascontiguousarray(self.W[1:])
+        self._A_f = self.A.astype(float)
+        newly = new_mask & ~self.lost_mask
+        back = self.lost_mask & ~new_mask
+        for k in np.flatnonzero(newly):
+            self.lost_from[:, k, :2] = self.foot_xy_rel()[:, k]
+            self.lost_from[:, k, 2] = self.z[:, k]
+            self.phase[:, k] = LOST
+            self.lost_t[:, k] = 1e9 if immediate else 0.0
+            self.waiting = self.waiting.copy()
+            self.held = self.held.copy()
+            self.waiting[:, k] = self.recovering[:, k] = self.held[:, k] = False
+        for k in np.flatnonzero(back):
+            # Recovery: treated as a swing waiting for its neighbours to stand, then a return stroke to the AEP.
+            self.phase[:, k] = SWING
+            self.recovering[:, k] = True
+            self.any_recovering = True
+            self.s[:, k] = 0.0
+        self.lost = lost
+        self.lost_mask = new_mask
+        if immediate:
+            self._lost_pose_update(0.0)
+
+    def foot_xy_rel(self) -> np.ndarray:
+        """Current foot xy relative to the circle centres (swing: on its straight line)."""
+        return self.f
+
+    def feet_body(self) -> np.ndarray:
+        """(n, 6, 3) foot positions in base_link."""
+        out = np.empty((self.n, 6, 3))
+        out[..., :2] = self.c + self.f - self.offset[:, None, :]
+        out[..., 2] = self.z
+        return out
+
+    def set_command(self, cmd):
+        self.cmd = np.broadcast_to(np.asarray(cmd, float), (self.n, 3)).copy()
+
+    def _lost_pose_update(self, dt):
+        if not self.lost_mask.any():
+            return
+        k = self.lost_mask
+        self.lost_t[:, k] += dt
+        tau = self.lost_t[:, k] / self.p.rest_transition_s
+        # Lift first (z over the first half), then move to the workspace centre.
+        sz = _smoothstep(2.0 * tau)
+        sxy = _smoothstep(tau)
+        z_rest = -self.height[:, None] + self.p.rest_lift_m
+        self.f[:, k] = self.lost_from[:, k, :2] * (1.0 - sxy)[..., None]
+        self.z[:, k] = self.lost_from[:, k, 2] + (z_rest - self.lost_from[:, k, 2]) * sz
+
+    # ------------------------------------------------------------------ step
+    def step(self, dt: float, contact: np.ndarray = None, require_support: np.ndarray = None,
+             external_stop: np.ndarray = None, paused: np.ndarray = None):
+        """Advance all robots by dt. contact (n, 6) bool or None (ideal touch-down), require_support (n, 6),
+        external_stop (n,) bool, paused (n, 6) bool (swing progress frozen)."""
+        p = self.p
+        phase = self.phase
+        n = self.n
+        mx, mn = np.maximum, np.minimum
+        # Body height / offset, rate limited (the feet in stance stay put in the world while the body moves).
+        lim = p.adjust_rate_m_s * dt
+        if (self.height != self.height_target).any():
+            self.height += mx(mn(self.height_target - self.height, lim), -lim)
+        if (self.offset != self.offset_target).any():
+            self.offset += mx(mn(self.offset_target - self.offset, lim), -lim)
+
+        # 1. swings progress; at their end they enter stance (or wait for support)
+        swing = phase == SWING
+        self.swing_started = self._no_event
+        self.touchdown = self._no_event
+        self.t_td += dt
+        if swing.any():
+            active = swing & ~self.waiting & ~self.recovering
+            if paused is not None:
+                active &= ~paused
+            s = np.where(active, mn(self.s + self.rate * dt, 1.0), self.s)
+            self.s = s
+            ended = (active & (s >= 1.0)) | self.waiting
+            if ended.any():
+                if contact is not None:
+                    ok = np.asarray(contact, bool)
+                    if require_support is not None:
+                        ok = ok | ~np.asarray(require_support, bool)
+                    td = ended & ok
+                    self.waiting = ended & ~ok
+                else:
+                    td = ended
+                    self.waiting = self._no_event
+                if td.any():
+                    phase[td] = STANCE
+                    self.t_td[td] = 0.0
+                    self.touchdown = td
+            # swing foot positions (straight line + height polynomial); finished swings sit at their target
+            mv = swing & ~self.recovering
+            line = self.start + s[..., None] * (self.target - self.start)
+            self.f = np.where(mv[..., None], line, self.f)
+            zs = swing_height(s, self.z0, -self.height[:, None], p.step_height_m)
+            self.z = np.where(mv & (phase == SWING), zs, self.z)
+
+        stance = phase == STANCE
+        self.z = np.where(stance, -self.height[:, None], self.z)
+
+        # 2. mechanism outputs of every sender and the PEP radius of every receiver (eq. 4.1, 4.2)
+        f = self.f
+        fx, fy = f[..., 0], f[..., 1]
+        cmd = self.cmd
+        w = cmd[:, 2:3]
+        # stance foot velocity -(v + w x p), p = foot in base_link
+        vxs = -(cmd[:, 0:1] - w * (self.c[:, 1] + fy - self.offset[:, 1:2]))
+        vys = -(cmd[:, 1:2] + w * (self.c[:, 0] + fx - self.offset[:, 0:1]))
+        speed = np.sqrt(vxs * vxs + vys * vys)
+        rad2 = fx * fx + fy * fy
+        rad = np.sqrt(rad2)
+        r_nom = p.r_pep_nom_m
+        # d_pep: distance to the nominal PEP circle along the foot velocity (Fig. 4.3)
+        inv = 1.0 / mx(speed, 1e-12)
+        b = (fx * vxs + fy * vys) * inv
+        disc = b * b - rad2 + r_nom * r_nom
+        d_pep = np.where((disc >= 0.0) & (speed > 1e-12), -b + np.sqrt(mx(disc, 0.0)), r_nom - rad)
+        M = self._M
+        M[:, 0] = (phase == SWING) | (stance & (self.t_td < p.t_m1_s))
+        M[:, 1] = stance
+        M[:, 1] *= -1.0
+        M[:, 2] = np.where(stance, mn(d_pep * (0.5 / r_nom) - 1.0, 0.0), 0.0)
+        contrib = np.einsum('nmi,mij->nmj', M, self._Wm)
+        r_pep = mn(mx(r_nom + contrib.sum(axis=1), 0.0), p.r_pep_max_m)
+        self.r_pep = r_pep
+
+        # 3. step requests: a stance foot on/outside its PEP circle, moving outwards; mechanism 0 arbitration
+        req = stance & (rad >= r_pep - 1e-12) & (b > 0.0)
+        if self.any_recovering:
+            req |= self.recovering
+        if req.any():
+            granted = np.zeros((n, 6), bool)
+            busy = phase != STANCE
+            prio = np.where(self.recovering, 1.0, rad - r_pep)
+            rows = np.arange(n)
+            for _ in range(6):
+                blocked = (busy @ self._A_f.T) > 0.0
+                cand = req & ~granted & ~blocked
+                any_c = cand.any(axis=1)
+                if not any_c.any():
+                    break
+                k = np.argmax(np.where(cand, prio, -np.inf), axis=1)
+                r = rows[any_c]
+                granted[r, k[any_c]] = True
+                busy[r, k[any_c]] = True
+            held = req & ~granted & ~self.recovering
+            self.held = held
+            self.internal_stop = (held & (rad >= p.r_pep_max_m - 1e-9)).any(axis=1)
+        else:
+            granted = None
+            self.held = held = self._no_event
+            self.internal_stop = self._no_stop
+        stop = self.internal_stop if external_stop is None else (self.internal_stop | external_stop)
+        self.central_stop = stop
+
+        # 4. return strokes start at the granted legs: straight line to the AEP target of the current command
+        if granted is not None and granted.any():
+            C = self.c - self.offset[:, None, :]
+            tgt = aep_targets(C, self.cmd, p.r_aep_nom_m)
+            L = np.sqrt(np.sum((tgt - f) ** 2, axis=-1))
+            dur = mx(L / p.v_swing_m_s, p.min_swing_time_s)
+            g = granted
+            self.start = np.where(g[..., None], f, self.start)
+            self.target = np.where(g[..., None], tgt, self.target)
+            self.rate = np.where(g, 1.0 / dur, self.rate)
+            self.s = np.where(g, 0.0, self.s)
+            self.z0 = np.where(g, self.z, self.z0)
+            phase[g] = SWING
+            self.recovering = self.recovering & ~g
+            self.any_recovering = bool(self.recovering.any())
+            self.swing_started = g
+            stance = phase == STANCE
+
+        # 5. stance motion opposite to the body twist; no stance foot passes r_pep_max (clip the whole body step)
+        moving = stance & ~stop[:, None]
+        dvx, dvy = vxs * dt, vys * dt
+        nx, ny = fx + dvx, fy + dvy
+        rmax = p.r_pep_max_m
+        over = moving & ((nx * nx + ny * ny) > rmax * rmax) & (rad < rmax)
+        if over.any():
+            a2 = mx(dvx * dvx + dvy * dvy, 1e-30)
+            bb = fx * dvx + fy * dvy
+            frac_leg = (-bb + np.sqrt(mx(bb * bb - a2 * (rad2 - rmax * rmax), 0.0))) / a2
+            frac = np.where(over, mn(mx(frac_leg, 0.0), 1.0), 1.0).min(axis=1, keepdims=True)
+            sx, sy = frac * vxs, frac * vys
+        else:
+            sx, sy = vxs, vys
+        sv = self.stance_vel
+        sv[..., 0] = np.where(moving, sx, 0.0)
+        sv[..., 1] = np.where(moving, sy, 0.0)
+        self.f = f + sv * dt
+        if self.lost_mask.any():
+            self._lost_pose_update(dt)
+
+        c = self.contrib
+        c[:, 0] = np.where(held, mx(rad - r_pep, 0.0), 0.0)   # radial stance beyond the PEP (mechanism 0)
+        c[:, 1:] = contrib
+        return self
+
+
+@dataclass
+class CoordinatorOutput:
+    phase: np.ndarray                 # (6,) int: 0 stance, 1 swing, 2 lost
+    foot_targets_body: np.ndarray     # (6, 3) base_link
+    joint_targets: np.ndarray         # (6, 3) IK, saturated to the joint ranges
+    reachable: np.ndarray             # (6,) bool
+    swing_progress: np.ndarray        # (6,) 0..1
+    pep_radius_m: np.ndarray          # (6,)
+    mechanism_contributions: np.ndarray   # (6, 4) m, mechanisms 0..3 as applied to the PEP radius
+    waiting_for_support: np.ndarray   # (6,) bool
+    central_stop: bool
+    central_stop_sources: tuple
+    stance_velocity_body: np.ndarray  # (6, 3) stance foot velocity (0 for other legs and during a stop)
+    foot_velocity_body: np.ndarray    # (6, 3) velocity of every foot target (finite difference)
+    aep_targets: np.ndarray           # (6, 3) current AEP targets (base_link, at stance height)
+    pep_centres: np.ndarray           # (6, 3) AEP/PEP circle centres (base_link, at stance height)
+    swing_started: np.ndarray         # (6,) bool, event of this step
+    touchdown: np.ndarray             # (6,) bool, event of this step
+    held: np.ndarray                  # (6,) bool: requesting to step but held by mechanism 0
+    stance_distance_m: np.ndarray     # (6,) distance of the foot from its circle centre
+    body_height_m: float
+    body_offset_xy_m: np.ndarray      # (2,) COG shift applied (incl. the automatic leg-loss shift)
+
+
+class Coordinator:
+    """The gait coordination of one robot, stepped at the control rate by the walking layer."""
+
+    def __init__(self, model, params: CoordinationParams = None):
+        self.model = model
+        self.params = params or CoordinationParams()
+        p = self.params
+        self.centres = model.nominal_foot_positions(p.height_m, p.reach_m)        # (6, 3)
+        self.core = GaitBatch(self.centres, p, n=1)
+        self.require_support = np.ones(6, bool)
+        self._stop_sources = set()
+        self._paused = np.zeros((1, 6), bool)
+        self._user_offset = np.zeros(2)
+        self._last_targets = None
+        self._aep_key = None
+        self.reset()
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def phase(self) -> np.ndarray:
+        return self.core.phase[0].astype(int)
+
+    @property
+    def lost(self) -> tuple:
+        return self.core.lost
+
+    @property
+    def command(self) -> np.ndarray:
+        return self.core.cmd[0].copy()
+
+    def stiffness_factor(self) -> float:
+        """Factor the walking node applies to the joint stiffness now (x2 while a leg is lost, sec. 5.3)."""
+        return self.params.stiffness_factor if self.core.lost else 1.0
+
+    # ------------------------------------------------------------------ inputs
+    def reset(self, foot_positions_body: np.ndarray = None):
+        """All legs in stance; at the circle centres, or at the given foot positions (projected)."""
+        f = None
+        if foot_positions_body is not None:
+            fp = np.asarray(foot_positions_body, float)
+            if fp.shape != (6, 3) or not np.all(np.isfinite(fp)):
+                raise ValueError('foot_positions_body: expected a finite (6, 3) array')
+            f = (fp[:, :2] - self.centres[:, :2])[None]
+        lost = self.core.lost
+        self.core.lost_mask[:] = False
+        self.core.lost = ()
+        self.core.reset(f)
+        self._stop_sources.clear()
+        self._paused[:] = False
+        self._last_targets = None
+        if lost:
+            self.set_lost(lost, immediate=True)
+        self._apply_offset(immediate=True)
+
+    def set_command(self, vx: float, vy: float, wz: float):
+        v = np.array([vx, vy, wz], float)
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f'set_command: non-finite command {v}')
+        self.core.cmd[0] = v
+
+    def set_lost(self, legs: Iterable[str], immediate: bool = False):
+        self.core.set_lost(legs, immediate=immediate)
+        self._apply_offset(immediate=immediate)
+
+    def set_body(self, height_m: float = None, offset_xy_m=None, immediate: bool = False):
+        """Body height above the feet and body (COG) offset in base_link; changes are rate limited."""
+        if height_m is not None:
+            h = float(height_m)
+            if not np.isfinite(h) or h <= 0:
+                raise ValueError(f'set_body: height must be positive, got {height_m!r}')
+            self.core.height_target[0] = h
+            if immediate:
+                self.core.height[0] = h
+        if offset_xy_m is not None:
+            o = np.asarray(offset_xy_m, float).reshape(2)
+            if not np.all(np.isfinite(o)):
+                raise ValueError('set_body: non-finite offset')
+            self._user_offset = o
+        self._apply_offset(immediate)
+
+    def _apply_offset(self, immediate=False):
+        self.core.offset_target[0] = self._user_offset + self.params.cog_shift(self.core.lost)
+        if immediate:
+            self.core.offset[0] = self.core.offset_target[0]
+
+    def request_central_stop(self, source: str):
+        self._stop_sources.add(str(source))
+
+    def release_central_stop(self, source: str):
+        self._stop_sources.discard(str(source))
+
+    def pause_swing(self, leg_index: int, paused: bool):
+        self._paused[0, int(leg_index)] = bool(paused)
+
+    # ------------------------------------------------------------------ step
+    def step(self, dt_s: float, contact=None) -> CoordinatorOutput:
+        core = self.core
+        c = None
+        if contact is not None:
+            c = np.asarray(contact, bool).reshape(1, 6)
+        ext = np.array([bool(self._stop_sources)])
+        core.step(float(dt_s), c, self.require_support[None], ext, self._paused)
+        feet = core.feet_body()[0]
+        ik = self.model.ik(feet)
+        if self._last_targets is None or dt_s <= 0:
+            fv = np.zeros((6, 3))
+        else:
+            fv = (feet - self._last_targets) / dt_s
+        self._last_targets = feet
+        sources = tuple(sorted(self._stop_sources))
+        if core.internal_stop[0]:
+            sources = ('mechanism0',) + sources
+        sv = np.zeros((6, 3))
+        sv[:, :2] = core.stance_vel[0]
+        off = core.offset[0]
+        key = (tuple(core.cmd[0]), tuple(off), float(core.height[0]))
+        if key != self._aep_key:       # AEP targets only change with the command / body pose
+            centres = self.centres.copy()
+            centres[:, :2] -= off
+            centres[:, 2] = -core.height[0]
+            aep = centres.copy()
+            aep[:, :2] += aep_targets(centres[None, :, :2], core.cmd, self.params.r_aep_nom_m)[0]
+            self._aep_cache = (centres, aep)
+            self._aep_key = key
+        centres, aep = self._aep_cache
+        centres, aep = centres.copy(), aep.copy()
+        return CoordinatorOutput(
+            phase=core.phase[0].astype(int), foot_targets_body=feet, joint_targets=ik.q,
+            reachable=ik.reachable, swing_progress=np.where(core.phase[0] == SWING, core.s[0], 0.0),
+            pep_radius_m=core.r_pep[0].copy(), mechanism_contributions=core.contrib[0].T.copy(),
+            waiting_for_support=core.waiting[0].copy(), central_stop=bool(core.central_stop[0]),
+            central_stop_sources=sources, stance_velocity_body=sv, foot_velocity_body=fv,
+            aep_targets=aep, pep_centres=centres, swing_started=core.swing_started[0].copy(),
+            touchdown=core.touchdown[0].copy(), held=core.held[0].copy(),
+            stance_distance_m=np.hypot(core.f[0, :, 0], core.f[0, :, 1]),
+            body_height_m=float(core.height[0]), body_offset_xy_m=off.copy())

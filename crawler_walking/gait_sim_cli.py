@@ -1,0 +1,158 @@
+"""crawler-gait-sim: the kinematic gait simulator on the command line (no physics, no ROS).
+
+  crawler-gait-sim run --vx 0.01 0.04 0.08 --out out/          gait diagrams, margin plot, summary.json
+  crawler-gait-sim run --vx 0.03 --lost L1 --cog-shift --out out/
+  crawler-gait-sim sweep --out sweep/ [--quick]                 stability maps, envelopes, margins, summary
+"""
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def load_params(path=None):
+    from crawler_description.paths import load_ros_params, param_file
+    from .coordination import CoordinationParams
+    p = Path(path) if path else param_file('walking.yaml')
+    if not p.is_file():
+        if path:
+            raise SystemExit(f'crawler-gait-sim: parameter file {p} not found')
+        return CoordinationParams()
+    return CoordinationParams.from_dict(load_ros_params(p, 'walking_layer'))
+
+
+def _legs(values):
+    from .network import LEGS
+    out = []
+    for v in values or []:
+        for item in str(v).split(','):
+            item = item.strip().upper()
+            if not item:
+                continue
+            if item not in LEGS:
+                raise SystemExit(f'crawler-gait-sim: unknown leg {item!r}, expected one of {", ".join(LEGS)}')
+            out.append(item)
+    return tuple(out)
+
+
+def cmd_run(a):
+    from .gait_sim import simulate
+    from . import plots
+    params = load_params(a.params)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    lost = _legs(a.lost)
+    wz = np.deg2rad(a.wz_deg) if a.wz_deg is not None else a.wz
+    vxs = a.vx
+    cmds = np.array([[vx, a.vy, wz] for vx in vxs], float)
+    if not np.all(np.isfinite(cmds)):
+        raise SystemExit('crawler-gait-sim: non-finite command')
+    res = simulate(cmds, params=params, lost=lost, cog_shift=a.cog_shift, waves=a.waves,
+                   duration_s=a.duration, dt_s=a.dt, transient_s=a.transient, margin=True, record=True,
+                   lost_at_s=a.lost_at)
+    tr = res.trace
+    panels = []
+    runs = []
+    for i, c in enumerate(cmds):
+        s = res.summary(i)
+        runs.append(s)
+        title = (f'vx {c[0] * 1e3:.0f} mm/s, vy {c[1] * 1e3:.0f} mm/s, wz {np.rad2deg(c[2]):.1f} deg/s'
+                 f'{", lost " + ",".join(lost) if lost else ""}{", COG shift" if a.cog_shift else ""}'
+                 f'{", rearward waves" if res.waves == "rearward" else ""}: {s["gait_type"]}, '
+                 f'duty {s["mean_duty_factor"]:.2f}' if s['mean_duty_factor'] is not None else '')
+        panels.append((title, tr['t'], tr['phase'][:, i], tr['stop'][:, i]))
+    plots.gait_figure(out / 'gait.png', panels, t_window=a.window)
+    i0 = 0
+    plots.margin_figure(out / 'margin.png', tr['t'], tr['phase'][:, i0], tr['margin'][:, i0], tr['edge'][:, i0],
+                        title=panels[i0][0], t_window=a.window)
+    if len(runs) == 1:
+        summary = runs[0]
+    else:
+        summary = {'stable': all(r['stable'] for r in runs), 'runs': runs}
+    summary['wall_time_s'] = round(res.wall_s, 2)
+    with open(out / 'summary.json', 'w') as f:
+        json.dump(summary, f, indent=1)
+    for r in runs:
+        c = r['command']
+        print(f"vx {c['vx_m_s'] * 1e3:6.1f} mm/s vy {c['vy_m_s'] * 1e3:6.1f} mm/s wz {c['wz_deg_s']:6.1f} deg/s: "
+              f"{'stable' if r['stable'] else 'UNSTABLE'}, {r['gait_type']}, "
+              f"duty {r['mean_duty_factor'] if r['mean_duty_factor'] is None else round(r['mean_duty_factor'], 3)}, "
+              f"central stops {r['central_stops']}, overlaps {r['neighbour_overlap_steps']}, "
+              f"min margin {r['min_stability_margin_m']} m")
+    print(f'wrote {out}/gait.png, margin.png, summary.json')
+    return 0
+
+
+def cmd_sweep(a):
+    from .sweep import run_sweep
+    from crawler_description.paths import params_dir
+    params = load_params(a.params)
+    env_dir = a.envelope_dir
+    if env_dir is None and not a.quick:
+        env_dir = str(params_dir() / 'envelopes')
+    if env_dir in ('', 'none'):
+        env_dir = None
+    s = run_sweep(a.out, quick=a.quick, duration_s=a.duration, dt_s=a.dt, processes=a.processes,
+                  envelope_dir=env_dir, docs_img=a.docs_img, params=params)
+    c = s['configurations']
+    for name, v in c.items():
+        print(f"{name:8s} max vx {v['max_vx_forward_m_s'] * 1e3:5.1f} mm/s "
+              f"(x{v['max_vx_forward_ratio_to_intact']}), vy {v['max_vy_left_m_s'] * 1e3:5.1f}/"
+              f"{v['max_vy_right_m_s'] * 1e3:5.1f} mm/s, wz {v['max_wz_left_deg_s']:5.1f}/"
+              f"{v['max_wz_right_deg_s']:5.1f} deg/s")
+    print(f"forward vs rearward wave margin gain: {s['forward_vs_rearward_margin_gain']}")
+    print(f"wall time {s['wall_time_s']['total']} s; wrote {a.out}/summary.json"
+          + (f', envelopes in {env_dir}' if env_dir else ''))
+    return 0
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog='crawler-gait-sim', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest='command', required=True)
+    r = sub.add_parser('run', help='simulate one or more commands, write gait.png, margin.png, summary.json')
+    r.add_argument('--vx', type=float, nargs='+', required=True, help='forward speed(s) in m/s')
+    r.add_argument('--vy', type=float, default=0.0, help='lateral speed in m/s')
+    r.add_argument('--wz', type=float, default=0.0, help='yaw rate in rad/s')
+    r.add_argument('--wz-deg', type=float, default=None, help='yaw rate in deg/s (instead of --wz)')
+    r.add_argument('--lost', action='append', help='lost leg(s), e.g. --lost L1 (repeat or comma-separate)')
+    r.add_argument('--lost-at', type=float, default=0.0, help='time of the leg loss in s (0 = from the start)')
+    r.add_argument('--cog-shift', action='store_true', help='apply the leg-loss COG shift (sec. 5.3)')
+    r.add_argument('--waves', choices=('forward', 'rearward'), default=None,
+                   help='forward: Table 4.1; rearward: the k2 changes of Fig. 4.8')
+    r.add_argument('--duration', type=float, default=60.0, help='simulated time in s')
+    r.add_argument('--dt', type=float, default=0.01, help='time step in s (0.001 = the 1 kHz control rate)')
+    r.add_argument('--transient', type=float, default=None, help='start-up transient excluded from the '
+                   'statistics in s (default: a third of the duration, at least 20 s)')
+    r.add_argument('--window', type=float, default=20.0, help='time window shown in the plots in s')
+    r.add_argument('--params', default=None, help='walking.yaml (default: params/walking.yaml)')
+    r.add_argument('--out', required=True, help='output directory')
+    r.set_defaults(func=cmd_run)
+    s = sub.add_parser('sweep', help='stability maps (Fig. 4.6/5.4/5.5), margins (Fig. 4.9/5.8), envelopes')
+    s.add_argument('--out', required=True, help='output directory')
+    s.add_argument('--quick', action='store_true', help='coarse grid (10 mm/s, 5 deg/s), 60 s, dt 20 ms; '
+                   'envelopes only into OUT/envelopes unless --envelope-dir is given')
+    s.add_argument('--duration', type=float, default=None, help='simulated time per command in s (180)')
+    s.add_argument('--dt', type=float, default=None, help='time step in s (0.01)')
+    s.add_argument('--processes', type=int, default=2, help='worker processes (default 2)')
+    s.add_argument('--envelope-dir', default=None, help="where to write the envelope YAMLs (default "
+                   "params/envelopes; 'none' = only OUT/envelopes)")
+    s.add_argument('--docs-img', default=None, help='also copy the maps and margin plots here (docs/img)')
+    s.add_argument('--params', default=None, help='walking.yaml (default: params/walking.yaml)')
+    s.set_defaults(func=cmd_sweep)
+    return ap
+
+
+def main(argv=None):
+    a = build_parser().parse_args(argv)
+    try:
+        return a.func(a)
+    except ValueError as e:
+        print(f'crawler-gait-sim: {e}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,127 @@
+"""The coordination network (thesis sec. 4.2, Table 4.1; sec. 5.2, Table 5.1) as weight arrays.
+
+Weights are given as YAML tables ``{'L3L2': 10.0, ...}`` (sender then receiver, mm as in the thesis) and become
+arrays ``W[n, i, j]`` (mechanism n = 0..3, sender i -> receiver j, metres), so that the PEP radius of eq. 4.2 is
+``r_pep = r_pep_nom + einsum('ni,nij->j', m, W)``. Mechanism 0 has no weight: its layer holds the neighbour
+adjacency (1 = the two legs inhibit each other's swing onset).
+
+Leg loss (Table 5.1): a lost leg is removed (its rows and columns are zeroed) and the extra couplings between
+two legs that were both neighbours of the lost leg are activated, for mechanisms 0, 1 and 2 (no mechanism 3).
+"""
+from typing import Dict, Iterable, Mapping, Sequence, Tuple
+
+import numpy as np
+
+LEGS: Tuple[str, ...] = ('L1', 'L2', 'L3', 'R1', 'R2', 'R3')
+IDX = {leg: i for i, leg in enumerate(LEGS)}
+NEIGHBOURS: Dict[str, Tuple[str, ...]] = {
+    'L1': ('L2', 'R1'), 'L2': ('L1', 'L3', 'R2'), 'L3': ('L2', 'R3'),
+    'R1': ('R2', 'L1'), 'R2': ('R1', 'R3', 'L2'), 'R3': ('R2', 'L3'),
+}
+
+# Table 4.1 (mm, sender->receiver)
+DEFAULT_K1_MM = {'L3L2': 10.0, 'L2L1': 10.0, 'R3R2': 10.0, 'R2R1': 10.0}
+DEFAULT_K2_MM = {'L3L2': 5.0, 'L2L1': 5.0, 'L3R3': 5.0, 'L2R2': 5.0, 'L1R1': 10.0,
+                 'R3R2': 5.0, 'R2R1': 5.0, 'R3L3': 5.0, 'R2L2': 5.0, 'R1L1': 10.0}
+DEFAULT_K3_MM = {'L2L3': 5.0, 'L1L2': 5.0, 'L3R3': 5.0, 'L2R2': 5.0, 'L1R1': 5.0,
+                 'R2R3': 5.0, 'R1R2': 5.0, 'R3L3': 5.0, 'R2L2': 5.0, 'R1L1': 5.0}
+# Fig. 4.8: the four k2 weights that turn the waves of protractions rearward.
+REARWARD_K2_MM = {'R1L1': 5.0, 'L1R1': 5.0, 'R3L3': 10.0, 'L3R3': 10.0}
+# Table 5.1: couplings activated on leg loss (mm).
+LOSS_K1_MM = {'L3L1': 5.0, 'R3R1': 5.0}
+LOSS_K2_MM = {'L3L1': 5.0, 'R3R1': 5.0, 'L2R1': 10.0, 'R1L2': 5.0, 'L1R2': 5.0, 'R2L1': 10.0,
+              'L3R2': 10.0, 'R2L3': 10.0, 'L2R3': 10.0, 'R3L2': 10.0}
+
+
+def parse_pair(key: str) -> Tuple[int, int]:
+    """'L3L2' -> (sender index, receiver index)."""
+    key = str(key).strip().upper()
+    if len(key) != 4 or key[:2] not in IDX or key[2:] not in IDX or key[:2] == key[2:]:
+        raise ValueError(f'weight key {key!r}: expected <sender><receiver>, two different legs of {LEGS}')
+    return IDX[key[:2]], IDX[key[2:]]
+
+
+def table_to_matrix(table: Mapping[str, float], scale: float = 1e-3) -> np.ndarray:
+    """{'L3L2': 10} (mm) -> (6, 6) sender x receiver matrix in metres."""
+    W = np.zeros((6, 6))
+    for key, v in (table or {}).items():
+        i, j = parse_pair(key)
+        v = float(v)
+        if not np.isfinite(v):
+            raise ValueError(f'weight {key}: not finite')
+        W[i, j] = v * scale
+    return W
+
+
+def adjacency(pairs: Iterable[Tuple[str, str]] = None) -> np.ndarray:
+    """(6, 6) bool, symmetric: the mechanism-0 neighbourhood."""
+    A = np.zeros((6, 6), bool)
+    if pairs is None:
+        pairs = [(a, b) for a, ns in NEIGHBOURS.items() for b in ns]
+    for a, b in pairs:
+        A[IDX[a], IDX[b]] = A[IDX[b], IDX[a]] = True
+    return A
+
+
+def bridge_pairs(lost: Iterable[str]) -> set:
+    """Unordered pairs {a, b} of functional legs that were both neighbours of a lost leg (Fig. 5.1/5.2)."""
+    lost = set(lost)
+    out = set()
+    for l in lost:
+        ns = [n for n in NEIGHBOURS[l] if n not in lost]
+        for a in ns:
+            for b in ns:
+                if a < b:
+                    out.add((a, b))
+    return out
+
+
+def build_weights(k1: Mapping, k2: Mapping, k3: Mapping, lost: Sequence[str] = (),
+                  loss_k1: Mapping = None, loss_k2: Mapping = None,
+                  mechanisms_enabled: Sequence[bool] = (True, True, True, True),
+                  scale: float = 1e-3) -> Tuple[np.ndarray, np.ndarray]:
+    """Return (W (4, 6, 6) float, A (6, 6) bool) for the given set of lost legs.
+
+    W[0] is the mechanism-0 adjacency as 0/1 (kept in the stack so all four layers index alike), W[1..3]
+    the weights in metres. A lost leg neither sends nor receives; the bridging couplings of Table 5.1 become
+    active in the same call, so the caller can switch networks within one control step.
+    """
+    lost = tuple(lost)
+    for l in lost:
+        if l not in IDX:
+            raise ValueError(f'unknown leg {l!r}, expected one of {LEGS}')
+    W = np.zeros((4, 6, 6))
+    W[1] = table_to_matrix(k1, scale)
+    W[2] = table_to_matrix(k2, scale)
+    W[3] = table_to_matrix(k3, scale)
+    A = adjacency()
+    if lost:
+        bridges = bridge_pairs(lost)
+        L1m = table_to_matrix(loss_k1 or {}, scale)
+        L2m = table_to_matrix(loss_k2 or {}, scale)
+        for a, b in bridges:
+            i, j = IDX[a], IDX[b]
+            A[i, j] = A[j, i] = True
+            for (s, r) in ((i, j), (j, i)):
+                # Table 5.1 entries are new couplings; the pairs are no neighbours in the intact network.
+                if L1m[s, r] != 0:
+                    W[1, s, r] = L1m[s, r]
+                if L2m[s, r] != 0:
+                    W[2, s, r] = L2m[s, r]
+        for l in lost:
+            k = IDX[l]
+            W[:, k, :] = 0.0
+            W[:, :, k] = 0.0
+            A[k, :] = A[:, k] = False
+    if not mechanisms_enabled[0]:
+        A[:] = False
+    W[0] = A.astype(float)
+    for n, on in enumerate(mechanisms_enabled):
+        if not on and n > 0:
+            W[n] = 0.0
+    return W, A
+
+
+def mirror_leg(leg: str) -> str:
+    """Left/right mirror: L1 <-> R1, ..."""
+    return ('R' if leg[0] == 'L' else 'L') + leg[1]

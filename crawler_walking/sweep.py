@@ -1,0 +1,223 @@
+"""Coordination-stability sweeps (thesis Fig. 4.6, 5.4, 5.5), margin-vs-speed studies (Fig. 4.9, 5.8) and the
+envelope files of params/envelopes/.
+
+Each leg configuration (intact; L1, L2, L3 lost, with and without COG shift) simulates all commands of the
+three planes as one batch, split over ``processes`` worker processes. The right-side losses are the mirror
+images of the left-side ones (the network and the robot are left/right symmetric).
+"""
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .coordination import CoordinationParams
+from .envelope import PLANES, VelocityEnvelope, config_name, make_metadata, star_polygon
+from .gait_sim import simulate, simulate_parallel
+
+WZ_UNIT = np.deg2rad(1.0)
+
+
+def grid(quick: bool = False, v_max: float = 0.1, wz_max_deg: float = 30.0):
+    """Axis values per plane: (a_vals, b_vals). Full planes (the thesis' vx >= 0 half has 861 points)."""
+    dv = 0.01 if quick else 0.005
+    dw = 5.0 if quick else 2.5
+    v = np.round(np.arange(-v_max, v_max + 1e-9, dv), 6)
+    w = np.deg2rad(np.round(np.arange(-wz_max_deg, wz_max_deg + 1e-9, dw), 6))
+    return {'vx_vy': (v, v), 'vx_wz': (v, w), 'vy_wz': (v, w)}
+
+
+def plane_commands(plane, a_vals, b_vals):
+    A, B = np.meshgrid(a_vals, b_vals, indexing='ij')
+    c = np.zeros((A.size, 3))
+    i, j = {'vx_vy': (0, 1), 'vx_wz': (0, 2), 'vy_wz': (1, 2)}[plane]
+    c[:, i] = A.ravel()
+    c[:, j] = B.ravel()
+    return c
+
+
+def axis_max(a_vals, b_vals, stable, direction):
+    """Largest |value| along an axis ray from the origin that is stable without a gap (grid points)."""
+    ia0 = int(np.argmin(np.abs(a_vals)))
+    ib0 = int(np.argmin(np.abs(b_vals)))
+    axis, sign = direction
+    best = 0.0
+    if axis == 0:
+        idx = range(ia0, len(a_vals)) if sign > 0 else range(ia0, -1, -1)
+        for i in idx:
+            if not stable[i, ib0]:
+                break
+            best = abs(a_vals[i])
+    else:
+        idx = range(ib0, len(b_vals)) if sign > 0 else range(ib0, -1, -1)
+        for j in idx:
+            if not stable[ia0, j]:
+                break
+            best = abs(b_vals[j])
+    return float(best)
+
+
+def run_config(lost, cog_shift, axes, params, duration_s, dt_s, processes, label):
+    cmds, slices = [], {}
+    k = 0
+    for plane in PLANES:
+        c = plane_commands(plane, *axes[plane])
+        slices[plane] = (k, k + len(c))
+        k += len(c)
+        cmds.append(c)
+    res = simulate_parallel(np.vstack(cmds), processes=processes, label=label, params=params, lost=lost,
+                            cog_shift=cog_shift, duration_s=duration_s, dt_s=dt_s)
+    out = {}
+    for plane in PLANES:
+        a, b = axes[plane]
+        s0, s1 = slices[plane]
+        out[plane] = res.stable[s0:s1].reshape(len(a), len(b))
+    return out, res.wall_s
+
+
+def margin_study(params, speeds, duration_s, dt_s, lost=(), cog_shift=False, waves='forward'):
+    cmds = np.stack([speeds, 0 * speeds, 0 * speeds], 1)
+    r = simulate(cmds, params=params, lost=lost, cog_shift=cog_shift, waves=waves, duration_s=duration_s,
+                 dt_s=dt_s, margin=True, margin_every=1)
+    return r
+
+
+def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, envelope_dir=None, docs_img=None,
+              params: CoordinationParams = None, log=sys.stderr):
+    from . import plots
+    t_start = time.time()
+    params = params or CoordinationParams()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    duration_s = duration_s or (60.0 if quick else 180.0)
+    dt_s = dt_s or (0.02 if quick else 0.01)
+    axes = grid(quick)
+    configs = [((), False), (('L1',), False), (('L2',), False), (('L3',), False),
+               (('L1',), True), (('L2',), True), (('L3',), True)]
+    maps, walls = {}, {}
+    for lost, cog in configs:
+        name = config_name(lost) + ('_cog' if cog else '')
+        log.write(f'[sweep] {name}: {sum(len(a) * len(b) for a, b in axes.values())} commands, '
+                  f'{duration_s:.0f} s at dt {dt_s * 1e3:.0f} ms\n')
+        maps[name], walls[name] = run_config(lost, cog, axes, params, duration_s, dt_s, processes, name)
+    # ---------------------------------------------------------------- envelopes (star polygons, same rays)
+    grid_md = {p: {'a': [float(axes[p][0][0]), float(axes[p][0][-1]), float(axes[p][0][1] - axes[p][0][0])],
+                   'b': [float(axes[p][1][0]), float(axes[p][1][-1]), float(axes[p][1][1] - axes[p][1][0])]}
+               for p in PLANES}
+    envs = {}
+    for lost, cog in configs:
+        if cog:
+            continue
+        name = config_name(lost)
+        polys = {}
+        for p in PLANES:
+            poly = star_polygon(*axes[p], maps[name][p])
+            if lost:   # feasible with and without the COG shift: per-ray minimum of both polygons
+                poly_c = star_polygon(*axes[p], maps[name + '_cog'][p])
+                r0 = np.hypot(poly[:, 0] / axes[p][0].max(), poly[:, 1] / axes[p][1].max())
+                r1 = np.hypot(poly_c[:, 0] / axes[p][0].max(), poly_c[:, 1] / axes[p][1].max())
+                poly = np.where((r1 < r0)[:, None], poly_c, poly)
+            polys[p] = poly
+        md = make_metadata(grid_md, duration_s, dt_s, quick=bool(quick),
+                           cog_shift='intersection of with and without' if lost else 'n/a',
+                           criterion='no neighbouring legs in swing together and no central stop after '
+                                     f'{max(20.0, duration_s / 3):.0f} s of transient')
+        envs[name] = VelocityEnvelope(polys, lost, md)
+    for leg in ('L1', 'L2', 'L3'):
+        m = envs[leg].mirrored()
+        envs[m.lost[0]] = m
+    env_dirs = [out / 'envelopes'] + ([Path(envelope_dir)] if envelope_dir else [])
+    for d in env_dirs:
+        for name, e in envs.items():
+            e.save(Path(d) / f'{name}.yaml')
+    # ---------------------------------------------------------------- maps
+    deg = np.rad2deg(1.0)
+    for lost, cog in configs:
+        name = config_name(lost) + ('_cog' if cog else '')
+        fig, axs = plots.plt.subplots(1, 3, figsize=(12, 3.8))
+        env = envs[config_name(lost)]
+        plots.stability_map(axs[0], *axes['vx_vy'], maps[name]['vx_vy'], env.polygon('vx_vy'),
+                            title=f'{name}: vx, vy')
+        plots.stability_map(axs[1], *axes['vx_wz'], maps[name]['vx_wz'], env.polygon('vx_wz'), b_scale=deg,
+                            title=f'{name}: vx, wz', b_label='wz in deg/s', radii=(0.25, 0.5, 1.0, 2.0))
+        plots.stability_map(axs[2], *axes['vy_wz'], maps[name]['vy_wz'], env.polygon('vy_wz'), b_scale=deg,
+                            title=f'{name}: vy, wz', a_label='vy in mm/s', b_label='wz in deg/s')
+        fig.tight_layout()
+        fig.savefig(out / f'envelope_{name}.png', dpi=plots.DPI)
+        plots.plt.close(fig)
+    # ---------------------------------------------------------------- margins (Fig. 4.9, 5.8)
+    speeds = np.round(np.arange(0.01 if quick else 0.005, 0.0951, 0.02 if quick else 0.005), 4)
+    log.write(f'[sweep] stability margins: {len(speeds)} speeds x 8 configurations\n')
+    t0 = time.time()
+    studies = {'forward': margin_study(params, speeds, duration_s, dt_s),
+               'rearward': margin_study(params, speeds, duration_s, dt_s, waves='rearward')}
+    for leg in ('L1', 'L2', 'L3'):
+        for cog in (False, True):
+            studies[leg + ('_cog' if cog else '')] = margin_study(params, speeds, duration_s, dt_s, (leg,), cog)
+    walls['margins'] = time.time() - t0
+
+    def stable_minima(r):
+        return np.where(r.stable, r.min_margin_m, np.nan)
+    plots.margin_vs_speed(out / 'margin_waves.png',
+                          [('back-to-front waves (Table 4.1)', speeds, stable_minima(studies['forward']), 'o'),
+                           ('front-to-back waves (Fig. 4.8)', speeds, stable_minima(studies['rearward']), 's')],
+                          title='Minimum stability margin, forward vs rearward waves (Fig. 4.9)')
+    plots.margin_vs_speed(out / 'margin_leg_loss.png',
+                          [(f'{leg}{" + COG shift" if cog else ""}', speeds,
+                            stable_minima(studies[leg + ('_cog' if cog else '')]), 'o' if cog else 'x')
+                           for leg in ('L1', 'L2', 'L3') for cog in (False, True)],
+                          title='Minimum stability margin with a lost leg (Fig. 5.8)')
+    # ---------------------------------------------------------------- summary
+    summary = {'duration_s': duration_s, 'dt_s': dt_s, 'quick': bool(quick), 'processes': processes,
+               'grid_points': {p: int(len(a) * len(b)) for p, (a, b) in axes.items()},
+               'wall_time_s': {}, 'configurations': {}}
+    for lost, cog in configs:
+        name = config_name(lost) + ('_cog' if cog else '')
+        m = maps[name]
+        vv, vw = axes['vx_vy'], axes['vx_wz']
+        summary['configurations'][name] = {
+            'lost': list(lost), 'cog_shift': cog,
+            'max_vx_forward_m_s': axis_max(*vv, m['vx_vy'], (0, 1)),
+            'max_vx_backward_m_s': axis_max(*vv, m['vx_vy'], (0, -1)),
+            'max_vy_left_m_s': axis_max(*vv, m['vx_vy'], (1, 1)),
+            'max_vy_right_m_s': axis_max(*vv, m['vx_vy'], (1, -1)),
+            'max_wz_left_deg_s': float(np.rad2deg(axis_max(*vw, m['vx_wz'], (1, 1)))),
+            'max_wz_right_deg_s': float(np.rad2deg(axis_max(*vw, m['vx_wz'], (1, -1)))),
+            'stable_fraction': {p: float(np.mean(m[p])) for p in PLANES},
+            'stable_points_vx_ge_0_vx_vy': int(m['vx_vy'][vv[0] >= -1e-9].sum()),
+        }
+    base = summary['configurations']['none']['max_vx_forward_m_s']
+    for name, c in summary['configurations'].items():
+        c['max_vx_forward_ratio_to_intact'] = round(c['max_vx_forward_m_s'] / base, 3) if base else None
+    summary['margins'] = {
+        'speeds_m_s': speeds.tolist(),
+        **{k: {'stable': r.stable.tolist(),
+               'min_margin_m': [None if not np.isfinite(x) else round(float(x), 5) for x in r.min_margin_m],
+               'mean_duty_factor': [round(float(np.nanmean(d)), 4) for d in r.duty_factor]}
+           for k, r in studies.items()}}
+    ratios = {}
+    for v in (0.01, 0.05):
+        i = int(np.argmin(np.abs(speeds - v)))
+        f, r = studies['forward'].min_margin_m[i], studies['rearward'].min_margin_m[i]
+        ratios[f'{v * 1e3:.0f}_mm_s'] = round(float(f / r - 1.0), 3) if r > 0 else None
+    hi = int(np.flatnonzero(studies['forward'].stable & studies['rearward'].stable).max()) \
+        if np.any(studies['forward'].stable & studies['rearward'].stable) else len(speeds) - 1
+    ratios[f'{speeds[hi] * 1e3:.0f}_mm_s'] = round(float(studies['forward'].min_margin_m[hi] /
+                                                         studies['rearward'].min_margin_m[hi] - 1.0), 3)
+    summary['forward_vs_rearward_margin_gain'] = ratios
+    summary['envelopes'] = {n: e.extremes() for n, e in envs.items()}
+    summary['wall_time_s'] = {k: round(v, 1) for k, v in walls.items()}
+    summary['wall_time_s']['total'] = round(time.time() - t_start, 1)
+    with open(out / 'summary.json', 'w') as f:
+        json.dump(summary, f, indent=1)
+    if docs_img:
+        d = Path(docs_img)
+        d.mkdir(parents=True, exist_ok=True)
+        for name in ('none', 'L1', 'L2', 'L3', 'L1_cog', 'L2_cog', 'L3_cog'):
+            shutil.copy(out / f'envelope_{name}.png', d / f'envelope_{name}.png')
+        shutil.copy(out / 'margin_waves.png', d / 'margin_waves.png')
+        shutil.copy(out / 'margin_leg_loss.png', d / 'margin_leg_loss.png')
+    log.write(f'[sweep] done in {summary["wall_time_s"]["total"]:.0f} s -> {out}\n')
+    return summary

@@ -1,0 +1,79 @@
+# Hardware emulator node `hw_sim` (crawler_hw_sim). ROS 2 parameter-file format; the node also runs
+# without this file (the same defaults are built in, see crawler_hw_sim/config.py; a test keeps them equal).
+# The robot itself (geometry, gains, friction) comes from robot.yaml. Never set use_sim_time on hw_sim: it IS
+# the clock. Terrain keys are nested (terrain.type etc. as ROS parameters).
+hw_sim:
+  ros__parameters:
+    # realtime: paced to the wall clock at 1 kHz; fast: as fast as possible; lockstep: wait for the command
+    # answering each joint_states sample (deterministic) (read-only)
+    mode: realtime
+    # open the PyBullet GUI instead of DIRECT mode (read-only)
+    gui: false
+    # sim time after which the node exits (0 = run forever) [0.0, 10000000.0]
+    duration_s: 0.0
+    # lockstep: wall time to wait for the answering command before stepping anyway (counted as a late command)
+    # [0.001, 60.0]
+    lockstep_timeout_s: 0.2
+    # publish ground_truth/odom every N physics steps [1, 1000]
+    ground_truth_every_n: 1
+    # diagnostics period in sim time [0.05, 60.0]
+    diagnostics_period_s: 1.0
+    # realtime: busy-wait this long before each deadline instead of sleeping in the executor (sleep granularity)
+    # [0.0, 0.001]
+    realtime_busy_wait_s: 0.0003
+    # realtime mode: raise the scheduling priority so other processes on the cores preempt the loop less: none |
+    # nice (all threads nice -10) | fifo (nice -10 and SCHED_FIFO 10 for the loop thread, which sleeps most of
+    # each period); needs CAP_SYS_NICE, else a warning (none | nice | fifo) (read-only)
+    realtime_priority: fifo
+    # spin the executor (fault topic, parameter services) every N steps; joint_commands are taken every step
+    # directly [1, 100]
+    executor_every_n: 10
+    # no valid joint_commands for longer than this (sim time) -> hold the current posture with the high stiffness
+    # of Appendix A [0.002, 10.0]
+    command_timeout_s: 0.05
+    # damping of the hold posture = this x Appendix A damping [0.1, 2.0]
+    hold_damping_scale: 1.0
+    # gains of the nominal stance held before the first command: Appendix A low or high stiffness (low | high)
+    # (read-only)
+    startup_stiffness: high
+    # sim time the robot settles on its legs in reset(); time restarts at 0 after [0.0, 10.0] (read-only)
+    settle_time_s: 0.5
+    # initial base position x in world [-100.0, 100.0] (read-only)
+    start_x_m: 0.0
+    # initial base position y in world [-100.0, 100.0] (read-only)
+    start_y_m: 0.0
+    # initial base yaw in world [-180.0, 180.0] (read-only)
+    start_yaw_deg: 0.0
+    # Gaussian noise on the measured joint angles [0.0, 0.1]
+    joint_angle_noise_std_rad: 0.0
+    # Gaussian noise on the measured joint velocities [0.0, 10.0]
+    joint_velocity_noise_std_rad_s: 0.0
+    # Gaussian noise on the measured joint torques [0.0, 1.0]
+    torque_noise_std_nm: 0.0
+    # constant bias added to every measured joint torque [-1.0, 1.0]
+    torque_bias_nm: 0.0
+    # model the base-joint torque sensor 2.8 cm distal of the axes (sec. 3.2): j1/j2 read tau (r - s) / r for a
+    # force at the foot, r = lever arm
+    base_sensor_offset_effect: false
+    # seed of the sensor noise [0, 2147483647] (read-only)
+    noise_seed: 0
+    # PyBullet constraint solver iterations per step [5, 200] (read-only)
+    physics_solver_iterations: 30
+    terrain:
+      # flat | step (height_m, distance_m; height < 0 = step down) | slope (angle_deg, distance_m) | gravel
+      # (amplitude_m, seed, cell_size_m) (read-only)
+      type: flat
+      # step height (negative: step down) [-0.2, 0.2] (read-only)
+      height_m: 0.04
+      # distance of the step edge / slope foot ahead (+x) of the start position [-10.0, 10.0] (read-only)
+      distance_m: 0.3
+      # slope angle (positive: uphill along +x) [-45.0, 45.0] (read-only)
+      angle_deg: 15.0
+      # gravel: peak height deviation of the heightfield [0.0, 0.05] (read-only)
+      amplitude_m: 0.01
+      # gravel: random seed of the heightfield [0, 2147483647] (read-only)
+      seed: 1
+      # gravel: heightfield cell size (stone size) [0.005, 0.2] (read-only)
+      cell_size_m: 0.02
+      # extent of the step / slope / gravel patch (square, centred on the start) [0.5, 50.0] (read-only)
+      size_m: 6.0

@@ -1,0 +1,71 @@
+# Leg odometry (thesis ch. 6), node `leg_odometry`. ROS 2 parameter-file format; crawler_odometry loads the same
+# file ROS-free (crawler_odometry.config). `odometry.*` are the base values, `profiles.<name>.*` override them per
+# dominating gait / terrain / joint stiffness (sec. 6.3.2). Select one with `profile` at start or at run time
+# (`ros2 param set /leg_odometry profile flat_fast_high`).
+leg_odometry:
+  ros__parameters:
+    use_sim_time: true
+    profile: flat_slow_low
+    publish_tf: true              # only where tf2_msgs can be imported (not on the PyPI wheels)
+    diagnostics_period_s: 0.5     # sim time between diagnostics messages
+    reject_log_period_s: 2.0      # rate limit of the log line for rejected joint_states
+    odometry:
+      contact:
+        # Two thresholds on the support force f_z (base_link) of each foot, from f = -(J^T)^-1 tau: a higher
+        # one to enter stance (skips the error-prone touch-down and loading phase), a lower one to stay.
+        enter_force_n: 3.0
+        stay_force_n: 1.5
+      stage1:
+        min_contacts: 3                   # rigid fit needs >= 3 non-collinear feet
+        min_spread_m: 0.02                # second singular value of the centred foot cloud (non-collinear)
+        slip_threshold_m: 3.0e-5          # 1st threshold: rms fit residual per step that triggers slip handling
+        discard_threshold_m: 8.0e-5       # 2nd threshold: residual above it -> the increment is discarded
+        invalid_window_s: 1.0             # sliding window for counting discarded increments
+        invalid_after_discards: 100       # more discards than this in the window -> odometry invalid
+      stage2:
+        min_contacts: 3
+        min_force_ratio: 0.5              # |sum f| / (m g) accepted range for a gravity measurement
+        max_force_ratio: 1.6
+        init_tilt_from_torques: true      # start frame = gravity-aligned body frame at the start (sec. 6.2.1)
+        init_samples: 50                  # torque samples averaged for the initial tilt
+      stage3:
+        # Per-step (1 kHz) covariances of the 2-state (pitch, roll) error-state Kalman filter, rad^2.
+        # Qm >> Qp (sec. 6.2.3); the steady gain ~ sqrt(Qp/Qm) sets how fast stage 2 pulls the tilt.
+        qp_rad2: [2.0e-8, 2.0e-8]
+        qm_rad2: [0.05, 0.05]
+        p0_rad2: [1.0e-4, 1.0e-4]
+      covariance:
+        # Pose covariance = accumulated fit residuals + a path-proportional term; tilt from the filter P.
+        translation_noise_per_m: 0.02     # 1-sigma odometry drift per metre travelled (thesis: 1-3 %)
+        min_translation_std_m: 1.0e-6     # floor per increment (exact synthetic data gives zero residual)
+        yaw_noise_rad_per_rad: 0.04       # 1-sigma yaw drift per radian turned (thesis: 2-5 deg / 90 deg)
+      twist_time_constant_s: 0.1          # low-pass of the 1 kHz increments for the published twist
+      clock_jump_back_s: 0.01             # a stamp this far behind the last one = emulator restart
+    profiles:
+      # vdes 3 cm/s (pentapod/tetrapod) and 6 cm/s (tripod), low (medium) and high joint stiffness, lab
+      # floor and gravel. Thesis: the entry threshold depends on speed only; the stay threshold on terrain
+      # and gait; Qp is smaller on gravel, larger for the tripod and for high stiffness on the floor.
+      flat_slow_low:
+        contact: {enter_force_n: 3.0, stay_force_n: 1.5}
+        stage3: {qp_rad2: [2.0e-8, 2.0e-8]}
+      flat_slow_high:
+        contact: {enter_force_n: 3.0, stay_force_n: 1.5}
+        stage3: {qp_rad2: [4.0e-8, 4.0e-8]}
+      flat_fast_low:
+        contact: {enter_force_n: 4.0, stay_force_n: 2.0}
+        stage3: {qp_rad2: [4.0e-8, 4.0e-8]}
+      flat_fast_high:
+        contact: {enter_force_n: 4.0, stay_force_n: 2.0}
+        stage3: {qp_rad2: [8.0e-8, 8.0e-8]}
+      gravel_slow:
+        contact: {enter_force_n: 3.0, stay_force_n: 2.0}
+        stage3: {qp_rad2: [1.0e-8, 1.0e-8]}
+      gravel_fast:
+        contact: {enter_force_n: 4.0, stay_force_n: 2.5}
+        stage3: {qp_rad2: [2.0e-8, 2.0e-8]}
+      flat_turning:
+        contact: {enter_force_n: 3.0, stay_force_n: 1.5}
+        stage3: {qp_rad2: [2.0e-8, 2.0e-8]}
+      gravel_turning:
+        contact: {enter_force_n: 3.0, stay_force_n: 2.0}
+        stage3: {qp_rad2: [1.0e-8, 1.0e-8]}

@@ -1,0 +1,44 @@
+# Walking layer (node `walking_layer`), ROS 2 parameter-file format. Thesis sec. 4.2-4.4, 5.2-5.3.
+# Sections coordination, weights, leg_loss, trajectory, body: gait coordination core (crawler_walking.coordination).
+# Further sections (contact, reflexes, commands, failure_detection, ...) are appended below by the walking node.
+walking_layer:
+  ros__parameters:
+    # Gait coordination (sec. 4.2, Table 4.1): AEP/PEP circles in the common plane, centred in each leg workspace.
+    coordination:
+      r_pep_nom_m: 0.040            # nominal PEP radius
+      r_pep_max_m: 0.050            # kinematic limit: a leg held by mechanism 0 stops here -> central stop
+      r_aep_nom_m: 0.040            # AEP radius (return-stroke targets lie on this circle)
+      v_swing_m_s: 0.100            # return-stroke speed in the common plane, equal for all legs
+      t_m1_s: 0.1                   # mechanism 1 stays active this long after the sender's touch-down
+      min_swing_time_s: 0.2         # floor for very short return strokes (command reversals)
+      mechanisms_enabled: [true, true, true, true]   # mechanisms 0..3 (lesion studies)
+      waves: forward                # forward: Table 4.1; rearward: the four k2 changes of Fig. 4.8
+    # Mechanism weights in mm, key = sender + receiver (eq. 4.2: r_pep_j = r_pep_nom + sum k_n,ij m_n,i).
+    weights:
+      k1_mm: {L3L2: 10.0, L2L1: 10.0, R3R2: 10.0, R2R1: 10.0}
+      k2_mm: {L3L2: 5.0, L2L1: 5.0, L3R3: 5.0, L2R2: 5.0, L1R1: 10.0,
+              R3R2: 5.0, R2R1: 5.0, R3L3: 5.0, R2L2: 5.0, R1L1: 10.0}
+      k3_mm: {L2L3: 5.0, L1L2: 5.0, L3R3: 5.0, L2R2: 5.0, L1R1: 5.0,
+              R2R3: 5.0, R1R2: 5.0, R3L3: 5.0, R2L2: 5.0, R1L1: 5.0}
+      rearward_k2_mm: {R1L1: 5.0, L1R1: 5.0, R3L3: 10.0, L3R3: 10.0}   # used when coordination.waves = rearward
+    # Leg loss (sec. 5.2, Table 5.1; sec. 5.3). A coupling is activated when both legs were neighbours of a lost
+    # leg (also for mechanism 0); the lost leg leaves the network and rests lifted.
+    leg_loss:
+      k1_mm: {L3L1: 5.0, R3R1: 5.0}
+      k2_mm: {L3L1: 5.0, R3R1: 5.0, L2R1: 10.0, R1L2: 5.0, L1R2: 5.0, R2L1: 10.0,
+              L3R2: 10.0, R2L3: 10.0, L2R3: 10.0, R3L2: 10.0}
+      apply_cog_shift: true         # shift the body away from the lost leg (Fig. 5.7)
+      cog_shift_lateral_m: 0.020
+      cog_shift_longitudinal_m: 0.020   # front/hind leg lost only
+      stiffness_factor: 2.0         # joint stiffness multiplier while a leg is lost (applied by the node)
+      disable_reflexes: false       # disable the reflexes of the remaining legs on loss (applied by the node)
+      rest_lift_m: 0.035            # resting pose: foot this far above the stance height, at the workspace centre
+      rest_transition_s: 0.5
+    # Leg reference trajectories (sec. 4.3): swing height from two second-order polynomials.
+    trajectory:
+      step_height_m: 0.030
+    # Body posture relative to the feet.
+    body:
+      height_m: 0.085               # hip plane above the feet (robot.yaml nominal_body_height_m)
+      reach_m: 0.072                # AEP/PEP circle centres: this far out along -y of each leg base frame B
+      adjust_rate_m_s: 0.02         # rate limit for height and COG-shift (body offset) changes

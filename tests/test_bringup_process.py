@@ -1,0 +1,80 @@
+"""bringup: command lines (parameter files, use_sim_time, mode, terrain, --ros-args), output prefixed by node
+name, everything stopped when one process dies (and which one is said), clean stop on request."""
+import io
+import sys
+import threading
+import time
+
+import pytest
+
+from crawler_bringup.bringup import ProcessSpec, build_specs, main, run, split_ros_args, terrain_ros_args
+
+
+def test_specs_carry_param_files_sim_time_mode_and_passthrough():
+    specs = {s.name: s.argv for s in build_specs('lockstep', terrain='type=step,height_m=0.05',
+                                                 ros_args=['-r', '__ns:=/c'])}
+    assert set(specs) == {'hw_sim', 'walking_layer', 'leg_odometry'}
+    hw = ' '.join(specs['hw_sim'])
+    assert 'robot.yaml' in hw and 'hw_sim.yaml' in hw and 'mode:=lockstep' in hw
+    assert 'terrain.type:=step' in hw and 'terrain.height_m:=0.05' in hw
+    assert 'use_sim_time' not in hw, 'the emulator is the clock: never use_sim_time'
+    for n in ('walking_layer', 'leg_odometry'):
+        a = ' '.join(specs[n])
+        assert 'use_sim_time:=true' in a and 'robot.yaml' in a, n
+        assert a.endswith('-r __ns:=/c'), f'--ros-args passthrough must come last: {a}'
+    assert 'odometry.yaml' in ' '.join(specs['leg_odometry'])
+
+
+def test_terrain_and_ros_args_parsing():
+    assert terrain_ros_args('step') == ['-p', 'terrain.type:=step']
+    assert terrain_ros_args({'type': 'slope', 'angle_deg': 10}) == ['-p', 'terrain.type:=slope',
+                                                                    '-p', 'terrain.angle_deg:=10']
+    with pytest.raises(ValueError):
+        terrain_ros_args('type=step,oops')
+    assert split_ros_args(['--mode', 'fast', '--ros-args', '-p', 'a:=1']) == (['--mode', 'fast'], ['-p', 'a:=1'])
+    assert split_ros_args(['--ros-args', '-p', 'a:=1', '--', '--mode', 'x']) == (['--mode', 'x'], ['-p', 'a:=1'])
+
+
+def test_scenario_plain_yaml_becomes_hw_sim_overrides(tmp_path, capsys):
+    f = tmp_path / 's.yaml'
+    f.write_text('terrain: {type: step, height_m: -0.03}\nwalking_layer: {cmd: {timeout_s: 1.0}}\n')
+    specs = {s.name: ' '.join(s.argv) for s in build_specs(scenario=f)}
+    assert 'terrain.height_m:=-0.03' in specs['hw_sim'] and 'cmd.timeout_s:=1.0' in specs['walking_layer']
+    g = tmp_path / 'p.yaml'
+    g.write_text('hw_sim:\n  ros__parameters:\n    mode: fast\n')
+    specs = {s.name: ' '.join(s.argv) for s in build_specs(scenario=g)}
+    assert all(f'--params-file {g}' in a for a in specs.values()), 'a ROS param file goes to every node'
+    assert main(['--scenario', 'does_not_exist', '--dry-run']) == 2
+    assert 'not found' in capsys.readouterr().err
+
+
+def _py(code):
+    return [sys.executable, '-u', '-c', code]
+
+
+def test_one_node_dying_stops_all_and_says_which():
+    out = io.StringIO()
+    specs = [ProcessSpec('alpha', _py('import time\nprint("alpha up")\nwhile True: time.sleep(0.1)')),
+             ProcessSpec('beta', _py('import time, sys\nprint("beta up")\ntime.sleep(0.5)\nsys.exit(3)'))]
+    t0 = time.monotonic()
+    code = run(specs, out)
+    text = out.getvalue()
+    assert code == 3, f'bringup must exit with the code of the node that died:\n{text}'
+    assert '[alpha  ] alpha up' in text and '[beta   ] beta up' in text, f'output not prefixed:\n{text}'
+    assert 'beta exited with code 3' in text, text
+    assert time.monotonic() - t0 < 30
+    assert 'alpha (' in text.split('stopped:')[-1], 'the surviving node must be stopped too'
+
+
+def test_stop_request_stops_every_node_cleanly():
+    out = io.StringIO()
+    code = ('import signal, sys, time\n'
+            'try:\n    print("ready")\n    time.sleep(60)\n'
+            'except KeyboardInterrupt:\n    print("clean shutdown")\n    sys.exit(0)\n')
+    specs = [ProcessSpec('n1', _py(code)), ProcessSpec('n2', _py(code))]
+    stop = threading.Event()
+    threading.Timer(1.5, stop.set).start()
+    assert run(specs, out, stop_event=stop) == 0
+    text = out.getvalue()
+    assert text.count('clean shutdown') == 2, f'nodes must get SIGINT (Ctrl-C) and shut down:\n{text}'
+    assert 'n1 (0)' in text and 'n2 (0)' in text

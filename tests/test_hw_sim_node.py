@@ -1,0 +1,130 @@
+"""hw_sim node in-process (lockstep): joint_states contract, clock, ground truth, rejected commands and the hold
+in diagnostics; parameter errors; the executable runs and exits by itself."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+def _nominal_payload(stamp):
+    from crawler_description import default_model
+    from crawler_hw_sim.emulator import make_command
+    m = default_model()
+    return make_command(m, m.nominal_joint_angles(), answers_stamp_s=stamp).to_array()
+
+
+def test_node_lockstep_contract_reject_and_hold(ros_context):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, String
+
+    from crawler_hw_sim.node import HwSimNode
+    from crawler_msgs_py.layout import JOINT_NAMES, Topics
+    from crawler_msgs_py.ros import (QOS_COMMAND, QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state,
+                                     diagnostics_to_dict, stamp_to_s)
+
+    ctx = ros_context
+    sim = HwSimNode(context=ctx, overrides={'mode': 'lockstep', 'lockstep_timeout_s': 0.005,
+                                            'diagnostics_period_s': 0.05})
+    helper = rclpy_node(ctx)
+    got = {'js': [], 'clock': [], 'gt': [], 'diag': []}
+    answer_until = 0.3
+    pub = helper.create_publisher(Float64MultiArray, Topics.JOINT_COMMANDS, QOS_COMMAND)
+    fault_pub = helper.create_publisher(String, Topics.FAULTS, QOS_DEFAULT)
+
+    def on_js(msg):
+        got['js'].append(msg)
+        t = stamp_to_s(msg.header.stamp)
+        if abs(t - 0.05) < 1e-6:
+            fault_pub.publish(String(data='lift L3'))
+            fault_pub.publish(String(data='fly L1'))      # malformed: rejected and counted
+        if t < answer_until:
+            if abs(t - 0.1) < 1e-6:     # one malformed command (NaN stiffness) in the middle of the stream
+                bad = _nominal_payload(t)
+                bad[2] = float('nan')
+                pub.publish(Float64MultiArray(data=bad.tolist()))
+            pub.publish(Float64MultiArray(data=_nominal_payload(t).tolist()))
+
+    helper.create_subscription(JointState, Topics.JOINT_STATES, on_js, QOS_ESTIMATOR)
+    helper.create_subscription(Clock, Topics.CLOCK, lambda m: got['clock'].append(stamp_to_s(m.clock)),
+                               QOS_ESTIMATOR)
+    helper.create_subscription(Odometry, Topics.GROUND_TRUTH, lambda m: got['gt'].append(m), QOS_ESTIMATOR)
+    helper.create_subscription(DiagnosticArray, Topics.DIAGNOSTICS,
+                               lambda m: got['diag'].append((stamp_to_s(m.header.stamp), diagnostics_to_dict(m))),
+                               QOS_DEFAULT)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(sim)
+    ex.add_node(helper)
+    try:
+        sim.spin(executor=ex, until=lambda: sim.emu.time_s >= 0.5)
+        for _ in range(50):        # drain what is still in flight
+            ex.spin_once(timeout_sec=0.01)
+    finally:
+        ex.shutdown(timeout_sec=0)
+        sim.close()
+        sim.destroy_node()
+        helper.destroy_node()
+
+    assert len(got['js']) > 400, f'only {len(got["js"])} joint_states for 0.5 s sim'
+    s = decode_joint_state(got['js'][-1])
+    assert list(got['js'][-1].name) == list(JOINT_NAMES)
+    for name in ('position', 'velocity', 'effort'):
+        assert np.isfinite(getattr(s, name)).all(), f'joint_states.{name} not finite'
+    stamps = [stamp_to_s(m.header.stamp) for m in got['js']]
+    assert np.all(np.diff(stamps) > 0), 'joint_states stamps must increase'
+    assert np.allclose(np.diff(stamps), 0.001, atol=1e-6), 'lockstep must deliver every 1 ms sample'
+    assert got['clock'] and got['clock'][-1] >= 0.45 and got['clock'][-1] > got['clock'][0], \
+        f'clock did not advance: {got["clock"][:1]}..{got["clock"][-1:]}'
+    z = got['gt'][-1].pose.pose.position.z
+    assert 0.06 < z < 0.11, f'ground-truth hip height {z * 1000:.1f} mm'
+    assert got['gt'][-1].header.frame_id == 'world' and got['gt'][-1].child_frame_id == 'base_link'
+
+    assert got['diag'], 'no diagnostics received'
+    cmd_during = [d['hw_sim: commands'] for t, d in got['diag'] if 0.15 <= t <= 0.3]
+    assert cmd_during and all(c['state'] == 'ok' for c in cmd_during), f'stream should be ok: {cmd_during}'
+    assert int(cmd_during[-1]['rejected_commands']) >= 1, f'rejected command not counted: {cmd_during[-1]}'
+    assert 'stiffness' in cmd_during[-1]['last_rejection'] or 'non-finite' in cmd_during[-1]['last_rejection']
+    last = got['diag'][-1][1]
+    assert last['hw_sim: commands']['state'] == 'hold', f'stale stream not reported as hold: {last}'
+    assert last['hw_sim: commands']['level'] == 1
+    assert int(last['hw_sim: commands']['hold_events']) == 1
+    assert int(last['hw_sim: loop']['late_commands']) > 0, 'missing answers in lockstep must count as late'
+    assert 'lift L3_j1' in last['hw_sim: faults']['message'], f'fault topic not applied: {last["hw_sim: faults"]}'
+    assert int(last['hw_sim: faults']['rejected_faults']) == 1
+    for key in ('rate_hz', 'period_p50_ms', 'period_p99_ms', 'period_max_ms', 'overruns'):
+        assert key in last['hw_sim: loop'], f'diagnostics lack {key}'
+
+
+def rclpy_node(ctx):
+    from rclpy.node import Node
+    return Node('hw_sim_test_helper', context=ctx)
+
+
+def test_node_rejects_bad_parameter(ros_context):
+    from crawler_hw_sim.node import HwSimNode
+    from crawler_msgs_py.node_utils import ParameterError
+    with pytest.raises(ParameterError, match='mode'):
+        HwSimNode(context=ros_context, overrides={'mode': 'warp'})
+    with pytest.raises(ParameterError, match='command_timeout_s'):
+        HwSimNode(context=ros_context, overrides={'command_timeout_s': 100.0})
+
+
+def test_executable_runs_fast_and_exits(tmp_path):
+    from conftest import unique_domain_id
+    env = dict(os.environ, ROS_DOMAIN_ID=str(unique_domain_id()), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env['PYTHONPATH'] = root + os.pathsep + env.get('PYTHONPATH', '')
+    r = subprocess.run([sys.executable, '-m', 'crawler_hw_sim.node', '--ros-args', '-p', 'mode:=fast',
+                        '-p', 'duration_s:=0.3'], env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, f'hw_sim exited {r.returncode}: {r.stderr[-2000:]}'
+    assert 'hw_sim ready' in r.stderr + r.stdout
+    r = subprocess.run([sys.executable, '-m', 'crawler_hw_sim.node', '--ros-args', '-p', 'mode:=warp'],
+                       env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "'mode'" in r.stderr, f'bad parameter must exit 2 naming it: {r.stderr}'

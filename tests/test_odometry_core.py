@@ -1,0 +1,203 @@
+"""Leg odometry core (thesis ch. 6) on synthetic data: rigid fit, slip handling, gravity tilt, fusion, profiles."""
+import math
+
+import numpy as np
+import pytest
+
+from crawler_description.model import default_model
+from crawler_msgs_py.layout import JointSample
+from crawler_odometry import config as cfgmod
+from crawler_odometry.estimator import LegOdometry
+from crawler_odometry.stage1 import (STATUS_DISCARDED, STATUS_DROPPED, STATUS_INSUFFICIENT, STATUS_OK, Stage1,
+                                     rigid_fit)
+from crawler_odometry.stage3 import euler_zyx, rot_tilt, rot_x, rot_y, rot_z
+from crawler_odometry.synthetic import static_torques, synth_walk
+
+MODEL = default_model()
+
+
+def _rot(yaw, pitch, roll):
+    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+
+
+def _run(log, params=None, odo=None):
+    odo = odo or LegOdometry(params=params)
+    est = []
+    for k in range(len(log['t'])):
+        est.append(odo.update(JointSample(float(log['t'][k]), log['position'][k].reshape(6, 3),
+                                          log['velocity'][k].reshape(6, 3), log['effort'][k].reshape(6, 3))))
+    return odo, est
+
+
+def _gt_rel(log, k):
+    from scipy.spatial.transform import Rotation
+    p = log['gt_position']
+    R0 = Rotation.from_quat(log['gt_quaternion_xyzw'][0])
+    return Rotation.from_euler('z', R0.as_euler('ZYX')[0]).inv().apply(p[k] - p[0])
+
+
+# --------------------------------------------------------------------------- stage 1
+def test_rigid_fit_recovers_a_known_motion_of_the_foot_cloud_exactly():
+    rng = np.random.default_rng(1)
+    feet = MODEL.nominal_foot_positions()
+    for _ in range(20):
+        R = _rot(*rng.uniform(-0.3, 0.3, 3))
+        t = rng.uniform(-0.02, 0.02, 3)
+        fit = rigid_fit(feet, feet @ R.T + t, np.ones(6))
+        assert np.allclose(fit.R, R, atol=1e-12), 'rotation of the foot cloud not recovered'
+        assert np.allclose(fit.t, t, atol=1e-12), 'translation of the foot cloud not recovered'
+        assert fit.rms_m < 1e-12
+
+
+def test_rigid_fit_on_coplanar_feet_returns_a_rotation_not_a_reflection():
+    feet = MODEL.nominal_foot_positions()          # all six feet in one plane: SVD may propose a reflection
+    R = _rot(0.05, 0.0, 0.0)
+    fit = rigid_fit(feet, feet @ R.T, np.array([1, 1, 1, 1, 0, 0.0]))
+    assert np.linalg.det(fit.R) == pytest.approx(1.0), 'determinant fix missing (reflection returned)'
+    assert np.allclose(fit.R, R, atol=1e-12)
+
+
+def test_stage1_needs_three_non_collinear_feet():
+    s1 = Stage1(cfgmod.resolve()[0])
+    feet = MODEL.nominal_foot_positions()
+    two = np.array([1, 1, 0, 0, 0, 0], bool)
+    s1.step(0.0, feet, two)
+    assert s1.step(0.001, feet, two).status == STATUS_INSUFFICIENT
+    collinear = feet.copy()
+    collinear[:, 1] = 0.0                          # all feet on the x axis
+    line = np.array([1, 1, 1, 0, 0, 0], bool)
+    s1.step(0.002, collinear, line)
+    step = s1.step(0.003, collinear, line)
+    assert step.status == STATUS_INSUFFICIENT and not step.applied, 'collinear feet must not give an increment'
+
+
+def test_a_slipping_foot_is_identified_and_dropped():
+    cfg = cfgmod.resolve()[0]
+    s1 = Stage1(cfg)
+    feet = MODEL.nominal_foot_positions()
+    R, t = _rot(0.001, 0.0, 0.0), np.array([-6e-5, 0.0, 0.0])
+    moved = feet @ R.T + t
+    moved[4, 0] += 1e-3                            # R2 slides 1 mm within one step
+    s1.step(0.0, feet, np.ones(6, bool))
+    step = s1.step(0.001, moved, np.ones(6, bool))
+    assert step.status == STATUS_DROPPED, f'slip not handled: status {step.status}'
+    assert step.dropped_leg == 4, f'dropped leg {step.dropped_leg}, expected R2 (4)'
+    assert np.allclose(step.R_f, R, atol=1e-12) and np.allclose(step.t_f, t, atol=1e-12), \
+        'the motion of the remaining feet is not recovered exactly'
+
+
+def test_slip_with_three_feet_is_discarded_and_many_discards_invalidate():
+    cfg = cfgmod.resolve()[0]
+    cfg['stage1']['invalid_after_discards'] = 5
+    s1 = Stage1(cfg)
+    feet = MODEL.nominal_foot_positions()
+    tripod = np.array([1, 0, 1, 0, 1, 0], bool)
+    s1.step(0.0, feet, tripod)
+    cur = feet.copy()
+    for k in range(1, 8):
+        cur = cur.copy()
+        cur[0, 0] += 2e-3                         # L1 slides 2 mm per step: the cloud is not rigid
+        step = s1.step(k * 1e-3, cur, tripod)
+        assert step.status == STATUS_DISCARDED and np.allclose(step.t_f, 0.0), 'a bad increment was applied'
+    assert s1.invalid(0.007), 'many discarded increments must invalidate the odometry'
+    assert not s1.invalid(2.0), 'the invalid state must clear once the window has passed'
+
+
+# --------------------------------------------------------------------------- stage 2
+@pytest.mark.parametrize('pitch_deg, roll_deg', [(8.0, -5.0), (-12.0, 3.0), (0.0, 10.0)])
+def test_gravity_vector_from_torques_of_a_tilted_static_robot(pitch_deg, roll_deg):
+    R = rot_tilt(math.radians(pitch_deg), math.radians(roll_deg))
+    q = MODEL.nominal_joint_angles()
+    tau = static_torques(MODEL, q, R, weights=[1.0, 0.8, 1.2, 1.1, 0.9, 1.0])
+    odo = LegOdometry()
+    for k in range(100):
+        est = odo.update(JointSample(k * 1e-3, q, np.zeros((6, 3)), tau))
+    beta, gamma = np.degrees(est.tilt_measured)
+    assert abs(beta - pitch_deg) < 0.5 and abs(gamma - roll_deg) < 0.5, \
+        f'stage 2 tilt {beta:.2f}/{gamma:.2f} deg, expected {pitch_deg}/{roll_deg}'
+    roll, pitch, _ = np.degrees(est.rpy)
+    assert abs(pitch - pitch_deg) < 0.5 and abs(roll - roll_deg) < 0.5, \
+        f'start frame not gravity aligned: pitch {pitch:.2f} roll {roll:.2f}'
+    assert est.valid and est.n_contact == 6
+
+
+# --------------------------------------------------------------------------- whole estimator
+def test_walking_forward_is_tracked_exactly_with_ideal_data():
+    log = synth_walk(duration_s=4.0, vx=0.03)
+    _, est = _run(log)
+    gt = _gt_rel(log, -1)
+    assert np.linalg.norm(est[-1].position - gt) < 1e-6, f'{est[-1].position} vs ground truth {gt}'
+    assert np.linalg.norm(est[-1].stage1_position - gt) < 1e-6
+    assert est[-1].valid and est[-1].discarded_increments == 0
+    assert est[-1].linear_velocity_body[0] == pytest.approx(0.03, abs=2e-3), 'twist (body velocity) wrong'
+
+
+def test_turning_on_the_spot_yaw_is_tracked():
+    log = synth_walk(duration_s=4.0, vx=0.0, wz=math.radians(10.0))
+    _, est = _run(log)
+    assert math.degrees(est[-1].rpy[2]) == pytest.approx(38.0, abs=0.01)
+    assert math.degrees(est[-1].angular_velocity_body[2]) == pytest.approx(10.0, abs=0.5)
+
+
+def test_the_filter_removes_an_injected_pitch_drift():
+    log = synth_walk(duration_s=12.0, vx=0.03, pitch_drift_rad_s=math.radians(0.5))
+    _, est = _run(log)
+    stage1_pitch = abs(math.degrees(euler_zyx(_quat_to_R(est[-1].stage1_quaternion_xyzw))[1]))
+    fused_pitch = abs(math.degrees(est[-1].rpy[1]))
+    assert stage1_pitch > 4.0, f'the injected drift did not show in stage 1 ({stage1_pitch:.2f} deg)'
+    assert fused_pitch < 1.0, f'fused pitch {fused_pitch:.2f} deg: drift not removed (stage 1: {stage1_pitch:.2f})'
+    gt = _gt_rel(log, -1)
+    assert np.linalg.norm(est[-1].position[[0, 2]] - gt[[0, 2]]) < \
+        np.linalg.norm(est[-1].stage1_position[[0, 2]] - gt[[0, 2]]), 'fusion must beat stage 1 alone'
+
+
+def _quat_to_R(q):
+    from scipy.spatial.transform import Rotation
+    return Rotation.from_quat(q).as_matrix()
+
+
+def test_covariance_comes_from_the_data_and_grows_with_the_path():
+    log = synth_walk(duration_s=3.0, vx=0.03)
+    _, est = _run(log)
+    c1, c2 = est[1000].pose_covariance, est[-1].pose_covariance
+    assert np.all(np.diag(c2)[:3] > np.diag(c1)[:3]), 'position covariance must grow with the travelled path'
+    assert np.allclose(c2, c2.T) and np.all(np.linalg.eigvalsh(c2) > -1e-15), 'covariance not symmetric PSD'
+    assert 0 < c2[4, 4] < 1e-2, 'pitch variance should come from the Kalman filter P'
+
+
+def test_clock_jump_back_reinitialises_without_moving_the_odom_frame():
+    log = synth_walk(duration_s=3.0, vx=0.03)
+    odo, est = _run({k: v[:2000] for k, v in log.items()})
+    before = est[-1].position.copy()
+    # Emulator restart: time starts again at 0, the robot stands somewhere else in its own frame.
+    e = odo.update(JointSample(0.0, log['position'][0].reshape(6, 3), np.zeros((6, 3)),
+                               log['effort'][0].reshape(6, 3)))
+    assert e.reinitialised, 'a clock jump back must re-initialise the estimator'
+    assert np.allclose(e.position, before), 'odom must stay continuous across a re-initialisation'
+    for k in range(1, 500):
+        e = odo.update(JointSample(k * 1e-3, log['position'][k].reshape(6, 3), np.zeros((6, 3)),
+                                   log['effort'][k].reshape(6, 3)))
+    assert not e.reinitialised and np.linalg.norm(e.position - before) < 0.02
+
+
+def test_non_finite_sample_keeps_the_last_state():
+    log = synth_walk(duration_s=0.5, vx=0.03)
+    odo, est = _run(log)
+    bad = log['position'][-1].reshape(6, 3).copy()
+    bad[2, 1] = np.nan
+    e = odo.update(JointSample(10.0, bad, np.zeros((6, 3)), log['effort'][-1].reshape(6, 3)))
+    assert e is est[-1] and odo.rejected_samples == 1
+
+
+def test_profiles_are_loaded_and_switchable_at_run_time():
+    cfg, profs, active = cfgmod.resolve()
+    assert {'flat_slow_low', 'flat_fast_high', 'gravel_slow', 'gravel_fast', 'flat_turning'} <= set(profs)
+    odo = LegOdometry(params='gravel_fast')
+    assert odo.profile == 'gravel_fast'
+    assert odo.contact.enter_force_n == profs['gravel_fast']['contact']['enter_force_n']
+    odo.set_profile('flat_slow_low')
+    assert odo.filter.Qp[0, 0] == pytest.approx(profs['flat_slow_low']['stage3']['qp_rad2'][0])
+    with pytest.raises(cfgmod.ConfigError, match='profile'):
+        odo.set_profile('ice')
+    with pytest.raises(cfgmod.ConfigError, match='stay_force_n'):
+        LegOdometry(params={'contact': {'enter_force_n': 1.0, 'stay_force_n': 2.0}})

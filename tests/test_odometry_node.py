@@ -1,0 +1,119 @@
+"""The leg_odometry node in-process: synthetic joint_states in, odom with covariance and diagnostics out."""
+import math
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+def _spin_until(ex, cond, max_iter=4000):
+    for _ in range(max_iter):
+        if cond():
+            return True
+        ex.spin_once(timeout_sec=0.01)
+    return cond()
+
+
+def test_node_publishes_odom_with_covariance_and_diagnostics(ros_context):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from crawler_msgs_py.ros import QOS_ESTIMATOR, diagnostics_to_dict, make_joint_state
+    from crawler_odometry.node import DIAG_NAME, LegOdometryNode
+    from crawler_odometry.synthetic import synth_walk
+
+    ctx = ros_context
+    log = synth_walk(duration_s=0.6, vx=0.03, stand_s=0.1)
+    node = LegOdometryNode(context=ctx)
+    peer = Node('odometry_test_peer', context=ctx)
+    pub = peer.create_publisher(JointState, 'joint_states', QOS_ESTIMATOR)
+    odom, stage1, diags = [], [], []
+    peer.create_subscription(Odometry, 'odom', odom.append, 2000)
+    peer.create_subscription(Odometry, 'odom/stage1', stage1.append, 2000)
+    peer.create_subscription(DiagnosticArray, 'diagnostics', diags.append, 100)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(peer)
+    try:
+        assert _spin_until(ex, lambda: pub.get_subscription_count() > 0 and
+                           peer.count_publishers('odom') > 0, 500), 'no discovery between test peer and node'
+        assert node.get_parameter('use_sim_time').value is True, 'the node must run on sim time by default'
+        n = len(log['t'])
+        for k in range(n):
+            pub.publish(make_joint_state(log['t'][k], log['position'][k], log['velocity'][k], log['effort'][k]))
+            if k % 20 == 0:
+                ex.spin_once(timeout_sec=0.0)
+        # A malformed message: rejected with a diagnostics entry, the node keeps running.
+        bad = JointState()
+        bad.name = ['L1_j1']
+        bad.position = [0.0]
+        pub.publish(bad)
+        assert _spin_until(ex, lambda: len(odom) >= n and node.rejected >= 1), \
+            f'received {len(odom)} of {n} odom messages, rejected {node.rejected}'
+        last = odom[-1]
+        assert last.header.frame_id == 'odom' and last.child_frame_id == 'base_link'
+        cov = np.array(last.pose.covariance).reshape(6, 6)
+        assert np.all(np.diag(cov) > 0), f'pose covariance must be filled: {np.diag(cov)}'
+        x_gt = log['gt_position'][-1, 0] - log['gt_position'][0, 0]
+        assert last.pose.pose.position.x == pytest.approx(x_gt, abs=1e-4), 'odom does not follow the motion'
+        assert len(stage1) >= n and stage1[-1].header.frame_id == 'odom'
+        # Run-time profile switch through a parameter.
+        res = node.set_parameters([Parameter('profile', value='gravel_fast')])[0]
+        assert res.successful and node.odo.profile == 'gravel_fast'
+        res = node.set_parameters([Parameter('profiles.gravel_fast.contact.stay_force_n', value=100.0)])[0]
+        assert not res.successful and 'stay_force_n' in res.reason, 'an invalid value must be rejected'
+        pub.publish(make_joint_state(log['t'][-1] + 1.0, log['position'][-1], log['velocity'][-1],
+                                     log['effort'][-1]))
+        assert _spin_until(ex, lambda: any(DIAG_NAME in diagnostics_to_dict(d) and
+                                           'rejected' in diagnostics_to_dict(d)[DIAG_NAME]['message']
+                                           for d in diags)), 'diagnostics must report the rejected input'
+        d = [diagnostics_to_dict(m)[DIAG_NAME] for m in diags if DIAG_NAME in diagnostics_to_dict(m)][-1]
+        assert d['legs_in_contact'] not in ('', '-') and int(d['discarded_increments']) >= 0
+        assert d['valid'] == 'True' and d['profile'] == 'gravel_fast'
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
+
+
+def test_node_reinitialises_on_a_clock_jump_back(ros_context):
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from crawler_msgs_py.ros import QOS_ESTIMATOR, make_joint_state
+    from crawler_odometry.node import LegOdometryNode
+    from crawler_odometry.synthetic import synth_walk
+
+    ctx = ros_context
+    log = synth_walk(duration_s=0.5, vx=0.03, stand_s=0.05)
+    node = LegOdometryNode(context=ctx)
+    peer = Node('odometry_test_peer2', context=ctx)
+    pub = peer.create_publisher(JointState, 'joint_states', QOS_ESTIMATOR)
+    odom = []
+    peer.create_subscription(Odometry, 'odom', odom.append, 2000)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(peer)
+    try:
+        assert _spin_until(ex, lambda: pub.get_subscription_count() > 0 and peer.count_publishers('odom') > 0, 500)
+        n = len(log['t'])
+        for k in range(n):
+            pub.publish(make_joint_state(log['t'][k], log['position'][k], log['velocity'][k], log['effort'][k]))
+        assert _spin_until(ex, lambda: len(odom) >= n)
+        x_before = odom[-1].pose.pose.position.x
+        for k in range(50):   # the emulator restarted: time from 0 again
+            pub.publish(make_joint_state(log['t'][k], log['position'][k], log['velocity'][k], log['effort'][k]))
+        assert _spin_until(ex, lambda: len(odom) >= n + 50)
+        assert node.odo.reinit_count == 1, 'the clock jump back was not detected'
+        assert math.isclose(odom[-1].pose.pose.position.x, x_before, abs_tol=1e-3), 'odom jumped'
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
