@@ -7,8 +7,9 @@ This process subscribes ``joint_states`` (every sample, depth 2000) and ``diagno
   - achieved joint_states rate seen by the subscriber, lost samples (gaps in the 1 ms stamps),
   - publish period p50/p99/max and overruns as measured by the node itself (diagnostics windows),
   - inter-arrival p50/p99/max at the subscriber,
-  - the emulator step time inside the loop (PyBullet step + state read + torque command, same run) and a raw
-    PyBullet step of the same model measured here right after: the ceiling of the loop rate.
+  - the emulator step time inside the loop (PyBullet step + state read + torque command of the same model, same
+    run, the node's priority): the ceiling of the loop rate; and, for reference, the same step and a bare
+    stepSimulation measured in this (normal-priority) process right after the run.
 
 Usage: bench/hw_sim_rate.py [--duration S] [--json FILE] [--no-commander]
 """
@@ -183,8 +184,10 @@ def main(argv=None):
         'recv_interarrival_max_ms': float(inter.max()),
         'loop_step_us_p50': float(np.nanmedian(f('step_us_p50'))),
         'loop_step_us_p99': float(np.nanmax(f('step_us_p99'))),
+        'loop_work_us_p50': float(np.nanmedian(f('work_us_p50'))),
+        'loop_work_us_p99': float(np.nanmax(f('work_us_p99'))),
         'raw_pybullet_step_us': raw_us, 'emulator_step_us_no_ros': emu_us,
-        'ceiling_hz': 1e6 / emu_us,
+        'ceiling_hz': 1e6 / max(float(np.nanmedian(f('step_us_p50'))), 1.0),
     }
     rows = [('joint_states rate at subscriber', f'{res["subscriber_rate_hz"]:.1f} Hz'),
             ('samples received / published (lost)', f'{n_js} / {expected} ({res["samples_lost"]})'),
@@ -197,9 +200,12 @@ def main(argv=None):
             ('subscriber inter-arrival p50 / p99 / max',
              f'{res["recv_interarrival_p50_ms"]:.3f} / {res["recv_interarrival_p99_ms"]:.3f} / '
              f'{res["recv_interarrival_max_ms"]:.3f} ms'),
-            ('emulator step in the loop p50 / p99', f'{res["loop_step_us_p50"]:.0f} / {res["loop_step_us_p99"]:.0f} us'),
-            ('emulator step, no ROS (ceiling)', f'{emu_us:.0f} us  -> {res["ceiling_hz"]:.0f} Hz'),
-            ('raw PyBullet stepSimulation', f'{raw_us:.0f} us'),
+            ('emulator step in the loop p50 / p99 (ceiling)',
+             f'{res["loop_step_us_p50"]:.0f} / {res["loop_step_us_p99"]:.0f} us  -> {res["ceiling_hz"]:.0f} Hz'),
+            ('step + publish (clock, joint_states, odom) p50 / p99',
+             f'{res["loop_work_us_p50"]:.0f} / {res["loop_work_us_p99"]:.0f} us'),
+            ('after the run, bench process: emulator.step / raw stepSimulation',
+             f'{emu_us:.0f} / {raw_us:.0f} us'),
             ('realtime_priority', a.priority),
             ('commander process (walking stand-in)', 'yes' if res['commander'] else 'no'),
             ('load average (1 min), cores', f'{res["load_avg_1min"]:.2f}, {res["cpu_count"]}')]

@@ -20,7 +20,7 @@
 """
 import argparse
 import datetime
-import queue
+import collections
 import signal
 import sys
 import threading
@@ -37,7 +37,7 @@ from .bag_common import (BagError, UnknownTypeError, clock_ns_from_cdr, has_defi
                          qos_to_rosbags, recover_bag, subscription_qos_for, typestore)
 
 _FLUSH_PERIOD_S = 0.5
-_STOP = object()
+_WRITER_PERIOD_S = 0.01
 _ADD = object()
 _CLOCK_WAIT_NS = 1_000_000_000
 
@@ -47,7 +47,8 @@ class BagRecorder(Node):
 
     def __init__(self, out, topics: Optional[Iterable[str]] = None, record_all: bool = False,
                  storage: str = 'mcap', time_source: str = 'sim', node_name: str = 'bag_record',
-                 context=None, discovery_period_s: float = 0.25, log=print, **node_kwargs):
+                 context=None, discovery_period_s: float = 0.25, log=print, threaded: bool = True,
+                 **node_kwargs):
         super().__init__(node_name, context=context, **node_kwargs)
         from rosbags.rosbag2 import StoragePlugin, Writer
         if storage not in ('mcap', 'sqlite3'):
@@ -60,7 +61,8 @@ class BagRecorder(Node):
         wanted = list(Topics.contract() if topics is None else topics)
         self.wanted = [self._resolve(t) for t in wanted]
         self.time_source = time_source
-        # Every writer call happens in the writer thread (sqlite3 objects are bound to the thread creating them).
+        # With threaded=True every writer call happens in the writer thread (sqlite3 objects are bound to the
+        # thread that created them).
         self._writer = Writer(self.out, version=8,
                               storage_plugin=StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3)
         self.error: Optional[str] = None
@@ -72,12 +74,21 @@ class BagRecorder(Node):
         self.skipped: Dict[str, str] = {}
         self._clock_ns: Optional[int] = None
         self._clock_in_graph = False
-        self._queue: 'queue.SimpleQueue' = queue.SimpleQueue()
         self._closed = False
+        # deque.append is atomic and wakes nobody: the writer thread drains it every few ms (no GIL ping-pong
+        # per message). In-process use next to other nodes (threaded=False) writes in the callback instead.
+        self._queue: 'collections.deque' = collections.deque()
+        self._pending: List[tuple] = []      # messages waiting for the first /clock
+        self._threaded = threaded
+        self._stop_writer = threading.Event()
         self._opened = threading.Event()
-        self._thread = threading.Thread(target=self._write_loop, name='bag_writer', daemon=True)
-        self._thread.start()
-        self._opened.wait()
+        if threaded:
+            self._thread = threading.Thread(target=self._write_loop, name='bag_writer', daemon=True)
+            self._thread.start()
+            self._opened.wait()
+        else:
+            self._thread = None
+            self._open()
         if self.error:
             raise BagError(self.error)
         self._timer = self.create_timer(discovery_period_s, self.discover)
@@ -120,7 +131,7 @@ class BagRecorder(Node):
                 continue   # only subscribers so far: wait for a publisher to learn its QoS
             offered = [i.qos_profile for i in infos]
             # FIFO queue: the writer thread adds the connection before any message of it arrives
-            self._queue.put((_ADD, name, type_name, [qos_to_rosbags(q) for q in offered]))
+            self._submit((_ADD, name, type_name, [qos_to_rosbags(q) for q in offered]))
             self.types[name] = type_name
             self.received[name] = 0
             self.written[name] = 0
@@ -145,57 +156,82 @@ class BagRecorder(Node):
         # None before the first /clock: the writer stamps it with the first clock
         t = wall if self.time_source == 'wall' else self._clock_ns
         self.received[name] += 1
-        self._queue.put((name, t, wall, data))
+        self._submit((name, t, wall, data))
 
     # ------------------------------------------------------------------ write (own thread)
-    def _write_loop(self):
+    def _submit(self, item):
+        if self._threaded:
+            self._queue.append(item)
+        else:
+            self._handle(item)
+
+    def _open(self):
         try:
             self._writer.open()
         except Exception as e:   # e.g. the output directory exists: rosbags refuses to overwrite
             self.error = f'cannot create bag {self.out}: {e}'
-            self._opened.set()
-            return
+        self._last_flush = time.monotonic()
         self._opened.set()
-        pending: List[tuple] = []
-        last_flush = time.monotonic()
-        while True:
-            try:
-                item = self._queue.get(timeout=0.1)
-            except queue.Empty:
-                item = None
-            if item is _STOP:
-                break
-            try:
-                if item is not None and item[0] is _ADD:
-                    _, name, type_name, qos = item
-                    self._conns[name] = self._writer.add_connection(name, type_name, typestore=typestore(),
-                                                                    offered_qos_profiles=qos)
-                elif item is not None:
-                    name, t, wall, data = item
-                    if t is None:
-                        pending.append(item)
-                    else:
-                        for p in pending:
-                            self._write(p[0], t, p[3])
-                        pending.clear()
-                        self._write(name, t, data)
-                if pending and not self._clock_in_graph and time.time_ns() - pending[0][2] > _CLOCK_WAIT_NS:
-                    # No /clock in the graph: sim time cannot be had, fall back to receive wall time.
-                    self.time_source = 'wall'
-                    self._log('[bag_record] no /clock publisher for 1 s: stamping with wall time')
-                    for p in pending:
-                        self._write(p[0], p[2], p[3])
-                    pending.clear()
-                if time.monotonic() - last_flush > _FLUSH_PERIOD_S:
-                    self._flush()
-                    last_flush = time.monotonic()
-            except Exception as e:     # report, keep the thread (and the bag) alive
-                self.error = f'{type(e).__name__}: {e}'
-                self._log(f'[bag_record] write failed: {self.error}')
+
+    def _write_loop(self):
+        self._open()
+        if self.error:
+            return
+        while not self._stop_writer.is_set():
+            self._stop_writer.wait(_WRITER_PERIOD_S)
+            self._drain_queue()
+        self._drain_queue()
+        self._finish()
+
+    def _drain_queue(self):
+        q = self._queue
+        while q:
+            self._handle(q.popleft())
+        self._housekeeping()
+
+    def _handle(self, item):
         try:
-            # Messages that never saw a clock (no /clock in the graph): wall time is the only stamp left.
+            if item[0] is _ADD:
+                _, name, type_name, qos = item
+                self._conns[name] = self._writer.add_connection(name, type_name, typestore=typestore(),
+                                                                offered_qos_profiles=qos)
+                return
+            name, t, wall, data = item
+            if t is None:
+                self._pending.append(item)
+                return
+            for p in self._pending:
+                self._write(p[0], t, p[3])
+            self._pending.clear()
+            self._write(name, t, data)
+        except Exception as e:     # report, keep the recording alive
+            self.error = f'{type(e).__name__}: {e}'
+            self._log(f'[bag_record] write failed: {self.error}')
+        if not self._threaded:
+            self._housekeeping()
+
+    def _housekeeping(self):
+        pending = self._pending
+        if pending and not self._clock_in_graph and time.time_ns() - pending[0][2] > _CLOCK_WAIT_NS:
+            # No /clock in the graph: sim time cannot be had, fall back to receive wall time.
+            self.time_source = 'wall'
+            self._log('[bag_record] no /clock publisher for 1 s: stamping with wall time')
             for p in pending:
                 self._write(p[0], p[2], p[3])
+            pending.clear()
+        if time.monotonic() - self._last_flush > _FLUSH_PERIOD_S:
+            self._last_flush = time.monotonic()
+            try:
+                self._flush()
+            except Exception as e:
+                self._log(f'[bag_record] flush failed: {e}')
+
+    def _finish(self):
+        try:
+            # Messages that never saw a clock (no /clock in the graph): wall time is the only stamp left.
+            for p in self._pending:
+                self._write(p[0], p[2], p[3])
+            self._pending.clear()
             self._writer.close()
         except Exception as e:
             self.error = f'closing the bag failed: {type(e).__name__}: {e}'
@@ -218,7 +254,8 @@ class BagRecorder(Node):
     def recording(self) -> List[str]:
         return sorted(self._subs)
 
-    def pending(self) -> int:
+    def backlog(self) -> int:
+        """Messages received but not yet in the bag."""
         return sum(self.received.values()) - sum(self.written.values())
 
     def close(self) -> Dict[str, int]:
@@ -229,8 +266,11 @@ class BagRecorder(Node):
         for sub in self._subs.values():
             self.destroy_subscription(sub)
         self._timer.cancel()
-        self._queue.put(_STOP)
-        self._thread.join()
+        if self._thread is not None:
+            self._stop_writer.set()
+            self._thread.join()
+        elif self._writer.storage is not None:
+            self._finish()
         missing = [t for t in self.wanted if t not in self._subs and t not in self.skipped]
         self._log(f'[bag_record] closed {self.out}')
         for name in sorted(self.written):

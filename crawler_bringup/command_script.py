@@ -180,10 +180,9 @@ def resolve_path(path_or_name) -> Path:
 # --------------------------------------------------------------------------- ROS shell
 def make_node(timeline: CommandTimeline, rate_hz: float = 20.0, hold: bool = False, context=None,
               log=print):
-    """A node playing ``timeline`` on sim time (use_sim_time). Its ``done`` attribute turns true at end_s."""
+    """A node playing ``timeline`` on sim time (/clock). Its ``done`` attribute turns true at end_s."""
     import rclpy
     from rclpy.node import Node
-    from rclpy.parameter import Parameter
     from geometry_msgs.msg import Twist
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Bool, String
@@ -192,8 +191,9 @@ def make_node(timeline: CommandTimeline, rate_hz: float = 20.0, hold: bool = Fal
 
     class CommandScriptNode(Node):
         def __init__(self):
-            super().__init__('command_script', context=context,
-                             parameter_overrides=[Parameter('use_sim_time', value=True)])
+            # No use_sim_time: the node's own /clock subscription below is its time base; rclpy's time source
+            # would add a second /clock subscription (1 kHz callbacks) for nothing.
+            super().__init__('command_script', context=context)
             self.timeline = timeline
             self.done = False
             self.t0 = None

@@ -25,21 +25,22 @@ SPECS = (
     _s('gui', False, 'open the PyBullet GUI instead of DIRECT mode', read_only=True),
     _s('duration_s', 0.0, 'sim time after which the node exits (0 = run forever)', 0.0, 1e7),
     _s('lockstep_timeout_s', 0.2, 'lockstep: wall time to wait for the answering command before stepping '
-       'anyway (counted as a late command)', 0.001, 60.0),
+       'anyway (counted as a late command)', 0.001, 60.0, read_only=True),
     _s('ground_truth_every_n', 1, 'publish ground_truth/odom every N physics steps', 1, 1000),
     _s('diagnostics_period_s', 1.0, 'diagnostics period in sim time', 0.05, 60.0),
     _s('realtime_busy_wait_s', 0.0003, 'realtime: busy-wait this long before each deadline instead of '
-       'sleeping in the executor (sleep granularity)', 0.0, 0.001),
+       'sleeping (sleep overshoot)', 0.0, 0.001, read_only=True),
     _s('realtime_priority', 'fifo', 'realtime mode: raise the scheduling priority so other processes on the '
        'cores preempt the loop less: none | nice (all threads nice -10) | fifo (nice -10 and SCHED_FIFO 10 for '
        'the loop thread, which sleeps most of each period); needs CAP_SYS_NICE, else a warning',
        read_only=True, choices=('none', 'nice', 'fifo')),
     _s('executor_every_n', 10, 'spin the executor (fault topic, parameter services) every N steps; '
-       'joint_commands are taken every step directly', 1, 100),
+       'joint_commands are taken every step directly', 1, 100, read_only=True),
     # command handling (sec. 3.2 joint compliance control)
     _s('command_timeout_s', 0.05, 'no valid joint_commands for longer than this (sim time) -> hold the '
        'current posture with the high stiffness of Appendix A', 0.002, 10.0),
-    _s('hold_damping_scale', 1.0, 'damping of the hold posture = this x Appendix A damping', 0.1, 2.0),
+    _s('hold_damping_scale', 1.0, 'damping of the hold posture = this x Appendix A damping', 0.1, 2.0,
+       read_only=True),
     _s('startup_stiffness', 'high', 'gains of the nominal stance held before the first command: Appendix A '
        'low or high stiffness', read_only=True, choices=('low', 'high')),
     _s('settle_time_s', 0.5, 'sim time the robot settles on its legs in reset(); time restarts at 0 after',
@@ -53,11 +54,18 @@ SPECS = (
     _s('torque_noise_std_nm', 0.0, 'Gaussian noise on the measured joint torques', 0.0, 1.0),
     _s('torque_bias_nm', 0.0, 'constant bias added to every measured joint torque', -1.0, 1.0),
     _s('base_sensor_offset_effect', False, 'model the base-joint torque sensor 2.8 cm distal of the axes '
-       '(sec. 3.2): j1/j2 read tau (r - s) / r for a force at the foot, r = lever arm'),
+       '(sec. 3.2), force assumed at the foot: j1/j2 read tau (r - s) / r (r = lever arm), and the torque loop '
+       'regulating that reading makes the base joints stiffer than commanded', read_only=True),
     _s('noise_seed', 0, 'seed of the sensor noise', 0, 2 ** 31 - 1, read_only=True),
     # physics
-    _s('physics_solver_iterations', 30, 'PyBullet constraint solver iterations per step', 5, 200,
+    _s('physics_solver_iterations', 50, 'PyBullet constraint solver iterations per step', 5, 500,
        read_only=True),
+    _s('drive_no_load_speed_dps', 450.0, 'drive speed limit: torque that accelerates a joint fades out between '
+       '80 % and 100 % of this speed (thesis: max joint velocity > 360 deg/s); 0 = no limit', 0.0, 5000.0,
+       read_only=True),
+    _s('joint_armature_kgm2', 5e-4, 'reflected drive inertia added about each actuated joint axis (the thesis '
+       'model has massless legs; 100:1 harmonic drives reflect ~1e-4..1e-3); keeps the medial/distal gear '
+       'coupling from slipping under contact loads', 0.0, 0.01, read_only=True),
     # terrain
     _s('terrain.type', 'flat', 'flat | step (height_m, distance_m; height < 0 = step down) | slope (angle_deg, '
        'distance_m) | gravel (amplitude_m, seed, cell_size_m)', read_only=True, choices=TERRAIN_TYPES),

@@ -138,6 +138,10 @@ class Emulator:
         self._lift = np.array([np.clip(lift_q.reshape(18), self._q_min, self._q_max), np.zeros(18),
                                self._k_high, self._d, np.zeros(18)])
         self._sensor_offset = float(m.params.get('base_sensor_offset_m', 0.028))
+        self._offset_on = bool(self.params['base_sensor_offset_effect'])
+        self._v_nl = np.deg2rad(float(self.params['drive_no_load_speed_dps']))
+        self._inv_fade = 1.0 / (0.2 * self._v_nl) if self._v_nl > 0 else 0.0
+        self._meas_factor = np.ones(18)
         self._ready = False
         self._closed = False
         self.faults = FaultState()
@@ -187,6 +191,17 @@ class Emulator:
         for b in range(-1, p.getNumJoints(self.body, physicsClientId=cid)):
             p.changeDynamics(self.body, b, lateralFriction=friction, linearDamping=0.0, angularDamping=0.0,
                              physicsClientId=cid)
+        # Reflected drive inertia (armature) about each actuated joint axis (link frame z = joint axis): the
+        # harmonic drives (100:1) make it much larger than the tiny link inertias, and without it the solver
+        # lets the gear coupling slip under contact loads.
+        arm = float(self.params['joint_armature_kgm2'])
+        if arm > 0:
+            for leg in LEGS:
+                for ln in ('link1', 'link2', 'link3'):
+                    i = names[f'link:{leg}_{ln}']
+                    inertia = list(p.getDynamicsInfo(self.body, i, physicsClientId=cid)[2])
+                    inertia[2] += arm
+                    p.changeDynamics(self.body, i, localInertiaDiagonal=inertia, physicsClientId=cid)
         # Disable the default velocity motors: the joints are torque controlled.
         p.setJointMotorControlArray(self.body, self._idx_all, p.VELOCITY_CONTROL,
                                     forces=[0.0] * len(self._idx_all), physicsClientId=cid)
@@ -301,7 +316,17 @@ class Emulator:
             b = np.where(f.lift, self._lift, b)
         q_d = np.clip(b[0], self._q_min, self._q_max)
         tau = b[2] * (q_d - self._q) + b[3] * (b[1] - self._qd) + b[4]
+        if self._offset_on:
+            # The torque loop regulates the under-reading sensor to tau_d, so the joint applies more
+            # (sec. 3.2: the base joints are effectively stiffer than commanded).
+            self._meas_factor = self._offset_factor()
+            tau /= self._meas_factor
         np.clip(tau, -self._tau_max, self._tau_max, out=tau)
+        if self._v_nl > 0:
+            # Drive speed limit: torque that would accelerate a joint fades out between 80 % and 100 % of the
+            # no-load speed (the motors saturate; thesis: max joint velocity > 360 deg/s).
+            fade = np.clip((self._v_nl - np.abs(self._qd)) * self._inv_fade, 0.0, 1.0)
+            tau = np.where(tau * self._qd > 0.0, tau * fade, tau)
         if f.any:
             tau[f.limp | f.lock] = 0.0
         p.setJointMotorControlArray(self.body, self._idx, p.TORQUE_CONTROL, forces=tau.tolist(),
@@ -322,8 +347,8 @@ class Emulator:
         pos = self._q.copy()
         vel = self._qd.copy()
         eff = self._tau.copy()
-        if prm['base_sensor_offset_effect']:
-            eff *= self._offset_factor()
+        if self._offset_on:
+            eff *= self._meas_factor
         if prm['joint_angle_noise_std_rad'] > 0:
             pos += self._rng.standard_normal(18) * prm['joint_angle_noise_std_rad']
         if prm['joint_velocity_noise_std_rad_s'] > 0:
@@ -353,8 +378,9 @@ class Emulator:
         fac = np.ones((6, 3))
         r1 = np.maximum(np.abs(X), 1e-3)
         r2 = np.maximum(np.hypot(X, Z), 1e-3)
-        fac[:, 0] = np.clip((r1 - s) / r1, 0.0, 1.0)
-        fac[:, 1] = np.clip((r2 - s) / r2, 0.0, 1.0)
+        # floor: the foot inside the sensor radius is not a posture the leg reaches; keep the division sane
+        fac[:, 0] = np.clip((r1 - s) / r1, 0.25, 1.0)
+        fac[:, 1] = np.clip((r2 - s) / r2, 0.25, 1.0)
         return fac.reshape(18)
 
     def step(self, cmd=None) -> JointSample:

@@ -74,6 +74,10 @@ class HwSimNode(Node):
             self.emu = Emulator(model=model, params=emu_params, terrain=terrain)
         except ValueError as e:
             raise ParameterError(str(e)) from None
+        except RuntimeError as e:   # e.g. gui=true without a display
+            raise ParameterError(f"parameter 'gui' = {self.p['gui']}: {e}") from None
+        self._specs = {s.name: s for s in _specs()}
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.mode = self.p['mode']
         self._clock_pub = self.create_publisher(Clock, Topics.CLOCK, QOS_CLOCK_PUB)
         self._js_pub = self.create_publisher(JointState, Topics.JOINT_STATES, QOS_SENSOR_PUB)
@@ -84,13 +88,14 @@ class HwSimNode(Node):
         self._fault_sub = self.create_subscription(String, Topics.FAULTS, self._on_fault, QOS_DEFAULT)
         self._js = JointState()
         self._js.name = list(JOINT_NAMES)
-        self._clock = Clock()
+        self._clock_msg = Clock()
         self._odom = Odometry()
         self._odom.header.frame_id = 'world'
         self._odom.child_frame_id = 'base_link'
         # loop statistics
         self._periods = np.zeros(_WINDOW)
-        self._step_us = np.zeros(_WINDOW)
+        self._step_us = np.zeros(_WINDOW)     # emulator step: physics + state read + torque command
+        self._work_us = np.zeros(_WINDOW)     # step + publishing clock, joint_states, ground truth
         self._nper = 0
         self._last_pub_wall = None
         self._window_start = (time.perf_counter(), 0)
@@ -108,6 +113,27 @@ class HwSimNode(Node):
             f'{self.emu.ground_truth()["position"][2] * 1000:.1f} mm')
 
     # ------------------------------------------------------------------ callbacks
+    def _on_set_parameters(self, params):
+        """Run-time changes of the writable parameters (read-only ones are refused by rclpy itself)."""
+        from rcl_interfaces.msg import SetParametersResult
+        updates = {}
+        for prm in params:
+            spec = self._specs.get(prm.name)
+            if spec is None:
+                continue           # use_sim_time and friends
+            value = prm.value
+            if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            try:
+                updates[prm.name] = config.check_value(prm.name, spec.validate(value))
+            except (ParameterError, ValueError) as e:
+                return SetParametersResult(successful=False, reason=str(e))
+        self.p.update(updates)
+        self.emu.params.update({k: v for k, v in updates.items() if k in self.emu.params})
+        if updates:
+            self.get_logger().info(f'parameters changed: {updates}')
+        return SetParametersResult(successful=True)
+
     def _on_command(self, msg: Float64MultiArray):
         emu = self.emu
         if not emu.accept_command(msg.data):
@@ -134,8 +160,8 @@ class HwSimNode(Node):
     def _publish(self, s):
         t = s.stamp_s
         stamp = s_to_stamp(t)
-        self._clock.clock = stamp
-        self._clock_pub.publish(self._clock)
+        self._clock_msg.clock = stamp
+        self._clock_pub.publish(self._clock_msg)
         js = self._js
         js.header.stamp = stamp
         js.position = array.array('d', s.position.tobytes())
@@ -180,6 +206,7 @@ class HwSimNode(Node):
         steps = self.emu.stats['steps'] - n0
         per = self._periods[:self._nper] * 1e3
         su = self._step_us[:min(steps, _WINDOW)]
+        wu = self._work_us[:min(steps, _WINDOW)]
         d = {'mode': self.mode, 'sim_time_s': self.emu.time_s,
              'rate_hz': steps / (now - w0) if now > w0 else 0.0,
              'period_p50_ms': float(np.percentile(per, 50)) if per.size else 0.0,
@@ -187,6 +214,8 @@ class HwSimNode(Node):
              'period_max_ms': float(per.max()) if per.size else 0.0,
              'step_us_p50': float(np.percentile(su, 50)) if su.size else 0.0,
              'step_us_p99': float(np.percentile(su, 99)) if su.size else 0.0,
+             'work_us_p50': float(np.percentile(wu, 50)) if wu.size else 0.0,
+             'work_us_p99': float(np.percentile(wu, 99)) if wu.size else 0.0,
              **self.loop_stats}
         self._window_start = (now, self.emu.stats['steps'])
         self._nper = 0
@@ -224,10 +253,12 @@ class HwSimNode(Node):
     def _step(self):
         t0 = time.perf_counter()
         s = self.emu.step()
-        n = self.emu.stats['steps']
-        self._step_us[(n - self._window_start[1] - 1) % _WINDOW] = (time.perf_counter() - t0) * 1e6
+        t1 = time.perf_counter()
+        i = (self.emu.stats['steps'] - self._window_start[1] - 1) % _WINDOW
+        self._step_us[i] = (t1 - t0) * 1e6
         self._sample = s
         self._publish(s)
+        self._work_us[i] = (time.perf_counter() - t0) * 1e6
 
     def _done(self, until):
         if self._stop or not self.context.ok():
@@ -286,12 +317,14 @@ class HwSimNode(Node):
                     if self._commander_present and not self._answered:
                         # Block in the executor: it wakes on the command (and runs in-process commanders).
                         deadline = time.perf_counter() + lockstep_timeout
-                        while not self._answered and self.context.ok():
+                        while self.context.ok():
                             rem = deadline - time.perf_counter()
                             if rem <= 0:
                                 self.loop_stats['late_commands'] += 1
                                 break
-                            ex.spin_once(timeout_sec=rem)
+                            ex.spin_once(timeout_sec=min(rem, 0.001))
+                            if self._answered or (self._poll_commands() and self._answered):
+                                break
                 else:   # fast
                     self._poll_commands()
                     if n % every == 0:

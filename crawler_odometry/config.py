@@ -14,7 +14,8 @@ NODE_NAME = 'leg_odometry'
 BUILTIN = {
     'contact': {'enter_force_n': 3.0, 'stay_force_n': 1.5},
     'stage1': {'min_contacts': 3, 'min_spread_m': 0.02, 'slip_threshold_m': 3.0e-5,
-               'discard_threshold_m': 8.0e-5, 'invalid_window_s': 1.0, 'invalid_after_discards': 100},
+               'discard_threshold_m': 8.0e-5, 'invalid_window_s': 1.0, 'invalid_after_discards': 100,
+               'foot_contact_point': True},
     'stage2': {'min_contacts': 3, 'min_force_ratio': 0.5, 'max_force_ratio': 1.6,
                'init_tilt_from_torques': True, 'init_samples': 50},
     'stage3': {'qp_rad2': [2.0e-8, 2.0e-8], 'qm_rad2': [0.05, 0.05], 'p0_rad2': [1.0e-4, 1.0e-4]},

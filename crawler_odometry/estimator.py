@@ -59,6 +59,7 @@ class LegOdometry:
         self.cfg, self.profiles, self.profile = cfgmod.resolve(params)
         self._explicit = params if isinstance(params, dict) else None
         self.weight_n = float(self.model.total_mass) * GRAVITY
+        self._M_body_0 = np.einsum('lij,jk->lik', self.model.R_body_B, self.model.R_B0)   # frame 0 -> base_link
         c = self.cfg['contact']
         self.contact = ContactDetector(c['enter_force_n'], c['stay_force_n'], len(LEGS))
         self.stage1 = Stage1(self.cfg)
@@ -83,6 +84,9 @@ class LegOdometry:
         self.k_yaw = float(cv['yaw_noise_rad_per_rad'])
         self.twist_tau = float(self.cfg['twist_time_constant_s'])
         self.jump_back_s = float(self.cfg['clock_jump_back_s'])
+        s1c = self.cfg['stage1']
+        self.rolling_radius = (float(self.model.params.get('foot_radius_m', 0.0))
+                               if s1c.get('foot_contact_point', True) else 0.0)
         s2 = self.cfg['stage2']
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
         self.init_samples = max(1, int(s2['init_samples']))
@@ -123,12 +127,14 @@ class LegOdometry:
         self.initialised = not self.init_from_torques
         self._n_updates = 0
         self.last = None
+        self._q_prev = None
 
     def _reinitialise(self):
         """Emulator restart (clock jumped back): new contact history, same pose (odom stays continuous)."""
         self.stage1.reset()
         self.contact.reset()
         self.last_stamp = None
+        self._q_prev = None
         self.v_body[:] = 0.0
         self.w_body[:] = 0.0
         self.reinit_count += 1
@@ -152,9 +158,13 @@ class LegOdometry:
         self.last_stamp = t
 
         feet = self.model.fk(q)
+        roll_corr = None
+        if self.rolling_radius > 0.0 and self._q_prev is not None:
+            roll_corr = self._rolling_correction(q, q - self._q_prev)
+        self._q_prev = q.copy()
         forces = self.model.foot_forces(q, tau)
         contact = self.contact.update(forces)
-        s1 = self.stage1.step(t, feet, contact)
+        s1 = self.stage1.step(t, feet, contact, roll_corr)
         meas = self.stage2.measure(forces, contact)
 
         if not self.initialised and meas is not None:
@@ -189,6 +199,22 @@ class LegOdometry:
             self._propagate_covariance(s1, R_odo, d_world)
             self._update_twist(s1, R_odo, dt)
         return self._estimate(t, s1, contact, reinit, meas)
+
+    def _rolling_correction(self, q, dq):
+        """Per-foot shift that pairs the material contact point of each spherical foot over one step.
+
+        The FK point is the centre of the foot sphere (radius r). A foot that rolls without slipping moves its
+        centre although its contact point stays put ("rolling ground contacts", sec. 6.2.1): with the distal
+        link turning by dtheta (base_link) the contact point at t-1 (centre - r up) is at centre_t - r up -
+        r dtheta x up at t. The common -r up cancels in the fit; the rest is returned (6, 3).
+        Distal link rotation in frame 0 of each leg: about z0 by dth1 and about the leg-plane normal
+        (sin th1, -cos th1, 0) by d(th2 + 2 th3) (medial and distal joints coupled 1:1).
+        """
+        t1 = q[:, 0]
+        d23 = dq[:, 1] + 2.0 * dq[:, 2]
+        w0 = np.stack([np.sin(t1) * d23, -np.cos(t1) * d23, dq[:, 0]], axis=-1)
+        w_body = np.einsum('lij,lj->li', self._M_body_0, w0)
+        return -self.rolling_radius * np.cross(w_body, self.R[2, :])
 
     def _propagate_covariance(self, s1, R_odo, d_world):
         # Per-increment translation variance from the fit residual (shared by n feet) plus a path-proportional

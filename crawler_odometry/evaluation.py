@@ -24,7 +24,8 @@ from .estimator import LegOdometry
 X_CHECKPOINTS_M = (0.5, 1.0, 1.5)
 YAW_CHECKPOINTS_DEG = (30.0, 60.0, 90.0)
 KITTI_SEGMENTS_M = (0.25, 0.5, 1.0)
-PATH_SAMPLE_S = 0.05          # the path length is measured on 20 Hz samples (ignores the 1 kHz body jitter)
+PATH_SAMPLE_S = 0.05          # the path length is measured on 20 Hz samples ...
+PATH_SMOOTH_S = 2.0           # ... of the body position averaged over about one gait cycle
 STAGES = ('stage1', 'fused')
 
 
@@ -83,12 +84,16 @@ def _wrap(a):
 
 
 def path_length(t, p):
-    """Cumulative travelled path (N,), measured on PATH_SAMPLE_S samples and interpolated back."""
+    """Cumulative travelled path (N,) of the body: measured on PATH_SAMPLE_S samples after a moving average over
+    PATH_SMOOTH_S, so that the sway and bobbing of the gait do not count as travel; interpolated back to t."""
+    from scipy.ndimage import uniform_filter1d
     t = np.asarray(t, float)
     if len(t) < 2:
         return np.zeros(len(t))
     grid = np.arange(t[0], t[-1] + PATH_SAMPLE_S, PATH_SAMPLE_S)
     pg = np.stack([np.interp(grid, t, p[:, i]) for i in range(3)], axis=-1)
+    width = max(1, int(round(PATH_SMOOTH_S / PATH_SAMPLE_S)))
+    pg = uniform_filter1d(pg, size=width, axis=0, mode='nearest')
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pg, axis=0), axis=1))])
     return np.interp(t, grid, s)
 

@@ -119,9 +119,12 @@ class Stage1:
     def _usable(self, fit: FitResult) -> bool:
         return fit.n >= self.min_contacts and fit.spread_m >= self.min_spread_m / 2.0
 
-    def step(self, stamp_s: float, feet: np.ndarray, contact: np.ndarray) -> Stage1Step:
+    def step(self, stamp_s: float, feet: np.ndarray, contact: np.ndarray, shift: np.ndarray = None) -> Stage1Step:
+        """``shift`` (6, 3), optional: added to the current feet for this step's fit only (foot rolling)."""
         prev_feet, prev_contact = self.prev_feet, self.prev_contact
         self.prev_feet, self.prev_contact = feet.copy(), contact.copy()
+        if shift is not None:
+            feet = feet + shift
         eye, zero = np.eye(3), np.zeros(3)
         if prev_feet is None:
             return Stage1Step(eye, zero, STATUS_INIT, 0.0, 0, np.zeros(len(feet)))

@@ -86,8 +86,7 @@ class ContactDetector:
             a = 1.0 if self.p.filter_time_s <= 0 else min(1.0, dt_s / self.p.filter_time_s)
             self._tau += a * (tau - self._tau)
         f = self.model.foot_forces(q, self._tau)
-        good_f = np.all(np.isfinite(f), axis=1)
-        f = np.where(good_f[:, None], f, 0.0)
+        f = np.where(np.isfinite(f), f, 0.0)      # singular (fully extended) legs: torque test only
         fz = f[:, 2]
         # Hysteresis: a leg already supported keeps support down to the lower threshold.
         thr = np.where(self.support, self.p.support_stay_n, self.p.support_enter_n)

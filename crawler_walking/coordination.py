@@ -276,6 +276,23 @@ class GaitBatch:
         if immediate:
             self._lost_pose_update(0.0)
 
+    _BATCH_ARRAYS = ('phase', 'f', 'height', 'height_target', 'offset', 'offset_target', 'z', 's', 'rate',
+                     'start', 'target', 'z0', 't_td', 'waiting', 'recovering', 'held', 'cmd', 'r_pep', 'contrib',
+                     'central_stop', 'internal_stop', 'swing_started', 'touchdown', 'stance_vel', 'foot_vel',
+                     'lost_from', 'lost_t', '_M')
+
+    def take(self, idx):
+        """Keep only the robots idx (the simulator drops commands already classified unstable)."""
+        idx = np.asarray(idx)
+        for name in self._BATCH_ARRAYS:
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[idx]))
+        self.n = len(idx)
+        self._no_event = np.zeros((self.n, 6), bool)
+        self._no_event.flags.writeable = False
+        self._no_stop = np.zeros(self.n, bool)
+        self._no_stop.flags.writeable = False
+        self.any_recovering = bool(self.recovering.any())
+
     def foot_xy_rel(self) -> np.ndarray:
         """Current foot xy relative to the circle centres (swing: on its straight line)."""
         return self.f
@@ -377,8 +394,8 @@ class GaitBatch:
         M[:, 1] = stance
         M[:, 1] *= -1.0
         M[:, 2] = np.where(stance, mn(d_pep * (0.5 / r_nom) - 1.0, 0.0), 0.0)
-        contrib = np.einsum('nmi,mij->nmj', M, self._Wm)
-        r_pep = mn(mx(r_nom + contrib.sum(axis=1), 0.0), p.r_pep_max_m)
+        contrib = np.matmul(M.transpose(1, 0, 2), self._Wm)          # (3, n, 6): per mechanism, receiver
+        r_pep = mn(mx(r_nom + contrib[0] + contrib[1] + contrib[2], 0.0), p.r_pep_max_m)
         self.r_pep = r_pep
 
         # 3. step requests: a stance foot on/outside its PEP circle, moving outwards; mechanism 0 arbitration
@@ -451,7 +468,7 @@ class GaitBatch:
 
         c = self.contrib
         c[:, 0] = np.where(held, mx(rad - r_pep, 0.0), 0.0)   # radial stance beyond the PEP (mechanism 0)
-        c[:, 1:] = contrib
+        c[:, 1:] = contrib.transpose(1, 0, 2)
         return self
 
 

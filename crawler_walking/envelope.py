@@ -3,8 +3,7 @@
 One YAML file per leg configuration in ``params/envelopes/`` (``none.yaml``, ``L1.yaml`` ... ``R3.yaml``),
 written by ``crawler-gait-sim sweep``. Each holds a polygon per command plane -- ``vx_vy`` (m/s, m/s),
 ``vx_wz`` (m/s, rad/s), ``vy_wz`` (m/s, rad/s) -- as a list of [a, b] vertices. The polygons are star-shaped
-around the origin (built ray by ray from the stable grid points, conservatively: the last stable sample of
-each ray), so scaling a command towards zero always ends up inside.
+around the origin: the boundary of the stable grid region that contains the origin (see region_polygon).
 
 A command (vx, vy, wz) is inside the envelope when each of its three plane projections is inside the plane's
 polygon (the sweeps map the three planes, not the full 3-D volume).
@@ -131,39 +130,50 @@ class VelocityEnvelope:
                 return False
         return True
 
-    def scale_into(self, vx: float, vy: float, wz: float, iterations: int = 30):
-        """The command scaled towards zero (direction kept) by the least amount that puts it inside."""
+    def _inside_along(self, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+        pts = s[:, None] * c[None, :]
+        inside = np.ones(len(s), bool)
+        for p, (i, j) in PLANE_AXES.items():
+            inside &= points_in_polygon(pts[:, [i, j]], self.polygons[p])
+        return inside
+
+    def _ray_limit(self, c: np.ndarray, s_max: float = 1.0, samples: int = 400) -> float:
+        """Largest s <= s_max such that the whole segment 0 -> s c is inside (to 1e-4 relative)."""
+        s = np.linspace(0.0, s_max, samples + 1)[1:]
+        inside = self._inside_along(c, s)
+        if inside.all():
+            return s_max
+        k = int(np.flatnonzero(~inside)[0])
+        lo = s[k - 1] if k > 0 else 0.0
+        hi = s[k]
+        for _ in range(12):
+            mid = 0.5 * (lo + hi)
+            if self._inside_along(c, np.array([mid]))[0]:
+                lo = mid
+            else:
+                hi = mid
+        return float(lo)
+
+    def scale_into(self, vx: float, vy: float, wz: float):
+        """The command scaled towards zero (direction kept) by the least amount that puts it inside
+        (along a segment from the origin that stays inside)."""
         c = np.array([vx, vy, wz], float)
         if not np.all(np.isfinite(c)):
             return 0.0, 0.0, 0.0
         if self.contains(*c):
             return float(c[0]), float(c[1]), float(c[2])
-        lo, hi = 0.0, 1.0
-        for _ in range(iterations):
-            mid = 0.5 * (lo + hi)
-            if self.contains(*(mid * c)):
-                lo = mid
-            else:
-                hi = mid
-        s = lo
+        s = self._ray_limit(c)
         return float(s * c[0]), float(s * c[1]), float(s * c[2])
 
     def extremes(self) -> dict:
         """Largest feasible speeds along the axes (from the polygons), for summaries and the README."""
-        def ray(plane, direction):
-            poly = self.polygons[plane]
-            d = np.asarray(direction, float)
-            lo, hi = 0.0, 10.0
-            for _ in range(40):
-                mid = 0.5 * (lo + hi)
-                if points_in_polygon((mid * d)[None], poly)[0]:
-                    lo = mid
-                else:
-                    hi = mid
-            return round(lo, 5)
-        return {'vx_forward_m_s': ray('vx_vy', (1, 0)), 'vx_backward_m_s': ray('vx_vy', (-1, 0)),
-                'vy_left_m_s': ray('vx_vy', (0, 1)), 'vy_right_m_s': ray('vx_vy', (0, -1)),
-                'wz_left_rad_s': ray('vx_wz', (0, 1)), 'wz_right_rad_s': ray('vx_wz', (0, -1))}
+        def ray(axis, sign):
+            c = np.zeros(3)
+            c[axis] = sign
+            return round(self._ray_limit(c, s_max=2.0, samples=2000), 5)
+        return {'vx_forward_m_s': ray(0, 1), 'vx_backward_m_s': ray(0, -1),
+                'vy_left_m_s': ray(1, 1), 'vy_right_m_s': ray(1, -1),
+                'wz_left_rad_s': ray(2, 1), 'wz_right_rad_s': ray(2, -1)}
 
     def mirrored(self) -> 'VelocityEnvelope':
         """Left/right mirror image (vy -> -vy, wz -> -wz): the envelope of the mirrored leg configuration."""
@@ -176,35 +186,56 @@ class VelocityEnvelope:
 
 
 # ---------------------------------------------------------------------- construction from a stability grid
-def star_polygon(a_vals: np.ndarray, b_vals: np.ndarray, stable: np.ndarray, n_rays: int = 72,
-                 substeps: int = 4) -> np.ndarray:
-    """Star-shaped polygon around the origin from a stability grid stable[ia, ib] on axes a_vals x b_vals.
+def _simplify(poly: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """Drop repeated and collinear vertices (marching squares gives many along straight edges)."""
+    keep = []
+    n = len(poly)
+    for i in range(n):
+        p0, p1, p2 = poly[i - 1], poly[i], poly[(i + 1) % n]
+        if np.hypot(*(p1 - p0)) < tol:
+            continue
+        cross = (p1[0] - p0[0]) * (p2[1] - p1[1]) - (p1[1] - p0[1]) * (p2[0] - p1[0])
+        if abs(cross) > tol * max(np.hypot(*(p2 - p0)), tol):
+            keep.append(p1)
+    return np.array(keep) if len(keep) >= 3 else poly
 
-    Along each ray (angles uniform in axis-normalised coordinates) the radius grows in quarter-cell steps while
-    the nearest grid point is stable and inside the grid; the last such sample is the vertex.
+
+def _area(poly):
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def region_polygon(a_vals: np.ndarray, b_vals: np.ndarray, stable: np.ndarray, level: float = 0.75) -> np.ndarray:
+    """Boundary of the stable region around the origin from a grid stable[ia, ib] on axes a_vals x b_vals.
+
+    The iso-line ``level`` of the 0/1 stability field (marching squares, contourpy) is taken: with 0.75 the
+    boundary runs a quarter of the way from the outermost stable points towards their unstable neighbours
+    (slightly optimistic against the sampling, not a full half cell). The closed line that encloses the origin
+    and has the largest area is returned (holes are ignored). Commands in it are stable to grid resolution.
     """
+    import contourpy
     a_vals, b_vals = np.asarray(a_vals, float), np.asarray(b_vals, float)
-    sa = max(abs(a_vals).max(), 1e-12)
-    sb = max(abs(b_vals).max(), 1e-12)
-    da = np.min(np.diff(a_vals)) / sa
-    db = np.min(np.diff(b_vals)) / sb
-    step = min(da, db) / substeps
-    radii = np.arange(0.0, 1.5 + step, step)
-    verts = []
-    for th in np.linspace(0.0, 2 * np.pi, n_rays, endpoint=False):
-        ua, ub = np.cos(th), np.sin(th)
-        last = 0.0
-        for r in radii:
-            a, b = r * ua * sa, r * ub * sb
-            if a < a_vals[0] - 1e-12 or a > a_vals[-1] + 1e-12 or b < b_vals[0] - 1e-12 or b > b_vals[-1] + 1e-12:
-                break
-            ia = int(np.argmin(np.abs(a_vals - a)))
-            ib = int(np.argmin(np.abs(b_vals - b)))
-            if not stable[ia, ib]:
-                break
-            last = r
-        verts.append((last * ua * sa, last * ub * sb))
-    return np.array(verts)
+    da, db = a_vals[1] - a_vals[0], b_vals[1] - b_vals[0]
+    ap = np.concatenate([[a_vals[0] - da], a_vals, [a_vals[-1] + da]])
+    bp = np.concatenate([[b_vals[0] - db], b_vals, [b_vals[-1] + db]])
+    z = np.zeros((len(ap), len(bp)))
+    z[1:-1, 1:-1] = np.asarray(stable, float)
+    gen = contourpy.contour_generator(ap, bp, z.T, line_type='Separate')
+    best, best_area = None, -1.0
+    for line in gen.lines(level):
+        poly = np.asarray(line, float)
+        if len(poly) > 1 and np.allclose(poly[0], poly[-1]):
+            poly = poly[:-1]
+        if len(poly) < 3 or not points_in_polygon(np.zeros((1, 2)), poly)[0]:
+            continue
+        ar = _area(poly)
+        if ar > best_area:
+            best, best_area = poly, ar
+    if best is None:
+        # origin not stable (should not happen: standing still is stable): a tiny box around it
+        e = 0.25
+        return np.array([[-e * da, -e * db], [e * da, -e * db], [e * da, e * db], [-e * da, e * db]])
+    return _simplify(best)
 
 
 def make_metadata(grid: dict, duration_s: float, dt_s: float, **extra) -> dict:

@@ -3,9 +3,9 @@
 Rule (per leg, evaluated every sample; a leg already lost is not evaluated):
 
 1. Sensor dropout: any NaN/inf value of the leg (position, velocity or effort), or the leg's position and
-   effort values bit-identical for ``stale_time_s`` while the other legs' values change (a frozen sensor: real
-   and simulated sensors always show some change while the robot is powered; if every leg is frozen the
-   cause is upstream and no single leg is blamed).
+   effort values bit-identical for ``stale_time_s`` while the leg's own commanded angles moved by more than
+   ``stale_min_command_rad`` (a frozen sensor: a leg that is driven never reports bit-identical readings; a
+   leg held still, e.g. during a central stop, is not blamed).
 2. Limp or locked leg: the joint controller's own law predicts the torque, tau_hat = sat(K (q_d - q) +
    D (qd_d - qd) + tau_ff). A joint is *inconsistent* when the measured torque differs from tau_hat by more than
    ``torque_residual_nm`` (a limp joint produces no torque although the law asks for it) or when the tracking
@@ -29,11 +29,12 @@ from crawler_msgs_py.layout import LEGS
 class FailureDetectionParams:
     enabled: bool = True
     stale_time_s: float = 0.05
+    stale_min_command_rad: float = 0.002   # ... while the leg's commands moved at least this much (sum |dq|)
     torque_residual_nm: float = 0.6
     tracking_error_rad: float = 0.45
     persist_time_s: float = 0.6
     recovery_rate: float = 0.5
-    report_recovery: bool = False     # a detected leg stays lost until the operator clears it
+    check_every_n: int = 5            # the persistence test runs every n samples (its time scale is 0.6 s)
 
     @classmethod
     def from_dict(cls, d: Optional[dict]) -> 'FailureDetectionParams':
@@ -59,10 +60,14 @@ class FailureDetector:
         self._last_pos = None
         self._last_eff = None
         self._stale_t = np.zeros(6)
+        self._stale_cmd = np.zeros(6)
+        self._last_cmd_pos = None
         self.score = np.zeros(6)
         self.failed = np.zeros(6, bool)
         self.reason = [''] * 6
         self.max_score = np.zeros(6)       # for the false-alarm statistics
+        self._n = 0
+        self._acc_dt = 0.0
 
     def clear(self, legs=None):
         idx = range(6) if legs is None else [LEGS.index(l) for l in legs]
@@ -86,16 +91,24 @@ class FailureDetector:
         nonfinite = ~(np.all(np.isfinite(pos), 1) & np.all(np.isfinite(vel), 1) & np.all(np.isfinite(eff), 1))
         if self._last_pos is not None:
             same = np.all(pos == self._last_pos, 1) & np.all(eff == self._last_eff, 1)
-            changed = ~same
-            others_move = (changed.sum() - changed) > 0
-            self._stale_t = np.where(same & others_move, self._stale_t + dt, 0.0)
+            moved = np.zeros(6)
+            if cmd is not None and self._last_cmd_pos is not None:
+                moved = np.abs(np.asarray(cmd.position) - self._last_cmd_pos).sum(axis=1)
+            self._stale_t = np.where(same, self._stale_t + dt, 0.0)
+            self._stale_cmd = np.where(same, self._stale_cmd + moved, 0.0)
         self._last_pos, self._last_eff = pos.copy(), eff.copy()
-        stale = self._stale_t >= self.p.stale_time_s
+        self._last_cmd_pos = None if cmd is None else np.array(cmd.position, float)
+        # frozen readings while the leg is commanded to move: a measuring robot never repeats bit-identical
+        # values then (standing still, e.g. in a central stop, is not blamed)
+        stale = (self._stale_t >= self.p.stale_time_s) & (self._stale_cmd > self.p.stale_min_command_rad)
         for i in np.flatnonzero((nonfinite | stale) & ~skip & ~self.failed):
             self.failed[i] = True
             self.reason[i] = 'sensor dropout (NaN/inf)' if nonfinite[i] else 'sensor dropout (stale values)'
             new.append(LEGS[i])
-        if cmd is not None:
+        self._n += 1
+        self._acc_dt += dt
+        if cmd is not None and self._n % max(1, int(self.p.check_every_n)) == 0:
+            dt, self._acc_dt = self._acc_dt, 0.0
             with np.errstate(invalid='ignore'):
                 err = np.asarray(cmd.position) - pos
                 tau_hat = (np.asarray(cmd.stiffness) * err + np.asarray(cmd.damping) * (np.asarray(cmd.velocity)

@@ -155,31 +155,38 @@ def cyclic_minima(t, margin, phase, transient_s) -> list:
 
 
 def _progress_printer(label, stream=sys.stderr):
-    state = {'next': 0.0, 't0': time.time()}
+    """Progress to stderr: one updating line on a terminal, a line per 10 % in a log file."""
+    tty = hasattr(stream, 'isatty') and stream.isatty()
+    state = {'next': 0.0, 't0': time.time(), 'done': False}
 
     def cb(frac):
-        if frac >= state['next'] or frac >= 1.0:
-            el = time.time() - state['t0']
-            eta = el / frac - el if frac > 0 else 0.0
-            stream.write(f'\r{label}: {100 * frac:5.1f} %  {el:6.1f} s elapsed, eta {eta:6.1f} s')
-            if frac >= 1.0:
-                stream.write('\n')
-            stream.flush()
-            state['next'] = frac + 0.05
+        if state['done'] or not (frac >= state['next'] or frac >= 1.0):
+            return
+        el = time.time() - state['t0']
+        eta = el / frac - el if frac > 0 else 0.0
+        line = f'{label}: {100 * frac:5.1f} %  {el:6.1f} s elapsed, eta {eta:6.1f} s'
+        stream.write(('\r' + line + ('\n' if frac >= 1.0 else '')) if tty else line + '\n')
+        stream.flush()
+        state['next'] = frac + (0.02 if tty else 0.1)
+        state['done'] = frac >= 1.0
     return cb
 
 
 def simulate(commands, params: CoordinationParams = None, model=None, lost: Sequence[str] = (),
              cog_shift: bool = False, waves: str = None, duration_s: float = 180.0, dt_s: float = 0.01,
              transient_s: float = None, margin: bool = False, margin_every: int = 1, record: bool = False,
-             lost_at_s: float = 0.0, initial_f_xy=None, progress=None) -> SimResult:
+             lost_at_s: float = 0.0, initial_f_xy=None, progress=None, drop_unstable: bool = False) -> SimResult:
     """Simulate every command (n, 3) = (vx, vy, wz) for duration_s; see SimResult.
 
     ``lost`` legs are lost from the start (or from ``lost_at_s``, with the rewiring in that step).
     ``cog_shift`` applies the leg-loss COG shift of the params (sec. 5.3) to the body offset.
     ``transient_s`` defaults to a third of the duration (at least 20 s).
+    ``drop_unstable``: stop simulating a command once it is classified unstable (every 10 s after the
+    transient); its statistics then cover the simulated part only (sweeps only need the classification).
     """
     t_wall = time.time()
+    if record:
+        drop_unstable = False
     if isinstance(progress, str):
         progress = _progress_printer(progress)
     model = model or default_model()
@@ -217,7 +224,7 @@ def simulate(commands, params: CoordinationParams = None, model=None, lost: Sequ
     hist = np.zeros((n, 7), np.int64)
     mmin = np.full(n, np.inf)
     msum = np.zeros(n)
-    mcount = 0
+    mcount = np.zeros(n, np.int64)
     dist = np.zeros(n)
     speed = np.hypot(cmds[:, 0], cmds[:, 1])
     prev_stop = np.zeros(n, bool)
@@ -229,6 +236,10 @@ def simulate(commands, params: CoordinationParams = None, model=None, lost: Sequ
         tr_edge = np.full((steps, n, 2), -1, np.int8)
         tr_rpep = np.zeros((steps, n, 6), np.float32)
     every = max(1, steps // 200)
+    alive = np.arange(n)
+    sub = slice(None)                # index of the live commands into the full-size accumulators
+    n_after = np.zeros(n, np.int64)
+    check_every = max(1, int(round(10.0 / dt_s)))
     for k in range(steps):
         if k == k_loss:
             b.set_lost(lost)
@@ -239,25 +250,37 @@ def simulate(commands, params: CoordinationParams = None, model=None, lost: Sequ
         stop = b.central_stop
         new_stop = stop & ~prev_stop
         prev_stop = stop
-        stops_total += new_stop
+        stops_total[sub] += new_stop
         if not stop.all():
-            dist += np.where(stop, 0.0, speed * dt_s)
+            dist[sub] += np.where(stop, 0.0, speed[sub] * dt_s)
         m = None
         if margin and (k % margin_every == 0 or record):
             feet = b.c + b.f - b.offset[:, None, :]
             m, edge = stability_margin(feet, ph == STANCE)
         if k >= k0:
             ov = sw[:, pairs[:, 0]] & sw[:, pairs[:, 1]]
-            overlap += ov.any(axis=1)
-            stop_steps += stop
-            stops += new_stop
-            stance_steps += ph == STANCE
-            onsets += b.swing_started
-            hist[rows, sw.sum(axis=1)] += 1
+            overlap[sub] += ov.any(axis=1)
+            stop_steps[sub] += stop
+            stops[sub] += new_stop
+            stance_steps[sub] += ph == STANCE
+            onsets[sub] += b.swing_started
+            hist[alive, sw.sum(axis=1)] += 1
+            n_after[sub] += 1
             if m is not None:
-                mmin = np.minimum(mmin, m)
-                msum += m
-                mcount += 1
+                mmin[sub] = np.minimum(mmin[sub], m)
+                msum[sub] += m
+                mcount[sub] += 1
+            if drop_unstable and (k - k0) % check_every == check_every - 1:
+                keep = (overlap[alive] == 0) & (stop_steps[alive] == 0)
+                if not keep.all():
+                    # commands already unstable need no further simulation
+                    idx = np.flatnonzero(keep)
+                    b.take(idx)
+                    alive = alive[idx]
+                    sub = alive
+                    prev_stop = prev_stop[idx]
+                    if len(alive) == 0:
+                        break
         if record:
             tr_phase[k] = ph
             tr_stop[k] = stop
@@ -267,7 +290,9 @@ def simulate(commands, params: CoordinationParams = None, model=None, lost: Sequ
                 tr_edge[k] = edge
         if progress is not None and (k % every == 0 or k == steps - 1):
             progress((k + 1) / steps)
-    n_after = max(1, steps - k0)
+    if progress is not None:
+        progress(1.0)
+    n_after = np.maximum(n_after, 1)[:, None]
     duty = stance_steps / n_after
     duty[:, [IDX[l] for l in lost]] = np.nan
     stable = (overlap == 0) & (stops == 0) & (stop_steps == 0)
@@ -276,7 +301,7 @@ def simulate(commands, params: CoordinationParams = None, model=None, lost: Sequ
                     central_stop_steps=stop_steps, central_stops=stops, central_stops_total=stops_total,
                     duty_factor=duty, steps_per_leg=onsets, swing_count_hist=hist / n_after,
                     min_margin_m=np.where(np.isfinite(mmin), mmin, np.nan) if margin else np.full(n, np.nan),
-                    mean_margin_m=msum / max(1, mcount) if margin else np.full(n, np.nan),
+                    mean_margin_m=msum / np.maximum(1, mcount) if margin else np.full(n, np.nan),
                     distance_m=dist, wall_s=time.time() - t_wall)
     if record:
         res.trace = {'t': (np.arange(steps) + 1) * dt_s, 'phase': tr_phase, 'margin': tr_margin,

@@ -116,9 +116,8 @@ class Reflexes:
 
     def clear_higher_level(self):
         """The higher level has reacted (new command, safety value change): leave the failed-search state."""
-        for i in np.flatnonzero(self.search_state == _S_FAILED):
-            self.search_state[i] = _S_IDLE
-            self.search_xy[i] = 0.0
+        for i in np.flatnonzero((self.search_state == _S_FAILED) | (self.search_state == _S_RETURN)):
+            self.search_state[i] = _S_IDLE     # the foot stays at its last foothold until the next swing
         self._failed[:] = False
 
     def _event(self, name, i):

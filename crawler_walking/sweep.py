@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .coordination import CoordinationParams
-from .envelope import PLANES, VelocityEnvelope, config_name, make_metadata, star_polygon
+from .envelope import PLANES, VelocityEnvelope, config_name, make_metadata, region_polygon
 from .gait_sim import simulate, simulate_parallel
 
 WZ_UNIT = np.deg2rad(1.0)
@@ -23,7 +23,7 @@ WZ_UNIT = np.deg2rad(1.0)
 def grid(quick: bool = False, v_max: float = 0.1, wz_max_deg: float = 30.0):
     """Axis values per plane: (a_vals, b_vals). Full planes (the thesis' vx >= 0 half has 861 points)."""
     dv = 0.01 if quick else 0.005
-    dw = 5.0 if quick else 2.5
+    dw = 2.5 if quick else 1.25     # fine in wz: curves of 2 m radius at 90 mm/s need 2.6 deg/s
     v = np.round(np.arange(-v_max, v_max + 1e-9, dv), 6)
     w = np.deg2rad(np.round(np.arange(-wz_max_deg, wz_max_deg + 1e-9, dw), 6))
     return {'vx_vy': (v, v), 'vx_wz': (v, w), 'vy_wz': (v, w)}
@@ -68,7 +68,7 @@ def run_config(lost, cog_shift, axes, params, duration_s, dt_s, processes, label
         k += len(c)
         cmds.append(c)
     res = simulate_parallel(np.vstack(cmds), processes=processes, label=label, params=params, lost=lost,
-                            cog_shift=cog_shift, duration_s=duration_s, dt_s=dt_s)
+                            cog_shift=cog_shift, duration_s=duration_s, dt_s=dt_s, drop_unstable=True)
     out = {}
     for plane in PLANES:
         a, b = axes[plane]
@@ -102,6 +102,9 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
         log.write(f'[sweep] {name}: {sum(len(a) * len(b) for a, b in axes.values())} commands, '
                   f'{duration_s:.0f} s at dt {dt_s * 1e3:.0f} ms\n')
         maps[name], walls[name] = run_config(lost, cog, axes, params, duration_s, dt_s, processes, name)
+    raw = {f'{name}__{p}': m for name, mp in maps.items() for p, m in mp.items()}
+    raw.update({f'axis__{p}__{k}': v for p, ab in axes.items() for k, v in zip('ab', ab)})
+    np.savez_compressed(out / 'maps.npz', **raw)
     # ---------------------------------------------------------------- envelopes (star polygons, same rays)
     grid_md = {p: {'a': [float(axes[p][0][0]), float(axes[p][0][-1]), float(axes[p][0][1] - axes[p][0][0])],
                    'b': [float(axes[p][1][0]), float(axes[p][1][-1]), float(axes[p][1][1] - axes[p][1][0])]}
@@ -113,13 +116,10 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
         name = config_name(lost)
         polys = {}
         for p in PLANES:
-            poly = star_polygon(*axes[p], maps[name][p])
-            if lost:   # feasible with and without the COG shift: per-ray minimum of both polygons
-                poly_c = star_polygon(*axes[p], maps[name + '_cog'][p])
-                r0 = np.hypot(poly[:, 0] / axes[p][0].max(), poly[:, 1] / axes[p][1].max())
-                r1 = np.hypot(poly_c[:, 0] / axes[p][0].max(), poly_c[:, 1] / axes[p][1].max())
-                poly = np.where((r1 < r0)[:, None], poly_c, poly)
-            polys[p] = poly
+            st = maps[name][p]
+            if lost:   # feasible with and without the COG shift
+                st = st & maps[name + '_cog'][p]
+            polys[p] = region_polygon(*axes[p], st)
         md = make_metadata(grid_md, duration_s, dt_s, quick=bool(quick),
                            cog_shift='intersection of with and without' if lost else 'n/a',
                            criterion='no neighbouring legs in swing together and no central stop after '

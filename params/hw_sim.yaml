@@ -12,26 +12,26 @@ hw_sim:
     # sim time after which the node exits (0 = run forever) [0.0, 10000000.0]
     duration_s: 0.0
     # lockstep: wall time to wait for the answering command before stepping anyway (counted as a late command)
-    # [0.001, 60.0]
+    # [0.001, 60.0] (read-only)
     lockstep_timeout_s: 0.2
     # publish ground_truth/odom every N physics steps [1, 1000]
     ground_truth_every_n: 1
     # diagnostics period in sim time [0.05, 60.0]
     diagnostics_period_s: 1.0
-    # realtime: busy-wait this long before each deadline instead of sleeping in the executor (sleep granularity)
-    # [0.0, 0.001]
+    # realtime: busy-wait this long before each deadline instead of sleeping (sleep overshoot) [0.0, 0.001] (read-
+    # only)
     realtime_busy_wait_s: 0.0003
     # realtime mode: raise the scheduling priority so other processes on the cores preempt the loop less: none |
     # nice (all threads nice -10) | fifo (nice -10 and SCHED_FIFO 10 for the loop thread, which sleeps most of
     # each period); needs CAP_SYS_NICE, else a warning (none | nice | fifo) (read-only)
     realtime_priority: fifo
     # spin the executor (fault topic, parameter services) every N steps; joint_commands are taken every step
-    # directly [1, 100]
+    # directly [1, 100] (read-only)
     executor_every_n: 10
     # no valid joint_commands for longer than this (sim time) -> hold the current posture with the high stiffness
     # of Appendix A [0.002, 10.0]
     command_timeout_s: 0.05
-    # damping of the hold posture = this x Appendix A damping [0.1, 2.0]
+    # damping of the hold posture = this x Appendix A damping [0.1, 2.0] (read-only)
     hold_damping_scale: 1.0
     # gains of the nominal stance held before the first command: Appendix A low or high stiffness (low | high)
     # (read-only)
@@ -52,13 +52,21 @@ hw_sim:
     torque_noise_std_nm: 0.0
     # constant bias added to every measured joint torque [-1.0, 1.0]
     torque_bias_nm: 0.0
-    # model the base-joint torque sensor 2.8 cm distal of the axes (sec. 3.2): j1/j2 read tau (r - s) / r for a
-    # force at the foot, r = lever arm
+    # model the base-joint torque sensor 2.8 cm distal of the axes (sec. 3.2), force assumed at the foot: j1/j2
+    # read tau (r - s) / r (r = lever arm), and the torque loop regulating that reading makes the base joints
+    # stiffer than commanded (read-only)
     base_sensor_offset_effect: false
     # seed of the sensor noise [0, 2147483647] (read-only)
     noise_seed: 0
-    # PyBullet constraint solver iterations per step [5, 200] (read-only)
-    physics_solver_iterations: 30
+    # PyBullet constraint solver iterations per step [5, 500] (read-only)
+    physics_solver_iterations: 50
+    # drive speed limit: torque that accelerates a joint fades out between 80 % and 100 % of this speed (thesis:
+    # max joint velocity > 360 deg/s); 0 = no limit [0.0, 5000.0] (read-only)
+    drive_no_load_speed_dps: 450.0
+    # reflected drive inertia added about each actuated joint axis (the thesis model has massless legs; 100:1
+    # harmonic drives reflect ~1e-4..1e-3); keeps the medial/distal gear coupling from slipping under contact
+    # loads [0.0, 0.01] (read-only)
+    joint_armature_kgm2: 0.0005
     terrain:
       # flat | step (height_m, distance_m; height < 0 = step down) | slope (angle_deg, distance_m) | gravel
       # (amplitude_m, seed, cell_size_m) (read-only)

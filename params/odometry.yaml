@@ -22,6 +22,8 @@ leg_odometry:
         discard_threshold_m: 8.0e-5       # 2nd threshold: residual above it -> the increment is discarded
         invalid_window_s: 1.0             # sliding window for counting discarded increments
         invalid_after_discards: 100       # more discards than this in the window -> odometry invalid
+        foot_contact_point: true          # pair the material contact points of the rolling spherical feet (foot
+                                          # radius of robot.yaml), not the sphere centres, which move as they roll
       stage2:
         min_contacts: 3
         min_force_ratio: 0.5              # |sum f| / (m g) accepted range for a gravity measurement

@@ -37,19 +37,21 @@ walking_layer:
       max_vx_mps: 0.1
       max_vy_mps: 0.1
       max_wz_dps: 25.0
-      # Joint damping sent with the impedance set-points = this x Appendix A damping. 0.5 because the
+      # Joint damping sent with the impedance set-points = this x Appendix A damping. 0.1 because the
       # emulator's explicit damping term is numerically unstable for an unloaded swing leg at 1 ms with the
-      # full Appendix A damping (j2/j3 antisymmetric mode, see the issue note); 1.0 = thesis value.
-      joint_damping_scale: 0.5
+      # full Appendix A damping (measured: j3 of a swinging leg falls into a +-31 rad/s step-to-step limit
+      # cycle at 1.0 and 0.5, rarely at 0.25, never at 0.1 on flat walking); 1.0 = thesis value.
+      joint_damping_scale: 0.1
     # Failed-leg detection from joint states (beyond the thesis)
     failure_detection:
       enabled: true
-      stale_time_s: 0.05
+      stale_time_s: 0.05            # readings bit-identical this long ...
+      stale_min_command_rad: 0.002  # ... while the leg's commands moved this much -> sensor dropout
       torque_residual_nm: 0.6
       tracking_error_rad: 0.45
       persist_time_s: 0.6
       recovery_rate: 0.5
-      report_recovery: false
+      check_every_n: 5              # persistence test every n samples
     # Safety value (sec. 4.4); the leg-loss responses are in section leg_loss
     safety:
       safety_value: true            # start value; 1 = careful mode (a leg needs support to enter stance)

@@ -78,3 +78,24 @@ def test_stop_request_stops_every_node_cleanly():
     text = out.getvalue()
     assert text.count('clean shutdown') == 2, f'nodes must get SIGINT (Ctrl-C) and shut down:\n{text}'
     assert 'n1 (0)' in text and 'n2 (0)' in text
+
+
+def test_launch_file_uses_the_same_nodes_and_parameter_files():
+    """launch/crawler.launch.py (for full ROS 2 installs; `launch` is not importable here) must start the same
+    executables with the same parameter files as crawler-bringup."""
+    import ast
+    from pathlib import Path
+    from crawler_bringup import bringup
+    src = (Path(__file__).resolve().parent.parent / 'launch' / 'crawler.launch.py').read_text()
+    tree = ast.parse(src)
+    consts = {}
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Name):
+            try:
+                consts[node.targets[0].id] = ast.literal_eval(node.value)
+            except ValueError:
+                pass
+    assert consts['PARAM_FILES'] == bringup.PARAM_FILES, 'launch file and bringup disagree on parameter files'
+    assert set(consts['EXECUTABLES']) == set(bringup.NODES)
+    assert consts['EXECUTABLES']['hw_sim'] == ('crawler_hw_sim', 'hw_sim')
+    assert 'generate_launch_description' in src and 'OnProcessExit' in src and 'use_sim_time' in src

@@ -66,13 +66,16 @@ def test_stands_5_s_without_tipping(emu, with_command):
 
 
 def test_coupling_distal_follows_medial(emu):
-    # Move the legs around so the coupling is loaded, not just resting.
-    q = MODEL.nominal_joint_angles() + np.array([0.2, -0.3, 0.4])
-    run(emu, 300, nominal_cmd())
-    run(emu, 300, make_command(MODEL, q))
-    err = np.abs(emu.coupling_error()).max()
-    assert err < 1e-3, f'distal - medial angle {err:.2e} rad, expected < 1e-3 (1:1 coupling)'
-    assert emu.stats['max_coupling_error_rad'] < 1e-3, emu.stats
+    # Load the coupling: the body bobs on five stance legs (one lifted) through the whole joint motion; with
+    # too little drive inertia or solver effort the gear slipped by up to 0.5 rad here.
+    emu.inject_fault('lift', 'L1')
+    amp = np.array([0.15, 0.1, 0.2])
+    for i in range(1200):
+        q = MODEL.nominal_joint_angles() + amp * np.sin(2 * np.pi * i * emu.dt_s)
+        emu.step(make_command(MODEL, q))
+    assert emu.stats['max_coupling_error_rad'] < 1e-3, \
+        f'distal - medial angle reached {emu.stats["max_coupling_error_rad"]:.2e} rad, expected < 1e-3 (1:1)'
+    assert np.abs(emu.coupling_error()).max() < 1e-3
 
 
 def test_summed_foot_forces_from_measured_torques_carry_the_weight(emu):
@@ -201,6 +204,11 @@ def test_gravel_is_rough_and_seeded():
     assert np.ptp(a) > 0.005 and np.abs(a).max() <= 0.0101, f'gravel heights range {np.ptp(a)}'
     assert np.allclose(a, b), 'same seed must give the same gravel'
     assert not np.allclose(a, c), 'different seeds must give different gravel'
+    with Emulator(terrain={'type': 'gravel', 'amplitude_m': 0.01, 'seed': 5}) as e:
+        e.reset()
+        for x, y in ((0.3, 0.1), (0.5, -0.4), (-0.7, 0.2), (0.02, 0.6)):   # heightfield vertices
+            z = p.rayTest((x, y, 1), (x, y, -1), physicsClientId=e._cid)[0][3][2]
+            assert e.terrain.height_at(x, y) == pytest.approx(z, abs=1e-5), f'height_at({x}, {y}) != ray {z}'
 
 
 def test_unknown_params_and_terrain_keys_raise():
@@ -338,3 +346,16 @@ def test_fault_topic_text_parsing_and_apply(emu):
     assert len(emu.faults.active()) == 6
     emu.apply_fault_command('clear')
     assert emu.faults.active() == []
+
+
+def test_simulated_feet_match_the_model_kinematics(emu):
+    """The URDF in PyBullet and RobotModel.fk agree: the stack's kinematics describe the emulated robot."""
+    from scipy.spatial.transform import Rotation
+    q = MODEL.nominal_joint_angles() + np.array([0.15, -0.2, 0.3])
+    run(emu, 400, make_command(MODEL, q))
+    gt = emu.ground_truth()
+    R = Rotation.from_quat(gt['quaternion_xyzw']).as_matrix()
+    feet_body = (emu.foot_positions_world() - gt['position']) @ R
+    q_true = emu.true_joint_state()[0]
+    err = np.linalg.norm(feet_body - MODEL.fk(q_true), axis=1).max()
+    assert err < 1e-3, f'PyBullet feet differ from RobotModel.fk by {err * 1000:.2f} mm'

@@ -31,7 +31,7 @@ def test_node_lockstep_contract_reject_and_hold(ros_context):
                                      diagnostics_to_dict, stamp_to_s)
 
     ctx = ros_context
-    sim = HwSimNode(context=ctx, overrides={'mode': 'lockstep', 'lockstep_timeout_s': 0.005,
+    sim = HwSimNode(context=ctx, overrides={'mode': 'lockstep', 'lockstep_timeout_s': 0.01,
                                             'diagnostics_period_s': 0.05})
     helper = rclpy_node(ctx)
     got = {'js': [], 'clock': [], 'gt': [], 'diag': []}
@@ -63,7 +63,7 @@ def test_node_lockstep_contract_reject_and_hold(ros_context):
     ex.add_node(sim)
     ex.add_node(helper)
     try:
-        sim.spin(executor=ex, until=lambda: sim.emu.time_s >= 0.5)
+        sim.spin(executor=ex, until=lambda: sim.emu.time_s >= 0.42)
         for _ in range(50):        # drain what is still in flight
             ex.spin_once(timeout_sec=0.01)
     finally:
@@ -72,7 +72,7 @@ def test_node_lockstep_contract_reject_and_hold(ros_context):
         sim.destroy_node()
         helper.destroy_node()
 
-    assert len(got['js']) > 400, f'only {len(got["js"])} joint_states for 0.5 s sim'
+    assert len(got['js']) > 400, f'only {len(got["js"])} joint_states for 0.42 s sim'
     s = decode_joint_state(got['js'][-1])
     assert list(got['js'][-1].name) == list(JOINT_NAMES)
     for name in ('position', 'velocity', 'effort'):
@@ -80,7 +80,7 @@ def test_node_lockstep_contract_reject_and_hold(ros_context):
     stamps = [stamp_to_s(m.header.stamp) for m in got['js']]
     assert np.all(np.diff(stamps) > 0), 'joint_states stamps must increase'
     assert np.allclose(np.diff(stamps), 0.001, atol=1e-6), 'lockstep must deliver every 1 ms sample'
-    assert got['clock'] and got['clock'][-1] >= 0.45 and got['clock'][-1] > got['clock'][0], \
+    assert got['clock'] and got['clock'][-1] >= 0.4 and got['clock'][-1] > got['clock'][0], \
         f'clock did not advance: {got["clock"][:1]}..{got["clock"][-1:]}'
     z = got['gt'][-1].pose.pose.position.z
     assert 0.06 < z < 0.11, f'ground-truth hip height {z * 1000:.1f} mm'
@@ -92,6 +92,8 @@ def test_node_lockstep_contract_reject_and_hold(ros_context):
     assert int(cmd_during[-1]['rejected_commands']) >= 1, f'rejected command not counted: {cmd_during[-1]}'
     assert 'stiffness' in cmd_during[-1]['last_rejection'] or 'non-finite' in cmd_during[-1]['last_rejection']
     last = got['diag'][-1][1]
+    assert int(cmd_during[-1]['late_commands']) <= 15, \
+        f'lockstep waits for each answer: {cmd_during[-1]["late_commands"]} late of ~300 while answering'
     assert last['hw_sim: commands']['state'] == 'hold', f'stale stream not reported as hold: {last}'
     assert last['hw_sim: commands']['level'] == 1
     assert int(last['hw_sim: commands']['hold_events']) == 1
@@ -114,6 +116,22 @@ def test_node_rejects_bad_parameter(ros_context):
         HwSimNode(context=ros_context, overrides={'mode': 'warp'})
     with pytest.raises(ParameterError, match='command_timeout_s'):
         HwSimNode(context=ros_context, overrides={'command_timeout_s': 100.0})
+
+
+def test_node_runtime_parameter_changes(ros_context):
+    from rclpy.parameter import Parameter
+    from crawler_hw_sim.node import HwSimNode
+    node = HwSimNode(context=ros_context, overrides={'mode': 'fast'})
+    try:
+        r = node.set_parameters([Parameter('torque_noise_std_nm', value=5.0)])[0]
+        assert not r.successful and 'torque_noise_std_nm' in r.reason, 'out-of-range value must be refused'
+        r = node.set_parameters([Parameter('torque_noise_std_nm', value=0.02)])[0]
+        assert r.successful and node.emu.params['torque_noise_std_nm'] == 0.02, 'change must reach the core'
+        r = node.set_parameters([Parameter('mode', value='lockstep')])[0]
+        assert not r.successful, 'mode is read-only'
+    finally:
+        node.close()
+        node.destroy_node()
 
 
 def test_executable_runs_fast_and_exits(tmp_path):

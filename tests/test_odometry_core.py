@@ -14,13 +14,15 @@ from crawler_odometry.stage3 import euler_zyx, rot_tilt, rot_x, rot_y, rot_z
 from crawler_odometry.synthetic import static_torques, synth_walk
 
 MODEL = default_model()
+# The synthetic walk has point feet (no rolling spheres): switch the rolling-foot pairing off for exact data.
+POINT_FEET = {'stage1': {'foot_contact_point': False}}
 
 
 def _rot(yaw, pitch, roll):
     return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
 
 
-def _run(log, params=None, odo=None):
+def _run(log, params=POINT_FEET, odo=None):
     odo = odo or LegOdometry(params=params)
     est = []
     for k in range(len(log['t'])):
@@ -109,7 +111,7 @@ def test_gravity_vector_from_torques_of_a_tilted_static_robot(pitch_deg, roll_de
     R = rot_tilt(math.radians(pitch_deg), math.radians(roll_deg))
     q = MODEL.nominal_joint_angles()
     tau = static_torques(MODEL, q, R, weights=[1.0, 0.8, 1.2, 1.1, 0.9, 1.0])
-    odo = LegOdometry()
+    odo = LegOdometry(params=POINT_FEET)
     for k in range(100):
         est = odo.update(JointSample(k * 1e-3, q, np.zeros((6, 3)), tau))
     beta, gamma = np.degrees(est.tilt_measured)
@@ -201,3 +203,15 @@ def test_profiles_are_loaded_and_switchable_at_run_time():
         odo.set_profile('ice')
     with pytest.raises(cfgmod.ConfigError, match='stay_force_n'):
         LegOdometry(params={'contact': {'enter_force_n': 1.0, 'stay_force_n': 2.0}})
+
+
+def test_rolling_foot_correction_pairs_the_material_contact_point():
+    odo = LegOdometry()
+    q = MODEL.nominal_joint_angles()
+    dq = np.zeros((6, 3))
+    dq[:, 2] = 1e-3                      # flex: the distal link turns by d(th2 + 2 th3) = 2 mrad
+    corr = odo._rolling_correction(q, dq)
+    r = MODEL.params['foot_radius_m']
+    # |dtheta x up| = 2 mrad for a horizontal rotation axis: the shift is r * 2 mrad, horizontal.
+    assert np.allclose(np.linalg.norm(corr, axis=1), r * 2e-3, rtol=1e-6)
+    assert np.allclose(corr[:, 2], 0.0, atol=1e-12), 'a rolling foot shifts horizontally'

@@ -9,6 +9,8 @@ from crawler_odometry.evaluate import main as eval_main
 from crawler_odometry.evaluation import evaluate_log
 from crawler_odometry.synthetic import synth_walk
 
+POINT_FEET = {'stage1': {'foot_contact_point': False}}   # the synthetic walk has point feet
+
 
 @pytest.fixture(scope='module')
 def walk_log():
@@ -17,7 +19,7 @@ def walk_log():
 
 
 def test_evaluate_log_reports_table_6_1_figures_for_both_stages(walk_log, tmp_path):
-    r = evaluate_log(walk_log, out_dir=tmp_path, label='synthetic')
+    r = evaluate_log(walk_log, out_dir=tmp_path, label='synthetic', params=POINT_FEET)
     for stage in ('stage1', 'fused'):
         for key in ('position_error_pct', 'yaw_error_deg', 'pitch_rms_deg', 'roll_rms_deg', 'dx_m', 'dy_m',
                     'dz_m', 'kitti'):
@@ -36,7 +38,7 @@ def test_evaluate_log_reports_table_6_1_figures_for_both_stages(walk_log, tmp_pa
 
 def test_turning_checkpoints_report_the_absolute_yaw_error():
     log = synth_walk(duration_s=4.0, vx=0.0, wz=math.radians(-10.0), stand_s=0.2)
-    r = evaluate_log(log)
+    r = evaluate_log(log, params=POINT_FEET)
     yaws = [c['value'] for c in r['checkpoints'] if c['kind'] == 'yaw_deg']
     assert yaws == [30.0], yaws
     assert r['fused']['yaw_error_deg'] < 0.01
@@ -96,7 +98,10 @@ def test_cli_on_a_rosbag2_with_joint_states_and_ground_truth(tmp_path):
     bag = tmp_path / 'bag'
     _write_bag(bag, log)
     out = tmp_path / 'eval'
-    assert eval_main([str(bag), '--out', str(out)]) == 0
+    params = tmp_path / 'odometry.yaml'
+    params.write_text('leg_odometry:\n  ros__parameters:\n    odometry:\n      stage1:\n'
+                      '        foot_contact_point: false\n')
+    assert eval_main([str(bag), '--out', str(out), '--params', str(params)]) == 0
     m = json.loads((out / 'odometry_metrics.json').read_text())
     assert m['n_samples'] == len(log['t'])
     assert m['fused']['position_error_m'] < 1e-4, 'bag path must give the same result as the direct path'

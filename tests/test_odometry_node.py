@@ -29,7 +29,9 @@ def test_node_publishes_odom_with_covariance_and_diagnostics(ros_context):
 
     ctx = ros_context
     log = synth_walk(duration_s=0.6, vx=0.03, stand_s=0.1)
-    node = LegOdometryNode(context=ctx)
+    # the synthetic walk has point feet: no rolling-foot pairing
+    node = LegOdometryNode(context=ctx, parameter_overrides=[
+        Parameter('odometry.stage1.foot_contact_point', value=False)])
     peer = Node('odometry_test_peer', context=ctx)
     pub = peer.create_publisher(JointState, 'joint_states', QOS_ESTIMATOR)
     odom, stage1, diags = [], [], []
@@ -85,6 +87,7 @@ def test_node_reinitialises_on_a_clock_jump_back(ros_context):
     from nav_msgs.msg import Odometry
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
+    from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
     from crawler_msgs_py.ros import QOS_ESTIMATOR, make_joint_state
@@ -93,7 +96,9 @@ def test_node_reinitialises_on_a_clock_jump_back(ros_context):
 
     ctx = ros_context
     log = synth_walk(duration_s=0.5, vx=0.03, stand_s=0.05)
-    node = LegOdometryNode(context=ctx)
+    # the synthetic walk has point feet: no rolling-foot pairing
+    node = LegOdometryNode(context=ctx, parameter_overrides=[
+        Parameter('odometry.stage1.foot_contact_point', value=False)])
     peer = Node('odometry_test_peer2', context=ctx)
     pub = peer.create_publisher(JointState, 'joint_states', QOS_ESTIMATOR)
     odom = []

@@ -1,0 +1,78 @@
+"""Time per walking-layer step (WalkingController.step), the budget being the 1 ms control period.
+
+Records joint_states samples of a short emulator run (flat ground, 40 mm/s, the robot walking), then replays
+them through a fresh WalkingController and prints mean / median / p99 / max per step, for the default
+parameters and with all reflexes + failure detection off (the coordination share). Speed is printed, never
+asserted. Usage: .venv/bin/python bench/walking_step.py [--seconds 4] [--repeat 3]
+"""
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from crawler_walking.controller import WalkingController, load_walking_params, _deep_update  # noqa: E402
+
+
+def record(seconds):
+    from crawler_hw_sim.emulator import Emulator
+    P = load_walking_params()
+    P['commands']['timeout_s'] = 0.0
+    emu = Emulator(terrain={'type': 'flat'})
+    wc = WalkingController(params=P)
+    s = emu.reset()
+    wc.reset(s)
+    wc.set_command(0.04, 0.0, 0.0)
+    out = []
+    t_emu = 0.0
+    for _ in range(int(seconds * 1000)):
+        cmd = wc.step(s)
+        a = time.perf_counter()
+        s = emu.step(cmd)
+        t_emu += time.perf_counter() - a
+        out.append(s)
+    emu.close()
+    return out, t_emu / len(out)
+
+
+def replay(samples, overrides=None):
+    P = load_walking_params()
+    P['commands']['timeout_s'] = 0.0
+    _deep_update(P, overrides or {})
+    wc = WalkingController(params=P)
+    wc.reset(samples[0])
+    wc.set_command(0.04, 0.0, 0.0)
+    dts = np.empty(len(samples))
+    for k, s in enumerate(samples):
+        a = time.perf_counter()
+        wc.step(s)
+        dts[k] = time.perf_counter() - a
+    return dts * 1e6
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--seconds', type=float, default=4.0)
+    ap.add_argument('--repeat', type=int, default=3)
+    a = ap.parse_args(argv)
+    samples, emu_us = record(a.seconds)
+    print(f'recorded {len(samples)} samples; emulator step {emu_us * 1e6:.0f} us (for reference)')
+    configs = (('default (reflexes + contact + failure detection)', None),
+               ('reflexes and failure detection off', {'reflexes': {'stretch_enabled': False,
+                                                                    'search_enabled': False,
+                                                                    'elevator_enabled': False},
+                                                       'failure_detection': {'enabled': False}}))
+    for label, ov in configs:
+        runs = [replay(samples, ov) for _ in range(a.repeat)]
+        best = min(runs, key=lambda r: float(np.mean(r)))
+        print(f'{label}: mean {np.mean(best):.0f} us, median {statistics.median(best):.0f} us, '
+              f'p99 {np.percentile(best, 99):.0f} us, max {best.max():.0f} us, '
+              f'steps over 1 ms {int((best > 1000).sum())}/{len(best)}  (best of {a.repeat})')
+
+
+if __name__ == '__main__':
+    main()

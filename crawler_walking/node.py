@@ -1,0 +1,328 @@
+"""ROS 2 node ``walking_layer``: the WalkingController behind the topics of the contract (DESIGN.md).
+
+Event-driven: every ``joint_states`` sample is answered by one ``joint_commands`` message (impedance set-points,
+``answers_stamp_s`` = the sample's stamp). In: ``cmd_vel`` (Twist, or TwistStamped with ``twist_stamped``),
+``safety_value`` (Bool, latched), ``leg_loss`` (String, latched). Out: ``gait_state``, ``velocity_envelope/*``
+(latched, republished on every leg-loss change), ``leg_loss/detected`` (latched: what the failure detector
+decided), ``diagnostics`` and ``walking/markers`` (AEP/PEP circles, support polygon, projected COM).
+
+Parameters: every key of params/walking.yaml (sections coordination, weights, leg_loss, trajectory, body,
+contact, reflexes, commands, failure_detection, safety) as ``section.key``, plus the node's own; validated at
+start (one clear error naming the parameter). use_sim_time defaults to true.
+"""
+import math
+import time
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point, Twist, TwistStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64MultiArray, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from crawler_description.paths import flatten
+from crawler_msgs_py.layout import (LEGS, N_JOINTS, JointSample, MessageError, Topics, decode_leg_loss,
+                                    encode_leg_loss, joint_permutation)
+from crawler_msgs_py.node_utils import Param, ParameterError, declare_and_validate, run_node
+from crawler_msgs_py.ros import (QOS_COMMAND, QOS_CONTROLLER, QOS_DEFAULT, QOS_LATCHED, decode_twist,
+                                 encode_envelope, encode_gait_state, encode_joint_command, make_diagnostics,
+                                 s_to_stamp, stamp_to_s)
+
+from .controller import (CommandParams, SafetyParams, WalkingController, load_walking_params)
+from .contact import ContactParams
+from .failure_detection import FailureDetectionParams
+from .reflexes import ReflexParams
+
+_LOG_PERIOD_S = 2.0
+
+
+def _dataclass_defaults(cls) -> dict:
+    from dataclasses import fields
+    out = {}
+    for f in fields(cls):
+        v = getattr(cls(), f.name)
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def default_walking_params() -> dict:
+    """Every walking-layer parameter with its code default (nested), for the declarations."""
+    from .coordination import CoordinationParams
+    d = CoordinationParams().to_dict()
+    d['contact'] = _dataclass_defaults(ContactParams)
+    d['reflexes'] = _dataclass_defaults(ReflexParams)
+    d['commands'] = _dataclass_defaults(CommandParams)
+    d['failure_detection'] = _dataclass_defaults(FailureDetectionParams)
+    d['safety'] = _dataclass_defaults(SafetyParams)
+    return d
+
+
+def _unflatten(flat: dict) -> dict:
+    out = {}
+    for k, v in flat.items():
+        parts = k.split('.')
+        d = out
+        for p in parts[:-1]:
+            d = d.setdefault(p, {})
+        d[parts[-1]] = v
+    return out
+
+
+def node_specs():
+    return [
+        Param('twist_stamped', False, 'cmd_vel is geometry_msgs/TwistStamped instead of Twist', read_only=True),
+        Param('gait_state_period_s', 0.02, 'publish gait_state every this much sim time', 0.001, 10.0),
+        Param('markers_period_s', 0.25, 'publish walking/markers every this much sim time (0 = off)', 0.0, 60.0),
+        Param('diagnostics_period_s', 1.0, 'publish diagnostics every this much sim time', 0.05, 60.0),
+    ]
+
+
+def walking_specs(defaults: dict):
+    """One Param per flattened walking-layer parameter; the value ranges are checked by the cores
+    (from_dict raises naming section.key) and re-raised as ParameterError."""
+    specs = []
+    for name, v in flatten(defaults).items():
+        if isinstance(v, int) and not isinstance(v, bool):
+            v = float(v) if not name.endswith('check_every_n') else v
+        if isinstance(v, list):
+            v = [float(x) if not isinstance(x, bool) else x for x in v]
+        specs.append(Param(name, v, f'walking layer parameter {name} (params/walking.yaml)'))
+    return specs
+
+
+class _Throttle:
+    def __init__(self, logger):
+        self._logger, self._last = logger, {}
+
+    def warn(self, key, text):
+        now = time.monotonic()
+        if now - self._last.get(key, -1e9) >= _LOG_PERIOD_S:
+            self._logger.warning(text)
+            self._last[key] = now
+
+
+class WalkingLayerNode(Node):
+    def __init__(self, context=None, parameter_overrides=None, **kw):
+        overrides = list(parameter_overrides or [])
+        if not any(p.name == 'use_sim_time' for p in overrides):
+            overrides.append(Parameter('use_sim_time', Parameter.Type.BOOL, True))
+        super().__init__('walking_layer', context=context, parameter_overrides=overrides,
+                         automatically_declare_parameters_from_overrides=False, **kw)
+        self._throttle = _Throttle(self.get_logger())
+        defaults = default_walking_params()
+        file_params = load_walking_params()
+        merged = _unflatten({**flatten(defaults), **{k: v for k, v in flatten(file_params).items()
+                                                     if k in flatten(defaults)}})
+        self.cfg = declare_and_validate(self, node_specs())
+        values = declare_and_validate(self, walking_specs(merged))
+        params = _unflatten(values)
+        try:
+            self.wc = WalkingController(params=params)
+        except (ValueError, TypeError) as e:
+            raise ParameterError(f'walking_layer parameters: {e}') from None
+        self.counters = {'joint_states': 0, 'rejected_joint_states': 0, 'rejected_cmd_vel': 0,
+                         'rejected_leg_loss': 0, 'commands': 0}
+        self._perm = None
+        self._perm_names = None
+        self._next_gait = self._next_markers = self._next_diag = -1.0
+        self._last_stamp = None
+        self._published_lost = None
+        self._published_detected = None
+        # publishers
+        self.pub_cmd = self.create_publisher(Float64MultiArray, Topics.JOINT_COMMANDS, QOS_COMMAND)
+        self.pub_gait = self.create_publisher(Float64MultiArray, Topics.GAIT_STATE, QOS_DEFAULT)
+        self.pub_env = {pl: self.create_publisher(
+            __import__('geometry_msgs.msg', fromlist=['PolygonStamped']).PolygonStamped,
+            Topics.envelope(pl), QOS_LATCHED) for pl in Topics.ENVELOPE_PLANES}
+        self.pub_detected = self.create_publisher(String, Topics.LEG_LOSS_DETECTED, QOS_LATCHED)
+        self.pub_diag = self.create_publisher(DiagnosticArray, Topics.DIAGNOSTICS, QOS_DEFAULT)
+        self.pub_markers = self.create_publisher(MarkerArray, Topics.MARKERS, QOS_DEFAULT)
+        # subscriptions
+        self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_states, QOS_CONTROLLER)
+        twist_type = TwistStamped if self.cfg['twist_stamped'] else Twist
+        self.create_subscription(twist_type, Topics.CMD_VEL, self._on_cmd_vel, QOS_DEFAULT)
+        self.create_subscription(Bool, Topics.SAFETY_VALUE, self._on_safety, QOS_LATCHED)
+        self.create_subscription(String, Topics.LEG_LOSS, self._on_leg_loss, QOS_LATCHED)
+        self._publish_envelope(0.0)
+        self._publish_detected(force=True)
+        self.get_logger().info(
+            f'walking_layer ready: safety value {int(self.wc.safety_value)}, reflexes '
+            f'{"on" if any(self.wc._reflex_cfg) else "off"}, envelope '
+            f'{"loaded" if self.wc.envelope is not None else "missing (" + self.wc._envelope_error + ")"}')
+
+    # ------------------------------------------------------------------ inputs
+    def _decode(self, msg: JointState) -> JointSample:
+        """Like crawler_msgs_py.ros.decode_joint_state, but a leg with NaN/inf values is passed on (the failure
+        detector reports it as a sensor dropout); a message with every value invalid is rejected."""
+        names = tuple(msg.name)
+        if names != self._perm_names:
+            self._perm = joint_permutation(names)
+            self._perm_names = names
+        arrs = []
+        for label, a, required in (('position', msg.position, True), ('velocity', msg.velocity, False),
+                                   ('effort', msg.effort, True)):
+            a = np.asarray(a, float)
+            if a.size == 0 and not required:
+                a = np.zeros(N_JOINTS)
+            if a.shape != (N_JOINTS,):
+                raise MessageError(f'joint_states: {label} has {a.size} values, expected {N_JOINTS}')
+            arrs.append(a[self._perm].reshape(6, 3))
+        good_legs = np.all(np.isfinite(arrs[0]), 1) & np.all(np.isfinite(arrs[2]), 1)
+        if not good_legs.any():
+            raise MessageError('joint_states: no leg with finite position and effort values')
+        return JointSample(stamp_to_s(msg.header.stamp), *arrs)
+
+    def _on_joint_states(self, msg: JointState):
+        try:
+            sample = self._decode(msg)
+        except MessageError as e:
+            self.counters['rejected_joint_states'] += 1
+            self._throttle.warn('joint_states', f'rejected joint_states: {e}')
+            return
+        t = sample.stamp_s
+        if self._last_stamp is not None and t < self._last_stamp - 1e-6:
+            self.get_logger().warning(f'clock jumped backwards ({self._last_stamp:.3f} -> {t:.3f} s): '
+                                      'the emulator restarted, resetting the walking layer')
+            self._next_gait = self._next_markers = self._next_diag = -1.0
+        self._last_stamp = t
+        self.counters['joint_states'] += 1
+        try:
+            cmd = self.wc.step(sample)
+        except Exception as e:   # never crash the robot's controller: hold the last command, report
+            self.counters['rejected_joint_states'] += 1
+            self._throttle.warn('step', f'walking layer step failed: {type(e).__name__}: {e}')
+            return
+        self.pub_cmd.publish(encode_joint_command(cmd))
+        self.counters['commands'] += 1
+        for ev in self.wc.drain_events():
+            k = ev['kind']
+            if k in ('leg_loss_detected', 'leg_lost', 'leg_recovered', 'clock_jump', 'command_timeout',
+                     'search_failed', 'body_raise'):
+                self.get_logger().info(f'{k}: ' + ', '.join(f'{a}={b}' for a, b in ev.items() if a != 'kind'))
+        if self.wc.lost != self._published_lost:
+            self._publish_envelope(t)
+        self._publish_detected()
+        if t >= self._next_gait:
+            self._next_gait = t + self.cfg['gait_state_period_s']
+            self.pub_gait.publish(encode_gait_state(self.wc.gait_state()))
+        if self.cfg['markers_period_s'] > 0 and t >= self._next_markers:
+            self._next_markers = t + self.cfg['markers_period_s']
+            self.pub_markers.publish(self._markers(t))
+        if t >= self._next_diag:
+            self._next_diag = t + self.cfg['diagnostics_period_s']
+            self.pub_diag.publish(make_diagnostics(t, self.diagnostics()))
+
+    def _on_cmd_vel(self, msg):
+        try:
+            vx, vy, wz = decode_twist(msg)
+        except MessageError as e:
+            self.counters['rejected_cmd_vel'] += 1
+            self._throttle.warn('cmd_vel', f'rejected cmd_vel: {e}; keeping {self.wc.applied}')
+            return
+        applied = self.wc.set_command(vx, vy, wz)
+        if applied != (vx, vy, wz):
+            self._throttle.warn('cmd_scaled', f'cmd_vel ({vx:.3f}, {vy:.3f}, {wz:.3f}) outside the feasible '
+                                f'envelope: applied ({applied[0]:.3f}, {applied[1]:.3f}, {applied[2]:.3f}) '
+                                f'[{self.wc.command_params.envelope_mode}]')
+
+    def _on_safety(self, msg: Bool):
+        self.wc.set_safety_value(bool(msg.data))
+        self.get_logger().info(f'safety value {int(bool(msg.data))}')
+
+    def _on_leg_loss(self, msg: String):
+        try:
+            legs = decode_leg_loss(msg.data)
+        except MessageError as e:
+            self.counters['rejected_leg_loss'] += 1
+            self._throttle.warn('leg_loss', f'rejected leg_loss: {e}')
+            return
+        self.wc.set_leg_loss(legs)
+        self.get_logger().info(f'leg_loss: {",".join(legs) or "all legs functional"} -> lost {self.wc.lost}')
+        if self.wc.lost != self._published_lost:
+            self._publish_envelope(self._last_stamp or 0.0)
+
+    # ------------------------------------------------------------------ outputs
+    def _publish_envelope(self, t):
+        self._published_lost = self.wc.lost
+        env = self.wc.envelope
+        if env is None:
+            return
+        for pl, pub in self.pub_env.items():
+            try:
+                pub.publish(encode_envelope(env.polygon(pl), 'base_link', t))
+            except (MessageError, KeyError, ValueError) as e:
+                self._throttle.warn('envelope', f'envelope plane {pl}: {e}')
+
+    def _publish_detected(self, force=False):
+        det = self.wc.detected_lost
+        if force or det != self._published_detected:
+            self._published_detected = det
+            self.pub_detected.publish(String(data=encode_leg_loss(det)))
+            if det:
+                reasons = '; '.join(f'{l}: {self.wc.detector.reason[LEGS.index(l)]}' for l in det)
+                self.get_logger().warning(f'failure detector: leg(s) {",".join(det)} failed ({reasons}); '
+                                          'walking on without them')
+
+    def diagnostics(self):
+        out = self.wc.diagnostics()
+        c = self.counters
+        lvl = 1 if (c['rejected_joint_states'] or c['rejected_cmd_vel'] or c['rejected_leg_loss']) else 0
+        out.append(('walking_layer/input', lvl, 'rejected input' if lvl else 'ok', dict(c)))
+        return out
+
+    def _markers(self, t) -> MarkerArray:
+        arr = MarkerArray()
+        out = self.wc.out
+        if out is None:
+            return arr
+        stamp = s_to_stamp(t)
+
+        def mk(mid, ns, mtype, rgba, scale=0.002):
+            m = Marker()
+            m.header.frame_id = 'base_link'
+            m.header.stamp = stamp
+            m.ns, m.id, m.type, m.action = ns, mid, mtype, Marker.ADD
+            m.scale.x = m.scale.y = m.scale.z = scale
+            m.color.r, m.color.g, m.color.b, m.color.a = rgba
+            m.pose.orientation.w = 1.0
+            return m
+        ang = np.linspace(0, 2 * math.pi, 25)
+        r_aep = float(self.wc.coord_params.r_aep_nom_m)
+        for i, leg in enumerate(LEGS):
+            c = out.pep_centres[i]
+            for ns, r, rgba, mid in (('aep', r_aep, (0.1, 0.8, 0.1, 0.8), i),
+                                     ('pep', float(out.pep_radius_m[i]), (0.9, 0.2, 0.1, 0.8), 10 + i)):
+                m = mk(mid, ns, Marker.LINE_STRIP, rgba)
+                m.points = [Point(x=float(c[0] + r * math.cos(a)), y=float(c[1] + r * math.sin(a)),
+                                  z=float(c[2])) for a in ang]
+                arr.markers.append(m)
+        feet = np.asarray(out.foot_targets_body)
+        st = np.flatnonzero(np.asarray(out.phase) == 0)
+        m = mk(20, 'support_polygon', Marker.LINE_STRIP, (0.2, 0.4, 1.0, 0.9), 0.003)
+        if len(st) >= 2:
+            pts = feet[st, :2]
+            ctr = pts.mean(axis=0)
+            order = np.argsort(np.arctan2(pts[:, 1] - ctr[1], pts[:, 0] - ctr[0]))
+            z = float(np.mean(feet[st, 2]))
+            m.points = [Point(x=float(pts[k, 0]), y=float(pts[k, 1]), z=z) for k in list(order) + [order[0]]]
+        arr.markers.append(m)
+        com = mk(21, 'com', Marker.SPHERE, (1.0, 1.0, 0.0, 1.0), 0.012)
+        com.pose.position.z = float(np.mean(feet[:, 2]))
+        arr.markers.append(com)
+        return arr
+
+    def close(self):
+        pass
+
+
+def main(args=None):
+    return run_node(WalkingLayerNode, args)
+
+
+if __name__ == '__main__':
+    import sys
+    sys.exit(main())
