@@ -86,6 +86,9 @@ def main(argv=None):
     ap.add_argument('--json', help='write the figures to this file')
     ap.add_argument('--priority', default='fifo', choices=('none', 'nice', 'fifo'),
                     help='realtime_priority parameter of the node (default fifo, as the node)')
+    ap.add_argument('--sub-nice', type=int, default=0,
+                    help='nice value of this (subscriber) process, e.g. -10 so the measurement keeps up on a '
+                         'loaded machine (default 0: like an ordinary consumer)')
     ap.add_argument('--no-commander', action='store_true', help='no stand-in walking layer')
     ap.add_argument('--role', default='bench', help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -115,6 +118,12 @@ def main(argv=None):
         procs.append(subprocess.Popen([sys.executable, os.path.abspath(__file__), '--role', 'commander',
                                        '--duration', f'{total + 5:.1f}'], env=env,
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    if a.sub_nice:
+        try:
+            for tid in os.listdir('/proc/self/task'):
+                os.setpriority(os.PRIO_PROCESS, int(tid), a.sub_nice)
+        except OSError as e:
+            print(f'--sub-nice {a.sub_nice} not permitted ({e}); measuring at normal priority')
     rclpy.init()
     node = Node('bench_hw_sim_rate')
     n_js = 0
@@ -169,7 +178,8 @@ def main(argv=None):
     f = lambda k: np.array([float(x[k]) for x in loop]) if loop else np.array([np.nan])  # noqa: E731
     raw_us, emu_us = raw_step_time()
     res = {
-        'duration_s': a.duration, 'realtime_priority': a.priority, 'commander': not a.no_commander, 'cpu_count': os.cpu_count(),
+        'duration_s': a.duration, 'realtime_priority': a.priority, 'subscriber_nice': a.sub_nice,
+        'commander': not a.no_commander, 'cpu_count': os.cpu_count(),
         'load_avg_1min': os.getloadavg()[0],
         'subscriber_rate_hz': (n_js - 1) / span, 'samples_received': n_js, 'samples_published': expected,
         'samples_lost': expected - n_js,
@@ -206,7 +216,7 @@ def main(argv=None):
              f'{res["loop_work_us_p50"]:.0f} / {res["loop_work_us_p99"]:.0f} us'),
             ('after the run, bench process: emulator.step / raw stepSimulation',
              f'{emu_us:.0f} / {raw_us:.0f} us'),
-            ('realtime_priority', a.priority),
+            ('node realtime_priority / subscriber nice', f'{a.priority} / {a.sub_nice}'),
             ('commander process (walking stand-in)', 'yes' if res['commander'] else 'no'),
             ('load average (1 min), cores', f'{res["load_avg_1min"]:.2f}, {res["cpu_count"]}')]
     w = max(len(r[0]) for r in rows)

@@ -21,7 +21,7 @@ from crawler_walking.controller import WalkingController, load_walking_params, _
 def record(seconds):
     from crawler_hw_sim.emulator import Emulator
     P = load_walking_params()
-    P['commands']['timeout_s'] = 0.0
+    P.setdefault('commands', {})['timeout_s'] = 0.0
     emu = Emulator(terrain={'type': 'flat'})
     wc = WalkingController(params=P)
     s = emu.reset()
@@ -41,7 +41,7 @@ def record(seconds):
 
 def replay(samples, overrides=None):
     P = load_walking_params()
-    P['commands']['timeout_s'] = 0.0
+    P.setdefault('commands', {})['timeout_s'] = 0.0
     _deep_update(P, overrides or {})
     wc = WalkingController(params=P)
     wc.reset(samples[0])

@@ -6,9 +6,9 @@ No rclpy import at module level: the bag readers, the recovery and the tests of 
 import importlib
 import sqlite3
 import struct
+import sys
 from dataclasses import dataclass, field
 from functools import lru_cache
-from io import BytesIO
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -45,6 +45,32 @@ def import_msg_type(type_name: str):
 
 def has_definition(type_name: str) -> bool:
     return type_name in typestore().fielddefs
+
+
+def make_executor(ctx=None, kind: str = 'events'):
+    """'events': rclpy's EventsExecutor (C++ event queue; Jazzy's rclpy.experimental), several times cheaper per
+    callback than the SingleThreadedExecutor, which rebuilds its wait set on every spin_once (a recorder takes
+    ~6000 messages/s from the graph); 'single': the classic one (also the fallback where it is missing)."""
+    import rclpy
+    ctx = ctx or rclpy.get_default_context()
+    if kind == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            EventsExecutor = None
+        if EventsExecutor is not None:
+            # it calls faulthandler.enable(), which needs a real stderr (not so under pytest's capture)
+            saved = sys.stderr
+            try:
+                sys.stderr.fileno()
+            except Exception:
+                sys.stderr = sys.__stderr__
+            try:
+                return EventsExecutor(context=ctx)
+            finally:
+                sys.stderr = saved
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor(context=ctx)
 
 
 # --------------------------------------------------------------------------- QoS

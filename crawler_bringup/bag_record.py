@@ -34,7 +34,7 @@ from rclpy.node import Node
 from crawler_msgs_py.layout import Topics
 
 from .bag_common import (BagError, UnknownTypeError, clock_ns_from_cdr, has_definition, import_msg_type,
-                         qos_to_rosbags, recover_bag, subscription_qos_for, typestore)
+                         make_executor, qos_to_rosbags, recover_bag, subscription_qos_for, typestore)
 
 _FLUSH_PERIOD_S = 0.5
 _WRITER_PERIOD_S = 0.01
@@ -326,7 +326,7 @@ def main(argv=None) -> int:
     try:
         rec = BagRecorder(args.output or default_bag_name(), topics=args.topics or None, record_all=args.all,
                           storage=args.storage, time_source=args.time)
-        ex = rclpy.executors.SingleThreadedExecutor()
+        ex = make_executor()
         ex.add_node(rec)
         t_end = time.monotonic() + args.duration if args.duration > 0 else float('inf')
         while not stop.is_set() and time.monotonic() < t_end:

@@ -7,8 +7,9 @@
   (``crawler_description.paths.param_file``); walking_layer and leg_odometry run with use_sim_time (the emulator
   is the clock and never takes use_sim_time).
 - ``--scenario``: a ROS 2 parameter file (node sections, ``ros__parameters``) is passed to every node with
-  --params-file; a plain YAML with a ``terrain:`` mapping (and optionally ``hw_sim:`` parameters) is turned into
-  ``-p`` overrides of hw_sim. ``--terrain k=v,...`` sets hw_sim's ``terrain.*`` parameters directly.
+  --params-file; a scenario of params/scenarios (the batch runner's format) gives its ``terrain`` to hw_sim and
+  its ``walking`` section to walking_layer as ``-p`` overrides, and its commands / leg losses are played by a
+  command_script process on sim time. ``--terrain k=v,...`` sets hw_sim's ``terrain.*`` parameters directly.
 - Every output line is prefixed with the node name. Ctrl-C or SIGTERM stops all nodes (SIGINT, then SIGTERM after
   5 s, SIGKILL after 10 s); if one node dies, bringup says which one and with which exit code, stops the others
   and exits with that code.
@@ -55,19 +56,31 @@ def _yaml_scalar(v) -> str:
     return str(v)
 
 
+def scenario_path(path_or_name) -> Path:
+    p = Path(path_or_name)
+    if p.is_file():
+        return p
+    for cand in (params_dir() / 'scenarios' / p.name, params_dir() / 'scenarios' / f'{p.name}.yaml'):
+        if cand.is_file():
+            return cand
+    raise FileNotFoundError(f'scenario {path_or_name!r} not found (nor in {params_dir() / "scenarios"})')
+
+
+def _load_yaml(p):
+    import yaml
+    with open(p) as f:
+        return yaml.safe_load(f) or {}
+
+
+def scenario_has_commands(path_or_name) -> bool:
+    from .command_script import CommandTimeline
+    return CommandTimeline.is_scenario(_load_yaml(scenario_path(path_or_name)))
+
+
 def scenario_ros_args(path_or_name) -> Dict[str, List[str]]:
     """{node: extra --ros-args} for a scenario file (see the module doc for the two accepted shapes)."""
-    import yaml
-    p = Path(path_or_name)
-    if not p.is_file():
-        for cand in (params_dir() / 'scenarios' / p.name, params_dir() / 'scenarios' / f'{p.name}.yaml'):
-            if cand.is_file():
-                p = cand
-                break
-        else:
-            raise FileNotFoundError(f'scenario {path_or_name!r} not found (nor in {params_dir() / "scenarios"})')
-    with open(p) as f:
-        doc = yaml.safe_load(f) or {}
+    p = scenario_path(path_or_name)
+    doc = _load_yaml(p)
     if not isinstance(doc, dict):
         raise ValueError(f'scenario {p}: expected a mapping')
     is_param_file = any(isinstance(v, dict) and 'ros__parameters' in v for v in doc.values())
@@ -78,7 +91,8 @@ def scenario_ros_args(path_or_name) -> Dict[str, List[str]]:
     if isinstance(doc.get('terrain'), dict):
         out['hw_sim'] += terrain_ros_args(doc['terrain'])
     for n in NODES:
-        sec = doc.get(n)
+        # the scenario format of the batch runner names the walking layer's section `walking`
+        sec = doc.get(n) or doc.get({'walking_layer': 'walking', 'leg_odometry': 'odometry'}.get(n, n))
         if isinstance(sec, dict):
             for k, v in flatten(sec).items():
                 out[n] += ['-p', f'{k}:={_yaml_scalar(v)}']
@@ -226,8 +240,12 @@ def run(specs: Sequence[ProcessSpec], out=None, stop_event: Optional[threading.E
             dead = group.first_exited()
             if dead is not None:
                 rc = group.procs[dead].returncode
-                group.say('bringup', f'{dead} exited with code {rc}: stopping the others')
-                code = rc if rc != 0 else 1
+                if rc < 0:   # killed by a signal: shell convention 128 + signal number
+                    group.say('bringup', f'{dead} was killed by {signal.Signals(-rc).name}: stopping the others')
+                    code = 128 - rc
+                else:
+                    group.say('bringup', f'{dead} exited with code {rc}: stopping the others')
+                    code = rc if rc != 0 else 1
                 break
             stop_event.wait(0.1)
         else:
@@ -277,9 +295,12 @@ def main(argv=None) -> int:
     if args.record:
         specs.append(ProcessSpec('bag_record', [sys.executable, '-m', 'crawler_bringup.bag_record', '-o',
                                                 args.record, *tail], {'PYTHONUNBUFFERED': '1'}))
-    if args.commands:
+    commands = args.commands
+    if not commands and args.scenario and scenario_has_commands(args.scenario):
+        commands = str(scenario_path(args.scenario))    # a batch-runner scenario: play its commands too
+    if commands:
         specs.append(ProcessSpec('command_script', [sys.executable, '-m', 'crawler_bringup.command_script',
-                                                    args.commands, '--hold', *tail], {'PYTHONUNBUFFERED': '1'}))
+                                                    commands, '--hold', *tail], {'PYTHONUNBUFFERED': '1'}))
     if args.dry_run:
         for s in specs:
             print(f'{s.name}: {" ".join(s.argv)}')

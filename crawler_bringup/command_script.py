@@ -1,7 +1,8 @@
 """command_script: play a YAML timeline of operator commands on sim time.
 
     crawler-command-script FILE.yaml [--rate 20] [--hold] [--ros-args ...]
-    crawler-command-script demo_course          # a name is looked up in params/commands/
+    crawler-command-script demo_course          # a name is looked up in params/commands/, then scenarios/
+    crawler-command-script step_up_4cm          # a scenario file (batch runner format) plays its commands
 
 File format (times in sim seconds from the first /clock the script sees):
 
@@ -54,7 +55,42 @@ class CommandTimeline:
 
     # ---------------------------------------------------------------- parsing
     @classmethod
+    def from_scenario(cls, doc: dict, name: str = '<scenario>') -> 'CommandTimeline':
+        """A scenario file of params/scenarios (the batch runner's format: ``commands`` with t_s, vx_mps, vy_mps,
+        wz_dps; ``leg_loss`` with t_s, lost; ``safety_value`` 0/1; ``duration_s``) as a timeline."""
+        events = []
+        if 'safety_value' in doc:
+            events.append(Event(0.0, 'safety_value', bool(doc['safety_value'])))
+        for key, kind in (('commands', 'cmd_vel'), ('leg_loss', 'leg_loss')):
+            items = doc.get(key) or []
+            if not isinstance(items, list):
+                raise TimelineError(f'{name}: "{key}" must be a list')
+            for i, e in enumerate(items):
+                where = f'{name}: {key}[{i}]'
+                if not isinstance(e, dict) or 't_s' not in e:
+                    raise TimelineError(f'{where}: each entry needs a time "t_s"')
+                t = e['t_s']
+                if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t < 0:
+                    raise TimelineError(f'{where}: t_s = {t!r} must be a finite number >= 0 [s]')
+                if kind == 'cmd_vel':
+                    v = [e.get('vx_mps', 0.0), e.get('vy_mps', 0.0), math.radians(e.get('wz_dps', 0.0))
+                         if isinstance(e.get('wz_dps', 0.0), (int, float)) else e.get('wz_dps')]
+                else:
+                    v = e.get('lost', [])
+                events.append(Event(float(t), kind, cls._value(kind, v, where)))
+        end_s = doc.get('duration_s')
+        tl = cls(events, float(end_s) if isinstance(end_s, (int, float)) else None, name)
+        return tl
+
+    @staticmethod
+    def is_scenario(doc) -> bool:
+        return isinstance(doc, dict) and ('duration_s' in doc or any(
+            isinstance(e, dict) and 't_s' in e for e in (doc.get('commands') or [])))
+
+    @classmethod
     def from_dict(cls, doc: dict, name: str = '<dict>') -> 'CommandTimeline':
+        if cls.is_scenario(doc):
+            return cls.from_scenario(doc, name)
         if not isinstance(doc, dict) or 'commands' not in doc:
             raise TimelineError(f'{name}: expected a mapping with a "commands" list')
         unknown = set(doc) - {'commands', 'end_s', 'description', 'segments'}
@@ -171,10 +207,12 @@ def resolve_path(path_or_name) -> Path:
     if p.is_file():
         return p
     from crawler_description.paths import params_dir
-    for cand in (params_dir() / 'commands' / p.name, params_dir() / 'commands' / (p.name + '.yaml')):
-        if cand.is_file():
-            return cand
-    raise TimelineError(f'command file {path_or_name!r} not found (nor in {params_dir() / "commands"})')
+    for sub in ('commands', 'scenarios'):
+        for cand in (params_dir() / sub / p.name, params_dir() / sub / (p.name + '.yaml')):
+            if cand.is_file():
+                return cand
+    raise TimelineError(f'command file {path_or_name!r} not found (nor in {params_dir() / "commands"} or '
+                        f'{params_dir() / "scenarios"})')
 
 
 # --------------------------------------------------------------------------- ROS shell
@@ -257,7 +295,8 @@ def main(argv=None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
     node = make_node(timeline, rate_hz=args.rate, hold=args.hold)
-    ex = rclpy.executors.SingleThreadedExecutor()
+    from .bag_common import make_executor
+    ex = make_executor()     # 1 kHz /clock callbacks: the cheap executor
     ex.add_node(node)
     print(f'[command_script] {timeline.name}: {len(timeline.events)} commands over {timeline.end_s:.1f} s '
           f'(sim time), waiting for /clock')

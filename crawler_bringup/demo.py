@@ -48,20 +48,6 @@ def _clean(out: Path):
         f.unlink()
 
 
-def make_executor(ctx, kind: str = 'events'):
-    """'events': rclpy's EventsExecutor (C++ event queue; Jazzy's rclpy.experimental), several times cheaper per
-    callback than the SingleThreadedExecutor, which rebuilds its wait set on every spin_once; 'single': the
-    classic one (also the fallback where EventsExecutor is missing)."""
-    if kind == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-            return EventsExecutor(context=ctx)
-        except ImportError:
-            pass
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor(context=ctx)
-
-
 class InProcessGraph:
     """hw_sim (lockstep), walking_layer, leg_odometry, and optionally bag_record and command_script, as nodes of
     one context and ONE executor. Used by the demo and the graph tests.
@@ -76,6 +62,7 @@ class InProcessGraph:
                  walking: bool = True, odometry: bool = True, hw_overrides: dict = None, log=print,
                  executor: str = 'events'):
         from crawler_hw_sim.node import HwSimNode
+        from .bag_common import make_executor
         self.ctx = ctx
         self.log = log
         overrides = {'mode': mode, **{f'terrain.{k}': v for k, v in (terrain or {}).items()},
@@ -296,7 +283,9 @@ def main(argv=None) -> int:
         d.mkdir(parents=True, exist_ok=True)
         shutil.copy(out / 'gait_diagram.png', d / 'demo_gait_diagram.png')
         shutil.copy(out / 'trajectory.png', d / 'demo_trajectory.png')
-        for f in sorted(out.glob('frame_*.png'))[:3]:
+        frames = sorted(out.glob('frame_*.png'))
+        chosen = [f for f in frames if any(k in f.name for k in ('flat', 'step', 'leg_loss'))] or frames[:3]
+        for f in chosen:
             shutil.copy(f, d / f'demo_{f.name}')
     print(f'[demo] report: {report} (total {time.monotonic() - t_start:.0f} s wall)')
     return 0

@@ -20,9 +20,10 @@ import tempfile
 import numpy as np
 import pybullet as p
 
-from crawler_msgs_py.layout import (COMMAND_FIELDS, COMMAND_LENGTH, COMMAND_STAMP_INDEX, JointCommand, JointSample, MAX_ABS_POSITION_RAD,
-                                    MAX_ABS_TORQUE_FF_NM, MAX_ABS_VELOCITY_RAD_S, MAX_DAMPING_NMS_PER_RAD,
-                                    MAX_STIFFNESS_NM_PER_RAD, MessageError)
+from crawler_msgs_py.layout import (COMMAND_FIELDS, COMMAND_LENGTH, COMMAND_STAMP_INDEX, LEGS, JointCommand,
+                                    JointSample, MAX_ABS_POSITION_RAD, MAX_ABS_TORQUE_FF_NM,
+                                    MAX_ABS_VELOCITY_RAD_S, MAX_DAMPING_NMS_PER_RAD, MAX_STIFFNESS_NM_PER_RAD,
+                                    MessageError)
 
 from . import config
 from .faults import DROPOUT_MODES, FAULT_KINDS, FaultError, FaultState, joint_indices
@@ -177,7 +178,6 @@ class Emulator:
             info = p.getJointInfo(self.body, i, physicsClientId=cid)
             names[info[1].decode()] = i
             names['link:' + info[12].decode()] = i
-        from crawler_msgs_py.layout import LEGS
         try:
             self._idx = [names[f'{leg}_j{j}'] for leg in LEGS for j in (1, 2, 3)]
             self._idx_j4 = [names[f'{leg}_j4'] for leg in LEGS]
@@ -187,7 +187,6 @@ class Emulator:
         except KeyError as e:
             raise RuntimeError(f'URDF lacks the joint/link {e}: crawler_description.urdf changed?') from None
         self._idx_all = self._idx + self._idx_j4          # 18 actuated + 6 coupled joints, one state read
-        self._foot_set = set(self._foot_links)
         for b in range(-1, p.getNumJoints(self.body, physicsClientId=cid)):
             p.changeDynamics(self.body, b, lateralFriction=friction, linearDamping=0.0, angularDamping=0.0,
                              physicsClientId=cid)

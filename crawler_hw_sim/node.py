@@ -11,7 +11,6 @@ import os
 import time
 
 import numpy as np
-import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -101,10 +100,11 @@ class HwSimNode(Node):
         self._window_start = (time.perf_counter(), 0)
         self.loop_stats = {'overruns': 0, 'resyncs': 0, 'late_commands': 0, 'rejected_faults': 0,
                            'stale_answers': 0}
-        self._last_diag = {}
+        self.last_diagnostics = {}
         self._answered = False
         self._published_stamp = None
         self._commander_present = False
+        self._gt_listeners = True
         self._stop = False
         self._sample = self.emu.reset()
         self.get_logger().info(
@@ -171,7 +171,9 @@ class HwSimNode(Node):
         self._published_stamp = t
         self._answered = False
         n = self.emu.stats['steps']
-        if n % self.p['ground_truth_every_n'] == 0:
+        if n % 200 == 0:   # ground truth costs ~0.1 ms per step: only when someone listens (graph checked at 5 Hz)
+            self._gt_listeners = self._gt_pub.get_subscription_count() > 0
+        if self._gt_listeners and n % self.p['ground_truth_every_n'] == 0:
             self._publish_ground_truth(stamp)
         now = time.perf_counter()
         if self._last_pub_wall is not None and self._nper < _WINDOW:
@@ -224,7 +226,7 @@ class HwSimNode(Node):
     def _publish_diagnostics(self, t):
         emu = self.emu
         loop = self.diagnostics_values()
-        self._last_diag = loop
+        self.last_diagnostics = loop
         st = emu.stats
         state = emu.command_state()
         lvl_loop = 1 if (self.mode == 'realtime' and loop['rate_hz'] < 950) else 0

@@ -82,18 +82,13 @@ class SafetyParams:
 
 
 def load_walking_params(path=None) -> dict:
-    """Nested walking-layer parameters from params/walking.yaml (node ``walking_layer``), plus the
-    temporary params/walking_reflexes.yaml if present."""
+    """Nested walking-layer parameters from params/walking.yaml (node ``walking_layer``); {} when the file is
+    missing (every core then uses its code defaults = the thesis values)."""
     from crawler_description.paths import load_ros_params, param_file
-    out = {}
-    for name in ('walking.yaml', 'walking_reflexes.yaml') if path is None else (path,):
-        p = param_file(name) if path is None else path
-        try:
-            d = load_ros_params(p, 'walking_layer')
-        except FileNotFoundError:
-            continue
-        _deep_update(out, d)
-    return out
+    try:
+        return load_ros_params(path or param_file('walking.yaml'), 'walking_layer')
+    except FileNotFoundError:
+        return {}
 
 
 def _deep_update(dst, src):

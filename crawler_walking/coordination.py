@@ -10,13 +10,13 @@ mechanism 0 keeps stancing radially out of its PEP circle; at r_pep_max it stops
 simulator runs hundreds of commands at once with it. ``Coordinator`` is one robot (n = 1) with the walking
 layer's hooks (safety value, external central stops, paused swings) and the IK of the foot targets.
 """
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Dict, Iterable, Optional, Sequence
 
 import numpy as np
 
 from . import network as net
-from .trajectory import aep_targets, ray_circle_distance, stance_velocity, swing_height
+from .trajectory import aep_targets, swing_height
 
 STANCE, SWING, LOST = 0, 1, 2
 LEGS = net.LEGS

@@ -11,7 +11,7 @@ polygon (the sweeps map the three planes, not the full 3-D volume).
 import datetime
 import warnings
 from pathlib import Path
-from typing import Dict, Iterable, Optional, Sequence
+from typing import Dict, Iterable, Sequence
 
 import numpy as np
 

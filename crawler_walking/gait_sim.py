@@ -9,14 +9,14 @@ time and no leg has to stop at its kinematic limit (no central stop).
 """
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
 
 from crawler_description import default_model
 
-from .coordination import STANCE, SWING, LOST, CoordinationParams, GaitBatch
+from .coordination import STANCE, SWING, CoordinationParams, GaitBatch
 from .network import IDX, LEGS, NEIGHBOURS
 from .stability import stability_margin
 
@@ -88,7 +88,7 @@ def classify_gait(duty: np.ndarray, hist: np.ndarray, n_legs: int = 6) -> str:
     if not np.isfinite(d) or hist[0] > 0.999:
         return 'standing'
     if n_legs < 6:
-        return f'{n_legs}-legged wave (duty {d:.2f})'
+        return f'{n_legs}-legged wave'
     ideals = {'pentapod': 5 / 6, 'tetrapod': 2 / 3, 'tripod': 0.5}
     return min(ideals, key=lambda k: abs(ideals[k] - d)) + '-like'
 
@@ -122,13 +122,19 @@ def phase_analysis(t: np.ndarray, phase: np.ndarray, transient_s: float) -> dict
             # circular mean of the phases
             a = np.angle(np.mean(np.exp(2j * np.pi * np.asarray(vals)))) / (2 * np.pi) % 1.0
             lags[leg] = round(float(a), 3)
-    # wave direction on each side: a forward wave of protractions runs hind -> middle -> front
+    # Wave direction on each side: summing the lags hind -> middle -> front, a forward wave of protractions
+    # covers less than half a cycle per leg pair, a rearward one more; ~half (a tripod) has no direction.
     def wave(side):
-        h, m_, f_ = (lags.get(f'{side}{i}') for i in (3, 2, 1))
-        if None in (h, m_, f_):
+        seq = [lags[f'{side}{i}'] for i in (3, 2, 1) if f'{side}{i}' in lags]
+        if len(seq) < 2:
             return None
-        d1, d2 = (m_ - h) % 1.0, (f_ - m_) % 1.0
-        return 'forward' if d1 < 0.5 and d2 < 0.5 else ('rearward' if d1 > 0.5 and d2 > 0.5 else 'mixed')
+        k = len(seq) - 1
+        total = sum((b - a) % 1.0 for a, b in zip(seq[:-1], seq[1:]))
+        if total < k * 0.45:
+            return 'forward'
+        if total > k * 0.55:
+            return 'rearward'
+        return 'none (tripod-like)'
     return {'cycle_period_s': round(period, 4), 'phase_reference_leg': ref, 'phase_lags': lags,
             'wave_left': wave('L'), 'wave_right': wave('R')}
 
@@ -307,11 +313,6 @@ def simulate(commands, params: CoordinationParams = None, model=None, lost: Sequ
         res.trace = {'t': (np.arange(steps) + 1) * dt_s, 'phase': tr_phase, 'margin': tr_margin,
                      'stop': tr_stop, 'edge': tr_edge, 'r_pep': tr_rpep}
     return res
-
-
-def _worker(args):
-    cmds, kw = args
-    return simulate(cmds, **kw)
 
 
 def simulate_parallel(commands, processes: int = 2, label: str = 'sweep', quiet: bool = False, **kw) -> SimResult:

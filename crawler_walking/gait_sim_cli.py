@@ -44,9 +44,10 @@ def cmd_run(a):
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     lost = _legs(a.lost)
-    wz = np.deg2rad(a.wz_deg) if a.wz_deg is not None else a.wz
-    vxs = a.vx
-    cmds = np.array([[vx, a.vy, wz] for vx in vxs], float)
+    wzs = [np.deg2rad(w) for w in a.wz_deg] if a.wz_deg is not None else [a.wz]
+    if len(wzs) > 1 and len(a.vx) > 1:
+        raise SystemExit('crawler-gait-sim: give several --vx values or several --wz-deg values, not both')
+    cmds = np.array([[vx, a.vy, wz] for vx in a.vx for wz in wzs], float)
     if not np.all(np.isfinite(cmds)):
         raise SystemExit('crawler-gait-sim: non-finite command')
     res = simulate(cmds, params=params, lost=lost, cog_shift=a.cog_shift, waves=a.waves,
@@ -58,10 +59,10 @@ def cmd_run(a):
     for i, c in enumerate(cmds):
         s = res.summary(i)
         runs.append(s)
+        duty = '' if s['mean_duty_factor'] is None else f', duty {s["mean_duty_factor"]:.2f}'
         title = (f'vx {c[0] * 1e3:.0f} mm/s, vy {c[1] * 1e3:.0f} mm/s, wz {np.rad2deg(c[2]):.1f} deg/s'
-                 f'{", lost " + ",".join(lost) if lost else ""}{", COG shift" if a.cog_shift else ""}'
-                 f'{", rearward waves" if res.waves == "rearward" else ""}: {s["gait_type"]}, '
-                 f'duty {s["mean_duty_factor"]:.2f}' if s['mean_duty_factor'] is not None else '')
+                 + (f', lost {",".join(lost)}' if lost else '') + (', COG shift' if a.cog_shift else '')
+                 + (', rearward waves' if res.waves == 'rearward' else '') + f': {s["gait_type"]}{duty}')
         panels.append((title, tr['t'], tr['phase'][:, i], tr['stop'][:, i]))
     plots.gait_figure(out / 'gait.png', panels, t_window=a.window)
     i0 = 0
@@ -116,7 +117,8 @@ def build_parser():
     r.add_argument('--vx', type=float, nargs='+', required=True, help='forward speed(s) in m/s')
     r.add_argument('--vy', type=float, default=0.0, help='lateral speed in m/s')
     r.add_argument('--wz', type=float, default=0.0, help='yaw rate in rad/s')
-    r.add_argument('--wz-deg', type=float, default=None, help='yaw rate in deg/s (instead of --wz)')
+    r.add_argument('--wz-deg', type=float, nargs='+', default=None,
+                   help='yaw rate(s) in deg/s (instead of --wz); several values give one panel each')
     r.add_argument('--lost', action='append', help='lost leg(s), e.g. --lost L1 (repeat or comma-separate)')
     r.add_argument('--lost-at', type=float, default=0.0, help='time of the leg loss in s (0 = from the start)')
     r.add_argument('--cog-shift', action='store_true', help='apply the leg-loss COG shift (sec. 5.3)')

@@ -1,6 +1,7 @@
 """bag_record / bag_play: nothing lost at 1 kHz, types and QoS in the bag, replay timing, truncated bags refused
 with a clear error, a SIGKILLed recorder recoverable, unknown topics/types reported and not crashed on."""
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -232,7 +233,7 @@ def test_recorder_reports_unknown_type_and_keeps_recording(ros_context, tmp_path
 
 def test_truncated_bag_gives_clear_error(ros_context, tmp_path):
     from crawler_bringup.bag_common import BagError, open_reader
-    from crawler_bringup.bag_play import BagPlayer, main as play_main
+    from crawler_bringup.bag_play import BagPlayer
     _write_bag(tmp_path / 'bag', n=3000)
     f = next((tmp_path / 'bag').glob('*.mcap'))
     data = f.read_bytes()
@@ -293,4 +294,33 @@ def test_sigkilled_recorder_leaves_a_recoverable_bag(ros_context, tmp_path, stor
     assert got >= n - 1600, f'recovered {got} of {n} samples'
     pos = [m.position[0] for _, _, m in read_messages(out)]
     assert pos == [float(i) for i in range(1, len(pos) + 1)], 'recovered bag is not the recorded prefix'
+    pub.destroy_node()
+
+
+def test_sigterm_closes_the_bag_cleanly_and_prints_counts(ros_context, tmp_path):
+    from rclpy.executors import SingleThreadedExecutor
+    from crawler_bringup.bag_common import read_summary
+    bag = tmp_path / 'bag'
+    proc = subprocess.Popen([sys.executable, '-m', 'crawler_bringup.bag_record', '-o', str(bag), 'joint_states'],
+                            cwd=ROOT, env=_env(ros_context), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    n = 1000
+    try:
+        th, pub = _publish_stream(ros_context, n, with_clock=False)
+        ex = SingleThreadedExecutor(context=ros_context)
+        ex.add_node(pub)
+        assert _spin_until(ex, lambda: pub.count_subscribers('joint_states') > 0, timeout_s=30)
+        time.sleep(0.5)
+        pub.ready.set()
+        th.join()
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, out
+    assert re.search(r'/joint_states\s+1000 messages', out), f'counts not printed on exit:\n{out}'
+    assert read_summary(bag).counts == {'/joint_states': n}, 'SIGTERM must leave a complete, closed bag'
     pub.destroy_node()

@@ -99,3 +99,49 @@ def test_launch_file_uses_the_same_nodes_and_parameter_files():
     assert set(consts['EXECUTABLES']) == set(bringup.NODES)
     assert consts['EXECUTABLES']['hw_sim'] == ('crawler_hw_sim', 'hw_sim')
     assert 'generate_launch_description' in src and 'OnProcessExit' in src and 'use_sim_time' in src
+
+
+@pytest.mark.ros
+def test_real_graph_starts_prefixes_and_stops_when_a_node_is_killed(ros_context):
+    """The three real nodes under crawler-bringup (lockstep): all come up, output is prefixed, SIGKILL of the
+    walking layer makes bringup say so, stop hw_sim and leg_odometry, and exit 128 + 9."""
+    import os
+    import re
+    import signal as sig
+    import subprocess
+    from pathlib import Path
+    pytest.importorskip('crawler_walking.node')
+    root = Path(__file__).resolve().parent.parent
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_context.get_domain_id()),
+               PYTHONPATH=str(root) + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    p = subprocess.Popen([sys.executable, '-m', 'crawler_bringup.bringup', '--mode', 'lockstep'], cwd=root,
+                         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines, pids = [], {}
+    try:
+        t_end = time.monotonic() + 90
+        ready = set()
+        while len(ready) < 3 and time.monotonic() < t_end:
+            line = p.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            m = re.search(r'started (\w+) \(pid (\d+)\)', line)
+            if m:
+                pids[m.group(1)] = int(m.group(2))
+            for n in ('hw_sim', 'walking_layer', 'leg_odometry'):
+                if line.startswith(f'[{n}') and 'ready' in line:
+                    ready.add(n)
+        assert ready == {'hw_sim', 'walking_layer', 'leg_odometry'}, ''.join(lines)
+        os.kill(pids['walking_layer'], sig.SIGKILL)
+        out, _ = p.communicate(timeout=60)
+        lines.append(out)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    text = ''.join(lines)
+    assert 'walking_layer was killed by SIGKILL: stopping the others' in text, text
+    assert p.returncode == 128 + 9, f'exit code {p.returncode}\n{text}'
+    for n in ('hw_sim', 'leg_odometry'):
+        with pytest.raises(ProcessLookupError):
+            os.kill(pids[n], 0)

@@ -107,3 +107,16 @@ def test_node_plays_the_timeline_on_sim_time(ros_context):
     assert node.done, 'the node must report the end of the timeline'
     node.destroy_node()
     drv.destroy_node()
+
+
+def test_batch_runner_scenarios_play_as_timelines():
+    """crawler-command-script / crawler-bringup --scenario accept the scenario files of params/scenarios."""
+    import math
+    tl = CommandTimeline.load('leg_loss_L1')
+    assert tl.end_s == 80.0
+    assert tl.state_at(30.0) == ((0.03, 0.0, 0.0), True, ('L1',))
+    assert tl.state_at(61.0)[2] == ()
+    tl = CommandTimeline.from_dict({'duration_s': 5, 'commands': [{'t_s': 1, 'vx_mps': 0.01, 'wz_dps': 10}]})
+    assert tl.state_at(2.0)[0] == (0.01, 0.0, pytest.approx(math.radians(10)))
+    with pytest.raises(TimelineError, match=r'leg_loss\[0\]'):
+        CommandTimeline.from_dict({'duration_s': 5, 'leg_loss': [{'t_s': 1, 'lost': ['Q1']}]})

@@ -105,7 +105,7 @@ def test_in_the_loop_limp_leg_on_the_emulator_is_detected_and_walking_goes_on(mo
     from crawler_hw_sim.emulator import Emulator
     from crawler_walking.controller import WalkingController, load_walking_params
     P = load_walking_params()
-    P['commands']['timeout_s'] = 0.0
+    P.setdefault('commands', {})['timeout_s'] = 0.0
     emu = Emulator(terrain={'type': 'flat'})
     try:
         wc = WalkingController(params=P)

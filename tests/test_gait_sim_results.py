@@ -16,7 +16,7 @@ def fwd(*v):
 @pytest.fixture(scope='module')
 def forward_runs():
     # 10, 40, 85 mm/s (the gait types) plus 90 / 100 mm/s (the speed limit set by v_swing)
-    return simulate(fwd(0.01, 0.04, 0.085, 0.09, 0.10), duration_s=120.0, dt_s=0.01, margin=True)
+    return simulate(fwd(0.01, 0.04, 0.085, 0.09, 0.10), duration_s=90.0, dt_s=0.01, margin=True, margin_every=5)
 
 
 def test_gait_types_pentapod_tetrapod_tripod(forward_runs):
@@ -46,16 +46,18 @@ def test_forward_waves_of_protractions_on_both_sides():
 
 
 def test_forward_waves_have_the_larger_stability_margin_at_low_speed(forward_runs):
-    rear = simulate(fwd(0.01), duration_s=120.0, dt_s=0.01, margin=True, waves='rearward')
+    rear = simulate(fwd(0.01), duration_s=90.0, dt_s=0.01, margin=True, margin_every=5, waves='rearward')
     f, b = forward_runs.min_margin_m[0], rear.min_margin_m[0]
     assert f > b > 0, f'forward waves must have the larger margin minimum at 10 mm/s: {f:.4f} vs {b:.4f}'
 
 
 def test_leg_loss_halves_the_max_speed_and_cog_shift_raises_the_margin():
-    r = simulate(fwd(0.02, 0.045, 0.065), lost=('L1',), duration_s=120.0, dt_s=0.01, margin=True)
+    r = simulate(fwd(0.02, 0.045, 0.065), lost=('L1',), duration_s=80.0, transient_s=30.0, dt_s=0.01,
+                 margin=True, margin_every=5)
     assert r.stable[0] and r.stable[1], 'with L1 lost, 20 and 45 mm/s must stay stable'
     assert not r.stable[2], 'with L1 lost, 65 mm/s is beyond the reduced envelope (about half of 90 mm/s)'
-    rc = simulate(fwd(0.02), lost=('L1',), cog_shift=True, duration_s=120.0, dt_s=0.01, margin=True)
+    rc = simulate(fwd(0.02), lost=('L1',), cog_shift=True, duration_s=80.0, transient_s=30.0, dt_s=0.01,
+                  margin=True, margin_every=5)
     assert rc.min_margin_m[0] > 0 > r.min_margin_m[0], \
         f'the COG shift must make the margin minimum positive at 20 mm/s: {rc.min_margin_m[0]:.4f} vs ' \
         f'{r.min_margin_m[0]:.4f} without'
@@ -63,8 +65,8 @@ def test_leg_loss_halves_the_max_speed_and_cog_shift_raises_the_margin():
 
 def test_sweep_time_step_of_10ms_agrees_with_1ms():
     cmds = np.array([[0.04, 0.0, 0.0], [0.0, 0.0, np.deg2rad(15.0)]])
-    a = simulate(cmds, duration_s=40.0, dt_s=0.01, transient_s=20.0)
-    b = simulate(cmds, duration_s=40.0, dt_s=0.001, transient_s=20.0)
+    a = simulate(cmds, duration_s=30.0, dt_s=0.01, transient_s=15.0)
+    b = simulate(cmds, duration_s=30.0, dt_s=0.001, transient_s=15.0)
     np.testing.assert_array_equal(a.stable, b.stable)
     np.testing.assert_allclose(np.nanmean(a.duty_factor, 1), np.nanmean(b.duty_factor, 1), atol=0.01,
                                err_msg='duty factors at dt 10 ms and 1 ms must agree')

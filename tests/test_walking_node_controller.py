@@ -18,7 +18,7 @@ def model():
 
 def make_wc(overrides=None):
     P = load_walking_params()
-    P['commands']['timeout_s'] = 0.0
+    P.setdefault('commands', {})['timeout_s'] = 0.0
     _deep_update(P, overrides or {})
     return WalkingController(params=P)
 
