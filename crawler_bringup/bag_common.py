@@ -43,6 +43,21 @@ def import_msg_type(type_name: str):
         raise UnknownTypeError(f'message type {type_name!r} is not installed here') from None
 
 
+# Types the contract fixes (DESIGN.md). cmd_vel is not here: Twist or TwistStamped by parameter.
+CONTRACT_TYPES = {
+    '/clock': 'rosgraph_msgs/msg/Clock', 'joint_states': 'sensor_msgs/msg/JointState',
+    'joint_commands': 'std_msgs/msg/Float64MultiArray', 'safety_value': 'std_msgs/msg/Bool',
+    'leg_loss': 'std_msgs/msg/String', 'leg_loss/detected': 'std_msgs/msg/String',
+    'gait_state': 'std_msgs/msg/Float64MultiArray', 'velocity_envelope/vx_vy': 'geometry_msgs/msg/PolygonStamped',
+    'velocity_envelope/vx_wz': 'geometry_msgs/msg/PolygonStamped',
+    'velocity_envelope/vy_wz': 'geometry_msgs/msg/PolygonStamped', 'odom': 'nav_msgs/msg/Odometry',
+    'odom/stage1': 'nav_msgs/msg/Odometry', 'ground_truth/odom': 'nav_msgs/msg/Odometry',
+    'diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+}
+CONTRACT_LATCHED = frozenset({'safety_value', 'leg_loss', 'leg_loss/detected', 'velocity_envelope/vx_vy',
+                              'velocity_envelope/vx_wz', 'velocity_envelope/vy_wz'})
+
+
 def has_definition(type_name: str) -> bool:
     return type_name in typestore().fielddefs
 

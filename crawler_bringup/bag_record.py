@@ -19,8 +19,8 @@
   (sqlite3) every 0.5 s, so after a SIGKILL ``--recover`` gets back everything up to the last complete chunk.
 """
 import argparse
-import datetime
 import collections
+import datetime
 import signal
 import sys
 import threading
@@ -33,7 +33,7 @@ from rclpy.node import Node
 
 from crawler_msgs_py.layout import Topics
 
-from .bag_common import (BagError, UnknownTypeError, clock_ns_from_cdr, has_definition, import_msg_type,
+from .bag_common import (CONTRACT_LATCHED, CONTRACT_TYPES, BagError, UnknownTypeError, clock_ns_from_cdr, has_definition, import_msg_type,
                          make_executor, qos_to_rosbags, recover_bag, subscription_qos_for, typestore)
 
 _FLUSH_PERIOD_S = 0.5
@@ -48,7 +48,7 @@ class BagRecorder(Node):
     def __init__(self, out, topics: Optional[Iterable[str]] = None, record_all: bool = False,
                  storage: str = 'mcap', time_source: str = 'sim', node_name: str = 'bag_record',
                  context=None, discovery_period_s: float = 0.25, log=print, threaded: bool = True,
-                 **node_kwargs):
+                 presubscribe: bool = True, **node_kwargs):
         super().__init__(node_name, context=context, **node_kwargs)
         from rosbags.rosbag2 import StoragePlugin, Writer
         if storage not in ('mcap', 'sqlite3'):
@@ -75,6 +75,8 @@ class BagRecorder(Node):
         self._clock_ns: Optional[int] = None
         self._clock_in_graph = False
         self._closed = False
+        self._added = set()       # topics whose bag connection is queued
+        self._mismatch = set()
         # deque.append is atomic and wakes nobody: the writer thread drains it every few ms (no GIL ping-pong
         # per message). In-process use next to other nodes (threaded=False) writes in the callback instead.
         self._queue: 'collections.deque' = collections.deque()
@@ -92,6 +94,8 @@ class BagRecorder(Node):
         if self.error:
             raise BagError(self.error)
         self._timer = self.create_timer(discovery_period_s, self.discover)
+        if presubscribe:
+            self.presubscribe()
         self.discover()
 
     # ------------------------------------------------------------------ graph discovery
@@ -104,13 +108,65 @@ class BagRecorder(Node):
             ns = self.get_namespace().rstrip('/')
             return f'{ns}/{name}'
 
+    def presubscribe(self):
+        """Subscribe right away to the wanted topics whose type the contract fixes, so the first messages of
+        nodes started together with the recorder are not lost to the discovery poll. The bag connection (with
+        the publishers' QoS) is made when the publisher shows up in the graph or its first message arrives."""
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from crawler_msgs_py.ros import QOS_ESTIMATOR
+        for name in self.wanted:
+            rel = name[len(self.get_namespace().rstrip('/')) + 1:] if not name == '/clock' else name
+            type_name = CONTRACT_TYPES.get(rel)
+            if type_name is None or name in self._subs:
+                continue
+            latched = rel in CONTRACT_LATCHED
+            # a transient-local reader only matches transient-local writers: the contract's latched topics
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10 if latched else QOS_ESTIMATOR.depth,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            try:
+                msg_cls = import_msg_type(type_name)
+            except UnknownTypeError as e:
+                self._skip(name, str(e))
+                continue
+            self._subscribe(name, type_name, msg_cls, qos)
+
+    def _subscribe(self, name, type_name, msg_cls, qos):
+        self.types[name] = type_name
+        self.received[name] = 0
+        self.written[name] = 0
+        is_clock = name == '/clock'
+        self._subs[name] = self.create_subscription(
+            msg_cls, name, (lambda data, n=name, k=is_clock: self._on_raw(n, k, data)), qos, raw=True)
+        self._log(f'[bag_record] recording {name} ({type_name})')
+
+    def _add_connection(self, name) -> bool:
+        """Queue the bag connection of ``name`` with its publishers' offered QoS (once); False if no publisher
+        is known yet. FIFO: the writer adds it before any message of the topic."""
+        if name in self._added:
+            return True
+        infos = self.get_publishers_info_by_topic(name)
+        if not infos:
+            return False
+        self._added.add(name)
+        self._submit((_ADD, name, self.types[name], [qos_to_rosbags(i.qos_profile) for i in infos]))
+        return True
+
     def discover(self):
         """Subscribe to every wanted topic that has appeared in the graph (called periodically)."""
         if self._closed:
             return
         self._clock_in_graph = self.count_publishers('/clock') > 0
         for name, types in self.get_topic_names_and_types():
-            if name in self._subs or name in self.skipped:
+            if name in self.skipped:
+                continue
+            if name in self._subs:
+                if name not in self._added and self.types[name] in types:
+                    self._add_connection(name)
+                elif self.types[name] not in types and name not in self._mismatch:
+                    self._mismatch.add(name)
+                    self._log(f'[bag_record] {name} is published as {types}, the contract says '
+                              f'{self.types[name]}: not recorded')
                 continue
             if not self.record_all and name not in self.wanted:
                 continue
@@ -129,17 +185,8 @@ class BagRecorder(Node):
             infos = self.get_publishers_info_by_topic(name)
             if not infos:
                 continue   # only subscribers so far: wait for a publisher to learn its QoS
-            offered = [i.qos_profile for i in infos]
-            # FIFO queue: the writer thread adds the connection before any message of it arrives
-            self._submit((_ADD, name, type_name, [qos_to_rosbags(q) for q in offered]))
-            self.types[name] = type_name
-            self.received[name] = 0
-            self.written[name] = 0
-            is_clock = name == '/clock'
-            self._subs[name] = self.create_subscription(
-                msg_cls, name, (lambda data, n=name, k=is_clock: self._on_raw(n, k, data)),
-                subscription_qos_for(offered), raw=True)
-            self._log(f'[bag_record] recording {name} ({type_name})')
+            self._subscribe(name, type_name, msg_cls, subscription_qos_for([i.qos_profile for i in infos]))
+            self._add_connection(name)
 
     def _skip(self, name, why):
         self.skipped[name] = why
@@ -155,6 +202,10 @@ class BagRecorder(Node):
         wall = time.time_ns()
         # None before the first /clock: the writer stamps it with the first clock
         t = wall if self.time_source == 'wall' else self._clock_ns
+        if name not in self._added and not self._add_connection(name):
+            # a message from a publisher the graph does not list yet: offered QoS unknown, record without
+            self._added.add(name)
+            self._submit((_ADD, name, self.types[name], []))
         self.received[name] += 1
         self._submit((name, t, wall, data))
 
@@ -252,7 +303,8 @@ class BagRecorder(Node):
     # ------------------------------------------------------------------ status / close
     @property
     def recording(self) -> List[str]:
-        return sorted(self._subs)
+        """Topics with a publisher and a bag connection (pre-subscribed topics join when they appear)."""
+        return sorted(self._added)
 
     def backlog(self) -> int:
         """Messages received but not yet in the bag."""
@@ -271,7 +323,10 @@ class BagRecorder(Node):
             self._thread.join()
         elif self._writer.storage is not None:
             self._finish()
-        missing = [t for t in self.wanted if t not in self._subs and t not in self.skipped]
+        missing = [t for t in self.wanted if t not in self._added and t not in self.skipped]
+        for t in list(self.written):
+            if t not in self._added:      # pre-subscribed, but no publisher ever appeared: not in the bag
+                del self.written[t]
         self._log(f'[bag_record] closed {self.out}')
         for name in sorted(self.written):
             self._log(f'[bag_record]   {name:32s} {self.written[name]:8d} messages ({self.types[name]})')

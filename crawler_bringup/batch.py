@@ -136,7 +136,8 @@ def _rpy_deg(quat_xyzw):
     return Rotation.from_quat(quat_xyzw).as_euler('xyz', degrees=True)
 
 
-def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=True, save_log=True) -> dict:
+def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=True, save_log=True,
+                 odometry=True) -> dict:
     from crawler_hw_sim.emulator import Emulator
     from crawler_walking.controller import WalkingController
     sc = apply_overrides(scenario, overrides)
@@ -227,12 +228,10 @@ def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=T
                            for k, v in emu_stats.items()}
     if save_log:
         np.savez(out / 'log.npz', **log)
-    try:
-        from crawler_odometry.evaluation import evaluate_log
-    except ImportError:
-        evaluate_log = None
-    if evaluate_log is not None:
+    import importlib.util
+    if odometry and importlib.util.find_spec('crawler_odometry.evaluation') is not None:
         try:
+            from crawler_odometry.evaluation import evaluate_log
             summary['odometry'] = _jsonable(evaluate_log(log, out_dir=str(out)))
         except Exception as e:      # the walking result stays valid; say why odometry is missing
             summary['odometry'] = {'error': f'{type(e).__name__}: {e}'}
@@ -321,7 +320,9 @@ def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
         'safety_value': bool(wc.safety_value),
         'reflexes': {'stretch': wc._reflex_cfg[0], 'search': wc._reflex_cfg[1], 'elevator': wc._reflex_cfg[2]},
         'detected_lost': list(wc.detected_lost),
-        'leg_loss_detections': [e for e in wc.events if e['kind'] == 'leg_loss_detected'],
+        'leg_loss_detections': list(wc.detection_log),
+        # largest persistence score of the failure detector (s; it declares a leg failed above persist_time_s)
+        'failure_detection_max_score_s': float(wc.detector.max_score.max()),
         'events': {k: int(v) for k, v in counts.items()},
         'contact_agreement': float(np.mean(log['contact_est'][skip] == log['contact_gt'][skip])),
         'wall_time_s': wall,

@@ -5,7 +5,9 @@
 
 - Each node runs as ``python -c 'from <module> import main; main()'`` with robot.yaml and its own parameter file
   (``crawler_description.paths.param_file``); walking_layer and leg_odometry run with use_sim_time (the emulator
-  is the clock and never takes use_sim_time).
+  is the clock and never takes use_sim_time). Overrides (mode, terrain, use_sim_time, scenario values) go into a
+  generated params file with the node's own section, given last: in rcl a node section of a params file wins
+  over ``-p`` (wildcard) overrides, so ``-p mode:=lockstep`` would not beat hw_sim.yaml.
 - ``--scenario``: a ROS 2 parameter file (node sections, ``ros__parameters``) is passed to every node with
   --params-file; a scenario of params/scenarios (the batch runner's format) gives its ``terrain`` to hw_sim and
   its ``walking`` section to walking_layer as ``-p`` overrides, and its commands / leg losses are played by a
@@ -24,7 +26,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 from crawler_description.paths import param_file, params_dir
 
@@ -50,12 +52,6 @@ def node_param_files(name: str) -> List[Path]:
     return [param_file(f) for f in PARAM_FILES[name] if param_file(f).is_file()]
 
 
-def _yaml_scalar(v) -> str:
-    if isinstance(v, bool):
-        return 'true' if v else 'false'
-    return str(v)
-
-
 def scenario_path(path_or_name) -> Path:
     p = Path(path_or_name)
     if p.is_file():
@@ -77,30 +73,30 @@ def scenario_has_commands(path_or_name) -> bool:
     return CommandTimeline.is_scenario(_load_yaml(scenario_path(path_or_name)))
 
 
-def scenario_ros_args(path_or_name) -> Dict[str, List[str]]:
-    """{node: extra --ros-args} for a scenario file (see the module doc for the two accepted shapes)."""
+def scenario_overrides(path_or_name) -> Tuple[Dict[str, dict], List[str]]:
+    """({node: {param: value}}, extra params files) for a scenario (see the module doc for the two shapes)."""
+    from crawler_description.paths import flatten
     p = scenario_path(path_or_name)
     doc = _load_yaml(p)
     if not isinstance(doc, dict):
         raise ValueError(f'scenario {p}: expected a mapping')
-    is_param_file = any(isinstance(v, dict) and 'ros__parameters' in v for v in doc.values())
-    if is_param_file:
-        return {n: ['--params-file', str(p)] for n in NODES}
-    out = {n: [] for n in NODES}
-    from crawler_description.paths import flatten
+    out: Dict[str, dict] = {n: {} for n in NODES}
+    if any(isinstance(v, dict) and 'ros__parameters' in v for v in doc.values()):
+        return out, [str(p)]
     if isinstance(doc.get('terrain'), dict):
-        out['hw_sim'] += terrain_ros_args(doc['terrain'])
+        out['hw_sim'].update(terrain_overrides(doc['terrain']))
     for n in NODES:
         # the scenario format of the batch runner names the walking layer's section `walking`
         sec = doc.get(n) or doc.get({'walking_layer': 'walking', 'leg_odometry': 'odometry'}.get(n, n))
         if isinstance(sec, dict):
-            for k, v in flatten(sec).items():
-                out[n] += ['-p', f'{k}:={_yaml_scalar(v)}']
-    return out
+            out[n].update(flatten(sec))
+    return out, []
 
 
-def terrain_ros_args(terrain) -> List[str]:
-    """{'type': 'step', 'height_m': 0.04} or 'type=step,height_m=0.04' -> ['-p', 'terrain.type:=step', ...]."""
+def terrain_overrides(terrain) -> Dict[str, object]:
+    """{'type': 'step', 'height_m': 0.04} or 'type=step,height_m=0.04' (or just 'step') -> hw_sim parameters
+    {'terrain.type': 'step', 'terrain.height_m': 0.04}."""
+    import yaml
     if isinstance(terrain, str):
         items = {}
         for part in terrain.split(','):
@@ -112,17 +108,46 @@ def terrain_ros_args(terrain) -> List[str]:
                     continue
                 raise ValueError(f'--terrain: expected key=value, got {part!r}')
             k, v = part.split('=', 1)
-            items[k.strip()] = v.strip()
+            items[k.strip()] = yaml.safe_load(v.strip())
         terrain = items
-    args = []
-    for k, v in terrain.items():
-        args += ['-p', f'terrain.{k}:={_yaml_scalar(v)}']
-    return args
+    return {f'terrain.{k}': v for k, v in terrain.items()}
+
+
+def _nest(flat: dict) -> dict:
+    out: dict = {}
+    for k, v in flat.items():
+        d = out
+        parts = k.split('.')
+        for part in parts[:-1]:
+            d = d.setdefault(part, {})
+        d[parts[-1]] = v
+    return out
+
+
+def write_overrides(name: str, params: dict, directory: Path) -> Path:
+    """A params file with the node's own section, given last: rcl lets a node section of a file win over
+    ``-p`` wildcard overrides, so mode/terrain/use_sim_time must travel this way to beat hw_sim.yaml."""
+    import yaml
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f'{name}_overrides.yaml'
+    # '/**/<name>': the node in any namespace (a `-r __ns:=...` passthrough must not lose the overrides)
+    path.write_text(yaml.safe_dump({f'/**/{name}': {'ros__parameters': _nest(params)}}, sort_keys=False))
+    return path
 
 
 def build_specs(mode: Optional[str] = None, scenario=None, terrain=None, only: Sequence[str] = NODES,
-                ros_args: Sequence[str] = (), python: str = sys.executable) -> List[ProcessSpec]:
-    extra = scenario_ros_args(scenario) if scenario else {n: [] for n in NODES}
+                ros_args: Sequence[str] = (), python: str = sys.executable,
+                overrides_dir: Optional[Path] = None) -> List[ProcessSpec]:
+    import tempfile
+    overrides, extra_files = scenario_overrides(scenario) if scenario else ({n: {} for n in NODES}, [])
+    if mode:
+        overrides['hw_sim']['mode'] = mode
+    if terrain:
+        overrides['hw_sim'].update(terrain_overrides(terrain))
+    for n in NODES:
+        if USES_SIM_TIME[n]:
+            overrides[n]['use_sim_time'] = True
+    odir = Path(overrides_dir) if overrides_dir else Path(tempfile.mkdtemp(prefix='crawler_bringup_'))
     specs = []
     for name in NODES:
         if name not in only:
@@ -130,16 +155,10 @@ def build_specs(mode: Optional[str] = None, scenario=None, terrain=None, only: S
         code = (f'import sys; from {MODULES[name]} import main; '
                 f'sys.exit(main() or 0)')
         argv = [python, '-c', code, '--ros-args', '-r', f'__node:={name}']
-        for pf in node_param_files(name):
+        for pf in [*node_param_files(name), *extra_files]:
             argv += ['--params-file', str(pf)]
-        if USES_SIM_TIME[name]:
-            argv += ['-p', 'use_sim_time:=true']
-        if name == 'hw_sim':
-            if mode:
-                argv += ['-p', f'mode:={mode}']
-            if terrain:
-                argv += terrain_ros_args(terrain)
-        argv += extra[name]
+        if overrides[name]:
+            argv += ['--params-file', str(write_overrides(name, overrides[name], odir))]
         argv += list(ros_args)
         specs.append(ProcessSpec(name, argv, {'PYTHONUNBUFFERED': '1'}))
     return specs
@@ -286,10 +305,14 @@ def main(argv=None) -> int:
     if bad:
         print(f'[bringup] ERROR: unknown node(s) {bad}, expected {NODES}', file=sys.stderr)
         return 2
+    import shutil
+    import tempfile
+    odir = Path(tempfile.mkdtemp(prefix='crawler_bringup_'))
     try:
-        specs = build_specs(args.mode, args.scenario, args.terrain, only, ros_args)
+        specs = build_specs(args.mode, args.scenario, args.terrain, only, ros_args, overrides_dir=odir)
     except (FileNotFoundError, ValueError) as e:
         print(f'[bringup] ERROR: {e}', file=sys.stderr)
+        shutil.rmtree(odir, ignore_errors=True)
         return 2
     tail = ['--ros-args', *ros_args] if ros_args else []
     if args.record:
@@ -308,7 +331,10 @@ def main(argv=None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    return run(specs, stop_event=stop)
+    try:
+        return run(specs, stop_event=stop)
+    finally:
+        shutil.rmtree(odir, ignore_errors=True)
 
 
 if __name__ == '__main__':

@@ -65,6 +65,25 @@ def table_row(label, s, checks, thesis):
     }
 
 
+def leg_loss_comparisons(rows):
+    """Sec. 5.3 claim per lost leg: COG shift + doubled stiffness (the base run) give smaller pitch/roll
+    oscillation amplitudes and yaw drift than neither measure (variant ``neither``)."""
+    by = {r['run']: r for r in rows}
+    out = []
+    for name, base in by.items():
+        other = by.get(f'{name}[neither]')
+        if other is None or base.get('loss_pitch_amp_deg') is None or other.get('loss_pitch_amp_deg') is None:
+            continue
+        checks = []
+        for key in ('loss_pitch_amp_deg', 'loss_roll_amp_deg', 'loss_yaw_drift_dps'):
+            a, b = abs(base[key]), abs(other[key])
+            checks.append((key, f'< {b:.3g}', a, a < b))
+        out.append({'run': f'{name}: cog+stiffness vs neither', 'checks': ', '.join(
+            f'{k} {m:.3g} {"ok" if ok else "FAIL"} ({e})' for k, e, m, ok in checks),
+            'ok': all(c[3] for c in checks), 'thesis': 'COG shift + stiffness x2 reduce rocking and yaw drift'})
+    return out
+
+
 def format_table(rows) -> str:
     cols = ('run', 'distance_m', 'yaw_change_deg', 'max_abs_roll_deg', 'max_abs_pitch_deg', 'fell', 'crossed',
             'central_stops', 'overlaps', 'reflexes', 'stance_cv', 'loss_pitch_amp_deg', 'loss_roll_amp_deg',
@@ -115,6 +134,7 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f'crawler-scenario: {e}', file=sys.stderr)
         return 2
+    rows += leg_loss_comparisons(rows)
     table = format_table(rows)
     if args.all:
         out_root.mkdir(parents=True, exist_ok=True)

@@ -99,7 +99,14 @@ class HwSimNode(Node):
         self._last_pub_wall = None
         self._window_start = (time.perf_counter(), 0)
         self.loop_stats = {'overruns': 0, 'resyncs': 0, 'late_commands': 0, 'rejected_faults': 0,
-                           'stale_answers': 0}
+                           'stale_answers': 0, 'answered_steps': 0, 'roundtrips_over_1ms': 0,
+                           'roundtrips_over_2ms': 0}
+        # Round trip joint_states publish -> matching command received by this node's DDS reader (the rmw's
+        # received_timestamp, system clock): the latency of the whole control path, independent of when the
+        # loop polls. One value per answered sample, per diagnostics window.
+        self._rt_ms = np.zeros(_WINDOW)
+        self._nrt = 0
+        self._pub_ns = 0
         self.last_diagnostics = {}
         self._answered = False
         self._published_stamp = None
@@ -134,7 +141,7 @@ class HwSimNode(Node):
             self.get_logger().info(f'parameters changed: {updates}')
         return SetParametersResult(successful=True)
 
-    def _on_command(self, msg: Float64MultiArray):
+    def _on_command(self, msg: Float64MultiArray, received_ns: int = 0):
         emu = self.emu
         if not emu.accept_command(msg.data):
             self._throttle.warn('cmd', f'rejected joint_commands: {emu.last_rejection} '
@@ -143,6 +150,13 @@ class HwSimNode(Node):
         stamp = emu.last_command_stamp_s
         if self._published_stamp is not None:
             if abs(stamp - self._published_stamp) < 0.5 * emu.dt_s:
+                if not self._answered and received_ns and self._pub_ns:
+                    rt = (received_ns - self._pub_ns) * 1e-6
+                    if self._nrt < _WINDOW:
+                        self._rt_ms[self._nrt] = rt
+                        self._nrt += 1
+                    self.loop_stats['roundtrips_over_1ms'] += rt > 1.0
+                    self.loop_stats['roundtrips_over_2ms'] += rt > 2.0
                 self._answered = True
             elif self._published_stamp - stamp > 2.5 * emu.dt_s:
                 self.loop_stats['stale_answers'] += 1    # answers a sample older than the previous step
@@ -167,6 +181,7 @@ class HwSimNode(Node):
         js.position = array.array('d', s.position.tobytes())
         js.velocity = array.array('d', s.velocity.tobytes())
         js.effort = array.array('d', s.effort.tobytes())
+        self._pub_ns = time.time_ns()
         self._js_pub.publish(js)
         self._published_stamp = t
         self._answered = False
@@ -207,6 +222,7 @@ class HwSimNode(Node):
         w0, n0 = self._window_start
         steps = self.emu.stats['steps'] - n0
         per = self._periods[:self._nper] * 1e3
+        rt = self._rt_ms[:self._nrt]
         su = self._step_us[:min(steps, _WINDOW)]
         wu = self._work_us[:min(steps, _WINDOW)]
         d = {'mode': self.mode, 'sim_time_s': self.emu.time_s,
@@ -218,7 +234,12 @@ class HwSimNode(Node):
              'step_us_p99': float(np.percentile(su, 99)) if su.size else 0.0,
              'work_us_p50': float(np.percentile(wu, 50)) if wu.size else 0.0,
              'work_us_p99': float(np.percentile(wu, 99)) if wu.size else 0.0,
+             'roundtrip_n': int(rt.size),
+             'roundtrip_ms_p50': float(np.percentile(rt, 50)) if rt.size else 0.0,
+             'roundtrip_ms_p99': float(np.percentile(rt, 99)) if rt.size else 0.0,
+             'roundtrip_ms_max': float(rt.max()) if rt.size else 0.0,
              **self.loop_stats}
+        self._nrt = 0
         self._window_start = (now, self.emu.stats['steps'])
         self._nper = 0
         return d
@@ -310,6 +331,14 @@ class HwSimNode(Node):
                             self.loop_stats['resyncs'] += 1
                             next_t = time.perf_counter()
                     self._poll_commands()
+                    if n % 100 == 0:
+                        self._commander_present = self.count_publishers(Topics.JOINT_COMMANDS) > 0
+                    if self._commander_present:
+                        # realtime: a sample whose answer has not arrived by the next step is a late command
+                        if self._answered:
+                            self.loop_stats['answered_steps'] += 1
+                        else:
+                            self.loop_stats['late_commands'] += 1
                 elif self.mode == 'lockstep':
                     if n % 100 == 0:
                         self._commander_present = self.count_publishers(Topics.JOINT_COMMANDS) > 0
@@ -378,7 +407,7 @@ class HwSimNode(Node):
                     info = sub.handle.take_message(sub.msg_type, sub.raw)
                     if info is None:
                         break
-                    self._on_command(info[0])
+                    self._on_command(info[0], info[1].get('received_timestamp') or 0)
                     n += 1
         except Exception as e:   # InvalidHandle at shutdown: nothing to take any more
             if self.context.ok():

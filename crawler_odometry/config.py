@@ -17,7 +17,7 @@ BUILTIN = {
                'discard_threshold_m': 8.0e-5, 'invalid_window_s': 1.0, 'invalid_after_discards': 100,
                'foot_contact_point': True},
     'stage2': {'min_contacts': 3, 'min_force_ratio': 0.5, 'max_force_ratio': 1.6,
-               'init_tilt_from_torques': True, 'init_samples': 50},
+               'init_tilt_from_torques': True, 'init_samples': 50, 'compensate_leg_gravity': True},
     'stage3': {'qp_rad2': [2.0e-8, 2.0e-8], 'qm_rad2': [0.05, 0.05], 'p0_rad2': [1.0e-4, 1.0e-4]},
     'covariance': {'translation_noise_per_m': 0.02, 'min_translation_std_m': 1.0e-6,
                    'yaw_noise_rad_per_rad': 0.04},

@@ -17,7 +17,7 @@ from crawler_description.model import LEGS, default_model
 from . import config as cfgmod
 from .contact import ContactDetector
 from .stage1 import STATUS_INIT, Stage1
-from .stage2 import Stage2, tilt_from_force
+from .stage2 import LegGravity, Stage2, tilt_from_force
 from .stage3 import TiltESKF, euler_zyx, matrix_to_quat_xyzw, orthonormalize, rot_tilt, rot_z, rotvec
 
 GRAVITY = 9.81
@@ -88,6 +88,7 @@ class LegOdometry:
         self.rolling_radius = (float(self.model.params.get('foot_radius_m', 0.0))
                                if s1c.get('foot_contact_point', True) else 0.0)
         s2 = self.cfg['stage2']
+        self.leg_gravity = LegGravity(self.model, GRAVITY) if s2.get('compensate_leg_gravity', True) else None
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
         self.init_samples = max(1, int(s2['init_samples']))
 
@@ -162,6 +163,8 @@ class LegOdometry:
         if self.rolling_radius > 0.0 and self._q_prev is not None:
             roll_corr = self._rolling_correction(q, q - self._q_prev)
         self._q_prev = q.copy()
+        if self.leg_gravity is not None:
+            tau = tau - self.leg_gravity.torques(q, self.R[2, :])
         forces = self.model.foot_forces(q, tau)
         contact = self.contact.update(forces)
         s1 = self.stage1.step(t, feet, contact, roll_corr)

@@ -37,3 +37,38 @@ class Stage2:
             return None
         beta, gamma = tilt_from_force(f)
         return beta, gamma, f
+
+
+class LegGravity:
+    """Joint torques that hold the leg links against gravity, to subtract before f = -(J^T)^-1 tau.
+
+    The measured joint torque of a stance leg is -J^T f plus the torque carrying the leg's own links; the
+    latter, mapped through (J^T)^-1, looks like a foot force that is not vertical and biases the tilt of eq.
+    6.14/6.15 (and the contact forces of swing legs). Links as in robot.yaml / the URDF: proximal l1, medial
+    l2, distal l3 with their masses at the link midpoints, in the planar chain of angles th2, th2 + th3,
+    th2 + 2 th3 (distal coupled to medial), swung by th1 about z of frame 0.
+    """
+
+    def __init__(self, model, gravity=9.81):
+        m1, m2, m3 = (float(v) for v in model.leg_link_masses)
+        l1, l2, l3 = model.l1, model.l2, model.l3
+        # Mass-weighted lever arms of the three chain angles (sum over the links' midpoints).
+        self.A = np.array([m1 * l1 / 2 + (m2 + m3) * l1, m2 * l2 / 2 + m3 * l2, m3 * l3 / 2]) * gravity
+        self.c3 = np.array([0.0, 1.0, 2.0])          # d(phi_i)/d(th3)
+        self.M0 = np.einsum('lij,jk->lik', model.R_body_B, model.R_B0)   # frame 0 -> base_link
+
+    def torques(self, q: np.ndarray, up_body: np.ndarray) -> np.ndarray:
+        """(6, 3) drive torques holding the links, q (6, 3), up_body = world up in base_link (3,)."""
+        up0 = np.einsum('lji,j->li', self.M0, up_body)                 # up in each leg's frame 0
+        t1, t2, t3 = q[:, 0], q[:, 1], q[:, 2]
+        phi = t2[:, None] + self.c3[None, :] * t3[:, None]            # (6, 3)
+        c, s = np.cos(phi), np.sin(phi)
+        X = c @ self.A
+        dX2, dZ2 = -(s @ self.A), c @ self.A
+        dX3, dZ3 = -(s @ (self.A * self.c3)), c @ (self.A * self.c3)
+        c1, s1 = np.cos(t1), np.sin(t1)
+        tau = np.empty((len(q), 3))
+        tau[:, 0] = -s1 * X * up0[:, 0] + c1 * X * up0[:, 1]
+        tau[:, 1] = c1 * dX2 * up0[:, 0] + s1 * dX2 * up0[:, 1] + dZ2 * up0[:, 2]
+        tau[:, 2] = c1 * dX3 * up0[:, 0] + s1 * dX3 * up0[:, 1] + dZ3 * up0[:, 2]
+        return tau

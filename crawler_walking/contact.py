@@ -77,9 +77,10 @@ class ContactDetector:
     def update(self, q: np.ndarray, tau: np.ndarray, phase: np.ndarray, dt_s: float) -> ContactState:
         """q, tau (6, 3) measured; phase (6,) 0 stance / 1 swing / 2 lost (the walking layer's own state)."""
         tau = np.asarray(tau, float)
-        finite = np.all(np.isfinite(tau), axis=1) & np.all(np.isfinite(q), axis=1)
-        tau = np.where(finite[:, None], tau, 0.0)
-        q = np.where(finite[:, None], q, 0.0)
+        finite = np.isfinite(tau + q).all(axis=1)       # NaN/inf in either propagates into the sum
+        if not finite.all():
+            tau = np.where(finite[:, None], tau, 0.0)
+            q = np.where(finite[:, None], q, 0.0)
         if self._tau is None:
             self._tau = tau.copy()
         else:

@@ -34,6 +34,9 @@ ENVELOPE_MODES = ('scale', 'reject', 'pass')
 _PAIR_IDX = np.array([(LEGS.index(a), LEGS.index(b)) for a, b in NEIGHBOUR_PAIRS])
 
 
+# fewest functional legs a leg-loss report may leave (issue 7: "all legs lost" is refused, the robot stands)
+MIN_FUNCTIONAL_LEGS = 4
+
 @dataclass
 class CommandParams:
     envelope_mode: str = 'scale'       # scale | reject | pass (a command outside the feasible envelope)
@@ -120,6 +123,7 @@ class WalkingController:
         self.reflexes = Reflexes(self.reflex_params)
         self.detector = FailureDetector(self.model, self.fd_params)
         self.events = collections.deque(maxlen=500)
+        self.detection_log = []        # every failure-detector decision (events is a bounded ring)
         self.safety_value = bool(self.safety_params.safety_value)
         self.operator_lost = ()
         self.detected_lost = ()
@@ -220,10 +224,15 @@ class WalkingController:
 
     def set_leg_loss(self, legs):
         """Operator/navigation report (the ``leg_loss`` topic): these legs are lost, the others functional."""
-        legs = tuple(l for l in LEGS if l in set(legs))
         bad = set(legs) - set(LEGS)
         if bad:
             raise ValueError(f'unknown leg(s) {sorted(bad)}')
+        legs = tuple(l for l in LEGS if l in set(legs))
+        if len(LEGS) - len(legs) < MIN_FUNCTIONAL_LEGS:
+            # refused, state unchanged: statically stable walking needs 3 legs in stance while one swings
+            raise ValueError(f'leg loss {",".join(legs)} refused: {len(LEGS) - len(legs)} functional legs left, '
+                             f'at least {MIN_FUNCTIONAL_LEGS} are needed to stand and walk; keeping lost legs '
+                             f'{",".join(self.lost) or "none"}')
         recovered = [l for l in self.detected_lost if l not in legs]
         if recovered and set(self.operator_lost) - set(legs):
             # the operator clears a leg the detector had found: trust the operator
@@ -304,6 +313,7 @@ class WalkingController:
             self.detected_lost = tuple(l for l in LEGS if l in set(self.detected_lost) | set(new_failed))
             for l in new_failed:
                 self._event('leg_loss_detected', leg=l, reason=self.detector.reason[LEGS.index(l)])
+                self.detection_log.append(dict(self.events[-1]))
             self._update_lost()
         # ---------------------------------------------------------------- command timeout
         cp = self.command_params

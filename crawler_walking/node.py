@@ -240,7 +240,12 @@ class WalkingLayerNode(Node):
             self.counters['rejected_leg_loss'] += 1
             self._throttle.warn('leg_loss', f'rejected leg_loss: {e}')
             return
-        self.wc.set_leg_loss(legs)
+        try:
+            self.wc.set_leg_loss(legs)
+        except ValueError as e:   # e.g. all legs lost: refused, the robot keeps its state and stands
+            self.counters['rejected_leg_loss'] += 1
+            self.get_logger().error(f'rejected leg_loss {msg.data!r}: {e}')
+            return
         self.get_logger().info(f'leg_loss: {",".join(legs) or "all legs functional"} -> lost {self.wc.lost}')
         if self.wc.lost != self._published_lost:
             self._publish_envelope(self._last_stamp or 0.0)

@@ -133,7 +133,15 @@ class Reflexes:
         phase = np.asarray(phase)
         pause = np.zeros(6, bool)
         search_active = np.zeros(6, bool)
-        for i in range(6):
+        # Fast path: a leg in steady, supported stance with no reflex state needs no work (the common case).
+        steady = ((phase == STANCE) & (self._prev_phase == STANCE) & np.asarray(support, bool)
+                  & ~np.asarray(high_load, bool) & (self.elev_z == 0.0) & (self.elev_refr == 0.0)
+                  & (self.search_state == _S_IDLE) & ~self._stretch_prev)
+        self._no_support_t[steady] = 0.0
+        self.elevator_active[steady] = False
+        self.elev_retract[steady] = 0.0
+        self.elev_height[steady] = 0.0
+        for i in np.flatnonzero(~steady):
             ph = phase[i]
             if ph == LOST:
                 self._reset_leg(i)

@@ -30,6 +30,21 @@ def _params_dir():
                           os.path.join(get_package_share_directory('crawler_bringup'), 'params'))
 
 
+def _overrides_file(name, flat):
+    import tempfile
+    import yaml
+    nested = {}
+    for k, v in flat.items():
+        d = nested
+        for part in k.split('.')[:-1]:
+            d = d.setdefault(part, {})
+        d[k.split('.')[-1]] = v
+    fd, path = tempfile.mkstemp(prefix=f'crawler_{name}_', suffix='.yaml')
+    with os.fdopen(fd, 'w') as f:
+        yaml.safe_dump({f'/**/{name}': {'ros__parameters': nested}}, f)
+    return path
+
+
 def _nodes(context, *args, **kwargs):
     pdir = _params_dir()
     mode = LaunchConfiguration('mode').perform(context)
@@ -52,7 +67,10 @@ def _nodes(context, *args, **kwargs):
         if scenario:
             params.append(scenario)
         if overrides:
-            params.append(overrides)
+            # A file with the node's own section, given last. A plain dict would be written under '/**' and,
+            # merged with robot.yaml's '/**' section, lose against the node section of hw_sim.yaml (rcl applies
+            # the sections in the order they first appear).
+            params.append(_overrides_file(name, overrides))
         node = Node(package=pkg, executable=exe, name=name, namespace=ns, parameters=params, output='screen',
                     emulate_tty=True)
         actions.append(node)

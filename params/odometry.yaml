@@ -30,6 +30,7 @@ leg_odometry:
         max_force_ratio: 1.6
         init_tilt_from_torques: true      # start frame = gravity-aligned body frame at the start (sec. 6.2.1)
         init_samples: 50                  # torque samples averaged for the initial tilt
+        compensate_leg_gravity: true      # subtract the torques carrying the leg links (robot.yaml masses)
       stage3:
         # Per-step (1 kHz) covariances of the 2-state (pitch, roll) error-state Kalman filter, rad^2.
         # Qm >> Qp (sec. 6.2.3); the steady gain ~ sqrt(Qp/Qm) sets how fast stage 2 pulls the tilt.

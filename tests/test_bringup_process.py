@@ -7,43 +7,72 @@ import time
 
 import pytest
 
-from crawler_bringup.bringup import ProcessSpec, build_specs, main, run, split_ros_args, terrain_ros_args
+from crawler_bringup.bringup import ProcessSpec, build_specs, main, run, split_ros_args, terrain_overrides
 
 
-def test_specs_carry_param_files_sim_time_mode_and_passthrough():
+def _params(argv):
+    """{node section params} merged from every --params-file of a command line, in order (last wins)."""
+    import yaml
+    from crawler_description.paths import flatten
+    files = [argv[i + 1] for i, a in enumerate(argv) if a == '--params-file']
+    name = argv[argv.index('-r') + 1].split(':=')[1]
+    out = {}
+    for f in files:
+        doc = yaml.safe_load(open(f)) or {}
+        for key, sec in doc.items():
+            if key in ('/**', name, f'/{name}', f'/**/{name}'):
+                out.update(flatten(sec.get('ros__parameters', {})))
+    nested = {}
+    for k, v in out.items():     # back to nested dicts for readable asserts
+        d = nested
+        for part in k.split('.')[:-1]:
+            d = d.setdefault(part, {})
+        d[k.split('.')[-1]] = v
+    return nested, files
+
+
+def test_specs_carry_param_files_sim_time_mode_and_passthrough(tmp_path):
     specs = {s.name: s.argv for s in build_specs('lockstep', terrain='type=step,height_m=0.05',
-                                                 ros_args=['-r', '__ns:=/c'])}
+                                                 ros_args=['-r', '__ns:=/c'], overrides_dir=tmp_path)}
     assert set(specs) == {'hw_sim', 'walking_layer', 'leg_odometry'}
-    hw = ' '.join(specs['hw_sim'])
-    assert 'robot.yaml' in hw and 'hw_sim.yaml' in hw and 'mode:=lockstep' in hw
-    assert 'terrain.type:=step' in hw and 'terrain.height_m:=0.05' in hw
+    hw, files = _params(specs['hw_sim'])
+    assert any(f.endswith('robot.yaml') for f in files) and any(f.endswith('hw_sim.yaml') for f in files)
+    assert hw['mode'] == 'lockstep', 'the override must beat hw_sim.yaml (mode: realtime)'
+    assert hw['terrain']['type'] == 'step' and hw['terrain']['height_m'] == 0.05
     assert 'use_sim_time' not in hw, 'the emulator is the clock: never use_sim_time'
     for n in ('walking_layer', 'leg_odometry'):
-        a = ' '.join(specs[n])
-        assert 'use_sim_time:=true' in a and 'robot.yaml' in a, n
-        assert a.endswith('-r __ns:=/c'), f'--ros-args passthrough must come last: {a}'
-    assert 'odometry.yaml' in ' '.join(specs['leg_odometry'])
+        p, files = _params(specs[n])
+        assert p['use_sim_time'] is True and any(f.endswith('robot.yaml') for f in files), n
+        assert ' '.join(specs[n]).endswith('-r __ns:=/c'), '--ros-args passthrough must come last'
+    assert any(f.endswith('odometry.yaml') for f in _params(specs['leg_odometry'])[1])
 
 
 def test_terrain_and_ros_args_parsing():
-    assert terrain_ros_args('step') == ['-p', 'terrain.type:=step']
-    assert terrain_ros_args({'type': 'slope', 'angle_deg': 10}) == ['-p', 'terrain.type:=slope',
-                                                                    '-p', 'terrain.angle_deg:=10']
+    assert terrain_overrides('step') == {'terrain.type': 'step'}
+    assert terrain_overrides({'type': 'slope', 'angle_deg': 10}) == {'terrain.type': 'slope',
+                                                                    'terrain.angle_deg': 10}
     with pytest.raises(ValueError):
-        terrain_ros_args('type=step,oops')
+        terrain_overrides('type=step,oops')
     assert split_ros_args(['--mode', 'fast', '--ros-args', '-p', 'a:=1']) == (['--mode', 'fast'], ['-p', 'a:=1'])
     assert split_ros_args(['--ros-args', '-p', 'a:=1', '--', '--mode', 'x']) == (['--mode', 'x'], ['-p', 'a:=1'])
 
 
-def test_scenario_plain_yaml_becomes_hw_sim_overrides(tmp_path, capsys):
-    f = tmp_path / 's.yaml'
-    f.write_text('terrain: {type: step, height_m: -0.03}\nwalking_layer: {cmd: {timeout_s: 1.0}}\n')
-    specs = {s.name: ' '.join(s.argv) for s in build_specs(scenario=f)}
-    assert 'terrain.height_m:=-0.03' in specs['hw_sim'] and 'cmd.timeout_s:=1.0' in specs['walking_layer']
+def test_scenarios_become_overrides_and_a_timeline(tmp_path, capsys):
+    specs = {s.name: s.argv for s in build_specs(scenario='step_up_4cm', overrides_dir=tmp_path)}
+    hw, _ = _params(specs['hw_sim'])
+    assert {k: hw['terrain'][k] for k in ('type', 'height_m', 'distance_m')} == \
+        {'type': 'step', 'height_m': 0.04, 'distance_m': 0.25}
+    specs = {s.name: s.argv for s in build_specs(scenario='leg_loss_L1', overrides_dir=tmp_path)}
+    import yaml
+    last = yaml.safe_load(open(_params(specs['walking_layer'])[1][-1]))
+    assert last == {'/**/walking_layer': {'ros__parameters': {'use_sim_time': True,
+                                                              'leg_loss': {'disable_reflexes': True}}}}, last
     g = tmp_path / 'p.yaml'
     g.write_text('hw_sim:\n  ros__parameters:\n    mode: fast\n')
-    specs = {s.name: ' '.join(s.argv) for s in build_specs(scenario=g)}
+    specs = {s.name: ' '.join(s.argv) for s in build_specs(scenario=g, overrides_dir=tmp_path)}
     assert all(f'--params-file {g}' in a for a in specs.values()), 'a ROS param file goes to every node'
+    assert main(['--scenario', 'leg_loss_L1', '--dry-run']) == 0
+    assert 'command_script' in capsys.readouterr().out, 'a scenario with commands must also run command_script'
     assert main(['--scenario', 'does_not_exist', '--dry-run']) == 2
     assert 'not found' in capsys.readouterr().err
 

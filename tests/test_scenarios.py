@@ -32,13 +32,18 @@ def test_flat_forward_walks_straight_with_a_stable_gait_and_writes_its_outputs(t
     for k, shp in shapes.items():
         assert log[k].shape == shp, f'log.npz {k}: {log[k].shape} != {shp}'
     assert (tmp_path / 'gait.png').stat().st_size > 1000 and (tmp_path / 'trajectory.png').stat().st_size > 1000
+    import importlib.util
+    if importlib.util.find_spec('crawler_odometry.evaluation') is not None:
+        assert 'stage1' in on_disk['odometry'] and 'fused' in on_disk['odometry'], \
+            f'odometry evaluation must be wired into the summary: {on_disk.get("odometry")}'
 
 
 @pytest.mark.parametrize('reflexes', [True, False])
 def test_step_down_8cm_crossed_only_with_reflexes(tmp_path, reflexes):
     """Thesis Fig. 4.12-4.14: safety value 0, 40 mm/s: crossed with all reflexes, stuck at the edge without."""
     s = run_scenario(load_scenario('step_down_8cm'), tmp_path, overrides={'duration_s': 14.0, 'reflexes': reflexes},
-                     progress=False, plots=False, save_log=False)
+                     progress=False, plots=False, save_log=False,
+                     odometry=False)
     assert not s['fell']
     if reflexes:
         # 14 s is the short version: the body is then well past the edge (front and middle legs on the lower
@@ -54,7 +59,8 @@ def test_step_down_8cm_crossed_only_with_reflexes(tmp_path, reflexes):
 def test_leg_loss_short_keeps_walking_and_recovers(tmp_path):
     sc = load_scenario('leg_loss_L1')
     sc['leg_loss'] = [{'t_s': 3.0, 'lost': ['L1']}, {'t_s': 9.0, 'lost': []}]
-    s = run_scenario(sc, tmp_path, overrides={'duration_s': 12.0}, progress=False, plots=False, save_log=False)
+    s = run_scenario(sc, tmp_path, overrides={'duration_s': 12.0}, progress=False, plots=False, save_log=False,
+                     odometry=False)
     assert not s['fell']
     assert s['leg_loss']['distance_during_m'] > 0.08, \
         f'five-legged walking must go on: {s["leg_loss"]["distance_during_m"]:.3f} m in 6 s at 30 mm/s'
@@ -71,3 +77,11 @@ def test_cli_runs_a_scenario_with_overrides(tmp_path, capsys):
     assert abs(out['distance_m']) < 0.05
     assert scenario_main(['no_such_scenario', '--out', str(tmp_path)]) == 2
     assert 'not found' in capsys.readouterr().err
+
+
+def test_gravel_short_walks_without_falling_or_false_leg_alarm(tmp_path):
+    s = run_scenario(load_scenario('gravel'), tmp_path, overrides={'duration_s': 8.0}, progress=False,
+                     plots=False, save_log=False, odometry=False)
+    assert not s['fell'] and s['max_abs_roll_deg'] < 20.0 and s['max_abs_pitch_deg'] < 20.0
+    assert s['distance_m'] > 0.12, f'gravel at 30 mm/s: {s["distance_m"]:.3f} m in 8 s'
+    assert s['detected_lost'] == [], f'false leg-failure alarm on gravel: {s["leg_loss_detections"]}'
