@@ -4,8 +4,8 @@
                  [--duration S] [--gif-frames 48] [--docs-img docs/img]
 
 The three nodes (hw_sim in lockstep mode, walking_layer, leg_odometry), the bag recorder and the command timeline
-run in ONE process and one executor (deterministic, no discovery races; lockstep makes it independent of the
-machine's speed). The course (params/commands/demo_course.yaml): flat walk, a turn on the spot and back, over a
+run in ONE process and one executor (rclpy's EventsExecutor; no discovery races; lockstep makes the result
+independent of the machine's speed and load, up to the sim step at which a command of the timeline lands). The course (params/commands/demo_course.yaml): flat walk, a turn on the spot and back, over a
 3 cm step, front-left leg lost, then recovered. Progress is printed while it runs. Output in ``--out``:
 ``bag/`` (MCAP, every contract topic), ``report.md``, ``gait_diagram.png``, ``trajectory.png``,
 ``odometry_errors.json``, ``frame_*.png`` and ``robot.gif`` (PyBullet ER_TINY_RENDERER, DIRECT mode).
@@ -54,8 +54,8 @@ class InProcessGraph:
 
     Lockstep makes the emulator wait for the walking layer's answer to each sample; after every step ``step_hook``
     also spins until the odometry and the recorder have taken that sample, so nothing queues up beyond the
-    subscription depth (a single executor serves one callback per spin_once) and the run is lossless and
-    deterministic whatever the machine's load.
+    subscription depth (a single executor serves one callback per spin_once) and the run is lossless whatever the
+    machine's load.
     """
 
     def __init__(self, ctx, terrain: dict = None, timeline=None, bag_dir=None, mode: str = 'lockstep',

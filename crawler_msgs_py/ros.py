@@ -31,7 +31,7 @@ def qos_latched() -> QoSProfile:
 QOS_SENSOR_PUB = qos_stream(100)       # joint_states / ground_truth publisher (reliable matches every reader)
 QOS_CONTROLLER = qos_stream(10)        # walking layer reading joint_states, emulator reading commands
 QOS_ESTIMATOR = qos_stream(2000)       # odometry and bag recorder: every sample
-QOS_COMMAND = qos_stream(10)
+QOS_COMMAND = qos_stream(100)        # 1 kHz command stream: a lagging recorder must not lose any
 QOS_CLOCK_PUB = qos_stream(10)
 QOS_DEFAULT = qos_stream(10)
 QOS_LATCHED = qos_latched()

@@ -129,6 +129,7 @@ class LegOdometry:
         self._n_updates = 0
         self.last = None
         self._q_prev = None
+        self._up_guess = None
 
     def _reinitialise(self):
         """Emulator restart (clock jumped back): new contact history, same pose (odom stays continuous)."""
@@ -164,7 +165,11 @@ class LegOdometry:
             roll_corr = self._rolling_correction(q, q - self._q_prev)
         self._q_prev = q.copy()
         if self.leg_gravity is not None:
-            tau = tau - self.leg_gravity.torques(q, self.R[2, :])
+            # World up in base_link: the estimate once initialised; before, the direction of the last total
+            # support force (a fixed-point iteration over the init samples; first sample: no compensation).
+            up = self.R[2, :] if self.initialised else self._up_guess
+            if up is not None:
+                tau = tau - self.leg_gravity.torques(q, up)
         forces = self.model.foot_forces(q, tau)
         contact = self.contact.update(forces)
         s1 = self.stage1.step(t, feet, contact, roll_corr)
@@ -172,6 +177,10 @@ class LegOdometry:
 
         if not self.initialised and meas is not None:
             # Start frame = gravity-aligned body frame at the start: average the first torque tilts.
+            first = self._up_guess is None and self.leg_gravity is not None
+            self._up_guess = meas[2] / np.linalg.norm(meas[2])
+            if first:        # uncompensated: only the start of the fixed-point iteration, not averaged
+                return self._estimate(t, s1, contact, reinit, meas)
             self._init_force += meas[2]
             self._init_n += 1
             if self._init_n >= self.init_samples:

@@ -3,7 +3,7 @@
 A kinematic tripod walk: the body follows a constant twist (vx, vy, wz) in the horizontal plane (optionally on a
 tilted ground plane), stance feet stay fixed in the world, swing feet move on an arc to the next foothold; joint
 angles come from the analytic IK, joint torques from statics tau = -J^T f with the robot's weight shared by the
-stance feet (swing legs carry nothing: massless legs). Optional errors: a compliance-like pitch drift seen by the
+stance feet, plus the torques carrying the leg links (stage2.LegGravity). Optional errors: a compliance-like pitch drift seen by the
 joint angles (stance feet sink/extend linearly with their x position, sec. 6.3.1) and a slipping foot.
 The log has the layout of the scenario runner's log.npz (see crawler_odometry.evaluation.evaluate_log).
 """
@@ -11,6 +11,7 @@ import numpy as np
 
 from crawler_description.model import LEGS, default_model
 
+from .stage2 import LegGravity
 from .stage3 import matrix_to_quat_xyzw, rot_tilt, rot_z
 
 GROUP_A = ('L1', 'R2', 'L3')   # tripod groups
@@ -31,7 +32,7 @@ def static_torques(model, q, R_world_body, weights=None):
     f_world[:, 2] = model.total_mass * GRAVITY * w / w.sum()
     f_body = f_world @ R_world_body          # rows: R^T f
     J = model.jacobians(q)
-    return -np.einsum('lji,lj->li', J, f_body)
+    return -np.einsum('lji,lj->li', J, f_body) + LegGravity(model, GRAVITY).torques(q, R_world_body[2, :])
 
 
 def synth_walk(model=None, duration_s=6.0, dt=0.001, vx=0.03, vy=0.0, wz=0.0, ground_pitch=0.0, ground_roll=0.0,
@@ -128,6 +129,9 @@ def synth_walk(model=None, duration_s=6.0, dt=0.001, vx=0.03, vy=0.0, wz=0.0, gr
     f_body = np.einsum('nji,nlj->nli', R_body, f_world)
     J = np.einsum('lij,nljk->nlik', model.R_body_B, model.jacobian_B(q))
     tau = -np.einsum('nlji,nlj->nli', J, f_body)
+    lg = LegGravity(model, GRAVITY)          # the legs carry their own links too (robot.yaml masses)
+    for k in range(n):
+        tau[k] += lg.torques(q[k], R_body[k, 2, :])
     qd = np.gradient(q, dt, axis=0)
     quat = np.array([matrix_to_quat_xyzw(R) for R in R_body])
     return {'t': t, 'position': q.reshape(n, 18), 'velocity': qd.reshape(n, 18), 'effort': tau.reshape(n, 18),

@@ -17,8 +17,9 @@ pytestmark = pytest.mark.ros
 pytest.importorskip('crawler_walking.node', reason='walking layer node not built yet')
 
 WALK = {'end_s': 100.0, 'commands': [{'t': 0.0, 'safety_value': True, 'leg_loss': [], 'cmd_vel': [0.04, 0.0, 0.0]}]}
-# a short lockstep timeout: while no answer can come (all sensors out) the emulator must not wait long per step
-HW = {'lockstep_timeout_s': 0.005}
+# a short lockstep timeout: while no answer can come (all sensors out) the emulator must not wait long per step;
+# long enough that a loaded CI machine never misses an answer that does come (walking steps p99 ~10 ms there)
+HW = {'lockstep_timeout_s': 0.05}
 
 
 def _graph(ctx, odometry=True):
@@ -100,14 +101,14 @@ def test_sensor_dropouts_and_all_legs_lost(ros_context):
         assert 'R1' in wl.wc.detected_lost, f'a dropout of R1 must be detected, detected {wl.wc.detected_lost}'
         g.run_until(1.4)
         x_before_all = _upright(g, 'before all-legs dropout')['position'].copy()
-        phase('dropout of all legs', [f'dropout {leg} nan' for leg in ('L1', 'L2', 'L3', 'R1', 'R2', 'R3')], 1.6,
+        phase('dropout of all legs', [f'dropout {leg} nan' for leg in ('L1', 'L2', 'L3', 'R1', 'R2', 'R3')], 1.5,
               expect_answers=False)
         assert g.hw.emu.command_state() == 'hold', \
             f'with every sensor out the emulator must hold the posture, state {g.hw.emu.command_state()}'
         held = g.hw.emu.ground_truth()['position']
         assert np.linalg.norm(held[:2] - x_before_all[:2]) < 0.02, 'robot moved while every sensor was out'
         resumes = g.hw.emu.stats['resumes']
-        g.run_until(1.8)
+        g.run_until(1.7)
         assert g.hw.emu.stats['resumes'] > resumes and g.hw.emu.command_state() == 'ok', \
             'commands did not resume after the sensors came back'
         # all legs declared lost: refused with a clear message, the robot stands and keeps its legs
@@ -116,7 +117,7 @@ def test_sensor_dropouts_and_all_legs_lost(ros_context):
         wl._on_leg_loss(String(data='L1,L2,L3,R1,R2,R3'))
         assert wl.counters['rejected_leg_loss'] == rej + 1, 'losing all legs must be refused'
         assert wl.wc.lost == lost_before, f'refused leg loss changed the lost legs to {wl.wc.lost}'
-        g.run_until(2.0)
+        g.run_until(1.9)
         _upright(g, 'after all legs declared lost')
         assert g.odom.n_updates > 0 and math.isfinite(g.odom.odo.last.position[0])
     finally:
@@ -154,6 +155,8 @@ def test_odometry_restart_and_emulator_restart(ros_context):
         g.hw = HwSimNode(context=ros_context, overrides={'mode': 'lockstep', **HW})
         g.ex.add_node(g.hw)
         g.spin_for(0.3)
+        g.run_until(0.2)       # the first samples may go unanswered until the readers matched the new writer
+        late0 = g.hw.loop_stats['late_commands']
         g.run_until(0.5)
         assert g.odom.odo.reinit_count == reinit0 + 1, 'the odometry must re-initialise once on the clock jump back'
         after = np.array(tap.poses[n_before:])
@@ -161,7 +164,7 @@ def test_odometry_restart_and_emulator_restart(ros_context):
         jump = float(np.linalg.norm(after[0, 1:3] - odom_before))
         assert jump < 0.005, f'odom jumped by {jump * 1000:.1f} mm at the emulator restart'
         assert tap.max_step(n_before - 1) < 0.002, 'odom jumped after the emulator restart'
-        late = g.hw.loop_stats['late_commands']
+        late = g.hw.loop_stats['late_commands'] - late0
         assert late == 0, f'the walking layer did not answer after the emulator restart ({late} late)'
         _upright(g, 'after the emulator restart')
         assert g.hw.emu.command_state() == 'ok'

@@ -1,0 +1,98 @@
+#!/usr/bin/env python3
+"""Throughput of the kinematic gait simulator (crawler_walking.gait_sim): commands x sim-seconds per wall second,
+one process and ``--processes`` processes, at the full sweep's step (10 ms) and the quick sweep's (20 ms); and the
+wall time of the envelope sweep (crawler-gait-sim sweep) that follows from it.
+
+The full sweep (7 leg-loss configurations x 3 velocity planes, 180 s per command) is too long for a bench run;
+its wall time is extrapolated from the measured throughput over its exact command count (an upper bound:
+unstable commands are dropped early). ``--run-quick`` also runs the quick sweep for real and prints its wall
+time (tens of minutes on 2 cores).
+
+Usage: bench/gait_sweep_throughput.py [--commands 400] [--sim-s 20] [--processes 2] [--json FILE] [--run-quick]
+"""
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+
+def sweep_command_seconds(quick):
+    """(number of simulated commands, command x sim seconds) of crawler_walking.sweep.run_sweep."""
+    from crawler_walking.sweep import grid
+    axes = grid(quick)
+    per_config = sum(len(a) * len(b) for a, b in axes.values())
+    n_configs = 7                     # intact, L1/L2/L3 lost, each with and without COG shift
+    duration = 60.0 if quick else 180.0
+    n = per_config * n_configs
+    return n, n * duration
+
+
+def throughput(n_cmd, sim_s, dt_s, processes):
+    from crawler_walking.gait_sim import simulate, simulate_parallel
+    rng = np.random.default_rng(0)
+    cmds = np.c_[rng.uniform(-0.08, 0.08, n_cmd), rng.uniform(-0.05, 0.05, n_cmd),
+                 np.deg2rad(rng.uniform(-20, 20, n_cmd))]
+    t0 = time.perf_counter()
+    if processes > 1:
+        simulate_parallel(cmds, processes=processes, quiet=True, duration_s=sim_s, dt_s=dt_s, transient_s=5.0)
+    else:
+        simulate(cmds, duration_s=sim_s, dt_s=dt_s, transient_s=5.0)
+    wall = time.perf_counter() - t0
+    return {'commands': n_cmd, 'sim_s': sim_s, 'dt_s': dt_s, 'processes': processes, 'wall_s': wall,
+            'command_sim_s_per_wall_s': n_cmd * sim_s / wall}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--commands", type=int, default=400)
+    ap.add_argument('--sim-s', type=float, default=20.0)
+    ap.add_argument('--processes', type=int, default=2)
+    ap.add_argument('--run-quick', action='store_true', help='also run the quick envelope sweep (long)')
+    ap.add_argument('--json')
+    a = ap.parse_args(argv)
+    res = {'cpu_count': os.cpu_count(), 'load_avg_1min': os.getloadavg()[0], 'runs': []}
+    for dt in (0.01, 0.02):
+        for procs in sorted({1, a.processes}):
+            res['runs'].append(throughput(a.commands, a.sim_s, dt, procs))
+    best = {dt: max(r['command_sim_s_per_wall_s'] for r in res['runs'] if r['dt_s'] == dt) for dt in (0.01, 0.02)}
+    for quick, dt in ((False, 0.01), (True, 0.02)):
+        n, cs = sweep_command_seconds(quick)
+        res['quick_sweep' if quick else 'full_sweep'] = {
+            'commands': n, 'command_sim_s': cs, 'dt_s': dt,
+            'extrapolated_wall_s': cs / best[dt]}
+    if a.run_quick:
+        from crawler_walking.sweep import run_sweep
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            run_sweep(d, quick=True, processes=a.processes, envelope_dir=os.path.join(d, 'env'))
+            res['quick_sweep']['measured_wall_s'] = time.perf_counter() - t0
+    print(f'gait simulator throughput ({a.commands} random commands x {a.sim_s:.0f} s, transient 5 s)')
+    for r in res['runs']:
+        print(f'  dt {r["dt_s"] * 1000:.0f} ms, {r["processes"]} process(es): {r["command_sim_s_per_wall_s"]:8.0f} '
+              f'command x sim-s per wall s  ({r["wall_s"]:.1f} s wall, '
+              f'{r["command_sim_s_per_wall_s"] / r["dt_s"] / 1e3:.0f} k command-steps/s)')
+    for key, label in (('full_sweep', 'full envelope sweep'), ('quick_sweep', 'quick envelope sweep')):
+        s = res[key]
+        line = (f'  {label}: {s["commands"]} commands x {s["command_sim_s"] / s["commands"]:.0f} s at '
+                f'{s["dt_s"] * 1000:.0f} ms -> {s["extrapolated_wall_s"] / 60:.1f} min wall (extrapolated, '
+                f'upper bound: unstable commands stop early)')
+        if 'measured_wall_s' in s:
+            line += f'; measured {s["measured_wall_s"] / 60:.1f} min'
+        print(line)
+    print(f'  load average (1 min) {res["load_avg_1min"]:.2f}, {res["cpu_count"]} cores')
+    if a.json:
+        with open(a.json, 'w') as fh:
+            json.dump(res, fh, indent=2)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
