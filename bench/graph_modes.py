@@ -18,7 +18,6 @@ import sys
 import tempfile
 import time
 
-import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -27,21 +26,25 @@ for p in (ROOT, HERE):
         sys.path.insert(0, p)
 
 
-def raw_steps(n=2000):
-    """(raw stepSimulation s/step, Emulator.step s/step) of the same model, this process."""
+def raw_steps(n=2000, rounds=5):
+    """(raw stepSimulation s/step, Emulator.step s/step) of the same model, this process. Interleaved in
+    ``rounds`` blocks so that a change of the machine's load hits both alike; the best block of each counts."""
     import pybullet as pb
     from crawler_hw_sim.emulator import Emulator
+    m = max(1, n // rounds)
+    emu_b, raw_b = [], []
     with Emulator() as emu:
         emu.reset()
-        t0 = time.perf_counter()
-        for _ in range(n):
-            emu.step()
-        emu_s = (time.perf_counter() - t0) / n
-        t0 = time.perf_counter()
-        for _ in range(n):
-            pb.stepSimulation(physicsClientId=emu._cid)
-        raw_s = (time.perf_counter() - t0) / n
-    return raw_s, emu_s
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            for _ in range(m):
+                emu.step()
+            emu_b.append((time.perf_counter() - t0) / m)
+            t0 = time.perf_counter()
+            for _ in range(m):
+                pb.stepSimulation(physicsClientId=emu._cid)
+            raw_b.append((time.perf_counter() - t0) / m)
+    return min(raw_b), min(emu_b)
 
 
 def batch_cores(sim_s=4.0, vx=0.04):
@@ -185,8 +188,8 @@ def main(argv=None):
         for mode in ('lockstep', 'fast'):
             g = res[f'graph_processes_{mode}']
             tgt = (f'   [target >= 1.5x: {"MET" if g["rtf"] >= 1.5 else "MISSED"}]' if mode == 'lockstep' else '')
-            rows.append(row(f'graph, 3 processes, {mode}', g['rtf'],
-                            f'   late {g["late_command_pct"]:.1f} %{tgt}'))
+            late = f'   late {g["late_command_pct"]:.1f} %' if mode == 'lockstep' else ''
+            rows.append(row(f'graph, 3 processes, {mode}', g['rtf'], late + tgt))
             rows.append((f'  {mode}: walking answers / odometry updates / samples',
                          f'{g["walking_answers"]} / {g["odometry_updates"]} / {g["hw_steps"]}'))
     rows.append(('load average (1 min) start / end, cores',

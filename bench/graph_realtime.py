@@ -13,6 +13,7 @@ only to ``diagnostics`` (1 Hz), so it adds almost no load. Figures (over the mea
 Targets (issue 7): p99 round trip < 2 ms, overruns < 0.5 %.
 
 Usage: bench/graph_realtime.py [--duration 60] [--json FILE] [--priority fifo|nice|none] [--composed]
+                              [--hw realtime_busy_wait_s=0.0001 ...]
 ``--composed``: the three nodes in one process (crawler_bringup.composition) instead of three.
 """
 import argparse
@@ -176,15 +177,35 @@ def loop_windows(diag, t_from):
     return [(tw, d['hw_sim: loop']) for tw, _, d in diag if tw >= t_from and 'hw_sim: loop' in d]
 
 
-def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False):
-    with Graph('realtime', priority=priority, composed=composed) as g:
+def renice(pid, nice):
+    """Every thread of a process to ``nice`` (Linux nice is per thread); False without the permission."""
+    try:
+        for tid in os.listdir(f'/proc/{pid}/task'):
+            os.setpriority(os.PRIO_PROCESS, int(tid), nice)
+    except OSError:
+        return False
+    try:
+        # with sched_autogroup (each bringup node is its own session) thread nice values only count inside the
+        # session: the session's autogroup nice is what decides the share against other sessions
+        with open(f'/proc/{pid}/autogroup', 'w') as f:
+            f.write(str(nice))
+    except OSError:
+        pass
+    return True
+
+
+def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False, hw_params=None, nice=None):
+    with Graph('realtime', priority=priority, composed=composed, hw_params=hw_params) as g:
         g.wait_walking()
+        reniced = None
+        if nice is not None:
+            reniced = {n: renice(pid, nice) for n, pid in g.pids.items() if n != 'hw_sim'}
         g.spin(warmup)
         c0, w0 = g.cpu(), time.perf_counter()
-        l0 = g.latest('hw_sim: loop')
+        l0, k0 = g.latest('hw_sim: loop'), g.latest('hw_sim: commands')
         g.spin(duration)
         c1, w1 = g.cpu(), time.perf_counter()
-        l1 = g.latest('hw_sim: loop')
+        l1, k1 = g.latest('hw_sim: loop'), g.latest('hw_sim: commands')
         wins = [d for _, d in loop_windows(g.diag, w0 + 1.1)]
         rss = {n: proc_rss_mb(p) for n, p in g.pids.items()}
         walk, odo = g.latest('walking_layer/input'), g.latest('leg_odometry: state')
@@ -215,7 +236,9 @@ def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False):
         'late_commands': int(late), 'late_command_pct': 100.0 * late / max(answered + late, 1),
         'emulator_step_us_p50': float(np.median(f('step_us_p50'))),
         'emulator_work_us_p50': float(np.median(f('work_us_p50'))),
-        'cpu_pct': cpu_pct, 'rss_mb': rss,
+        'commands_received_hz': (float(k1['accepted_commands']) - float(k0['accepted_commands'])) / (w1 - w0),
+        'stale_answers': int(d('stale_answers')),
+        'cpu_pct': cpu_pct, 'rss_mb': rss, 'consumers_nice': nice, 'reniced': reniced,
         'walking_layer_input': walk, 'odometry': odo_state,
     }
     return res
@@ -225,10 +248,15 @@ def print_realtime(res):
     rt, per = res['roundtrip_ms'], res['period_ms']
     target_rt = 'MET' if rt['p99'] < 2.0 and res['roundtrip_over_2ms_pct'] < 1.0 else 'MISSED'
     target_ov = 'MET' if res['overrun_pct'] < 0.5 else 'MISSED'
+    if res['late_command_pct'] > 99.0:
+        target_rt = 'MISSED'
+        rt_text = 'no sample was answered before the next step'
+    else:
+        rt_text = f'{rt["p50"]:.3f} / {rt["p99"]:.3f} ({rt["p99_worst_window"]:.3f}) / {rt["max"]:.3f} ms'
     rows = [('joint_states rate', f'{res["joint_states_hz"]:.1f} Hz'),
-            ('round trip p50 / p99 (worst 1-s window) / max',
-             f'{rt["p50"]:.3f} / {rt["p99"]:.3f} ({rt["p99_worst_window"]:.3f}) / {rt["max"]:.3f} ms   '
-             f'[target p99 < 2 ms: {target_rt}]'),
+            ('commands received by hw_sim', f'{res["commands_received_hz"]:.1f} Hz, answering samples older '
+                                            f'than the previous step: {res["stale_answers"]}'),
+            ('round trip p50 / p99 (worst 1-s window) / max', f'{rt_text}   [target p99 < 2 ms: {target_rt}]'),
             ('round trips > 1 ms / > 2 ms', f'{res["roundtrip_over_1ms_pct"]:.2f} % / '
                                              f'{res["roundtrip_over_2ms_pct"]:.2f} %'),
             ('emulator period p50 / p99 (worst window) / max',
@@ -240,6 +268,8 @@ def print_realtime(res):
                                                    f'{res["emulator_work_us_p50"]:.0f} us')]
     for n, c in res['cpu_pct'].items():
         rows.append((f'{n}: CPU / RSS', f'{c:.0f} % / {res["rss_mb"][n]:.0f} MB' if c is not None else 'gone'))
+    if res.get('consumers_nice') is not None:
+        rows.append(('walking_layer / leg_odometry reniced to', f'{res["consumers_nice"]} ({res["reniced"]})'))
     rows.append(('load average (1 min), cores', f'{res["load_avg_1min"]:.2f}, {res["cpu_count"]}'))
     w = max(len(r[0]) for r in rows)
     print(f'full graph, realtime mode, walking 40 mm/s, {res["duration_s"]:.0f} s'
@@ -255,9 +285,15 @@ def main(argv=None):
     ap.add_argument('--priority', choices=('fifo', 'nice', 'none'), help="hw_sim realtime_priority (default: "
                     "the node's, fifo)")
     ap.add_argument('--composed', action='store_true', help='the three nodes in one process')
+    ap.add_argument('--hw', action='append', metavar='KEY=VALUE',
+                    help='hw_sim parameter, e.g. realtime_busy_wait_s=0.0001 (repeatable)')
+    ap.add_argument('--nice', type=int, help='experiment: renice walking_layer and leg_odometry (all threads) '
+                    'to this value after the start, e.g. -10 like hw_sim (needs CAP_SYS_NICE)')
     ap.add_argument('--json', help='write the figures to this file')
     a = ap.parse_args(argv)
-    res = measure_realtime(a.duration, a.warmup, a.priority, a.composed)
+    from crawler_bringup.composition import parse_hw
+    res = measure_realtime(a.duration, a.warmup, a.priority, a.composed, parse_hw(a.hw), a.nice)
+    res['hw_params'] = parse_hw(a.hw)
     print_realtime(res)
     if a.json:
         with open(a.json, 'w') as fh:

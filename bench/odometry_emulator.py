@@ -115,7 +115,28 @@ def main(argv=None):
               f'{r["valid_fraction"]:.2f}, contacts {r["mean_contacts"]:.2f}', flush=True)
     from crawler_odometry.evaluation import _json_safe
     (out / 'odometry_cases.json').write_text(json.dumps(_json_safe(rows), indent=1))
+    print(summary_table(rows))
     return 0
+
+
+# Thesis (real robot, Table 6.1 at 150 cm, lab floor / gravel, medium stiffness; Table 6.2 at -90 deg).
+THESIS = {'flat_30_low': '1.30 % (dyaw rms 0.83, pitch 1.95, roll 1.93)',
+          'flat_30_high': '2.24 % (0.76 stiff; 1.34, 1.27, 0.76)',
+          'flat_60_low': '1.63 % (0.50, 1.63, 2.31)', 'flat_60_high': '1.37 % (0.43, 1.71, 1.97)',
+          'gravel_60_low': '2.54 % (2.51, 2.59, 2.30)', 'gravel_30_low': '3.71 % (3.13, 2.42, 1.88)',
+          'turn_90': 'yaw error 3.75 deg at -90 (lab), 0.90 (gravel)', 'rectangle': 'Fig. 6.3 / 6.11'}
+
+
+def summary_table(rows) -> str:
+    lines = ['| case | thesis (fused) | fused: dp % | stage 1: dp % | fused yaw err deg | fused pitch/roll rms deg |'
+             ' stage 1 pitch/roll rms deg | path m |', '| --- | --- | --- | --- | --- | --- | --- | --- |']
+    for name, r in rows.items():
+        f, s = r['fused'], r['stage1']
+        lines.append(f'| {name} | {THESIS.get(name, "")} | {f["position_error_pct"]:.2f} | '
+                     f'{s["position_error_pct"]:.2f} | {f["yaw_error_deg"]:.2f} | {f["pitch_rms_deg"]:.2f} / '
+                     f'{f["roll_rms_deg"]:.2f} | {s["pitch_rms_deg"]:.2f} / {s["roll_rms_deg"]:.2f} | '
+                     f'{f["path_length_m"]:.2f} |')
+    return '\n'.join(lines)
 
 
 if __name__ == '__main__':

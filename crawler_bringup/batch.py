@@ -276,6 +276,25 @@ def _interval_stats(t, rpy, yaw_unwrapped, t_a, t_b):
             'roll_amplitude_deg': float(np.percentile(roll, 98) - np.percentile(roll, 2))}
 
 
+def count_neighbour_overlaps(phase: np.ndarray) -> int:
+    """Time steps in which two neighbouring legs (NEIGHBOUR_PAIRS) are both in swing. A leg that comes back
+    from leg loss is in swing (lifted) until its first touch-down; it carries nothing before or after the
+    recovery message, so it is not counted until it has stood once."""
+    from crawler_msgs_py.layout import NEIGHBOUR_PAIRS
+    ph = np.asarray(phase)
+    swing = ph == 1
+    recovering = np.zeros_like(swing)
+    state = ph[0] == 2
+    for k in range(len(ph)):
+        state = np.where(ph[k] == 2, True, np.where(ph[k] == 0, False, state))
+        recovering[k] = state & (ph[k] == 1)
+    active = swing & ~recovering
+    n = np.zeros(len(ph), bool)
+    for a, b in NEIGHBOUR_PAIRS:
+        n |= active[:, LEGS.index(a)] & active[:, LEGS.index(b)]
+    return int(n.sum())
+
+
 def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
     t = log['t']
     pos = log['gt_position']
@@ -309,7 +328,7 @@ def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
         'fell': fell_at is not None,
         'fell_at_s': fell_at,
         'central_stops': int(counts['central_stop']),
-        'neighbour_overlap_steps': int(wc.overlap_steps),
+        'neighbour_overlap_steps': count_neighbour_overlaps(phase),
         'reflex_activations': dict(wc.reflexes.activations),
         'mean_speed_mps': dist / duration if duration > 0 else 0.0,
         'needs_higher_level': bool(wc._rx.needs_higher_level),
@@ -349,6 +368,7 @@ def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
         if m.any():
             i0, i1 = np.flatnonzero(m)[[0, -1]]
             summary['leg_loss']['distance_during_m'] = float(np.dot(pos[i1, :2] - pos[i0, :2], heading))
+            summary['distance_during_loss_m'] = summary['leg_loss']['distance_during_m']
     return summary
 
 

@@ -34,7 +34,7 @@ def runs_of(name: str, with_variants=True):
             exp = dict(sc.get('expect') or {})
             exp.update(v.get('expect') or {})
             # ranges of the base run (e.g. distance) do not apply to a variant unless it restates them
-            exp = {k: e for k, e in exp.items() if k in (v.get('expect') or {}) or k == 'fell'}
+            exp = {k: e for k, e in exp.items() if k in (v.get('expect') or {}) or k in ('fell', 'distance_during_loss_m')}
             out.append((f'{name}[{vname}]', sc, list(v.get('set') or []), exp))
     return out
 

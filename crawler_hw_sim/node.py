@@ -382,6 +382,13 @@ class HwSimNode(Node):
                 done += 1
             except (OSError, AttributeError) as e:
                 failed = e
+        try:
+            # sched_autogroup: thread nice values only count inside this session (bringup starts every node in
+            # its own); the autogroup's nice decides the share against the other sessions' processes
+            with open('/proc/self/autogroup', 'w') as f:
+                f.write('-10')
+        except OSError:
+            pass
         fifo = False
         if kind == 'fifo':
             try:

@@ -179,10 +179,9 @@ class LegOdometry:
             # Start frame = gravity-aligned body frame at the start: average the first torque tilts.
             first = self._up_guess is None and self.leg_gravity is not None
             self._up_guess = meas[2] / np.linalg.norm(meas[2])
-            if first:        # uncompensated: only the start of the fixed-point iteration, not averaged
-                return self._estimate(t, s1, contact, reinit, meas)
-            self._init_force += meas[2]
-            self._init_n += 1
+            if not first:    # the first (uncompensated) one only starts the fixed-point iteration
+                self._init_force += meas[2]
+                self._init_n += 1
             if self._init_n >= self.init_samples:
                 beta, gamma = tilt_from_force(self._init_force / self._init_n)
                 for attr in ('R', 'R1'):

@@ -146,6 +146,8 @@ class WalkingController:
         self._last_cmd = None
         self._q_prev_target = None
         self._prev_phase = np.zeros(6, int)
+        self._recovering = np.zeros(6, bool)
+        self._paused = np.zeros(6, bool)
         self._liftoff = np.zeros((6, 3))
         self._foothold_drift = np.zeros((6, 3))
         self._stance_dist = np.zeros(6)
@@ -351,8 +353,9 @@ class WalkingController:
         for name, i in self.reflexes.events:
             self._event(name, leg=LEGS[i])
         self.reflexes.events.clear()
-        for i in range(6):
-            self.coord.pause_swing(i, bool(rx.pause[i]))
+        for i in np.flatnonzero(rx.pause != self._paused):
+            self.coord.pause_swing(int(i), bool(rx.pause[i]))
+        self._paused = rx.pause.copy()
         if rx.central_stop and 'search' not in self._central_stop_sources:
             self.coord.request_central_stop('search')
             self._central_stop_sources.add('search')
@@ -380,8 +383,10 @@ class WalkingController:
         if prev is not None:
             moved = np.linalg.norm(feet_now - np.asarray(prev.foot_targets_body, float), axis=1)
             self._stance_dist += np.where(ph == STANCE, moved, 0.0)
+        # a leg coming back from leg loss swings (lifted) until its first touch-down: not an overlap
+        self._recovering = np.where(ph == LOST, True, np.where(ph == STANCE, False, self._recovering))
         self._prev_phase = ph
-        swing = ph == SWING
+        swing = (ph == SWING) & ~self._recovering
         self.overlap_steps += int(np.any(swing[_PAIR_IDX[:, 0]] & swing[_PAIR_IDX[:, 1]]))
         # ---------------------------------------------------------------- targets -> joints
         q_t = np.array(out.joint_targets, float)

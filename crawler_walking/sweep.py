@@ -106,8 +106,10 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
     raw.update({f'axis__{p}__{k}': v for p, ab in axes.items() for k, v in zip('ab', ab)})
     np.savez_compressed(out / 'maps.npz', **raw)
     # ---------------------------------------------------------------- envelopes (star polygons, same rays)
-    grid_md = {p: {'a': [float(axes[p][0][0]), float(axes[p][0][-1]), float(axes[p][0][1] - axes[p][0][0])],
-                   'b': [float(axes[p][1][0]), float(axes[p][1][-1]), float(axes[p][1][1] - axes[p][1][0])]}
+    grid_md = {p: {'a': [round(float(axes[p][0][0]), 6), round(float(axes[p][0][-1]), 6),
+                         round(float(axes[p][0][1] - axes[p][0][0]), 6)],
+                   'b': [round(float(axes[p][1][0]), 6), round(float(axes[p][1][-1]), 6),
+                         round(float(axes[p][1][1] - axes[p][1][0]), 6)]}
                for p in PLANES}
     envs = {}
     for lost, cog in configs:

@@ -48,27 +48,33 @@ leg_odometry:
       # vdes 3 cm/s (pentapod/tetrapod) and 6 cm/s (tripod), low (medium) and high joint stiffness, lab
       # floor and gravel. Thesis: the entry threshold depends on speed only; the stay threshold on terrain
       # and gait; Qp is smaller on gravel, larger for the tripod and for high stiffness on the floor.
+      # Tuned on the emulator + walking layer runs of bench/odometry_emulator.py (see the README): with the
+      # leg-gravity compensation a stay threshold close to the entry one gave the smallest yaw drift on the
+      # floor; on the gravel heightfield the feet slide rather than roll, so the rolling-foot pairing is off.
       flat_slow_low:
-        contact: {enter_force_n: 3.0, stay_force_n: 1.5}
+        contact: {enter_force_n: 4.0, stay_force_n: 3.0}
         stage3: {qp_rad2: [2.0e-8, 2.0e-8]}
       flat_slow_high:
-        contact: {enter_force_n: 3.0, stay_force_n: 1.5}
+        contact: {enter_force_n: 4.0, stay_force_n: 3.0}
         stage3: {qp_rad2: [4.0e-8, 4.0e-8]}
       flat_fast_low:
-        contact: {enter_force_n: 4.0, stay_force_n: 2.0}
+        contact: {enter_force_n: 4.0, stay_force_n: 3.0}
         stage3: {qp_rad2: [4.0e-8, 4.0e-8]}
       flat_fast_high:
-        contact: {enter_force_n: 4.0, stay_force_n: 2.0}
+        contact: {enter_force_n: 4.0, stay_force_n: 3.0}
         stage3: {qp_rad2: [8.0e-8, 8.0e-8]}
       gravel_slow:
-        contact: {enter_force_n: 3.0, stay_force_n: 2.0}
+        contact: {enter_force_n: 4.0, stay_force_n: 2.5}
+        stage1: {foot_contact_point: false}
         stage3: {qp_rad2: [1.0e-8, 1.0e-8]}
       gravel_fast:
         contact: {enter_force_n: 4.0, stay_force_n: 2.5}
+        stage1: {foot_contact_point: false}
         stage3: {qp_rad2: [2.0e-8, 2.0e-8]}
       flat_turning:
         contact: {enter_force_n: 3.0, stay_force_n: 1.5}
         stage3: {qp_rad2: [2.0e-8, 2.0e-8]}
       gravel_turning:
         contact: {enter_force_n: 3.0, stay_force_n: 2.0}
+        stage1: {foot_contact_point: false}
         stage3: {qp_rad2: [1.0e-8, 1.0e-8]}

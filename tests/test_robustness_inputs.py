@@ -13,7 +13,7 @@ import pytest
 
 pytestmark = pytest.mark.ros
 
-from crawler_msgs_py.layout import COMMAND_LENGTH, JOINT_NAMES, N_JOINTS  # noqa: E402
+from crawler_msgs_py.layout import COMMAND_LENGTH, JOINT_NAMES  # noqa: E402
 
 
 class _Sink:
@@ -213,7 +213,6 @@ def walking(ros_context):
 
 
 def _valid_command(msg):
-    from crawler_hw_sim.emulator import Emulator
     from crawler_msgs_py.layout import JointCommand
     cmd = JointCommand.from_array(np.asarray(msg.data, float))   # raises on a malformed command
     assert np.all(np.isfinite(cmd.to_array())), 'command with NaN/inf'

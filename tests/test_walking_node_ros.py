@@ -37,6 +37,9 @@ class Driver:
         n.create_subscription(DiagnosticArray, Topics.DIAGNOSTICS, self.diag.append, QOS_DEFAULT)
         n.create_subscription(MarkerArray, Topics.MARKERS, self.markers.append, QOS_DEFAULT)
         n.create_subscription(String, Topics.LEG_LOSS_DETECTED, self.detected.append, QOS_LATCHED)
+        from geometry_msgs.msg import PolygonStamped
+        self.envelope = []
+        n.create_subscription(PolygonStamped, Topics.envelope('vx_vy'), self.envelope.append, QOS_LATCHED)
 
 
 def spin_until(ex, cond, max_spins=400):
@@ -98,6 +101,8 @@ def test_node_answers_every_sample_and_follows_leg_loss_and_bad_input(ros_contex
         assert int(d['walking_layer/input']['rejected_joint_states']) >= 1
         assert d['walking_layer/leg_loss']['message'] == 'L1'
         assert drv.markers and {m.ns for m in drv.markers[-1].markers} >= {'aep', 'pep', 'support_polygon', 'com'}
+        if wl.wc.envelope is not None:   # envelope files present: latched, republished on the leg-loss change
+            assert len(drv.envelope) >= 2, 'velocity_envelope/vx_vy must be (re)published for each leg set'
     finally:
         emu.close()
         ex.shutdown()

@@ -15,6 +15,7 @@ leg_loss:
 expect:
   fell: false
   distance_m: [1.2, 3.0]
+  distance_during_loss_m: [0.5, 2.0]   # keeps walking forward on five legs (40 s at 30 mm/s)
 variants:
   no_cog_shift: {set: [cog_shift=off]}
   stiffness_1: {set: [stiffness_factor=1]}
