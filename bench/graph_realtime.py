@@ -13,7 +13,7 @@ only to ``diagnostics`` (1 Hz), so it adds almost no load. Figures (over the mea
 Targets (issue 7): p99 round trip < 2 ms, overruns < 0.5 %.
 
 Usage: bench/graph_realtime.py [--duration 60] [--json FILE] [--priority fifo|nice|none] [--composed]
-                              [--hw realtime_busy_wait_s=0.0001 ...]
+                              [--hw realtime_busy_wait_s=0.0001 ...] [--nice -10]
 ``--composed``: the three nodes in one process (crawler_bringup.composition) instead of three.
 """
 import argparse
@@ -297,8 +297,17 @@ def main(argv=None):
     print_realtime(res)
     if a.json:
         with open(a.json, 'w') as fh:
-            json.dump(res, fh, indent=2)
+            json.dump(_finite_or_none(res), fh, indent=2)
     return 0
+
+
+def _finite_or_none(o):
+    """Strict JSON: NaN (no sample answered in time) becomes null."""
+    if isinstance(o, dict):
+        return {k: _finite_or_none(v) for k, v in o.items()}
+    if isinstance(o, float) and not np.isfinite(o):
+        return None
+    return o
 
 
 if __name__ == '__main__':

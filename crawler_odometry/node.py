@@ -8,7 +8,6 @@ stiffness, ``profile`` selects one; all can be changed at run time).
 """
 import math
 
-import rclpy
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node

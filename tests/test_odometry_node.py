@@ -55,7 +55,7 @@ def test_node_publishes_odom_with_covariance_and_diagnostics(ros_context):
         bad.name = ['L1_j1']
         bad.position = [0.0]
         pub.publish(bad)
-        assert _spin_until(ex, lambda: len(odom) >= n and node.rejected >= 1), \
+        assert _spin_until(ex, lambda: len(odom) >= n and len(stage1) >= n and node.rejected >= 1), \
             f'received {len(odom)} of {n} odom messages, rejected {node.rejected}'
         last = odom[-1]
         assert last.header.frame_id == 'odom' and last.child_frame_id == 'base_link'
