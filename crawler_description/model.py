@@ -72,6 +72,7 @@ class RobotModel:
         self.R_body_B[:, 0, 0], self.R_body_B[:, 0, 1] = c, -s
         self.R_body_B[:, 1, 0], self.R_body_B[:, 1, 1] = s, c
         self.R_body_B[:, 2, 2] = 1.0
+        self._R_B_body = np.ascontiguousarray(np.swapaxes(self.R_body_B, 1, 2))
         # Planar reach limits of the l1-l2-l3 chain (th3 in [0, th3_max]), for out-of-reach clamping.
         self._r_max = self._planar_reach(max(0.0, self.q_min[2]))
         self._r_min = self._planar_reach(self.q_max[2])
@@ -99,11 +100,11 @@ class RobotModel:
 
     def b_to_body(self, p_B: np.ndarray) -> np.ndarray:
         """(6, 3) points in each leg's B frame -> base_link."""
-        return self.hip_positions + np.einsum('lij,lj->li', self.R_body_B, p_B)
+        return self.hip_positions + np.matmul(self.R_body_B, p_B[..., None])[..., 0]
 
     def body_to_b(self, p_body: np.ndarray) -> np.ndarray:
         """(6, 3) points in base_link -> each leg's B frame."""
-        return np.einsum('lji,lj->li', self.R_body_B, p_body - self.hip_positions)
+        return np.matmul(self._R_B_body, (p_body - self.hip_positions)[..., None])[..., 0]
 
     # ------------------------------------------------------------------ kinematics in B
     def _planar(self, t2, t3):
@@ -139,7 +140,7 @@ class RobotModel:
         J0[..., 0, 0], J0[..., 1, 0], J0[..., 2, 0] = -s1 * X, c1 * X, 0.0
         J0[..., 0, 1], J0[..., 1, 1], J0[..., 2, 1] = c1 * -Z, s1 * -Z, X
         J0[..., 0, 2], J0[..., 1, 2], J0[..., 2, 2] = c1 * dX3, s1 * dX3, dZ3
-        return np.einsum('ij,...jk->...ik', self.R_B0, J0)
+        return np.matmul(self.R_B0, J0)
 
     def ik_B(self, p_B: np.ndarray) -> IKResult:
         """Analytic inverse kinematics (eq. 3.8-3.12) in B, p (..., 3).
@@ -151,27 +152,35 @@ class RobotModel:
         """
         p_B = np.asarray(p_B, float)
         p0 = p_B @ self.R_B0            # R_B0^T p, rows
-        t1 = np.arctan2(p0[..., 1], p0[..., 0])
+        x0, y0, z1 = p0[..., 0], p0[..., 1], p0[..., 2]
+        t1 = np.arctan2(y0, x0)
         # eq. 3.8 assumes the foot in front of the protraction axis; a strongly depressed leg reaches behind it
         # (negative leg-plane x): take the other atan2 branch so th1 stays near its +-37 deg range
-        t1 = np.where(np.abs(t1) > np.pi / 2, t1 - np.pi * np.sign(t1), t1)
-        x1 = np.cos(t1) * p0[..., 0] + np.sin(t1) * p0[..., 1]
-        z1 = p0[..., 2]
+        behind = np.abs(t1) > np.pi / 2
+        if behind.any():
+            t1 = np.where(behind, t1 - np.pi * np.sign(t1), t1)
+        x1 = np.cos(t1) * x0 + np.sin(t1) * y0
         r = np.hypot(x1, z1)
         r_cl = np.clip(r, self._r_min, self._r_max)
-        scale = np.where(r > 1e-12, r_cl / np.maximum(r, 1e-12), 1.0)
-        x1c, z1c = x1 * scale, z1 * scale
+        clamped = r != r_cl
+        if clamped.any():               # move the target radially onto the reachable shell
+            scale = np.where(r > 1e-12, r_cl / np.maximum(r, 1e-12), 1.0)
+            x1, z1 = x1 * scale, z1 * scale
         l1, l2, l3 = self.l1, self.l2, self.l3
         A = l2 * (l1 + l3) / (4 * l1 * l3)
-        C = (l1 ** 2 + l2 ** 2 + l3 ** 2 - 2 * l1 * l3 - r_cl ** 2) / (4 * l1 * l3)
+        C = (l1 ** 2 + l2 ** 2 + l3 ** 2 - 2 * l1 * l3 - r_cl * r_cl) / (4 * l1 * l3)
         u = -A + np.sqrt(np.maximum(A * A - C, 0.0))
         t3 = np.arccos(np.clip(u, -1.0, 1.0))
-        t2 = np.arctan2(z1c, x1c) - np.arctan2(l2 * np.sin(t3) + l3 * np.sin(2 * t3),
-                                                l1 + l2 * np.cos(t3) + l3 * np.cos(2 * t3))
+        s3, c3 = np.sin(t3), np.cos(t3)
+        t2 = np.arctan2(z1, x1) - np.arctan2(l2 * s3 + 2 * l3 * s3 * c3, l1 + l2 * c3 + l3 * (2 * c3 * c3 - 1))
         q = np.stack([t1, t2, t3], axis=-1)
         q_sat = np.clip(q, self.q_min, self.q_max)
-        err = np.linalg.norm(self.fk_B(q_sat) - p_B, axis=-1)
-        reachable = (np.abs(r - r_cl) < 1e-9) & np.all(np.abs(q_sat - q) < 1e-9, axis=-1)
+        saturated = np.any(q_sat != q, axis=-1)
+        reachable = ~(clamped | saturated)
+        if reachable.all():             # exact solution: FK(q) = p up to rounding, skip the check's cost
+            err = np.zeros(reachable.shape)
+        else:
+            err = np.linalg.norm(self.fk_B(q_sat) - p_B, axis=-1)
         return IKResult(q=q_sat, reachable=reachable, error_m=err)
 
     # ------------------------------------------------------------------ whole robot, base_link
@@ -181,7 +190,7 @@ class RobotModel:
 
     def jacobians(self, q: np.ndarray) -> np.ndarray:
         """Foot Jacobians of all six legs in base_link, (6, 3) -> (6, 3, 3)."""
-        return np.einsum('lij,ljk->lik', self.R_body_B, self.jacobian_B(q))
+        return np.matmul(self.R_body_B, self.jacobian_B(q))
 
     def ik(self, p_body: np.ndarray) -> IKResult:
         """Joint angles for six foot targets in base_link (6, 3), clamped as in :meth:`ik_B`."""
