@@ -20,7 +20,6 @@ dotted keys into the scenario: ``walking.reflexes.stretch_speed_mps=0.05``, ``hw
 import copy
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -28,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from crawler_msgs_py.layout import JOINT_NAMES, LEGS
+from crawler_msgs_py.layout import LEGS
 
 SHORTHANDS = ('reflexes', 'safety_value', 'cog_shift', 'stiffness_factor', 'duration_s')
 

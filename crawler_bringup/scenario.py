@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from .batch import apply_overrides, list_scenarios, load_scenario, parse_overrides, run_scenario
+from .batch import list_scenarios, load_scenario, parse_overrides, run_scenario
 
 
 def check_expect(summary: dict, expect: dict):

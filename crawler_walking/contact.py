@@ -17,7 +17,7 @@ thresholds that depend on the leg's state:
 Torques are low-pass filtered (first order, ``filter_time_s``) against the 1 kHz noise of contact impacts.
 Near the fully extended singularity the force mapping is undefined; such legs fall back to the torque test.
 """
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Optional, Sequence
 
 import numpy as np

@@ -16,7 +16,7 @@ import collections
 import copy
 import math
 from dataclasses import dataclass, fields
-from typing import Optional, Sequence
+from typing import Optional
 
 import numpy as np
 
@@ -29,7 +29,6 @@ from .stability import stability_margin
 from .trajectory import stance_velocity
 
 STANCE, SWING, LOST = 0, 1, 2
-MY_SECTIONS = ('contact', 'reflexes', 'commands', 'failure_detection', 'safety')
 ENVELOPE_MODES = ('scale', 'reject', 'pass')
 _PAIR_IDX = np.array([(LEGS.index(a), LEGS.index(b)) for a, b in NEIGHBOUR_PAIRS])
 

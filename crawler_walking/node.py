@@ -14,12 +14,11 @@ import math
 import time
 
 import numpy as np
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import Point, Twist, TwistStamped
+from geometry_msgs.msg import Point, PolygonStamped, Twist, TwistStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray, String
 from visualization_msgs.msg import Marker, MarkerArray
@@ -135,9 +134,8 @@ class WalkingLayerNode(Node):
         # publishers
         self.pub_cmd = self.create_publisher(Float64MultiArray, Topics.JOINT_COMMANDS, QOS_COMMAND)
         self.pub_gait = self.create_publisher(Float64MultiArray, Topics.GAIT_STATE, QOS_DEFAULT)
-        self.pub_env = {pl: self.create_publisher(
-            __import__('geometry_msgs.msg', fromlist=['PolygonStamped']).PolygonStamped,
-            Topics.envelope(pl), QOS_LATCHED) for pl in Topics.ENVELOPE_PLANES}
+        self.pub_env = {pl: self.create_publisher(PolygonStamped, Topics.envelope(pl), QOS_LATCHED)
+                        for pl in Topics.ENVELOPE_PLANES}
         self.pub_detected = self.create_publisher(String, Topics.LEG_LOSS_DETECTED, QOS_LATCHED)
         self.pub_diag = self.create_publisher(DiagnosticArray, Topics.DIAGNOSTICS, QOS_DEFAULT)
         self.pub_markers = self.create_publisher(MarkerArray, Topics.MARKERS, QOS_DEFAULT)
@@ -319,9 +317,6 @@ class WalkingLayerNode(Node):
         com.pose.position.z = float(np.mean(feet[:, 2]))
         arr.markers.append(com)
         return arr
-
-    def close(self):
-        pass
 
 
 def main(args=None):

@@ -1,7 +1,5 @@
 """The walking_layer node in-process: wiring and contract (one command per joint state, gait_state, leg_loss,
 envelope/detected topics, markers, diagnostics, bad input, parameter validation), driven by the emulator core."""
-import math
-
 import numpy as np
 import pytest
 
@@ -15,7 +13,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Bool, Float64MultiArray, String  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-from crawler_msgs_py.layout import JOINT_NAMES, LEGS, Topics  # noqa: E402
+from crawler_msgs_py.layout import JOINT_NAMES, Topics  # noqa: E402
 from crawler_msgs_py.node_utils import ParameterError  # noqa: E402
 from crawler_msgs_py.ros import (QOS_COMMAND, QOS_CONTROLLER, QOS_DEFAULT, QOS_LATCHED,  # noqa: E402
                                  decode_gait_state, decode_joint_command, diagnostics_to_dict, make_joint_state,
