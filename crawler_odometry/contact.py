@@ -20,6 +20,14 @@ class ContactDetector:
     def reset(self):
         self.state[:] = False
 
+    def update_fz(self, fz) -> list:
+        """Support forces f_z of the six feet (floats, NaN = singular leg = no contact) -> contact list of bool.
+        The same hysteresis as :meth:`update`, in scalars (the estimator's 1 kHz path)."""
+        enter, stay = self.enter_force_n, self.stay_force_n
+        out = [f > (stay if s else enter) for f, s in zip(fz, self.state.tolist())]   # NaN > x is False
+        self.state = np.array(out, bool)
+        return out
+
     def update(self, foot_forces: np.ndarray) -> np.ndarray:
         """foot_forces (6, 3) in base_link -> contact (6,) bool. NaN rows (singular leg) = no contact."""
         fz = np.nan_to_num(np.asarray(foot_forces, float)[:, 2], nan=-np.inf)

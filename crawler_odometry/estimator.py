@@ -16,6 +16,7 @@ from crawler_description.model import LEGS, default_model
 
 from . import config as cfgmod
 from .contact import ContactDetector
+from .kernel import LegKernel
 from .stage1 import STATUS_INIT, Stage1
 from .stage2 import LegGravity, Stage2, tilt_from_force
 from .stage3 import TiltESKF, euler_zyx, matrix_to_quat_xyzw, orthonormalize, rot_tilt, rot_z, rotvec
@@ -89,6 +90,7 @@ class LegOdometry:
                                if s1c.get('foot_contact_point', True) else 0.0)
         s2 = self.cfg['stage2']
         self.leg_gravity = LegGravity(self.model, GRAVITY) if s2.get('compensate_leg_gravity', True) else None
+        self._kernel = LegKernel(self.model, self.leg_gravity.A if self.leg_gravity is not None else None)
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
         self.init_samples = max(1, int(s2['init_samples']))
 
@@ -146,7 +148,7 @@ class LegOdometry:
         t = float(sample.stamp_s)
         q = np.asarray(sample.position, float).reshape(6, 3)
         tau = np.asarray(sample.effort, float).reshape(6, 3)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(tau)) and math.isfinite(t)):
+        if not (math.isfinite(t) and np.isfinite(q).all() and np.isfinite(tau).all()):
             self.rejected_samples += 1         # keep the last safe state
             return self.last if self.last is not None else self._estimate(t, None, np.zeros(6, bool), False)
         reinit = False
@@ -159,20 +161,21 @@ class LegOdometry:
         dt = None if self.last_stamp is None else t - self.last_stamp
         self.last_stamp = t
 
-        feet = self.model.fk(q)
-        roll_corr = None
-        if self.rolling_radius > 0.0 and self._q_prev is not None:
-            roll_corr = self._rolling_correction(q, q - self._q_prev)
-        self._q_prev = q.copy()
+        # One scalar pass over the legs (kernel.py): FK, rolling shift, link-gravity-compensated foot forces.
+        q_l = q.tolist()
+        up = None
         if self.leg_gravity is not None:
             # World up in base_link: the estimate once initialised; before, the direction of the last total
             # support force (a fixed-point iteration over the init samples; first sample: no compensation).
-            up = self.R[2, :] if self.initialised else self._up_guess
-            if up is not None:
-                tau = tau - self.leg_gravity.torques(q, up)
-        forces = self.model.foot_forces(q, tau)
-        contact = self.contact.update(forces)
-        s1 = self.stage1.step(t, feet, contact, roll_corr)
+            up = self.R[2, :].tolist() if self.initialised else (
+                self._up_guess.tolist() if self._up_guess is not None else None)
+        roll = self.rolling_radius > 0.0 and self._q_prev is not None
+        feet, forces, shift = self._kernel.compute(
+            q_l, tau.tolist(), up, self._q_prev if roll else None,
+            self.R[2, :].tolist() if roll else None, self.rolling_radius)
+        self._q_prev = q_l
+        contact = self.contact.update_fz([f[2] for f in forces])
+        s1 = self.stage1.step(t, feet, contact, shift)
         meas = self.stage2.measure(forces, contact)
 
         if not self.initialised and meas is not None:
@@ -207,8 +210,9 @@ class LegOdometry:
             self.R, self.R1 = orthonormalize(self.R), orthonormalize(self.R1)
 
         if s1.applied:
-            self._propagate_covariance(s1, R_odo, d_world)
-            self._update_twist(s1, R_odo, dt)
+            w_odo = rotvec(R_odo)
+            self._propagate_covariance(s1, R_odo, d_world, w_odo)
+            self._update_twist(s1, R_odo, dt, w_odo)
         return self._estimate(t, s1, contact, reinit, meas)
 
     def _rolling_correction(self, q, dq):
@@ -220,44 +224,54 @@ class LegOdometry:
         r dtheta x up at t. The common -r up cancels in the fit; the rest is returned (6, 3).
         Distal link rotation in frame 0 of each leg: about z0 by dth1 and about the leg-plane normal
         (sin th1, -cos th1, 0) by d(th2 + 2 th3) (medial and distal joints coupled 1:1).
+        The update computes the same inside ``LegKernel.compute``; this is the stand-alone form.
         """
-        t1 = q[:, 0]
-        d23 = dq[:, 1] + 2.0 * dq[:, 2]
-        w0 = np.stack([np.sin(t1) * d23, -np.cos(t1) * d23, dq[:, 0]], axis=-1)
-        w_body = np.einsum('lij,lj->li', self._M_body_0, w0)
-        return -self.rolling_radius * np.cross(w_body, self.R[2, :])
+        q = np.asarray(q, float)
+        q_prev = q - np.asarray(dq, float)
+        zeros = [(0.0, 0.0, 0.0)] * 6
+        _, _, shift = self._kernel.compute(q.tolist(), zeros, None, q_prev.tolist(), self.R[2, :].tolist(),
+                                           self.rolling_radius)
+        return np.array(shift) if shift is not None else np.zeros((6, 3))   # radius 0: point feet
 
-    def _propagate_covariance(self, s1, R_odo, d_world):
+    def _propagate_covariance(self, s1, R_odo, d_world, w_odo=None):
         # Per-increment translation variance from the fit residual (shared by n feet) plus a path-proportional
         # term; the yaw variance grows with the rotation and the residual over the cloud's lever arm.
-        step = float(np.linalg.norm(d_world))
-        dyaw = abs(float(rotvec(R_odo)[2]))
+        dx, dy, dz = d_world.tolist()
+        step = math.sqrt(dx * dx + dy * dy + dz * dz)
+        dyaw = abs(float((rotvec(R_odo) if w_odo is None else w_odo)[2]))
         n = max(s1.n_used, 1)
         var_t = s1.rms_m ** 2 / n + self.min_std ** 2 + (self.k_trans * step) ** 2
         var_yaw = (self.k_yaw * dyaw) ** 2 + (s1.rms_m ** 2 / n) / 0.1 ** 2
         # Yaw uncertainty swings the increment sideways: J = d(Rz(dpsi) d)/d(dpsi) = (-d_y, d_x, 0).
-        J = np.array([-d_world[1], d_world[0], 0.0])
-        add = var_t * np.eye(3) + self.yaw_var * np.outer(J, J)
+        jx, jy, yv = -dy, dx, self.yaw_var
+        sxy = yv * (jx * jy)
+        add = np.array(((var_t + yv * (jx * jx), sxy, 0.0), (sxy, var_t + yv * (jy * jy), 0.0), (0.0, 0.0, var_t)))
         self.pos_cov += add
         self.pos_cov1 += add
         self.yaw_var += var_yaw
         # Stage 1 has no absolute tilt: its pitch/roll variance grows like the yaw variance.
         self.tilt_var1 += var_yaw
 
-    def _update_twist(self, s1, R_odo, dt):
+    def _update_twist(self, s1, R_odo, dt, w_odo=None):
         if dt is None or dt <= 0:
             return
-        v = -s1.t_f / dt
-        w = rotvec(R_odo) / dt
+        tx, ty, tz = s1.t_f.tolist()
+        wx, wy, wz = (rotvec(R_odo) if w_odo is None else w_odo).tolist()
         a = dt / (self.twist_tau + dt) if self.twist_tau > 0 else 1.0
-        self.v_body += a * (v - self.v_body)
-        self.w_body += a * (w - self.w_body)
+        vb0, vb1, vb2 = self.v_body.tolist()
+        wb0, wb1, wb2 = self.w_body.tolist()
+        self.v_body = np.array((vb0 + a * (-tx / dt - vb0), vb1 + a * (-ty / dt - vb1), vb2 + a * (-tz / dt - vb2)))
+        self.w_body = np.array((wb0 + a * (wx / dt - wb0), wb1 + a * (wy / dt - wb1), wb2 + a * (wz / dt - wb2)))
         n = max(s1.n_used, 1)
         var_v = (s1.rms_m ** 2 / n + self.min_std ** 2) / dt ** 2
         var_w = var_v / 0.1 ** 2
-        raw = np.array([var_v] * 3 + [var_w] * 3)
+        tv = self.twist_var.tolist()
+        raw = (var_v, var_v, var_v, var_w, var_w, var_w)
         # Variance of a first-order low-pass of white noise: a / (2 - a) of the input variance.
-        self.twist_var += a * (raw * a / (2.0 - a) - self.twist_var) if a < 1.0 else raw - self.twist_var
+        if a < 1.0:
+            self.twist_var = np.array([x + a * (r * a / (2.0 - a) - x) for x, r in zip(tv, raw)])
+        else:
+            self.twist_var = np.array(raw)
 
     def _estimate(self, t, s1, contact, reinit, meas=None) -> OdometryEstimate:
         yaw, pitch, roll = euler_zyx(self.R)
@@ -289,7 +303,7 @@ class LegOdometry:
             stage1_quaternion_xyzw=matrix_to_quat_xyzw(self.R1),
             linear_velocity_body=self.v_body.copy(), angular_velocity_body=self.w_body.copy(),
             pose_covariance=pose_cov, twist_covariance=np.diag(self.twist_var),
-            contact=np.asarray(contact, bool).copy(), n_contact=int(np.count_nonzero(contact)),
+            contact=np.array(contact, bool), n_contact=int(sum(1 for c in contact if c)),
             valid=(status == 'ok'), discarded_increments=int(self.stage1.discarded_total),
             dropped_leg=(LEGS[s1.dropped_leg] if s1 is not None and s1.dropped_leg is not None else None),
             reinitialised=bool(reinit), stage1_rpy=np.array([roll1, pitch1, yaw1]), stage1_pose_covariance=cov1,

@@ -12,6 +12,7 @@ Feet fixed in the world mean the body moved by the inverse: R_odo = R_f^T, and t
 -R_t t_f expressed in the odom frame (eq. 6.22/6.27 with the body-motion sign).
 """
 from collections import deque
+import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -34,33 +35,96 @@ class FitResult:
     n: int
 
 
+def _mid_eigenvalue(c00, c01, c02, c11, c12, c22):
+    """Middle eigenvalue of a symmetric 3x3 matrix (closed form, Smith 1961), instead of numpy's eigvalsh."""
+    p1 = c01 * c01 + c02 * c02 + c12 * c12
+    q = (c00 + c11 + c22) / 3.0
+    if p1 == 0.0:
+        return sorted((c00, c11, c22))[1]
+    d0, d1, d2 = c00 - q, c11 - q, c22 - q
+    p = math.sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * p1) / 6.0)
+    if p == 0.0:
+        return q
+    # r = det((C - q I) / p) / 2
+    r = (d0 * (d1 * d2 - c12 * c12) - c01 * (c01 * d2 - c12 * c02) + c02 * (c01 * c12 - d1 * c02)) / (2.0 * p ** 3)
+    phi = math.acos(max(-1.0, min(1.0, r))) / 3.0
+    e_max = q + 2.0 * p * math.cos(phi)
+    e_min = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    return 3.0 * q - e_max - e_min
+
+
+def _fit_lists(p_prev, p_curr, w):
+    """rigid_fit on lists of (x, y, z) rows and a list of weights -> (R (3, 3) ndarray, t (3,) tuple, rms,
+    spread, n). Scalar sums; numpy only for the one 3x3 SVD (eq. 6.11)."""
+    W = sx = sy = sz = cx = cy = cz = 0.0
+    idx = []
+    for i, wi in enumerate(w):
+        if wi != 0.0:
+            idx.append(i)
+            a, b = p_prev[i], p_curr[i]
+            W += wi
+            sx += wi * a[0]
+            sy += wi * a[1]
+            sz += wi * a[2]
+            cx += wi * b[0]
+            cy += wi * b[1]
+            cz += wi * b[2]
+    sx, sy, sz, cx, cy, cz = sx / W, sy / W, sz / W, cx / W, cy / W, cz / W
+    h00 = h01 = h02 = h10 = h11 = h12 = h20 = h21 = h22 = 0.0
+    c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+    A, B = [], []
+    for i in idx:
+        wi = w[i]
+        a, b = p_prev[i], p_curr[i]
+        ax, ay, az = a[0] - sx, a[1] - sy, a[2] - sz
+        bx, by, bz = b[0] - cx, b[1] - cy, b[2] - cz
+        A.append((ax, ay, az))
+        B.append((bx, by, bz))
+        wx, wy, wz = wi * ax, wi * ay, wi * az
+        h00 += wx * bx; h01 += wx * by; h02 += wx * bz     # noqa: E702  H = sum w a b^T (eq. 6.5)
+        h10 += wy * bx; h11 += wy * by; h12 += wy * bz     # noqa: E702
+        h20 += wz * bx; h21 += wz * by; h22 += wz * bz     # noqa: E702
+        c00 += wx * ax; c01 += wx * ay; c02 += wx * az     # noqa: E702  weighted scatter of the t-1 cloud
+        c11 += wy * ay; c12 += wy * az; c22 += wz * az     # noqa: E702
+    U, S, Vt = _svd(np.array(((h00, h01, h02), (h10, h11, h12), (h20, h21, h22))))
+    R = (U @ Vt).T                       # = V U^T, eq. 6.11
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    det = r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20)
+    if det < 0.0:                        # reflection: flip the last column of V (sec. 6.2.1)
+        Vt[2, :] = -Vt[2, :]
+        R = (U @ Vt).T
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    t = (cx - (r00 * sx + r01 * sy + r02 * sz), cy - (r10 * sx + r11 * sy + r12 * sz),
+         cz - (r20 * sx + r21 * sy + r22 * sz))           # eq. 6.2
+    ss = 0.0
+    for k, i in enumerate(idx):
+        ax, ay, az = A[k]
+        bx, by, bz = B[k]
+        ex = bx - (r00 * ax + r01 * ay + r02 * az)
+        ey = by - (r10 * ax + r11 * ay + r12 * az)
+        ez = bz - (r20 * ax + r21 * ay + r22 * az)
+        ss += w[i] * (ex * ex + ey * ey + ez * ez)
+    rms = math.sqrt(max(ss, 0.0) / W)
+    # Spread of the cloud perpendicular to its main axis: 0 for collinear feet.
+    ev = _mid_eigenvalue(c00 / W, c01 / W, c02 / W, c11 / W, c12 / W, c22 / W)
+    spread = math.sqrt(max(ev, 0.0))
+    return R, t, rms, spread, len(idx)
+
+
+_svd = np.linalg.svd
+
+
 def rigid_fit(p_prev: np.ndarray, p_curr: np.ndarray, w: np.ndarray) -> FitResult:
     """Weighted rigid fit p_curr ~ R p_prev + t (eq. 6.2-6.11). Needs sum(w > 0) >= 3 for a unique R."""
-    w = np.asarray(w, float)
-    W = w.sum()
-    c_prev = w @ p_prev / W
-    c_curr = w @ p_curr / W
-    a = p_prev - c_prev
-    b = p_curr - c_curr
-    H = (a * w[:, None]).T @ b          # = B^T of eq. 6.5: sum w (p_prev - c)(p_curr - c)^T
-    U, S, Vt = np.linalg.svd(H)
-    V = Vt.T
-    R = V @ U.T                          # eq. 6.11
-    if np.linalg.det(R) < 0.0:           # reflection: flip the last column of V (sec. 6.2.1)
-        V[:, 2] = -V[:, 2]
-        R = V @ U.T
-    t = c_curr - R @ c_prev              # eq. 6.2
-    res = b - a @ R.T
-    rms = float(np.sqrt(max(float(w @ np.einsum('ij,ij->i', res, res)), 0.0) / W))
-    # Spread of the cloud perpendicular to its main axis: 0 for collinear feet.
-    ev = np.linalg.eigvalsh((a * w[:, None]).T @ a / W)
-    spread = float(np.sqrt(max(ev[1], 0.0)))
-    return FitResult(R, t, rms, spread, int(np.count_nonzero(w)))
+    R, t, rms, spread, n = _fit_lists(np.asarray(p_prev, float).tolist(), np.asarray(p_curr, float).tolist(),
+                                      np.asarray(w, float).tolist())
+    return FitResult(R, np.array(t), rms, spread, n)
 
 
 def distance_change(p_prev: np.ndarray, p_curr: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Per leg: sum over the other weighted legs of |d_ij(t) - d_ij(t-1)|; legs with w = 0 get -inf."""
-    m = w > 0
+    p_prev, p_curr = np.asarray(p_prev, float), np.asarray(p_curr, float)
+    m = np.asarray(w) > 0
     d_prev = np.linalg.norm(p_prev[:, None, :] - p_prev[None, :, :], axis=-1)
     d_curr = np.linalg.norm(p_curr[:, None, :] - p_curr[None, :, :], axis=-1)
     change = np.abs(d_curr - d_prev) * (m[:, None] & m[None, :])
@@ -119,41 +183,51 @@ class Stage1:
     def _usable(self, fit: FitResult) -> bool:
         return fit.n >= self.min_contacts and fit.spread_m >= self.min_spread_m / 2.0
 
-    def step(self, stamp_s: float, feet: np.ndarray, contact: np.ndarray, shift: np.ndarray = None) -> Stage1Step:
-        """``shift`` (6, 3), optional: added to the current feet for this step's fit only (foot rolling)."""
+    def step(self, stamp_s: float, feet, contact, shift=None) -> Stage1Step:
+        """feet (6, 3), contact (6,) bool; ``shift`` (6, 3), optional: added to the current feet for this step's
+        fit only (foot rolling). Arrays or lists of rows (the estimator passes lists: no numpy per call)."""
+        feet = feet.tolist() if isinstance(feet, np.ndarray) else list(feet)
+        contact = contact.tolist() if isinstance(contact, np.ndarray) else list(contact)
         prev_feet, prev_contact = self.prev_feet, self.prev_contact
-        self.prev_feet, self.prev_contact = feet.copy(), contact.copy()
+        self.prev_feet, self.prev_contact = feet, contact
         if shift is not None:
-            feet = feet + shift
-        eye, zero = np.eye(3), np.zeros(3)
+            if isinstance(shift, np.ndarray):
+                shift = shift.tolist()
+            feet = [(f[0] + s[0], f[1] + s[1], f[2] + s[2]) for f, s in zip(feet, shift)]
         if prev_feet is None:
-            return Stage1Step(eye, zero, STATUS_INIT, 0.0, 0, np.zeros(len(feet)))
-        w = (contact & prev_contact).astype(float)   # valid contact at both time steps
-        if np.count_nonzero(w) < self.min_contacts:
-            return self._neglect(stamp_s, STATUS_INSUFFICIENT, w, 0.0)
-        fit = rigid_fit(prev_feet, feet, w)
-        if not self._usable(fit):
-            return self._neglect(stamp_s, STATUS_INSUFFICIENT, w, fit.rms_m)
-        if fit.rms_m <= self.slip_threshold_m:
-            return Stage1Step(fit.R, fit.t, STATUS_OK, fit.rms_m, fit.n, w)
+            return Stage1Step(np.eye(3), np.zeros(3), STATUS_INIT, 0.0, 0, np.zeros(len(feet)))
+        w = [1.0 if (c and pc) else 0.0 for c, pc in zip(contact, prev_contact)]   # contact at both steps
+        n_w = int(sum(w))
+        if n_w < self.min_contacts:
+            return self._neglect(stamp_s, STATUS_INSUFFICIENT, w, 0.0, n=n_w)
+        R, t, rms, spread, n = _fit_lists(prev_feet, feet, w)
+        if not self._usable_n(n, spread):
+            return self._neglect(stamp_s, STATUS_INSUFFICIENT, w, rms, n=n)
+        if rms <= self.slip_threshold_m:
+            return Stage1Step(R, np.array(t), STATUS_OK, rms, n, np.array(w))
         dropped = None
-        if fit.n > 3:
+        if n > 3:
             # The leg whose distances to the other stance legs changed most is the slipping one.
             dropped = int(np.argmax(distance_change(prev_feet, feet, w)))
-            w2 = w.copy()
+            w2 = list(w)
             w2[dropped] = 0.0
-            fit2 = rigid_fit(prev_feet, feet, w2)
-            if self._usable(fit2):
-                fit, w = fit2, w2
-                if fit.rms_m <= self.slip_threshold_m:
-                    return Stage1Step(fit.R, fit.t, STATUS_DROPPED, fit.rms_m, fit.n, w, dropped)
+            fit2 = _fit_lists(prev_feet, feet, w2)
+            if self._usable_n(fit2[4], fit2[3]):
+                (R, t, rms, spread, n), w = fit2, w2
+                if rms <= self.slip_threshold_m:
+                    return Stage1Step(R, np.array(t), STATUS_DROPPED, rms, n, np.array(w), dropped)
             else:
                 dropped = None
-        if fit.rms_m <= self.discard_threshold_m:
-            return Stage1Step(fit.R, fit.t, STATUS_ACCEPTED_SLIP, fit.rms_m, fit.n, w, dropped)
-        return self._neglect(stamp_s, STATUS_DISCARDED, w, fit.rms_m, dropped)
+        if rms <= self.discard_threshold_m:
+            return Stage1Step(R, np.array(t), STATUS_ACCEPTED_SLIP, rms, n, np.array(w), dropped)
+        return self._neglect(stamp_s, STATUS_DISCARDED, w, rms, dropped, n=n)
 
-    def _neglect(self, stamp_s, status, w, rms, dropped=None) -> Stage1Step:
+    def _usable_n(self, n: int, spread_m: float) -> bool:
+        return n >= self.min_contacts and spread_m >= self.min_spread_m / 2.0
+
+    def _neglect(self, stamp_s, status, w, rms, dropped=None, n=None) -> Stage1Step:
         self._discards.append(stamp_s)
         self.discarded_total += 1
-        return Stage1Step(np.eye(3), np.zeros(3), status, rms, int(np.count_nonzero(w)), w, dropped)
+        w = np.asarray(w, float)
+        return Stage1Step(np.eye(3), np.zeros(3), status, rms, int(np.count_nonzero(w)) if n is None else n, w,
+                          dropped)

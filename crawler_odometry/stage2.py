@@ -27,16 +27,32 @@ class Stage2:
         self.min_force_ratio = float(s['min_force_ratio'])
         self.max_force_ratio = float(s['max_force_ratio'])
 
-    def measure(self, foot_forces: np.ndarray, contact: np.ndarray):
-        """-> (pitch, roll, total force (3,)) or None when the force cannot be gravity (too few legs, impact)."""
-        if np.count_nonzero(contact) < self.min_contacts:
+    def measure(self, foot_forces, contact):
+        """-> (pitch, roll, total force (3,)) or None when the force cannot be gravity (too few legs, impact).
+
+        foot_forces (6, 3) and contact (6,) bool, as arrays or lists (scalar sums: no numpy per call)."""
+        if isinstance(contact, np.ndarray):
+            contact = contact.tolist()
+        if sum(1 for c in contact if c) < self.min_contacts:
             return None
-        f = np.nansum(foot_forces[contact], axis=0)
-        ratio = float(np.linalg.norm(f)) / self.weight_n
+        if isinstance(foot_forces, np.ndarray):
+            foot_forces = foot_forces.tolist()
+        fx = fy = fz = 0.0
+        for c, f in zip(contact, foot_forces):
+            if c:                        # NaN entries count as 0 (numpy nansum)
+                x, y, z = f
+                if x == x:
+                    fx += x
+                if y == y:
+                    fy += y
+                if z == z:
+                    fz += z
+        ratio = math.sqrt(fx * fx + fy * fy + fz * fz) / self.weight_n
         if not (self.min_force_ratio <= ratio <= self.max_force_ratio):
             return None
-        beta, gamma = tilt_from_force(f)
-        return beta, gamma, f
+        gamma = math.atan2(fy, fz)       # eq. 6.14/6.15 (tilt_from_force)
+        beta = math.atan2(-fx, fy * math.sin(gamma) + fz * math.cos(gamma))
+        return beta, gamma, np.array((fx, fy, fz))
 
 
 class LegGravity:

@@ -49,34 +49,35 @@ def split_yaw_tilt(R):
 
 def matrix_to_quat_xyzw(R):
     """Rotation matrix -> unit quaternion (x, y, z, w), w >= 0 (Shepperd's method)."""
-    m00, m11, m22 = float(R[0, 0]), float(R[1, 1]), float(R[2, 2])
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(R, float).tolist()
     tr = m00 + m11 + m22
     if tr > 0.0:
         s = 2.0 * math.sqrt(tr + 1.0)
-        q = ((R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s)
+        q = ((m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s)
     elif m00 > m11 and m00 > m22:
         s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
-        q = (0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s)
+        q = (0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s)
     elif m11 > m22:
         s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
-        q = ((R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s)
+        q = ((m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s)
     else:
         s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
-        q = ((R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s)
-    q = np.array(q, float)
-    if q[3] < 0:
-        q = -q
-    return q / np.linalg.norm(q)
+        q = ((m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s)
+    x, y, z, w = q
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    return np.array((x / n, y / n, z / n, w / n))
 
 
 def rotvec(R):
     """Rotation vector (axis * angle) of R, for the small per-step increments (twist)."""
-    c = max(-1.0, min(1.0, (float(np.trace(R)) - 1.0) / 2.0))
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(R, float).tolist()
+    c = max(-1.0, min(1.0, (m00 + m11 + m22 - 1.0) / 2.0))
     ang = math.acos(c)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
-    if ang < 1e-9:
-        return v
-    return v * (ang / math.sin(ang))
+    v = ((m21 - m12) / 2.0, (m02 - m20) / 2.0, (m10 - m01) / 2.0)
+    k = 1.0 if ang < 1e-9 else ang / math.sin(ang)
+    return np.array((v[0] * k, v[1] * k, v[2] * k))
 
 
 def orthonormalize(R):
@@ -99,6 +100,7 @@ class TiltESKF:
         s = cfg['stage3']
         self.Qp = np.diag(np.asarray(s['qp_rad2'], float))
         self.Qm = np.diag(np.asarray(s['qm_rad2'], float))
+        self._Qm = self.Qm.tolist()
         self.P0 = np.diag(np.asarray(s['p0_rad2'], float))
 
     def reset(self):
@@ -110,17 +112,33 @@ class TiltESKF:
 
     def correct(self, R_pred: np.ndarray, beta_meas: float, gamma_meas: float):
         """R_pred = wbR^-_t (eq. 6.22) -> (corrected wbR_t, innovation dz (2,), correction dx (2,))."""
-        R_a, R_bg = split_yaw_tilt(R_pred)
-        R_delta = R_bg @ rot_tilt(beta_meas, gamma_meas).T           # eq. 6.23
-        d_beta = math.asin(max(-1.0, min(1.0, -float(R_delta[2, 0]))))  # eq. 6.24
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = R_pred.tolist()
+        # R_pred = R_alpha R_beta_gamma (split_yaw_tilt); the last row of R_beta_gamma = that of R_pred.
+        yaw = math.atan2(p10, p00)
+        ca, sa = math.cos(yaw), math.sin(yaw)
+        cb, sb = math.cos(beta_meas), math.sin(beta_meas)
+        cg, sg = math.cos(gamma_meas), math.sin(gamma_meas)
+        # Last row of R_delta = R_beta_gamma rot_tilt(beta_meas, gamma_meas)^T (eq. 6.23), rot_tilt = Ry Rx.
+        r20 = p20 * cb + p21 * (sb * sg) + p22 * (sb * cg)
+        r21 = p21 * cg - p22 * sg
+        r22 = p20 * -sb + p21 * (cb * sg) + p22 * (cb * cg)
+        d_beta = math.asin(max(-1.0, min(1.0, -r20)))                 # eq. 6.24
         # eq. 6.25 as printed reads atan2(r21, r11), which is the z component of R_delta; the roll error of an
         # Ry Rx factorisation (eq. 6.21) is atan2(r32, r33), used here.
-        d_gamma = math.atan2(float(R_delta[2, 1]), float(R_delta[2, 2]))
-        dz = np.array([d_beta, d_gamma])
-        S = self.P + self.Qm                                          # H = I
-        K = self.P @ np.linalg.inv(S)                                 # eq. 6.18
-        dx = K @ dz                                                   # eq. 6.19
-        self.P = (np.eye(2) - K) @ self.P                             # eq. 6.20
-        R_delta_cor = rot_tilt(dx[0], dx[1])
-        R_corr = R_a @ R_delta_cor.T @ R_bg                           # eq. 6.26
-        return R_corr, dz, dx
+        d_gamma = math.atan2(r21, r22)
+        (P00, P01), (P10, P11) = self.P.tolist()
+        (Q00, Q01), (Q10, Q11) = self._Qm
+        S00, S01, S10, S11 = P00 + Q00, P01 + Q01, P10 + Q10, P11 + Q11   # H = I
+        det = S00 * S11 - S01 * S10
+        i00, i01, i10, i11 = S11 / det, -S01 / det, -S10 / det, S00 / det
+        K00, K01 = P00 * i00 + P01 * i10, P00 * i01 + P01 * i11         # eq. 6.18
+        K10, K11 = P10 * i00 + P11 * i10, P10 * i01 + P11 * i11
+        dx0, dx1 = K00 * d_beta + K01 * d_gamma, K10 * d_beta + K11 * d_gamma   # eq. 6.19
+        self.P = np.array((((1.0 - K00) * P00 - K01 * P10, (1.0 - K00) * P01 - K01 * P11),
+                           (-K10 * P00 + (1.0 - K11) * P10, -K10 * P01 + (1.0 - K11) * P11)))   # eq. 6.20
+        # eq. 6.26: R = R_alpha rot_tilt(dx)^T R_alpha^T R_pred (R_beta_gamma = R_alpha^T R_pred).
+        R_a = np.array(((ca, -sa, 0.0), (sa, ca, 0.0), (0.0, 0.0, 1.0)))
+        cb, sb, cg, sg = math.cos(dx0), math.sin(dx0), math.cos(dx1), math.sin(dx1)
+        D_T = np.array(((cb, 0.0, -sb), (sb * sg, cg, cb * sg), (sb * cg, -sg, cb * cg)))
+        R_corr = R_a @ D_T @ (R_a.T @ R_pred)
+        return R_corr, np.array((d_beta, d_gamma)), np.array((dx0, dx1))

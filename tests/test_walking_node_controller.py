@@ -194,9 +194,10 @@ def test_leg_loss_rewires_in_the_same_step_and_recovery_restores(model):
     assert wc.out.phase[i] == 2, 'the lost leg is out of the gait in the step that received the message'
     others = [k for k in range(6) if k != i]
     assert np.allclose(cmd.stiffness[others], 2.0 * model.stiffness_low), 'stiffness x factor on leg loss'
-    z0 = model.fk(cmd.position)[i, 2]
     cmd, _ = walk(wc, robot, 1.5, cmd)
-    assert model.fk(cmd.position)[i, 2] > z0 + 0.02, 'the lost leg is lifted to its rest pose'
+    z_rest = -wc.coord_params.height_m + wc.coord_params.rest_lift_m
+    assert model.fk(cmd.position)[i, 2] == pytest.approx(z_rest, abs=0.005), \
+        'the lost leg is lifted to its rest pose (rest_lift_m above the stance height)'
     assert wc.gait_state().legs['L2']['phase'] == 2.0
     cmd, _ = walk(wc, robot, 5.0, cmd)
     assert wc.overlap_steps == 0
