@@ -1,11 +1,17 @@
 """Time per leg-odometry update (must fit the 1 kHz joint_states stream with margin).
 
-    .venv/bin/python bench/odometry_step.py [--seconds 5] [--log path/to/log.npz]
+    .venv/bin/python bench/odometry_step.py [--seconds 5] [--log path/to/log.npz] [--node] [--repeat 3]
 
 Prints mean / median / 99th percentile / max of LegOdometry.update over a synthetic tripod walk (or a recorded
-log), and the share of the 1 ms budget.
+log), and the share of the 1 ms budget. ``--node`` also times the node callback (``LegOdometryNode._on_joint_state``:
+decode + update + publish ``odom``, with and without a subscriber on ``odom/stage1``) on a private DDS domain.
+``--repeat N`` runs the core timing N times and reports each (the machine is shared: note its load, printed
+first). The package is imported from the environment if it is importable there (so that
+``PYTHONPATH=/some/other/checkout`` times that one), else from this checkout.
 """
 import argparse
+import importlib.util
+import os
 import sys
 import time
 from pathlib import Path
@@ -13,35 +19,94 @@ from pathlib import Path
 import numpy as np
 
 
+def _stats(us):
+    return (f'mean {us.mean():.0f} us, median {np.median(us):.0f} us, p99 {np.percentile(us, 99):.0f} us, '
+            f'max {us.max():.0f} us')
+
+
+def _time_core(samples, LegOdometry):
+    odo = LegOdometry()
+    for s in samples[:200]:        # warm-up (imports, caches)
+        odo.update(s)
+    odo.reset()
+    dt = np.empty(len(samples))
+    clock = time.perf_counter
+    for k, s in enumerate(samples):
+        t0 = clock()
+        odo.update(s)
+        dt[k] = clock() - t0
+    return dt * 1e6
+
+
+def _time_node(samples, n_max=3000):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from nav_msgs.msg import Odometry
+    from crawler_msgs_py.ros import make_joint_state
+    from crawler_odometry.node import LegOdometryNode
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(os.environ.get('BENCH_DOMAIN_ID', 97)))
+    out = {}
+    try:
+        node = LegOdometryNode(context=ctx)
+        peer = rclpy.create_node('odometry_bench_peer', context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        ex.add_node(peer)
+        msgs = [make_joint_state(s.stamp_s, s.position, s.velocity, s.effort) for s in samples[:n_max]]
+        for label, with_stage1 in (('odom only', False), ('odom + odom/stage1 subscribed', True)):
+            sub = peer.create_subscription(Odometry, 'odom/stage1', lambda m: None, 10) if with_stage1 else None
+            if sub is not None:
+                t_end = time.monotonic() + 2.0
+                while node.pub_stage1.get_subscription_count() == 0 and time.monotonic() < t_end:
+                    ex.spin_once(timeout_sec=0.05)
+            node.odo.reset()
+            node._last_diag = -np.inf
+            dt = np.empty(len(msgs))
+            for k, m in enumerate(msgs):
+                t0 = time.perf_counter()
+                node._on_joint_state(m)
+                dt[k] = time.perf_counter() - t0
+            out[label] = dt * 1e6
+            if sub is not None:
+                peer.destroy_subscription(sub)
+        node.destroy_node()
+        peer.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+    return out
+
+
 def main(argv=None):
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    if importlib.util.find_spec('crawler_odometry') is None:
+        sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
     from crawler_msgs_py.layout import JointSample
+    import crawler_odometry
     from crawler_odometry.estimator import LegOdometry
     from crawler_odometry.synthetic import synth_walk
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--seconds', type=float, default=5.0, help='synthetic walk duration')
     ap.add_argument('--log', default=None, help='a log.npz (scenario output) instead of the synthetic walk')
+    ap.add_argument('--repeat', type=int, default=1, help='core timing runs')
+    ap.add_argument('--node', action='store_true', help='also time the node callback (rclpy, private domain)')
     args = ap.parse_args(argv)
     log = dict(np.load(args.log)) if args.log else synth_walk(duration_s=args.seconds, vx=0.06,
                                                               pitch_drift_rad_s=0.005)
     n = len(log['t'])
     samples = [JointSample(float(log['t'][k]), log['position'][k].reshape(6, 3), log['velocity'][k].reshape(6, 3),
                            log['effort'][k].reshape(6, 3)) for k in range(n)]
-    odo = LegOdometry()
-    for s in samples[:200]:        # warm-up (imports, caches)
-        odo.update(s)
-    odo.reset()
-    dt = np.empty(n)
-    clock = time.perf_counter
-    for k, s in enumerate(samples):
-        t0 = clock()
-        odo.update(s)
-        dt[k] = clock() - t0
-    us = dt * 1e6
+    load = os.getloadavg()
+    print(f'package {Path(crawler_odometry.__file__).parent}; load average {load[0]:.2f} {load[1]:.2f} '
+          f'{load[2]:.2f} on {os.cpu_count()} cores')
     print(f'LegOdometry.update over {n} samples ({"log " + args.log if args.log else "synthetic tripod walk"}):')
-    print(f'  mean {us.mean():.0f} us, median {np.median(us):.0f} us, p99 {np.percentile(us, 99):.0f} us, '
-          f'max {us.max():.0f} us')
-    print(f'  = {us.mean() / 10:.0f} % of the 1 ms period at 1 kHz (mean), {np.percentile(us, 99) / 10:.0f} % (p99)')
+    for _ in range(max(1, args.repeat)):
+        us = _time_core(samples, LegOdometry)
+        print(f'  {_stats(us)}')
+        print(f'  = {us.mean() / 10:.0f} % of the 1 ms period at 1 kHz (mean), '
+              f'{np.percentile(us, 99) / 10:.0f} % (p99)')
+    if args.node:
+        for label, us in _time_node(samples).items():
+            print(f'node callback (decode + update + publish, {label}), {len(us)} samples: {_stats(us)}')
     return 0
 
 

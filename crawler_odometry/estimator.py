@@ -23,6 +23,7 @@ from .stage3 import TiltESKF, euler_zyx, matrix_to_quat_xyzw, orthonormalize, ro
 
 GRAVITY = 9.81
 _ORTHONORMALIZE_EVERY = 1000
+_ZEROS_6x6 = np.zeros((6, 6))
 
 
 @dataclass
@@ -163,16 +164,15 @@ class LegOdometry:
 
         # One scalar pass over the legs (kernel.py): FK, rolling shift, link-gravity-compensated foot forces.
         q_l = q.tolist()
+        up_R = self.R[2].tolist()
         up = None
         if self.leg_gravity is not None:
             # World up in base_link: the estimate once initialised; before, the direction of the last total
             # support force (a fixed-point iteration over the init samples; first sample: no compensation).
-            up = self.R[2, :].tolist() if self.initialised else (
-                self._up_guess.tolist() if self._up_guess is not None else None)
+            up = up_R if self.initialised else (self._up_guess.tolist() if self._up_guess is not None else None)
         roll = self.rolling_radius > 0.0 and self._q_prev is not None
-        feet, forces, shift = self._kernel.compute(
-            q_l, tau.tolist(), up, self._q_prev if roll else None,
-            self.R[2, :].tolist() if roll else None, self.rolling_radius)
+        feet, forces, shift = self._kernel.compute(q_l, tau.tolist(), up, self._q_prev if roll else None,
+                                                   up_R if roll else None, self.rolling_radius)
         self._q_prev = q_l
         contact = self.contact.update_fz([f[2] for f in forces])
         s1 = self.stage1.step(t, feet, contact, shift)
@@ -274,19 +274,20 @@ class LegOdometry:
             self.twist_var = np.array(raw)
 
     def _estimate(self, t, s1, contact, reinit, meas=None) -> OdometryEstimate:
-        yaw, pitch, roll = euler_zyx(self.R)
-        yaw1, pitch1, roll1 = euler_zyx(self.R1)
-        pose_cov = np.zeros((6, 6))
-        pose_cov[:3, :3] = self.pos_cov
+        R_l, R1_l = self.R.tolist(), self.R1.tolist()
+        yaw, pitch, roll = euler_zyx(R_l)
+        yaw1, pitch1, roll1 = euler_zyx(R1_l)
         # Filter P is (pitch, roll); ROS orders rotations about x (roll), y (pitch), z (yaw).
-        P = self.filter.P
-        pose_cov[3, 3], pose_cov[4, 4] = P[1, 1], P[0, 0]
-        pose_cov[3, 4] = pose_cov[4, 3] = P[0, 1]
-        pose_cov[5, 5] = self.yaw_var
-        cov1 = np.zeros((6, 6))
+        (P00, P01), (_, P11) = self.filter.P.tolist()
+        yv = float(self.yaw_var)
+        pose_cov = _ZEROS_6x6.copy()         # a template copy + item writes: cheapest for a 6x6 at 1 kHz
+        pose_cov[:3, :3] = self.pos_cov
+        pose_cov[3, 3], pose_cov[4, 4], pose_cov[5, 5] = P11, P00, yv
+        pose_cov[3, 4] = pose_cov[4, 3] = P01
+        tp, tr = self.tilt_var1.tolist()
+        cov1 = _ZEROS_6x6.copy()
         cov1[:3, :3] = self.pos_cov1
-        cov1[3, 3], cov1[4, 4] = self.tilt_var1[1], self.tilt_var1[0]
-        cov1[5, 5] = self.yaw_var
+        cov1[3, 3], cov1[4, 4], cov1[5, 5] = tr, tp, yv
         now = t if math.isfinite(t) else (self.last_stamp or 0.0)
         in_window = self.stage1.discards_in_window(now)
         too_many = in_window > self.stage1.invalid_after_discards
@@ -298,9 +299,9 @@ class LegOdometry:
         else:
             status = 'ok'
         est = OdometryEstimate(
-            stamp_s=t, position=self.p.copy(), quaternion_xyzw=matrix_to_quat_xyzw(self.R),
+            stamp_s=t, position=self.p.copy(), quaternion_xyzw=matrix_to_quat_xyzw(R_l),
             rpy=np.array([roll, pitch, yaw]), stage1_position=self.p1.copy(),
-            stage1_quaternion_xyzw=matrix_to_quat_xyzw(self.R1),
+            stage1_quaternion_xyzw=matrix_to_quat_xyzw(R1_l),
             linear_velocity_body=self.v_body.copy(), angular_velocity_body=self.w_body.copy(),
             pose_covariance=pose_cov, twist_covariance=np.diag(self.twist_var),
             contact=np.array(contact, bool), n_contact=int(sum(1 for c in contact if c)),

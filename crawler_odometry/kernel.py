@@ -21,6 +21,14 @@ import numpy as np
 _NAN = float('nan')
 
 
+def _nan_cos(x):
+    return math.cos(x) if math.isfinite(x) else _NAN
+
+
+def _nan_sin(x):
+    return math.sin(x) if math.isfinite(x) else _NAN
+
+
 class LegKernel:
     def __init__(self, model, gravity_coeffs=None):
         """``gravity_coeffs``: ``LegGravity.A`` (mass-weighted lever arms times g) or None (no compensation)."""
@@ -29,6 +37,7 @@ class LegKernel:
         self.M = [tuple(float(v) for v in Mi.ravel()) for Mi in M]
         self.hip = [tuple(float(v) for v in h) for h in model.hip_positions]
         self.A = None if gravity_coeffs is None else tuple(float(v) for v in gravity_coeffs)
+        self._legs = [self.M[i] + self.hip[i] for i in range(6)]      # one flat tuple per leg for the loop
 
     def compute(self, q, tau, up_gravity=None, q_prev=None, up_roll=None, radius=0.0):
         """q, tau: 6 rows of 3 floats (lists). -> (feet, forces, shift).
@@ -38,7 +47,13 @@ class LegKernel:
         shift: None, or the rolling shift of each foot (``LegOdometry._rolling_correction``) when ``q_prev``,
         ``up_roll`` (world up used for the contact point) and ``radius`` > 0 are given.
         """
-        cos, sin = math.cos, math.sin
+        try:
+            return self._compute(q, tau, up_gravity, q_prev, up_roll, radius, math.cos, math.sin)
+        except (ValueError, OverflowError):
+            # Absurd but finite angles (t2 + 2 t3 overflowing to inf): NaN like numpy, never an exception.
+            return self._compute(q, tau, up_gravity, q_prev, up_roll, radius, _nan_cos, _nan_sin)
+
+    def _compute(self, q, tau, up_gravity, q_prev, up_roll, radius, cos, sin):
         l1, l2, l3 = self.l1, self.l2, self.l3
         A = self.A if up_gravity is not None else None
         if A is not None:
@@ -52,9 +67,9 @@ class LegKernel:
         else:
             shift = None
         feet, forces = [], []
-        for i in range(6):
+        append_foot, append_force = feet.append, forces.append
+        for i, (m00, m01, m02, m10, m11, m12, m20, m21, m22, h0, h1, h2) in enumerate(self._legs):
             t1, t2, t3 = q[i]
-            m00, m01, m02, m10, m11, m12, m20, m21, m22 = self.M[i]
             c1, s1 = cos(t1), sin(t1)
             a23 = t2 + t3
             a223 = t2 + 2 * t3
@@ -64,10 +79,9 @@ class LegKernel:
             X = l1 * cA + l2 * cB + l3 * cC
             Z = l1 * sA + l2 * sB + l3 * sC
             px, py = c1 * X, s1 * X
-            h = self.hip[i]
-            feet.append((h[0] + (m00 * px + m01 * py + m02 * Z),
-                         h[1] + (m10 * px + m11 * py + m12 * Z),
-                         h[2] + (m20 * px + m21 * py + m22 * Z)))
+            append_foot((h0 + (m00 * px + m01 * py + m02 * Z),
+                         h1 + (m10 * px + m11 * py + m12 * Z),
+                         h2 + (m20 * px + m21 * py + m22 * Z)))
             tx, ty, tz = tau[i]
             if A is not None:
                 # Torques holding the links against gravity (stage2.LegGravity.torques), world up in frame 0.
@@ -86,15 +100,15 @@ class LegKernel:
             dZ3 = l2 * cB + 2 * l3 * cC
             det = -Z * dZ3 - X * dX3
             if X == 0.0 or det == 0.0 or not (det == det):
-                forces.append((_NAN, _NAN, _NAN))
+                append_force((_NAN, _NAN, _NAN))
             else:
                 ft = -tx / X
                 fr = (X * tz - ty * dZ3) / det
                 fz = (Z * tz + ty * dX3) / det
                 fx, fy = c1 * fr - s1 * ft, s1 * fr + c1 * ft
-                forces.append((m00 * fx + m01 * fy + m02 * fz,
-                               m10 * fx + m11 * fy + m12 * fz,
-                               m20 * fx + m21 * fy + m22 * fz))
+                append_force((m00 * fx + m01 * fy + m02 * fz,
+                              m10 * fx + m11 * fy + m12 * fz,
+                              m20 * fx + m21 * fy + m22 * fz))
             if roll:
                 qp = q_prev[i]
                 d23 = (t2 - qp[1]) + 2.0 * (t3 - qp[2])

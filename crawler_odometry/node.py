@@ -16,7 +16,7 @@ from rclpy.parameter import Parameter
 from crawler_description.paths import flatten
 from crawler_msgs_py.layout import LEGS, MessageError, Topics
 from crawler_msgs_py.node_utils import Param, ParameterError, declare_and_validate, run_node
-from crawler_msgs_py.ros import QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state, make_diagnostics, s_to_stamp
+from crawler_msgs_py.ros import QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state, make_diagnostics
 
 from . import config as cfgmod
 from .estimator import LegOdometry
@@ -98,6 +98,7 @@ class LegOdometryNode(Node):
         self.n_updates = 0
         self._msg = Odometry()
         self._msg1 = Odometry()
+        self._tf = None
         for m in (self._msg, self._msg1):
             m.header.frame_id = 'odom'
             m.child_frame_id = 'base_link'
@@ -170,29 +171,39 @@ class LegOdometryNode(Node):
 
     # ------------------------------------------------------------------ output
     def _fill(self, m: Odometry, est, position, quat, cov):
-        m.header.stamp = s_to_stamp(est.stamp_s)
-        pp, o = m.pose.pose.position, m.pose.pose.orientation
-        pp.x, pp.y, pp.z = (float(v) for v in position)
-        o.x, o.y, o.z, o.w = (float(v) for v in quat)
-        m.pose.covariance = [float(v) for v in cov.ravel()]
-        lin, ang = m.twist.twist.linear, m.twist.twist.angular
-        lin.x, lin.y, lin.z = (float(v) for v in est.linear_velocity_body)
-        ang.x, ang.y, ang.z = (float(v) for v in est.angular_velocity_body)
-        m.twist.covariance = [float(v) for v in est.twist_covariance.ravel()]
+        # 1 kHz path: the message object is reused, the (fresh, float64) arrays of the estimate are assigned to
+        # the fixed-size covariance fields as they are (rosidl takes ndarrays without a per-element copy).
+        ns = int(round(est.stamp_s * 1e9))                   # = s_to_stamp, without a new Time object
+        st = m.header.stamp
+        st.sec, st.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        pose = m.pose.pose
+        pp, o = pose.position, pose.orientation
+        pp.x, pp.y, pp.z = position.tolist()
+        o.x, o.y, o.z, o.w = quat.tolist()
+        m.pose.covariance = cov.reshape(36)
+        tw = m.twist.twist
+        lin, ang = tw.linear, tw.angular
+        lin.x, lin.y, lin.z = est.linear_velocity_body.tolist()
+        ang.x, ang.y, ang.z = est.angular_velocity_body.tolist()
+        m.twist.covariance = est.twist_covariance.reshape(36)
         return m
 
     def _publish(self, est):
         self.pub_odom.publish(self._fill(self._msg, est, est.position, est.quaternion_xyzw, est.pose_covariance))
-        self.pub_stage1.publish(self._fill(self._msg1, est, est.stage1_position, est.stage1_quaternion_xyzw,
-                                           est.stage1_pose_covariance))
+        if _has_subscribers(self.pub_stage1):    # comparison output: only built when someone listens
+            self.pub_stage1.publish(self._fill(self._msg1, est, est.stage1_position, est.stage1_quaternion_xyzw,
+                                               est.stage1_pose_covariance))
         if self.pub_tf is not None:  # pragma: no cover - needs tf2_msgs
-            tf = TransformStamped()
-            tf.header.stamp = s_to_stamp(est.stamp_s)
-            tf.header.frame_id, tf.child_frame_id = 'odom', 'base_link'
+            if self._tf is None:
+                self._tf = TransformStamped()
+                self._tf.header.frame_id, self._tf.child_frame_id = 'odom', 'base_link'
+                self._tf_msg = TFMessage(transforms=[self._tf])
+            tf = self._tf
+            tf.header.stamp = self._msg.header.stamp
             tr, r = tf.transform.translation, tf.transform.rotation
-            tr.x, tr.y, tr.z = (float(v) for v in est.position)
-            r.x, r.y, r.z, r.w = (float(v) for v in est.quaternion_xyzw)
-            self.pub_tf.publish(TFMessage(transforms=[tf]))
+            tr.x, tr.y, tr.z = est.position.tolist()
+            r.x, r.y, r.z, r.w = est.quaternion_xyzw.tolist()
+            self.pub_tf.publish(self._tf_msg)
 
     def _publish_diagnostics(self, est):
         legs = ','.join(leg for leg, c in zip(LEGS, est.contact) if c)
@@ -214,6 +225,11 @@ class LegOdometryNode(Node):
                   'reinitialisations': self.odo.reinit_count, 'rejected_samples': self.rejected,
                   'updates': self.n_updates}
         self.pub_diag.publish(make_diagnostics(est.stamp_s, [(DIAG_NAME, level, message, values)]))
+
+
+def _has_subscribers(pub) -> bool:
+    count = getattr(pub, 'get_subscription_count', None)
+    return count is None or count() > 0     # stand-in publishers (tests, tools) without the count get everything
 
 
 def _finite_check(value):

@@ -111,7 +111,24 @@ def _fit_lists(p_prev, p_curr, w):
     return R, t, rms, spread, len(idx)
 
 
-_svd = np.linalg.svd
+def _numpy_svd_gufunc():
+    """numpy's own LAPACK SVD gufunc (what np.linalg.svd calls, same results) without the ~4 us of argument
+    checks per call; np.linalg.svd where that private entry point is missing (other numpy versions)."""
+    try:
+        from numpy.linalg import _umath_linalg
+        gufunc = _umath_linalg.svd_f
+
+        def svd(H):
+            return gufunc(H, signature='d->ddd')
+        H = np.array([[1.0, 2.0, 0.0], [0.5, -1.0, 3.0], [2.0, 0.0, 1.0]])
+        if all(np.array_equal(a, b) for a, b in zip(svd(H), np.linalg.svd(H))):
+            return svd
+    except Exception:  # pragma: no cover - depends on the numpy version
+        pass
+    return np.linalg.svd  # pragma: no cover
+
+
+_svd = _numpy_svd_gufunc()
 
 
 def rigid_fit(p_prev: np.ndarray, p_curr: np.ndarray, w: np.ndarray) -> FitResult:

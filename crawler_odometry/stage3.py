@@ -33,10 +33,11 @@ def rot_tilt(beta, gamma):
 
 
 def euler_zyx(R):
-    """R = Rz(yaw) Ry(pitch) Rx(roll) -> (yaw, pitch, roll) [rad]."""
-    pitch = math.asin(max(-1.0, min(1.0, -float(R[2, 0]))))
-    roll = math.atan2(float(R[2, 1]), float(R[2, 2]))
-    yaw = math.atan2(float(R[1, 0]), float(R[0, 0]))
+    """R = Rz(yaw) Ry(pitch) Rx(roll) -> (yaw, pitch, roll) [rad]. R: (3, 3) array or 3 rows (lists)."""
+    (r00, _, _), (r10, _, _), (r20, r21, r22) = R.tolist() if isinstance(R, np.ndarray) else R
+    pitch = math.asin(max(-1.0, min(1.0, -float(r20))))
+    roll = math.atan2(float(r21), float(r22))
+    yaw = math.atan2(float(r10), float(r00))
     return yaw, pitch, roll
 
 
@@ -48,8 +49,8 @@ def split_yaw_tilt(R):
 
 
 def matrix_to_quat_xyzw(R):
-    """Rotation matrix -> unit quaternion (x, y, z, w), w >= 0 (Shepperd's method)."""
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(R, float).tolist()
+    """Rotation matrix -> unit quaternion (x, y, z, w), w >= 0 (Shepperd's method). R: array or 3 rows."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = R if isinstance(R, list) else np.asarray(R, float).tolist()
     tr = m00 + m11 + m22
     if tr > 0.0:
         s = 2.0 * math.sqrt(tr + 1.0)
@@ -136,9 +137,19 @@ class TiltESKF:
         dx0, dx1 = K00 * d_beta + K01 * d_gamma, K10 * d_beta + K11 * d_gamma   # eq. 6.19
         self.P = np.array((((1.0 - K00) * P00 - K01 * P10, (1.0 - K00) * P01 - K01 * P11),
                            (-K10 * P00 + (1.0 - K11) * P10, -K10 * P01 + (1.0 - K11) * P11)))   # eq. 6.20
-        # eq. 6.26: R = R_alpha rot_tilt(dx)^T R_alpha^T R_pred (R_beta_gamma = R_alpha^T R_pred).
-        R_a = np.array(((ca, -sa, 0.0), (sa, ca, 0.0), (0.0, 0.0, 1.0)))
+        # eq. 6.26: R = R_alpha rot_tilt(dx)^T R_beta_gamma with R_beta_gamma = R_alpha^T R_pred, i.e.
+        # G R_pred with G = R_alpha rot_tilt(dx)^T R_alpha^T, written out (R_alpha = Rz(yaw)).
         cb, sb, cg, sg = math.cos(dx0), math.sin(dx0), math.cos(dx1), math.sin(dx1)
-        D_T = np.array(((cb, 0.0, -sb), (sb * sg, cg, cb * sg), (sb * cg, -sg, cb * cg)))
-        R_corr = R_a @ D_T @ (R_a.T @ R_pred)
+        # D^T = rot_tilt(dx)^T rows: (cb, 0, -sb), (sb sg, cg, cb sg), (sb cg, -sg, cb cg)
+        d00, d01, d02 = cb, 0.0, -sb
+        d10, d11, d12 = sb * sg, cg, cb * sg
+        d20, d21, d22 = sb * cg, -sg, cb * cg
+        # E = R_alpha D^T
+        e00, e01, e02 = ca * d00 - sa * d10, ca * d01 - sa * d11, ca * d02 - sa * d12
+        e10, e11, e12 = sa * d00 + ca * d10, sa * d01 + ca * d11, sa * d02 + ca * d12
+        # G = E R_alpha^T (R_alpha^T rows: (ca, sa, 0), (-sa, ca, 0), (0, 0, 1))
+        G = np.array(((e00 * ca - e01 * sa, e00 * sa + e01 * ca, e02),
+                      (e10 * ca - e11 * sa, e10 * sa + e11 * ca, e12),
+                      (d20 * ca - d21 * sa, d20 * sa + d21 * ca, d22)))
+        R_corr = G @ R_pred
         return R_corr, np.array((d_beta, d_gamma)), np.array((dx0, dx1))

@@ -78,10 +78,11 @@ walking_layer:
       max_vx_mps: 0.1
       max_vy_mps: 0.1
       max_wz_dps: 25.0
-      # Joint damping sent with the impedance set-points = this x Appendix A damping. 0.1 because the
-      # emulator's explicit damping term is numerically unstable for an unloaded swing leg at 1 ms with the
-      # full Appendix A damping (measured: j3 of a swinging leg falls into a +-31 rad/s step-to-step limit
-      # cycle at 1.0 and 0.5, rarely at 0.25, never at 0.1 on flat walking); 1.0 = thesis value.
+      # Joint damping sent with the impedance set-points = this x Appendix A damping (1.0 = thesis value).
+      # 0.1 because the reflexes and contact thresholds were tuned at it, while an earlier emulator without
+      # drive inertia let a swinging leg chatter at full damping. With the drive armature the emulator is
+      # stable at 1.0 (tests/test_hw_sim_core.py) and walks on every terrain, but the 8 cm step down is then
+      # no longer crossed with the current reflex tuning: re-tune before switching to 1.0.
       joint_damping_scale: 0.1
     # Failed-leg detection from joint states (beyond the thesis)
     failure_detection:

@@ -359,3 +359,48 @@ def test_simulated_feet_match_the_model_kinematics(emu):
     q_true = emu.true_joint_state()[0]
     err = np.linalg.norm(feet_body - MODEL.fk(q_true), axis=1).max()
     assert err < 1e-3, f'PyBullet feet differ from RobotModel.fk by {err * 1000:.2f} mm'
+
+
+def _swing_l1_velocity_flips(e, n_steps=700, damping_scale=1.0):
+    """L1 (unloaded, lifted off the ground) tracks a fast swing-like trajectory (~9 rad/s peak on j3) with
+    the Appendix A damping x damping_scale; the other five legs stand. Returns (step-to-step sign flips of
+    |qd| > 2 rad/s on L1_j1..j3, max |qd| of L1, max coupling error)."""
+    q0 = MODEL.nominal_joint_angles()
+    w = 2 * np.pi / 0.35
+    amp = np.deg2rad([25.0, 15.0, 30.0])
+    mid = np.array([q0[0, 0], np.deg2rad(-30.0), np.deg2rad(60.0)])
+    ph = np.array([0.0, 0.0, 1.0])
+    qd_log = []
+    for i in range(n_steps):
+        t = i * e.dt_s
+        q, v = q0.copy(), np.zeros((6, 3))
+        q[0] = mid + amp * np.sin(w * t + ph)
+        v[0] = amp * w * np.cos(w * t + ph)
+        e.step(make_command(MODEL, q, velocity=v, damping=MODEL.damping * damping_scale))
+        qd_log.append(e.true_joint_state()[1][0])
+    qd = np.array(qd_log)[150:]          # after the lift-off transient
+    big = np.abs(qd) > 2.0
+    flips = int(((np.sign(qd[1:]) * np.sign(qd[:-1]) < 0) & big[1:] & big[:-1]).sum())
+    return flips, float(np.abs(qd).max()), e.stats['max_coupling_error_rad']
+
+
+def test_unloaded_swing_leg_with_appendix_a_damping_has_no_velocity_limit_cycle(emu):
+    # Regression: with the bare link inertias (no drive armature) the explicit damping term and the gear
+    # coupling of an unloaded leg chattered into a +-30..80 rad/s velocity sign flip every 1 ms step with the
+    # torque saturated (the walking robot flipped over). The armature keeps the full thesis damping stable.
+    flips, qd_max, coupling = _swing_l1_velocity_flips(emu)
+    assert flips == 0, f'L1 velocity reversed sign {flips} times step-to-step at > 2 rad/s (limit cycle)'
+    assert qd_max < 12.0, f'L1 reached {qd_max:.1f} rad/s tracking a ~9 rad/s swing: velocity chatter'
+    assert coupling < 1e-3, f'gear coupling slipped {coupling:.2e} rad in the swing'
+
+
+def test_swing_limit_cycle_check_detects_the_bare_link_instability():
+    # The check above must be able to fail: without the armature the same swing chatters.
+    e = Emulator(params={'joint_armature_kgm2': 0.0})
+    try:
+        e.reset()
+        flips, qd_max, _ = _swing_l1_velocity_flips(e, n_steps=500)
+    finally:
+        e.close()
+    assert flips > 20 and qd_max > 20.0, \
+        f'expected the known chatter without armature (flips {flips}, max {qd_max:.1f} rad/s): test lost its teeth'
