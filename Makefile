@@ -21,7 +21,7 @@ demo: $(STAMP)
 	$(BIN)/crawler-demo --out demo_output
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q tests
+	CRAWLER_REQUIRE_INSTALLED=1 $(BIN)/python -m pytest -q tests
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py

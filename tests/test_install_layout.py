@@ -26,11 +26,22 @@ PACKAGES = ['crawler_msgs_py', 'crawler_description', *EXECUTABLES]
 def prefix(tmp_path_factory):
     pfx = tmp_path_factory.mktemp('prefix')
     build = tmp_path_factory.mktemp('build')
+    # --ignore-installed: never uninstall the project from the running venv while installing into the prefix
     proc = subprocess.run([sys.executable, '-m', 'pip', 'install', '-q', '--no-deps', '--no-build-isolation',
-                           '--prefix', str(pfx), str(ROOT)], capture_output=True, text=True,
+                           '--ignore-installed', '--prefix', str(pfx), str(ROOT)], capture_output=True, text=True,
                           cwd=build, env={**os.environ, 'PIP_NO_INPUT': '1'})
     assert proc.returncode == 0, f'non-editable install failed:\n{proc.stdout}\n{proc.stderr}'
     return pfx
+
+
+def test_installing_into_a_prefix_leaves_the_running_install_alone(prefix):
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        version('crawler-stack')
+    except PackageNotFoundError:
+        if os.environ.get('CRAWLER_REQUIRE_INSTALLED'):
+            pytest.fail('the project was uninstalled from the running venv by the prefix install')
+        pytest.skip('the project is not installed in this interpreter (source checkout run)')
 
 
 def _ament(prefix, monkeypatch):
