@@ -11,7 +11,7 @@ $(BIN)/python:
 	$(BIN)/pip install -q --upgrade pip
 
 # Non-editable install: it also installs the ROS 2 layout (ament index, lib/<pkg>/<exe>) that `ros2 run` needs.
-$(STAMP): $(BIN)/python pyproject.toml $(shell find crawler_* params ament launch -type f 2>/dev/null)
+$(STAMP): $(BIN)/python pyproject.toml $(shell find crawler_* params ament launch -type f -not -path "*/__pycache__/*" 2>/dev/null)
 	$(BIN)/pip install -q ".[test]"
 	touch $(STAMP)
 
