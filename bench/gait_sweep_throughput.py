@@ -11,7 +11,6 @@ time (tens of minutes on 2 cores).
 Usage: bench/gait_sweep_throughput.py [--commands 400] [--sim-s 20] [--processes 2] [--json FILE] [--run-quick]
 """
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -22,6 +21,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
+from benchlib import write_json  # noqa: E402  (bench/ is sys.path[0])
 
 
 def sweep_command_seconds(quick):
@@ -88,9 +88,7 @@ def main(argv=None):
             line += f'; measured {s["measured_wall_s"] / 60:.1f} min'
         print(line)
     print(f'  load average (1 min) {res["load_avg_1min"]:.2f}, {res["cpu_count"]} cores')
-    if a.json:
-        with open(a.json, 'w') as fh:
-            json.dump(res, fh, indent=2)
+    write_json(a.json, res)
     return 0
 
 

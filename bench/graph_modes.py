@@ -12,7 +12,6 @@ Targets (issue 7): batch >= 3x real time, full graph in lockstep >= 1.5x real ti
 Usage: bench/graph_modes.py [--sim-s 4] [--graph-s 15] [--json FILE] [--skip-graph]
 """
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -24,6 +23,7 @@ ROOT = os.path.dirname(HERE)
 for p in (ROOT, HERE):
     if p not in sys.path:
         sys.path.insert(0, p)
+from benchlib import print_table, write_json  # noqa: E402  (bench/ is sys.path[0])
 
 
 def raw_steps(n=2000, rounds=5):
@@ -194,13 +194,8 @@ def main(argv=None):
                          f'{g["walking_answers"]} / {g["odometry_updates"]} / {g["hw_steps"]}'))
     rows.append(('load average (1 min) start / end, cores',
                  f'{res["load_avg_1min_start"]:.2f} / {res["load_avg_1min_end"]:.2f}, {res["cpu_count"]}'))
-    w = max(len(r[0]) for r in rows)
-    print('real-time factors (sim s / wall s), same run, same model')
-    for k, v in rows:
-        print(f'  {k:<{w}}  {v}')
-    if a.json:
-        with open(a.json, 'w') as fh:
-            json.dump(res, fh, indent=2)
+    print_table('real-time factors (sim s / wall s), same run, same model', rows)
+    write_json(a.json, res)
     return 0
 
 

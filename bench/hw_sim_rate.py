@@ -14,7 +14,6 @@ This process subscribes ``joint_states`` (every sample, depth 2000) and ``diagno
 Usage: bench/hw_sim_rate.py [--duration S] [--json FILE] [--no-commander]
 """
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -25,6 +24,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
+from benchlib import print_table, write_json  # noqa: E402  (bench/ is sys.path[0])
 
 
 def commander_main(duration):
@@ -219,13 +219,8 @@ def main(argv=None):
             ('node realtime_priority / subscriber nice', f'{a.priority} / {a.sub_nice}'),
             ('commander process (walking stand-in)', 'yes' if res['commander'] else 'no'),
             ('load average (1 min), cores', f'{res["load_avg_1min"]:.2f}, {res["cpu_count"]}')]
-    w = max(len(r[0]) for r in rows)
-    print(f'hw_sim realtime benchmark, {a.duration:.0f} s')
-    for k, v in rows:
-        print(f'  {k:<{w}}  {v}')
-    if a.json:
-        with open(a.json, 'w') as fh:
-            json.dump(res, fh, indent=2)
+    print_table(f'hw_sim realtime benchmark, {a.duration:.0f} s', rows)
+    write_json(a.json, res)
     return 0
 
 
