@@ -51,6 +51,17 @@ def bench_ik(steps):
     return (time.perf_counter() - t0) / steps
 
 
+def bench_leg_ik(steps):
+    from crawler_walking.kinematics import LegKinematics
+    m = default_model()
+    k = LegKinematics(m)
+    p = m.nominal_foot_positions()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        k.ik(p)
+    return (time.perf_counter() - t0) / steps
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument('--steps', type=int, default=20000)
@@ -60,7 +71,8 @@ def main():
           f'mean {t.mean():.1f} us, p99 {np.percentile(t, 99):.1f} us, max {t.max():.1f} us '
           f'({a.steps} steps at 1 kHz, walking 50 mm/s + 3 deg/s)')
     print(f'  of which GaitBatch.step (n=1): {bench_core(a.steps // 4, 1) * 1e6:.1f} us, '
-          f'RobotModel.ik (6 legs): {bench_ik(a.steps // 4) * 1e6:.1f} us')
+          f'IK of the 6 legs: walking-local LegKinematics.ik (used) {bench_leg_ik(a.steps // 4) * 1e6:.1f} us, '
+          f'RobotModel.ik {bench_ik(a.steps // 4) * 1e6:.1f} us')
     for n in (100, 1000):
         print(f'GaitBatch.step n={n}: {bench_core(2000, n) * 1e6 / n:.2f} us per command-step')
 

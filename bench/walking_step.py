@@ -3,9 +3,10 @@
 Records joint_states samples of a short emulator run (flat ground, 40 mm/s, the robot walking), then replays
 them through a fresh WalkingController and prints mean / median / p99 / max per step, for the default
 parameters and with all reflexes + failure detection off (the coordination share). Speed is printed, never
-asserted. Usage: .venv/bin/python bench/walking_step.py [--seconds 4] [--repeat 3]
+asserted. Usage: .venv/bin/python bench/walking_step.py [--seconds 4] [--repeat 3] [--node]
 """
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -54,12 +55,48 @@ def replay(samples, overrides=None):
     return dts * 1e6
 
 
+def node_callback(samples):
+    """us per WalkingLayerNode joint_states callback (decode + step + publish; no subscribers: the periodic
+    topics are skipped), real rclpy publishers on a private domain."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from crawler_msgs_py.layout import JOINT_NAMES
+    from crawler_msgs_py.ros import s_to_stamp
+    from crawler_walking.node import WalkingLayerNode
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(os.environ.get('BENCH_DOMAIN_ID', '87')))
+    node = WalkingLayerNode(context=ctx, parameter_overrides=[Parameter('use_sim_time', value=True),
+                                                              Parameter('commands.timeout_s', value=0.0)])
+    node.wc.set_command(0.04, 0.0, 0.0)
+    msgs = []
+    for s in samples:
+        m = JointState()
+        m.header.stamp = s_to_stamp(s.stamp_s)
+        m.name = list(JOINT_NAMES)
+        m.position, m.velocity, m.effort = (np.asarray(a, float).reshape(18).tolist()
+                                            for a in (s.position, s.velocity, s.effort))
+        msgs.append(m)
+    dts = np.empty(len(msgs))
+    try:
+        for k, m in enumerate(msgs):
+            a = time.perf_counter()
+            node._on_joint_states(m)
+            dts[k] = time.perf_counter() - a
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    return dts * 1e6
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--seconds', type=float, default=4.0)
     ap.add_argument('--repeat', type=int, default=3)
+    ap.add_argument('--node', action='store_true', help='also time the node callback (rclpy, no subscribers)')
     a = ap.parse_args(argv)
     samples, emu_us = record(a.seconds)
+    print(f'machine load (1/5/15 min): {" ".join(f"{x:.2f}" for x in os.getloadavg())} on {os.cpu_count()} cores')
     print(f'recorded {len(samples)} samples; emulator step {emu_us * 1e6:.0f} us (for reference)')
     configs = (('default (reflexes + contact + failure detection)', None),
                ('reflexes and failure detection off', {'reflexes': {'stretch_enabled': False,
@@ -72,6 +109,10 @@ def main(argv=None):
         print(f'{label}: mean {np.mean(best):.0f} us, median {statistics.median(best):.0f} us, '
               f'p99 {np.percentile(best, 99):.0f} us, max {best.max():.0f} us, '
               f'steps over 1 ms {int((best > 1000).sum())}/{len(best)}  (best of {a.repeat})')
+    if a.node:
+        d = node_callback(samples)
+        print(f'node joint_states callback: mean {np.mean(d):.0f} us, median {statistics.median(d):.0f} us, '
+              f'p99 {np.percentile(d, 99):.0f} us')
 
 
 if __name__ == '__main__':

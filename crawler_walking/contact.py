@@ -18,9 +18,12 @@ Torques are low-pass filtered (first order, ``filter_time_s``) against the 1 kHz
 Near the fully extended singularity the force mapping is undefined; such legs fall back to the torque test.
 """
 from dataclasses import dataclass, fields
+import math
 from typing import Optional, Sequence
 
 import numpy as np
+
+from .kinematics import LegKinematics
 
 STANCE, SWING, LOST = 0, 1, 2
 
@@ -64,49 +67,85 @@ class ContactDetector:
         self.model = model
         self.p = params or ContactParams()
         self._thr = np.asarray(self.p.collision_threshold_nm, float)
+        self._kin = LegKinematics(model)
         self.reset()
 
     def reset(self):
-        self._tau = None
+        self._tau = None                       # filtered torques, 6 lists of 3 floats
         self.support = np.zeros(6, bool)
-        self._prev_phase = np.zeros(6, int)
-        self._quiet_t = np.zeros(6)
+        self._support = [False] * 6
+        self._prev_phase = [STANCE] * 6
+        self._quiet_t = [0.0] * 6
+        self._armed = [False] * 6
         self.armed = np.zeros(6, bool)
         self.state = ContactState(np.zeros(6, bool), np.zeros(6, bool), np.zeros(6, bool), np.zeros((6, 3)))
 
     def update(self, q: np.ndarray, tau: np.ndarray, phase: np.ndarray, dt_s: float) -> ContactState:
         """q, tau (6, 3) measured; phase (6,) 0 stance / 1 swing / 2 lost (the walking layer's own state)."""
-        tau = np.asarray(tau, float)
-        finite = np.isfinite(tau + q).all(axis=1)       # NaN/inf in either propagates into the sum
-        if not finite.all():
-            tau = np.where(finite[:, None], tau, 0.0)
-            q = np.where(finite[:, None], q, 0.0)
+        # One scalar pass over the legs (issue 7: numpy calls on (6, 3) arrays cost more than the arithmetic).
+        p = self.p
+        isfin = math.isfinite
+        ql = np.asarray(q, float).tolist()
+        tl = np.asarray(tau, float).tolist()
+        ph = np.asarray(phase).tolist()
+        finite = [True] * 6
+        for i in range(6):
+            qi, ti = ql[i], tl[i]
+            # NaN/inf in either propagates into the sum
+            if not (isfin(ti[0] + qi[0]) and isfin(ti[1] + qi[1]) and isfin(ti[2] + qi[2])):
+                finite[i] = False
+                tl[i] = [0.0, 0.0, 0.0]
+                ql[i] = [0.0, 0.0, 0.0]
         if self._tau is None:
-            self._tau = tau.copy()
+            ft = self._tau = [list(r) for r in tl]
         else:
-            a = 1.0 if self.p.filter_time_s <= 0 else min(1.0, dt_s / self.p.filter_time_s)
-            self._tau += a * (tau - self._tau)
-        f = self.model.foot_forces(q, self._tau)
-        f = np.where(np.isfinite(f), f, 0.0)      # singular (fully extended) legs: torque test only
-        fz = f[:, 2]
-        # Hysteresis: a leg already supported keeps support down to the lower threshold.
-        thr = np.where(self.support, self.p.support_stay_n, self.p.support_enter_n)
-        support = (fz > thr) & finite
-        over = np.any(np.abs(self._tau) > self._thr, axis=1)
-        horiz = np.hypot(f[:, 0], f[:, 1]) > self.p.collision_force_n
-        loaded = over | horiz
-        # A leg that has just lifted off still unloads: collisions count only after it was quiet once.
-        swing = phase == SWING
-        started = swing & (self._prev_phase != SWING)
-        self._quiet_t[started] = 0.0
-        self.armed[started | ~swing] = False
-        quiet = swing & ~loaded & (fz < self.p.support_stay_n)
-        self._quiet_t = np.where(quiet, self._quiet_t + dt_s, np.where(self.armed, self._quiet_t, 0.0))
-        self.armed |= swing & (self._quiet_t >= self.p.arm_time_s)
-        self._prev_phase = np.asarray(phase).copy()
-        collision = swing & self.armed & finite & loaded
-        high = (phase == STANCE) & (fz > self.p.high_load_n)
-        support &= phase != LOST
-        self.support = support
-        self.state = ContactState(support, collision, high, f)
+            a = 1.0 if p.filter_time_s <= 0 else min(1.0, dt_s / p.filter_time_s)
+            ft = self._tau
+            for fi, ti in zip(ft, tl):
+                fi[0] += a * (ti[0] - fi[0])
+                fi[1] += a * (ti[1] - fi[1])
+                fi[2] += a * (ti[2] - fi[2])
+        f = self._kin.foot_forces_rows(ql, ft)
+        thr0, thr1, thr2 = (float(v) for v in self._thr)
+        stay, enter, cforce, high_n, arm_t = (p.support_stay_n, p.support_enter_n, p.collision_force_n,
+                                              p.high_load_n, p.arm_time_s)
+        support, collision, high = [False] * 6, [False] * 6, [False] * 6
+        forces = []
+        prev_support, quiet_t, armed, prev_phase = self._support, self._quiet_t, self._armed, self._prev_phase
+        for i in range(6):
+            fx, fy, fz = f[i]
+            # singular (fully extended) legs: torque test only
+            if not isfin(fx):
+                fx = 0.0
+            if not isfin(fy):
+                fy = 0.0
+            if not isfin(fz):
+                fz = 0.0
+            forces.append((fx, fy, fz))
+            # Hysteresis: a leg already supported keeps support down to the lower threshold.
+            sup = fz > (stay if prev_support[i] else enter) and finite[i]
+            t0, t1, t2 = ft[i]
+            loaded = abs(t0) > thr0 or abs(t1) > thr1 or abs(t2) > thr2 or math.hypot(fx, fy) > cforce
+            # A leg that has just lifted off still unloads: collisions count only after it was quiet once.
+            phi = ph[i]
+            swing = phi == SWING
+            if swing and prev_phase[i] != SWING:
+                quiet_t[i] = 0.0
+                armed[i] = False
+            elif not swing:
+                armed[i] = False
+            if swing and not loaded and fz < stay:
+                quiet_t[i] = quiet_t[i] + dt_s
+            elif not armed[i]:
+                quiet_t[i] = 0.0
+            if swing and quiet_t[i] >= arm_t:
+                armed[i] = True
+            collision[i] = swing and armed[i] and finite[i] and loaded
+            high[i] = phi == STANCE and fz > high_n
+            support[i] = sup and phi != LOST
+        self._prev_phase = ph
+        self._support = support
+        self.armed = np.array(armed)
+        self.support = np.array(support)
+        self.state = ContactState(self.support, np.array(collision), np.array(high), np.array(forces))
         return self.state

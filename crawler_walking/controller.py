@@ -31,6 +31,7 @@ from .trajectory import stance_velocity
 STANCE, SWING, LOST = 0, 1, 2
 ENVELOPE_MODES = ('scale', 'reject', 'pass')
 _PAIR_IDX = np.array([(LEGS.index(a), LEGS.index(b)) for a, b in NEIGHBOUR_PAIRS])
+_PAIR_LIST = [tuple(int(v) for v in r) for r in _PAIR_IDX]
 
 
 # fewest functional legs a leg-loss report may leave (issue 7: "all legs lost" is refused, the robot stands)
@@ -129,6 +130,7 @@ class WalkingController:
         self.lost = ()
         self._envelope = None
         self._envelope_error = ''
+        self._envelope_cache = {}
         self._load_envelope()
         self.counters = collections.Counter()
         self._requested = (0.0, 0.0, 0.0)
@@ -137,6 +139,8 @@ class WalkingController:
         self._timed_out = False
         self.t = None
         self._initialised = False
+        self._skip_key = None
+        self._gain_key = None
         self._reset_state()
 
     # ------------------------------------------------------------------ set-up
@@ -160,13 +164,21 @@ class WalkingController:
         self._cstop_prev = False
 
     def _load_envelope(self):
+        # Loaded once per set of lost legs: parsing the YAML takes tens of ms, too long for the 1 kHz step
+        # that handles a leg loss (the envelope objects are never modified).
+        key = tuple(self.lost)
+        cached = self._envelope_cache.get(key)
+        if cached is not None:
+            self._envelope, self._envelope_error = cached
+            return
         try:
             from .envelope import VelocityEnvelope
-            self._envelope = VelocityEnvelope.load(lost=tuple(self.lost))
+            self._envelope = VelocityEnvelope.load(lost=key)
             self._envelope_error = ''
         except Exception as e:     # missing file: commands pass through the hard limits only
             self._envelope = None
             self._envelope_error = f'{type(e).__name__}: {e}'
+        self._envelope_cache[key] = (self._envelope, self._envelope_error)
 
     @property
     def envelope(self):
@@ -308,8 +320,11 @@ class WalkingController:
         self.t = t
         q = np.asarray(sample.position, float)
         # ---------------------------------------------------------------- failure detection
-        skip = np.array([l in self.lost for l in LEGS])
-        new_failed = self.detector.update(dt, sample, self._last_cmd, skip=skip)
+        lost = self.lost
+        if self._skip_key != lost:          # cached per lost set (issue 7: no per-sample list comprehension)
+            self._skip = np.array([l in lost for l in LEGS])
+            self._skip_key = lost
+        new_failed = self.detector.update(dt, sample, self._last_cmd, skip=self._skip)
         if new_failed:
             self.detected_lost = tuple(l for l in LEGS if l in set(self.detected_lost) | set(new_failed))
             for l in new_failed:
@@ -329,83 +344,125 @@ class WalkingController:
         # ---------------------------------------------------------------- contact + reflexes
         prev = self.out
         phase = self._prev_phase.copy()
-        good = np.all(np.isfinite(q), axis=1)
-        q_meas = np.where(good[:, None], q, self._q_prev_target if self._q_prev_target is not None else 0.0)
-        tau = np.where(good[:, None], np.asarray(sample.effort, float), 0.0)
+        effort = np.asarray(sample.effort, float)
+        if math.isfinite(float(q.sum())):
+            q_meas, tau = q, effort
+        else:
+            good = np.all(np.isfinite(q), axis=1)
+            q_meas = np.where(good[:, None], q, self._q_prev_target if self._q_prev_target is not None else 0.0)
+            tau = np.where(good[:, None], effort, 0.0)
         cs = self.contact.update(q_meas, tau, phase, dt)
         if prev is not None:
-            progress = np.asarray(prev.swing_progress, float)
-            waiting = np.asarray(prev.waiting_for_support, bool)
-            aep = np.asarray(prev.aep_targets, float)
-            targets = np.asarray(prev.foot_targets_body, float)
+            progress = prev.swing_progress
+            waiting = prev.waiting_for_support
+            aep = prev.aep_targets
+            targets = prev.foot_targets_body
         else:
             progress = np.zeros(6)
             waiting = np.zeros(6, bool)
             targets = self.model.fk(q_meas)
             aep = targets
-        swing_dir = (aep - self._liftoff)[:, :2]
+        liftoff = self._liftoff
+        swing_dir = (aep - liftoff)[:, :2]
         vx, vy, wz = self.applied
         walk_dir = np.array([vx, vy]) if abs(vx) + abs(vy) > 1e-6 else np.array([1.0, 0.0])
-        foothold_off = (self._liftoff + self._foothold_drift - targets)[:, :2]
+        foothold_off = (liftoff + self._foothold_drift - targets)[:, :2]
         rx = self.reflexes.step(dt, phase, cs.support, cs.collision, cs.high_load, progress, waiting,
                                 swing_dir, walk_dir, foothold_off)
-        for name, i in self.reflexes.events:
-            self._event(name, leg=LEGS[i])
-        self.reflexes.events.clear()
-        for i in np.flatnonzero(rx.pause != self._paused):
-            self.coord.pause_swing(int(i), bool(rx.pause[i]))
-        self._paused = rx.pause.copy()
+        if self.reflexes.events:
+            for name, i in self.reflexes.events:
+                self._event(name, leg=LEGS[i])
+            self.reflexes.events.clear()
+        pause = rx.pause
+        if pause.any() or self._paused.any():
+            for i in np.flatnonzero(pause != self._paused):
+                self.coord.pause_swing(int(i), bool(pause[i]))
+            self._paused = pause.copy()
         if rx.central_stop and 'search' not in self._central_stop_sources:
             self.coord.request_central_stop('search')
             self._central_stop_sources.add('search')
-        self._body_raise(rx.body_raise_m, dt)
+        if rx.body_raise_m > self._body_raise_applied + 1e-9 or self._body_raise_applied > 0:
+            self._body_raise(rx.body_raise_m, dt)
         # ---------------------------------------------------------------- coordination
         out = self.coord.step(dt, contact=cs.support.copy())
-        cstop = bool(out.central_stop)
+        cstop = out.central_stop
         if cstop and not self._cstop_prev:
             self._event('central_stop', source='coordination' if 'search' not in self._central_stop_sources
                         else 'search')
         self._cstop_prev = cstop
         self.out = out
-        ph = np.asarray(out.phase, int)
-        started = (ph == SWING) & (self._prev_phase != SWING)
-        feet_now = np.asarray(out.foot_targets_body, float)
-        if np.any(started):
-            self._liftoff[started] = feet_now[started]
-            self._foothold_drift[started] = 0.0
+        ph = out.phase
+        # per-leg bookkeeping in scalar Python (six legs: cheaper than a dozen numpy calls, issue 7)
+        ph_l = ph.tolist()
+        prev_l = self._prev_phase.tolist()
+        feet_now = out.foot_targets_body
+        for i in range(6):
+            if ph_l[i] == SWING and prev_l[i] != SWING:
+                self._liftoff[i] = feet_now[i]
+                self._foothold_drift[i] = 0.0
         # where the last foothold is now (body frame): it moves like a stance foot would
-        if not out.central_stop:
-            pts = self._liftoff[:, :2] + self._foothold_drift[:, :2]
-            self._foothold_drift[:, :2] += stance_velocity(pts[None], np.asarray(self.applied)[None])[0] * dt
-        entered_stance = (ph == STANCE) & (self._prev_phase == SWING)
-        self._stance_dist[entered_stance] = 0.0
+        if not cstop:
+            drift = self._foothold_drift
+            lo_l, dr_l = liftoff.tolist(), drift.tolist()
+            new_xy = []
+            for (lx, ly, _), (dx, dy, _) in zip(lo_l, dr_l):
+                px, py = lx + dx, ly + dy
+                # stance_velocity() of trajectory.py: -(vx - wz y), -(vy + wz x)
+                new_xy.append((dx + -(vx - wz * py) * dt, dy + -(vy + wz * px) * dt))
+            drift[:, :2] = new_xy
+        sd = self._stance_dist
         if prev is not None:
-            moved = np.linalg.norm(feet_now - np.asarray(prev.foot_targets_body, float), axis=1)
-            self._stance_dist += np.where(ph == STANCE, moved, 0.0)
-        # a leg coming back from leg loss swings (lifted) until its first touch-down: not an overlap
-        self._recovering = np.where(ph == LOST, True, np.where(ph == STANCE, False, self._recovering))
+            d = feet_now - prev.foot_targets_body
+            moved = np.sqrt(np.einsum('ij,ij->i', d, d)).tolist()
+        rec = self._recovering.tolist()
+        swing_l = [False] * 6
+        for i in range(6):
+            p_i = ph_l[i]
+            if p_i == STANCE:
+                if prev_l[i] == SWING:
+                    sd[i] = 0.0
+                if prev is not None:
+                    sd[i] += moved[i]
+                rec[i] = False
+            elif p_i == LOST:
+                rec[i] = True
+            # a leg coming back from leg loss swings (lifted) until its first touch-down: not an overlap
+            swing_l[i] = p_i == SWING and not rec[i]
+        self._recovering = np.array(rec)
         self._prev_phase = ph
-        swing = (ph == SWING) & ~self._recovering
-        self.overlap_steps += int(np.any(swing[_PAIR_IDX[:, 0]] & swing[_PAIR_IDX[:, 1]]))
-        # ---------------------------------------------------------------- targets -> joints
-        q_t = np.array(out.joint_targets, float)
-        reach = np.array(out.reachable, bool)
-        moved = np.any(rx.offset != 0.0, axis=1)
-        if moved.any():     # IK again only where a reflex moves the foot target
-            ik = self.model.ik(feet_now + rx.offset)
-            q_t[moved] = ik.q[moved]
-            reach[moved] = ik.reachable[moved]
+        self.overlap_steps += int(any(swing_l[a] and swing_l[b] for a, b in _PAIR_LIST))
         lost_mask = ph == LOST
+        # ---------------------------------------------------------------- targets -> joints
+        q_t = out.joint_targets.copy()
+        reach = out.reachable.copy()
+        off = rx.offset
+        moved = np.any(off != 0.0, axis=1)
+        if moved.any():     # IK again only where a reflex moves the foot target
+            p_rx = feet_now + off
+            rows = self.coord._kin.ik_rows_where(p_rx, moved)
+            if rows is None:        # non-finite target: the numpy IK and its semantics
+                ik = self.model.ik(p_rx)
+                q_t[moved] = ik.q[moved]
+                reach[moved] = ik.reachable[moved]
+            else:
+                for i, qi, ri in rows:
+                    q_t[i] = qi
+                    reach[i] = ri
         if self._q_prev_target is None:
             qd = np.zeros((6, 3))
         else:
-            qd = np.clip((q_t - self._q_prev_target) / dt, -6.0, 6.0)
+            qd = np.minimum(np.maximum((q_t - self._q_prev_target) / dt, -6.0), 6.0)   # = np.clip, cheaper
         self._q_prev_target = q_t.copy()
-        stiff = np.tile(self.model.stiffness_low, (6, 1))
-        if self.lost:      # sec. 5.3: stiffer joints reduce the rocking of the impaired robot
-            stiff[~lost_mask] *= self.coord.stiffness_factor()
-        damp = np.tile(self.model.damping * self.command_params.joint_damping_scale, (6, 1))
-        cmd = JointCommand(position=q_t, velocity=qd, stiffness=stiff, damping=damp,
+        key = (lost, self.coord.stiffness_factor(), lost_mask.tobytes(), self.command_params.joint_damping_scale)
+        if key != self._gain_key:       # gains change only with the lost legs (sec. 5.3)
+            stiff = np.tile(self.model.stiffness_low, (6, 1))
+            if lost:      # sec. 5.3: stiffer joints reduce the rocking of the impaired robot
+                stiff[~lost_mask] *= self.coord.stiffness_factor()
+            damp = np.tile(self.model.damping * self.command_params.joint_damping_scale, (6, 1))
+            self._gains = (stiff, damp)
+            self._gain_key = key
+        stiff, damp = self._gains
+        cmd = JointCommand(position=q_t, velocity=qd, stiffness=stiff.copy(), damping=damp.copy(),
                            torque_ff=np.zeros((6, 3)), answers_stamp_s=t)
         self._last_cmd = cmd
         self._reachable = reach

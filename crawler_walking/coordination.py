@@ -11,11 +11,13 @@ simulator runs hundreds of commands at once with it. ``Coordinator`` is one robo
 layer's hooks (safety value, external central stops, paused swings) and the IK of the foot targets.
 """
 from dataclasses import dataclass, field
+import math
 from typing import Dict, Iterable, Optional, Sequence
 
 import numpy as np
 
 from . import network as net
+from .kinematics import LegKinematics
 from .trajectory import aep_targets, swing_height
 
 STANCE, SWING, LOST = 0, 1, 2
@@ -192,6 +194,7 @@ class GaitBatch:
         self.p = params
         self.n = int(n)
         self.c = np.asarray(centres_xy, float)[:, :2].copy()       # (6, 2)
+        self._c_list = self.c.tolist()
         self.lost = ()
         self.lost_mask = np.zeros(6, bool)
         self.W, self.A = params.weights(())
@@ -325,6 +328,8 @@ class GaitBatch:
              external_stop: np.ndarray = None, paused: np.ndarray = None):
         """Advance all robots by dt. contact (n, 6) bool or None (ideal touch-down), require_support (n, 6),
         external_stop (n,) bool, paused (n, 6) bool (swing progress frozen)."""
+        if self.n == 1:
+            return self._step_one(dt, contact, require_support, external_stop, paused)
         p = self.p
         phase = self.phase
         n = self.n
@@ -472,6 +477,272 @@ class GaitBatch:
         return self
 
 
+    # ------------------------------------------------------------------ one robot, scalar
+    def _sparse_weights(self):
+        """Per receiver j: [(mechanism 1..3 index 0..2, sender i, weight)] of the non-zero weights; per leg the
+        mechanism-0 neighbours. Rebuilt whenever the network is rewired (new arrays)."""
+        if getattr(self, '_sparse_src', None) is not self._Wm or self._sparse_A is not self._A_f:
+            Wm = self._Wm
+            self._sparse = [[(m, i, float(Wm[m, i, j])) for m in range(3) for i in range(6) if Wm[m, i, j] != 0.0]
+                            for j in range(6)]
+            self._nbrs = [[k for k in range(6) if self._A_f[j, k] != 0.0] for j in range(6)]
+            self._sparse_src, self._sparse_A = self._Wm, self._A_f
+        return self._sparse, self._nbrs
+
+    def _step_one(self, dt, contact=None, require_support=None, external_stop=None, paused=None):
+        """``step`` for n = 1 as one scalar pass over the six legs (issue 7: the vectorised step costs ~100
+        numpy calls on (1, 6) arrays at 1 kHz). Same formulas, same order of operations; the state stays in
+        the batch arrays (read at the start, written back at the end)."""
+        p = self.p
+        sparse, nbrs = self._sparse_weights()
+        R6 = range(6)
+        ph = self.phase[0].tolist()
+        h = float(self.height[0])
+        ht = float(self.height_target[0])
+        lim = p.adjust_rate_m_s * dt
+        if h != ht:
+            d = ht - h
+            h += max(min(d, lim), -lim)
+            self.height[0] = h
+        off = self.offset[0]
+        ot = self.offset_target[0]
+        o0, o1 = float(off[0]), float(off[1])
+        t0, t1 = float(ot[0]), float(ot[1])
+        if o0 != t0 or o1 != t1:
+            o0 += max(min(t0 - o0, lim), -lim)
+            o1 += max(min(t1 - o1, lim), -lim)
+            off[0], off[1] = o0, o1
+        f = self.f[0].tolist()
+        z = self.z[0].tolist()
+        s = self.s[0].tolist()
+        waiting = self.waiting[0].tolist()
+        recovering = self.recovering[0].tolist()
+        t_td = self.t_td[0]
+        t_td += dt
+        ttd = t_td.tolist()
+        self.swing_started = self._no_event
+        self.touchdown = self._no_event
+        # 1. swings progress; at their end they enter stance (or wait for support)
+        swing = [x == SWING for x in ph]
+        s_changed = False
+        if True in swing:
+            rate = self.rate[0].tolist()
+            pz = paused[0].tolist() if paused is not None else None
+            active = [swing[i] and not waiting[i] and not recovering[i] and not (pz is not None and pz[i])
+                      for i in R6]
+            for i in R6:
+                if active[i]:
+                    v = s[i] + rate[i] * dt
+                    s[i] = v if v < 1.0 else 1.0
+                    s_changed = True
+            ended = [(active[i] and s[i] >= 1.0) or waiting[i] for i in R6]
+            if True in ended:
+                if contact is not None:
+                    cl = np.asarray(contact, bool).reshape(6).tolist()
+                    if require_support is not None:
+                        rl = np.asarray(require_support, bool).reshape(6).tolist()
+                        ok = [cl[i] or not rl[i] for i in R6]
+                    else:
+                        ok = cl
+                    td = [ended[i] and ok[i] for i in R6]
+                    waiting = [ended[i] and not ok[i] for i in R6]
+                    self.waiting = np.array([waiting])
+                else:
+                    td = ended
+                    waiting = [False] * 6
+                    self.waiting = self._no_event
+                if True in td:
+                    for i in R6:
+                        if td[i]:
+                            ph[i] = STANCE
+                            ttd[i] = 0.0
+                            t_td[i] = 0.0
+                    self.touchdown = np.array([td])
+            # swing foot positions (straight line + height polynomial); finished swings sit at their target
+            start = self.start[0].tolist()
+            target = self.target[0].tolist()
+            z0 = self.z0[0].tolist()
+            z1 = -h
+            sh = p.step_height_m
+            for i in R6:
+                if swing[i] and not recovering[i]:
+                    si = s[i]
+                    a, b = start[i], target[i]
+                    f[i] = [a[0] + si * (b[0] - a[0]), a[1] + si * (b[1] - a[1])]
+                    if ph[i] == SWING:
+                        sc = 0.0 if si < 0.0 else (1.0 if si > 1.0 else si)
+                        zi0 = z0[i]
+                        top = (zi0 if zi0 > z1 else z1) + sh
+                        u = 2.0 * sc - 1.0
+                        zb = zi0 if sc <= 0.5 else z1
+                        z[i] = zb + (top - zb) * (1.0 - u * u)
+        stance = [x == STANCE for x in ph]
+        for i in R6:
+            if stance[i]:
+                z[i] = -h
+        # 2. mechanism outputs of every sender and the PEP radius of every receiver (eq. 4.1, 4.2)
+        cmd0, cmd1, w = self.cmd[0].tolist()
+        cc = self._c_list
+        r_nom = p.r_pep_nom_m
+        rn2 = r_nom * r_nom
+        t_m1 = p.t_m1_s
+        vxs, vys, rad, rad2, bl = [0.0] * 6, [0.0] * 6, [0.0] * 6, [0.0] * 6, [0.0] * 6
+        M0, M1, M2 = [0.0] * 6, [0.0] * 6, [0.0] * 6
+        half = 0.5 / r_nom
+        for i in R6:
+            fx, fy = f[i]
+            cx, cy = cc[i]
+            # stance foot velocity -(v + w x p), p = foot in base_link
+            vx = -(cmd0 - w * (cy + fy - o1))
+            vy = -(cmd1 + w * (cx + fx - o0))
+            vxs[i], vys[i] = vx, vy
+            speed = math.sqrt(vx * vx + vy * vy)
+            r2 = fx * fx + fy * fy
+            rad2[i] = r2
+            rad[i] = math.sqrt(r2)
+            b = (fx * vx + fy * vy) * (1.0 / (speed if speed > 1e-12 else 1e-12))
+            bl[i] = b
+            if stance[i]:
+                # d_pep: distance to the nominal PEP circle along the foot velocity (Fig. 4.3)
+                disc = b * b - r2 + rn2
+                if disc >= 0.0 and speed > 1e-12:
+                    d_pep = -b + math.sqrt(disc)
+                else:
+                    d_pep = r_nom - rad[i]
+                M1[i] = -1.0
+                m2 = d_pep * half - 1.0
+                M2[i] = m2 if m2 < 0.0 else 0.0
+                if ttd[i] < t_m1:
+                    M0[i] = 1.0
+            elif ph[i] == SWING:
+                M0[i] = 1.0
+        Ms = (M0, M1, M2)
+        contrib = [[0.0] * 6 for _ in range(3)]
+        r_max = p.r_pep_max_m
+        r_pep = [0.0] * 6
+        for j in R6:
+            for m, i, wt in sparse[j]:
+                contrib[m][j] += Ms[m][i] * wt
+            v = r_nom + contrib[0][j] + contrib[1][j] + contrib[2][j]
+            v = v if v > 0.0 else 0.0
+            r_pep[j] = v if v < r_max else r_max
+        self.r_pep = np.array([r_pep])
+
+        # 3. step requests: a stance foot on/outside its PEP circle, moving outwards; mechanism 0 arbitration
+        req = [stance[i] and rad[i] >= r_pep[i] - 1e-12 and bl[i] > 0.0 for i in R6]
+        if self.any_recovering:
+            req = [req[i] or recovering[i] for i in R6]
+        granted = None
+        held = None
+        if True in req:
+            granted = [False] * 6
+            busy = [x != STANCE for x in ph]
+            prio = [1.0 if recovering[i] else rad[i] - r_pep[i] for i in R6]
+            for _ in R6:
+                best, k = None, -1
+                for j in R6:
+                    if req[j] and not granted[j] and not any(busy[q] for q in nbrs[j]):
+                        if best is None or prio[j] > best:
+                            best, k = prio[j], j
+                if k < 0:
+                    break
+                granted[k] = busy[k] = True
+            held = [req[i] and not granted[i] and not recovering[i] for i in R6]
+            self.held = np.array([held])
+            istop = any(held[i] and rad[i] >= p.r_pep_max_m - 1e-9 for i in R6)
+            self.internal_stop = np.array([istop])
+        else:
+            self.held = self._no_event
+            self.internal_stop = self._no_stop
+            istop = False
+        stop = istop if external_stop is None else (istop or bool(np.asarray(external_stop).reshape(-1)[0]))
+        self.central_stop = np.array([stop]) if (stop or external_stop is not None) else self.internal_stop
+
+        # 4. return strokes start at the granted legs: straight line to the AEP target of the current command
+        if granted is not None and True in granted:
+            r_aep = p.r_aep_nom_m
+            start = self.start[0].tolist()
+            target = self.target[0].tolist()
+            rate = self.rate[0].tolist()
+            z0 = self.z0[0].tolist()
+            for i in R6:
+                if not granted[i]:
+                    continue
+                Cx, Cy = cc[i][0] - o0, cc[i][1] - o1
+                # aep_targets(): walking direction at the centre, -stance_velocity
+                vx = -(-(cmd0 - w * Cy))
+                vy = -(-(cmd1 + w * Cx))
+                nv = math.sqrt(vx * vx + vy * vy)
+                if nv > 1e-9:
+                    tx, ty = r_aep * vx / nv, r_aep * vy / nv
+                else:
+                    tx = ty = 0.0
+                fx, fy = f[i]
+                dx, dy = tx - fx, ty - fy
+                L = math.sqrt(dx * dx + dy * dy)
+                dur = max(L / p.v_swing_m_s, p.min_swing_time_s)
+                start[i] = [fx, fy]
+                target[i] = [tx, ty]
+                rate[i] = 1.0 / dur
+                s[i] = 0.0
+                s_changed = True
+                z0[i] = z[i]
+                ph[i] = SWING
+                recovering[i] = False
+            self.start = np.array([start])
+            self.target = np.array([target])
+            self.rate = np.array([rate])
+            self.z0 = np.array([z0])
+            self.recovering = np.array([recovering])
+            self.any_recovering = True in recovering
+            self.swing_started = np.array([granted])
+            stance = [x == STANCE for x in ph]
+
+        # 5. stance motion opposite to the body twist; no stance foot passes r_pep_max (clip the whole body step)
+        moving = [stance[i] and not stop for i in R6]
+        rmax = p.r_pep_max_m
+        rmax2 = rmax * rmax
+        frac = 1.0
+        any_over = False
+        for i in R6:
+            if not moving[i]:
+                continue
+            fx, fy = f[i]
+            dvx, dvy = vxs[i] * dt, vys[i] * dt
+            nx, ny = fx + dvx, fy + dvy
+            if (nx * nx + ny * ny) > rmax2 and rad[i] < rmax:
+                any_over = True
+                a2 = dvx * dvx + dvy * dvy
+                a2 = a2 if a2 > 1e-30 else 1e-30
+                bb = fx * dvx + fy * dvy
+                disc = bb * bb - a2 * (rad2[i] - rmax2)
+                fl = (-bb + math.sqrt(disc if disc > 0.0 else 0.0)) / a2
+                fl = 0.0 if fl < 0.0 else (1.0 if fl > 1.0 else fl)
+                if fl < frac:
+                    frac = fl
+        sv = self.stance_vel[0]
+        svl = []
+        for i in R6:
+            if moving[i]:
+                sx, sy = (frac * vxs[i], frac * vys[i]) if any_over else (vxs[i], vys[i])
+            else:
+                sx = sy = 0.0
+            svl.append((sx, sy))
+            fi = f[i]
+            f[i] = [fi[0] + sx * dt, fi[1] + sy * dt]
+        sv[:] = svl
+        self.phase[0] = ph
+        self.f = np.array([f])
+        self.z = np.array([z])
+        if s_changed:
+            self.s = np.array([s])
+        if self.lost_mask.any():
+            self._lost_pose_update(dt)
+        c = self.contrib[0]
+        c[0] = [max(rad[i] - r_pep[i], 0.0) if held[i] else 0.0 for i in R6] if held is not None else 0.0
+        c[1:] = contrib
+        return self
+
 @dataclass
 class CoordinatorOutput:
     phase: np.ndarray                 # (6,) int: 0 stance, 1 swing, 2 lost
@@ -496,6 +767,13 @@ class CoordinatorOutput:
     body_offset_xy_m: np.ndarray      # (2,) COG shift applied (incl. the automatic leg-loss shift)
 
 
+# external-stop flags handed to GaitBatch.step (read only there); shared instead of one new array per step
+_EXT_STOP = np.ones(1, bool)
+_EXT_STOP.flags.writeable = False
+_EXT_NONE = np.zeros(1, bool)
+_EXT_NONE.flags.writeable = False
+
+
 class Coordinator:
     """The gait coordination of one robot, stepped at the control rate by the walking layer."""
 
@@ -505,6 +783,7 @@ class Coordinator:
         p = self.params
         self.centres = model.nominal_foot_positions(p.height_m, p.reach_m)        # (6, 3)
         self.core = GaitBatch(self.centres, p, n=1)
+        self._kin = LegKinematics(model)        # scalar IK, same results as model.ik (issue 7)
         self.require_support = np.ones(6, bool)
         self._stop_sources = set()
         self._paused = np.zeros((1, 6), bool)
@@ -596,10 +875,10 @@ class Coordinator:
         c = None
         if contact is not None:
             c = np.asarray(contact, bool).reshape(1, 6)
-        ext = np.array([bool(self._stop_sources)])
+        ext = _EXT_STOP if self._stop_sources else _EXT_NONE
         core.step(float(dt_s), c, self.require_support[None], ext, self._paused)
         feet = core.feet_body()[0]
-        ik = self.model.ik(feet)
+        q_ik, reach_ik = self._kin.ik(feet)
         if self._last_targets is None or dt_s <= 0:
             fv = np.zeros((6, 3))
         else:
@@ -611,7 +890,7 @@ class Coordinator:
         sv = np.zeros((6, 3))
         sv[:, :2] = core.stance_vel[0]
         off = core.offset[0]
-        key = (tuple(core.cmd[0]), tuple(off), float(core.height[0]))
+        key = (tuple(core.cmd[0].tolist()), tuple(off.tolist()), float(core.height[0]))
         if key != self._aep_key:       # AEP targets only change with the command / body pose
             centres = self.centres.copy()
             centres[:, :2] -= off
@@ -623,8 +902,8 @@ class Coordinator:
         centres, aep = self._aep_cache
         centres, aep = centres.copy(), aep.copy()
         return CoordinatorOutput(
-            phase=core.phase[0].astype(int), foot_targets_body=feet, joint_targets=ik.q,
-            reachable=ik.reachable, swing_progress=np.where(core.phase[0] == SWING, core.s[0], 0.0),
+            phase=core.phase[0].astype(int), foot_targets_body=feet, joint_targets=q_ik,
+            reachable=reach_ik, swing_progress=np.where(core.phase[0] == SWING, core.s[0], 0.0),
             pep_radius_m=core.r_pep[0].copy(), mechanism_contributions=core.contrib[0].T.copy(),
             waiting_for_support=core.waiting[0].copy(), central_stop=bool(core.central_stop[0]),
             central_stop_sources=sources, stance_velocity_body=sv, foot_velocity_body=fv,

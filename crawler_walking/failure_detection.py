@@ -18,6 +18,7 @@ The commands compared are the ones the walking layer sent for the previous sampl
 Measured false-alarm behaviour: see README (flat walking, steps, gravel: no detection with the defaults).
 """
 from dataclasses import dataclass, fields
+import math
 from typing import Optional, Tuple
 
 import numpy as np
@@ -56,6 +57,11 @@ class FailureDetector:
         self.p = params or FailureDetectionParams()
         self.reset()
 
+    _no_skip = np.zeros(6, bool)
+    _no_skip.flags.writeable = False
+    _all_finite = np.zeros(6, bool)      # 'nonfinite' when every value is finite; shared, never written
+    _all_finite.flags.writeable = False
+
     def reset(self):
         self._last_pos = None
         self._last_eff = None
@@ -86,22 +92,34 @@ class FailureDetector:
         if not self.p.enabled:
             return ()
         pos, vel, eff = (np.asarray(a, float) for a in (sample.position, sample.velocity, sample.effort))
-        skip = np.zeros(6, bool) if skip is None else np.asarray(skip, bool)
+        skip = self._no_skip if skip is None else np.asarray(skip, bool)
         new = []
-        nonfinite = ~(np.all(np.isfinite(pos), 1) & np.all(np.isfinite(vel), 1) & np.all(np.isfinite(eff), 1))
+        # a finite total means every value is finite (NaN/inf propagate); only otherwise look per leg
+        if math.isfinite(float(pos.sum()) + float(vel.sum()) + float(eff.sum())):
+            nonfinite = self._all_finite
+        else:
+            nonfinite = ~(np.all(np.isfinite(pos), 1) & np.all(np.isfinite(vel), 1) & np.all(np.isfinite(eff), 1))
         if self._last_pos is not None:
-            same = np.all(pos == self._last_pos, 1) & np.all(eff == self._last_eff, 1)
-            moved = np.zeros(6)
-            if cmd is not None and self._last_cmd_pos is not None:
-                moved = np.abs(np.asarray(cmd.position) - self._last_cmd_pos).sum(axis=1)
-            self._stale_t = np.where(same, self._stale_t + dt, 0.0)
-            self._stale_cmd = np.where(same, self._stale_cmd + moved, 0.0)
+            same = ((pos == self._last_pos) & (eff == self._last_eff)).all(1)
+            if same.any():
+                moved = np.zeros(6)
+                if cmd is not None and self._last_cmd_pos is not None:
+                    moved = np.abs(np.asarray(cmd.position) - self._last_cmd_pos).sum(axis=1)
+                self._stale_t = np.where(same, self._stale_t + dt, 0.0)
+                self._stale_cmd = np.where(same, self._stale_cmd + moved, 0.0)
+            elif self._stale_t.any() or self._stale_cmd.any():
+                self._stale_t = np.zeros(6)
+                self._stale_cmd = np.zeros(6)
         self._last_pos, self._last_eff = pos.copy(), eff.copy()
         self._last_cmd_pos = None if cmd is None else np.array(cmd.position, float)
         # frozen readings while the leg is commanded to move: a measuring robot never repeats bit-identical
         # values then (standing still, e.g. in a central stop, is not blamed)
-        stale = (self._stale_t >= self.p.stale_time_s) & (self._stale_cmd > self.p.stale_min_command_rad)
-        for i in np.flatnonzero((nonfinite | stale) & ~skip & ~self.failed):
+        if nonfinite is self._all_finite and not self._stale_t.any():
+            cand = ()          # the common case: nothing frozen, nothing non-finite
+        else:
+            stale = (self._stale_t >= self.p.stale_time_s) & (self._stale_cmd > self.p.stale_min_command_rad)
+            cand = np.flatnonzero((nonfinite | stale) & ~skip & ~self.failed)
+        for i in cand:
             self.failed[i] = True
             self.reason[i] = 'sensor dropout (NaN/inf)' if nonfinite[i] else 'sensor dropout (stale values)'
             new.append(LEGS[i])

@@ -10,12 +10,14 @@ Parameters: every key of params/walking.yaml (sections coordination, weights, le
 contact, reflexes, commands, failure_detection, safety) as ``section.key``, plus the node's own; validated at
 start (one clear error naming the parameter). use_sim_time defaults to true.
 """
+import array
 import math
 import time
 
 import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PolygonStamped, Twist, TwistStamped
@@ -24,7 +26,7 @@ from std_msgs.msg import Bool, Float64MultiArray, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from crawler_description.paths import flatten
-from crawler_msgs_py.layout import (LEGS, N_JOINTS, JointSample, MessageError, Topics, decode_leg_loss,
+from crawler_msgs_py.layout import (LEGS, N_JOINTS, JointCommand, JointSample, MessageError, Topics, decode_leg_loss,
                                     encode_leg_loss, joint_permutation)
 from crawler_msgs_py.node_utils import Param, ParameterError, declare_and_validate, run_node
 from crawler_msgs_py.ros import (QOS_COMMAND, QOS_CONTROLLER, QOS_DEFAULT, QOS_LATCHED, decode_twist,
@@ -37,6 +39,8 @@ from .failure_detection import FailureDetectionParams
 from .reflexes import ReflexParams
 
 _LOG_PERIOD_S = 2.0
+_LOGGED_EVENTS = frozenset(('leg_loss_detected', 'leg_lost', 'leg_recovered', 'clock_jump', 'command_timeout',
+                            'search_failed', 'body_raise'))
 
 
 def _dataclass_defaults(cls) -> dict:
@@ -93,6 +97,13 @@ def walking_specs(defaults: dict):
     return specs
 
 
+def _listened(pub) -> bool:
+    """Someone subscribes (a stand-in publisher without the query counts as listening)."""
+    if isinstance(pub, Publisher):
+        return pub.get_subscription_count() > 0
+    return True
+
+
 class _Throttle:
     def __init__(self, logger):
         self._logger, self._last = logger, {}
@@ -133,6 +144,8 @@ class WalkingLayerNode(Node):
         self._published_detected = None
         # publishers
         self.pub_cmd = self.create_publisher(Float64MultiArray, Topics.JOINT_COMMANDS, QOS_COMMAND)
+        self._cmd_msg = encode_joint_command(JointCommand(*(np.zeros((6, 3)) for _ in range(5))))
+        self._markers_period = float(self.cfg['markers_period_s'])
         self.pub_gait = self.create_publisher(Float64MultiArray, Topics.GAIT_STATE, QOS_DEFAULT)
         self.pub_env = {pl: self.create_publisher(PolygonStamped, Topics.envelope(pl), QOS_LATCHED)
                         for pl in Topics.ENVELOPE_PLANES}
@@ -194,25 +207,37 @@ class WalkingLayerNode(Node):
             self.counters['rejected_joint_states'] += 1
             self._throttle.warn('step', f'walking layer step failed: {type(e).__name__}: {e}')
             return
-        self.pub_cmd.publish(encode_joint_command(cmd))
+        pub = self.pub_cmd
+        if isinstance(pub, Publisher):    # reused message: an rclpy publisher serialises it synchronously
+            msg_out = self._cmd_msg
+            # array.array is the message's own storage type: no per-value conversion (3x cheaper)
+            msg_out.data = array.array('d', cmd.to_array().tobytes())
+        else:                             # a stand-in (tests) may keep the object: a fresh one
+            msg_out = encode_joint_command(cmd)
+        pub.publish(msg_out)
         self.counters['commands'] += 1
-        for ev in self.wc.drain_events():
-            k = ev['kind']
-            if k in ('leg_loss_detected', 'leg_lost', 'leg_recovered', 'clock_jump', 'command_timeout',
-                     'search_failed', 'body_raise'):
-                self.get_logger().info(f'{k}: ' + ', '.join(f'{a}={b}' for a, b in ev.items() if a != 'kind'))
+        if self.wc.events:
+            for ev in self.wc.drain_events():
+                k = ev['kind']
+                if k in _LOGGED_EVENTS:
+                    self.get_logger().info(f'{k}: ' + ', '.join(f'{a}={b}' for a, b in ev.items() if a != 'kind'))
         if self.wc.lost != self._published_lost:
             self._publish_envelope(t)
-        self._publish_detected()
+        if self.wc.detected_lost != self._published_detected:
+            self._publish_detected()
+        # non-essential outputs: only at their periods and only when someone listens
         if t >= self._next_gait:
             self._next_gait = t + self.cfg['gait_state_period_s']
-            self.pub_gait.publish(encode_gait_state(self.wc.gait_state()))
-        if self.cfg['markers_period_s'] > 0 and t >= self._next_markers:
-            self._next_markers = t + self.cfg['markers_period_s']
-            self.pub_markers.publish(self._markers(t))
+            if _listened(self.pub_gait):
+                self.pub_gait.publish(encode_gait_state(self.wc.gait_state()))
+        if self._markers_period > 0 and t >= self._next_markers:
+            self._next_markers = t + self._markers_period
+            if _listened(self.pub_markers):
+                self.pub_markers.publish(self._markers(t))
         if t >= self._next_diag:
             self._next_diag = t + self.cfg['diagnostics_period_s']
-            self.pub_diag.publish(make_diagnostics(t, self.diagnostics()))
+            if _listened(self.pub_diag):
+                self.pub_diag.publish(make_diagnostics(t, self.diagnostics()))
 
     def _on_cmd_vel(self, msg):
         try:

@@ -134,14 +134,26 @@ class Reflexes:
         pause = np.zeros(6, bool)
         search_active = np.zeros(6, bool)
         # Fast path: a leg in steady, supported stance with no reflex state needs no work (the common case).
-        steady = ((phase == STANCE) & (self._prev_phase == STANCE) & np.asarray(support, bool)
-                  & ~np.asarray(high_load, bool) & (self.elev_z == 0.0) & (self.elev_refr == 0.0)
-                  & (self.search_state == _S_IDLE) & ~self._stretch_prev)
-        self._no_support_t[steady] = 0.0
-        self.elevator_active[steady] = False
-        self.elev_retract[steady] = 0.0
-        self.elev_height[steady] = 0.0
-        for i in np.flatnonzero(~steady):
+        # (scalar test per leg: numpy calls on (6,) arrays cost more than the logic, issue 7)
+        ph_l = phase.tolist()
+        pp_l = self._prev_phase.tolist()
+        sup_l = np.asarray(support, bool).tolist()
+        hl_l = np.asarray(high_load, bool).tolist()
+        ez_l = self.elev_z.tolist()
+        er_l = self.elev_refr.tolist()
+        ss_l = self.search_state.tolist()
+        sp_l = self._stretch_prev.tolist()
+        work = []
+        for i in range(6):
+            if (ph_l[i] == STANCE and pp_l[i] == STANCE and sup_l[i] and not hl_l[i] and ez_l[i] == 0.0
+                    and er_l[i] == 0.0 and ss_l[i] == _S_IDLE and not sp_l[i]):
+                self._no_support_t[i] = 0.0
+                self.elevator_active[i] = False
+                self.elev_retract[i] = 0.0
+                self.elev_height[i] = 0.0
+            else:
+                work.append(i)
+        for i in work:
             ph = phase[i]
             if ph == LOST:
                 self._reset_leg(i)
@@ -252,15 +264,22 @@ class Reflexes:
             elif ph == SWING and not waiting[i] and st == _S_IDLE:
                 self.search_xy[i] *= max(0.0, 1.0 - dt / 0.1)
             self._prev_phase[i] = ph
-        # offsets
-        offset = np.zeros((6, 3))
-        offset[:, 2] = -self.ext + self.elev_z + self.search_lift
-        offset[:, :2] = -self._elev_dir * self.elev_retract[:, None] + self.search_xy
-        offset[phase == LOST] = 0.0
-        return ReflexOutput(offset=offset, pause=pause, stretch_active=self.stretch_active.copy(),
+        # offsets (one row per leg from the state lists; a lost leg has none)
+        ext, ez, lift, rt = (self.ext.tolist(), self.elev_z.tolist(), self.search_lift.tolist(),
+                             self.elev_retract.tolist())
+        ed, sxy = self._elev_dir.tolist(), self.search_xy.tolist()
+        rows = []
+        for i in range(6):
+            if ph_l[i] == LOST:
+                rows.append((0.0, 0.0, 0.0))
+            else:
+                r, d, x = rt[i], ed[i], sxy[i]
+                rows.append((-d[0] * r + x[0], -d[1] * r + x[1], -ext[i] + ez[i] + lift[i]))
+        failed_any = bool(self._failed.any())
+        return ReflexOutput(offset=np.array(rows), pause=pause, stretch_active=self.stretch_active.copy(),
                             search_active=search_active, elevator_active=self.elevator_active.copy(),
-                            central_stop=bool(self._failed.any()),
-                            needs_higher_level=bool(np.any(self.search_state == _S_FAILED) or self._failed.any()),
+                            central_stop=failed_any,
+                            needs_higher_level=bool(failed_any or _S_FAILED in self.search_state.tolist()),
                             body_raise_m=self.body_raise_m)
 
     def _start_search_step(self, i, walk_dir_xy):
