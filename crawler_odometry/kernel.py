@@ -12,32 +12,26 @@ sines/cosines per leg and uses closed forms:
   2 x 2 system for the radial/vertical force (Cramer's rule). A singular leg (X = 0 or det = 0, fully
   extended/folded) gives a NaN row like ``RobotModel.foot_forces``.
 
-Results equal the numpy implementation up to rounding (checked by tests/test_odometry_equivalence.py).
+The FK and the force solve are the shared ``crawler_description.fast.FastLegs``; this module adds the
+link-gravity torques and the rolling-foot shift. Results equal the numpy implementation up to rounding
+(checked by tests/test_odometry_equivalence.py).
 """
 import math
 
-import numpy as np
+from crawler_description.fast import FastLegs, nan_cos, nan_sin
 
 _NAN = float('nan')
-
-
-def _nan_cos(x):
-    return math.cos(x) if math.isfinite(x) else _NAN
-
-
-def _nan_sin(x):
-    return math.sin(x) if math.isfinite(x) else _NAN
 
 
 class LegKernel:
     def __init__(self, model, gravity_coeffs=None):
         """``gravity_coeffs``: ``LegGravity.A`` (mass-weighted lever arms times g) or None (no compensation)."""
-        self.l1, self.l2, self.l3 = float(model.l1), float(model.l2), float(model.l3)
-        M = np.einsum('lij,jk->lik', model.R_body_B, model.R_B0)      # frame 0 -> base_link, per leg
-        self.M = [tuple(float(v) for v in Mi.ravel()) for Mi in M]
-        self.hip = [tuple(float(v) for v in h) for h in model.hip_positions]
+        self._fast = fast = FastLegs(model)
+        self.l1, self.l2, self.l3 = fast.l1, fast.l2, fast.l3
+        self.M = [leg[:9] for leg in fast.legs]
+        self.hip = [leg[9:] for leg in fast.legs]
         self.A = None if gravity_coeffs is None else tuple(float(v) for v in gravity_coeffs)
-        self._legs = [self.M[i] + self.hip[i] for i in range(6)]      # one flat tuple per leg for the loop
+        self._legs = fast.legs      # one flat tuple per leg for the loop
 
     def compute(self, q, tau, up_gravity=None, q_prev=None, up_roll=None, radius=0.0):
         """q, tau: 6 rows of 3 floats (lists). -> (feet, forces, shift).
@@ -51,10 +45,11 @@ class LegKernel:
             return self._compute(q, tau, up_gravity, q_prev, up_roll, radius, math.cos, math.sin)
         except (ValueError, OverflowError):
             # Absurd but finite angles (t2 + 2 t3 overflowing to inf): NaN like numpy, never an exception.
-            return self._compute(q, tau, up_gravity, q_prev, up_roll, radius, _nan_cos, _nan_sin)
+            return self._compute(q, tau, up_gravity, q_prev, up_roll, radius, nan_cos, nan_sin)
 
     def _compute(self, q, tau, up_gravity, q_prev, up_roll, radius, cos, sin):
-        l1, l2, l3 = self.l1, self.l2, self.l3
+        fast = self._fast
+        foot_and_planar, foot_force = fast.foot_and_planar, fast.foot_force
         A = self.A if up_gravity is not None else None
         if A is not None:
             A0, A1, A2 = A
@@ -68,20 +63,10 @@ class LegKernel:
             shift = None
         feet, forces = [], []
         append_foot, append_force = feet.append, forces.append
-        for i, (m00, m01, m02, m10, m11, m12, m20, m21, m22, h0, h1, h2) in enumerate(self._legs):
+        for i, (m00, m01, m02, m10, m11, m12, m20, m21, m22, _, _, _) in enumerate(self._legs):
             t1, t2, t3 = q[i]
-            c1, s1 = cos(t1), sin(t1)
-            a23 = t2 + t3
-            a223 = t2 + 2 * t3
-            cA, sA = cos(t2), sin(t2)
-            cB, sB = cos(a23), sin(a23)
-            cC, sC = cos(a223), sin(a223)
-            X = l1 * cA + l2 * cB + l3 * cC
-            Z = l1 * sA + l2 * sB + l3 * sC
-            px, py = c1 * X, s1 * X
-            append_foot((h0 + (m00 * px + m01 * py + m02 * Z),
-                         h1 + (m10 * px + m11 * py + m12 * Z),
-                         h2 + (m20 * px + m21 * py + m22 * Z)))
+            foot, c1, s1, cA, sA, cB, sB, cC, sC, X, Z = foot_and_planar(i, t1, t2, t3, cos, sin)
+            append_foot(foot)
             tx, ty, tz = tau[i]
             if A is not None:
                 # Torques holding the links against gravity (stage2.LegGravity.torques), world up in frame 0.
@@ -95,20 +80,8 @@ class LegKernel:
                 tx -= -s1 * Xg * v0 + c1 * Xg * v1
                 ty -= c1 * dX2 * v0 + s1 * dX2 * v1 + Xg * v2
                 tz -= c1 * dX3g * v0 + s1 * dX3g * v1 + dZ3g * v2
-            # J0^T f0 = -tau: X f_t = -tau1; [-Z X; dX3 dZ3] (f_r, f_z) = (-tau2, -tau3).
-            dX3 = -(l2 * sB + 2 * l3 * sC)
-            dZ3 = l2 * cB + 2 * l3 * cC
-            det = -Z * dZ3 - X * dX3
-            if X == 0.0 or det == 0.0 or not (det == det):
-                append_force((_NAN, _NAN, _NAN))
-            else:
-                ft = -tx / X
-                fr = (X * tz - ty * dZ3) / det
-                fz = (Z * tz + ty * dX3) / det
-                fx, fy = c1 * fr - s1 * ft, s1 * fr + c1 * ft
-                append_force((m00 * fx + m01 * fy + m02 * fz,
-                              m10 * fx + m11 * fy + m12 * fz,
-                              m20 * fx + m21 * fy + m22 * fz))
+            f = foot_force(i, c1, s1, cB, sB, cC, sC, X, Z, tx, ty, tz)
+            append_force((_NAN, _NAN, _NAN) if f is None else f)
             if roll:
                 qp = q_prev[i]
                 d23 = (t2 - qp[1]) + 2.0 * (t3 - qp[2])

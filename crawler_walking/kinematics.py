@@ -8,8 +8,9 @@ sample, so this module computes the same formulas leg by leg with shared sines/c
 - IK: eq. 3.8-3.12 exactly as ``RobotModel.ik_B`` (other atan2 branch behind the protraction axis, radial
   clamp onto the reachable shell, saturation to the joint ranges, ``reachable`` = neither was needed), with
   base_link -> frame 0 in one constant matrix per leg, M^T = (R_body_B R_B0)^T;
-- foot forces: J^T f = -tau solved in frame 0 in closed form (tangential force from the first row, Cramer's
-  rule for the radial/vertical pair); a leg singular in closed form (fully extended or folded) is handed to
+- foot forces: J^T f = -tau solved in frame 0 in closed form by the shared
+  ``crawler_description.fast.FastLegs`` (tangential force from the first row, Cramer's rule for the
+  radial/vertical pair); a leg singular in closed form (fully extended or folded) is handed to
   ``RobotModel.foot_forces``, so it gets exactly the numpy result (NaN, or the huge values of a solve that
   rounding made non-singular).
 
@@ -20,7 +21,8 @@ import math
 
 import numpy as np
 
-_NAN = float('nan')
+from crawler_description.fast import FastLegs
+
 _atan2, _cos, _sin, _sqrt, _acos, _hypot, _pi = math.atan2, math.cos, math.sin, math.sqrt, math.acos, math.hypot, math.pi
 _isfinite = math.isfinite
 
@@ -28,10 +30,9 @@ _isfinite = math.isfinite
 class LegKinematics:
     def __init__(self, model):
         self.model = model
-        l1, l2, l3 = self.l1, self.l2, self.l3 = float(model.l1), float(model.l2), float(model.l3)
-        M = np.einsum('lij,jk->lik', model.R_body_B, model.R_B0)      # frame 0 -> base_link, per leg
-        self._legs = [tuple(float(v) for v in M[i].ravel()) + tuple(float(v) for v in model.hip_positions[i])
-                      for i in range(6)]
+        self._fast = fast = FastLegs(model)
+        l1, l2, l3 = self.l1, self.l2, self.l3 = fast.l1, fast.l2, fast.l3
+        self._legs = fast.legs          # (M = R_body_B R_B0 row-major, hip) per leg
         self._qmin = tuple(float(v) for v in model.q_min)
         self._qmax = tuple(float(v) for v in model.q_max)
         self._rmin, self._rmax = float(model._r_min), float(model._r_max)
@@ -108,33 +109,13 @@ class LegKinematics:
         return np.array(self.foot_forces_rows(ql, tl))
 
     def foot_forces_rows(self, ql, tl):
-        l1, l2, l3 = self.l1, self.l2, self.l3
+        fast = self._fast
+        foot_and_planar, foot_force = fast.foot_and_planar, fast.foot_force
         out = []
         try:
-            for (m00, m01, m02, m10, m11, m12, m20, m21, m22, _, _, _), (t1, t2, t3), (tx, ty, tz) in zip(
-                    self._legs, ql, tl):
-                c1, s1 = _cos(t1), _sin(t1)
-                a23 = t2 + t3
-                a223 = t2 + 2 * t3
-                cA, sA = _cos(t2), _sin(t2)
-                cB, sB = _cos(a23), _sin(a23)
-                cC, sC = _cos(a223), _sin(a223)
-                X = l1 * cA + l2 * cB + l3 * cC
-                Z = l1 * sA + l2 * sB + l3 * sC
-                # J0^T f0 = -tau: X f_t = -tau1; [-Z X; dX3 dZ3] (f_r, f_z) = (-tau2, -tau3).
-                dX3 = -(l2 * sB + 2 * l3 * sC)
-                dZ3 = l2 * cB + 2 * l3 * cC
-                det = -Z * dZ3 - X * dX3
-                if X == 0.0 or det == 0.0 or not (det == det):
-                    out.append(None)        # singular: the numpy solve decides (below)
-                else:
-                    ft = -tx / X
-                    fr = (X * tz - ty * dZ3) / det
-                    fz = (Z * tz + ty * dX3) / det
-                    fx, fy = c1 * fr - s1 * ft, s1 * fr + c1 * ft
-                    out.append((m00 * fx + m01 * fy + m02 * fz,
-                                m10 * fx + m11 * fy + m12 * fz,
-                                m20 * fx + m21 * fy + m22 * fz))
+            for i, ((t1, t2, t3), (tx, ty, tz)) in enumerate(zip(ql, tl)):
+                _, c1, s1, _, _, cB, sB, cC, sC, X, Z = foot_and_planar(i, t1, t2, t3)
+                out.append(foot_force(i, c1, s1, cB, sB, cC, sC, X, Z, tx, ty, tz))   # None: singular (below)
         except (ValueError, OverflowError):     # absurd angles: the numpy semantics (NaN, no exception)
             return self.model.foot_forces(np.asarray(ql, float), np.asarray(tl, float)).tolist()
         if None in out:

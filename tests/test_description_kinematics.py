@@ -136,3 +136,27 @@ def test_urdf_matches_the_kinematics_in_pybullet(model, tmp_path):
         assert sum(masses) == pytest.approx(3.5, abs=0.1), 'total mass must be about 3.5 kg (sec. 3.1)'
     finally:
         pb.disconnect(cid)
+
+
+def test_fast_scalar_legs_equal_fk_and_foot_forces_on_random_postures(model):
+    # crawler_description.fast is the scalar core of the odometry and walking kernels; it must give the
+    # numbers of the vectorised RobotModel (FK eq. 3.6, f = -(J^T)^-1 tau) or the kernels drift from it.
+    from crawler_description.fast import FastLegs
+    fast = FastLegs(model)
+    rng = np.random.default_rng(11)
+    worst_p = worst_f = 0.0
+    for _ in range(200):
+        q = rng.uniform(model.q_min, model.q_max, size=(6, 3))
+        tau = rng.uniform(-1.0, 1.0, size=(6, 3))
+        p_ref, f_ref = model.fk(q), model.foot_forces(q, tau)
+        for i in range(6):
+            r = fast.foot_and_planar(i, *q[i].tolist())
+            f = fast.foot_force(i, *r[1:3], *r[5:11], *tau[i].tolist())
+            assert f is not None, f'leg {LEGS[i]} reported singular at q={q[i]}'
+            worst_p = max(worst_p, float(np.abs(np.array(r[0]) - p_ref[i]).max()))
+            worst_f = max(worst_f, float(np.abs(np.array(f) - f_ref[i]).max() / (1.0 + np.abs(f_ref[i]).max())))
+    assert worst_p < 1e-12, f'fast foot position differs from RobotModel.fk by up to {worst_p:.3g} m'
+    assert worst_f < 1e-9, f'fast foot force differs from RobotModel.foot_forces by up to {worst_f:.3g} (relative)'
+    # the fully extended leg is singular: reported as None, RobotModel gives NaN or a huge rounding solve
+    r = fast.foot_and_planar(0, 0.0, 0.0, 0.0)
+    assert fast.foot_force(0, *r[1:3], *r[5:11], 0.1, 0.1, 0.1) is None, 'extended leg must be singular'
