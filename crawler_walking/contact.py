@@ -17,13 +17,14 @@ thresholds that depend on the leg's state:
 Torques are low-pass filtered (first order, ``filter_time_s``) against the 1 kHz noise of contact impacts.
 Near the fully extended singularity the force mapping is undefined; such legs fall back to the torque test.
 """
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 import math
 from typing import Optional, Sequence
 
 import numpy as np
 
 from .kinematics import LegKinematics
+from .params_section import from_section
 
 STANCE, SWING, LOST = 0, 1, 2
 
@@ -40,12 +41,7 @@ class ContactParams:
 
     @classmethod
     def from_dict(cls, d: Optional[dict]) -> 'ContactParams':
-        d = dict(d or {})
-        names = {f.name for f in fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ValueError(f'contact: unknown parameter(s) {sorted(unknown)}')
-        p = cls(**d)
+        p = from_section(cls, d, 'contact')
         p.collision_threshold_nm = tuple(float(v) for v in p.collision_threshold_nm)
         if len(p.collision_threshold_nm) != 3:
             raise ValueError('contact.collision_threshold_nm: expected 3 values (j1, j2, j3)')

@@ -15,7 +15,7 @@ disabled, all in the step that receives the message; recovery restores the six-l
 import collections
 import copy
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
@@ -27,6 +27,7 @@ from .failure_detection import FailureDetectionParams, FailureDetector
 from .reflexes import ReflexParams, Reflexes
 from .stability import stability_margin
 from .trajectory import stance_velocity
+from .params_section import from_section
 
 STANCE, SWING, LOST = 0, 1, 2
 ENVELOPE_MODES = ('scale', 'reject', 'pass')
@@ -48,11 +49,7 @@ class CommandParams:
 
     @classmethod
     def from_dict(cls, d):
-        d = dict(d or {})
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ValueError(f'commands: unknown parameter(s) {sorted(unknown)}')
-        p = cls(**d)
+        p = from_section(cls, d, 'commands')
         if p.envelope_mode not in ENVELOPE_MODES:
             raise ValueError(f'commands.envelope_mode = {p.envelope_mode!r}: expected one of {ENVELOPE_MODES}')
         if not (math.isfinite(p.joint_damping_scale) and 0.05 <= p.joint_damping_scale <= 2.0):
@@ -73,11 +70,7 @@ class SafetyParams:
 
     @classmethod
     def from_dict(cls, d):
-        d = dict(d or {})
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ValueError(f'safety: unknown parameter(s) {sorted(unknown)}')
-        p = cls(**d)
+        p = from_section(cls, d, 'safety')
         p.safety_value = bool(p.safety_value)
         if not (math.isfinite(p.body_raise_hold_s) and p.body_raise_hold_s >= 0):
             raise ValueError(f'safety.body_raise_hold_s = {p.body_raise_hold_s!r}: must be >= 0')

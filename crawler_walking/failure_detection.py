@@ -17,13 +17,14 @@ Rule (per leg, evaluated every sample; a leg already lost is not evaluated):
 The commands compared are the ones the walking layer sent for the previous sample (the answer to it).
 Measured false-alarm behaviour: see README (flat walking, steps, gravel: no detection with the defaults).
 """
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 import math
 from typing import Optional, Tuple
 
 import numpy as np
 
 from crawler_msgs_py.layout import LEGS
+from .params_section import from_section
 
 
 @dataclass
@@ -39,11 +40,7 @@ class FailureDetectionParams:
 
     @classmethod
     def from_dict(cls, d: Optional[dict]) -> 'FailureDetectionParams':
-        d = dict(d or {})
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ValueError(f'failure_detection: unknown parameter(s) {sorted(unknown)}')
-        p = cls(**d)
+        p = from_section(cls, d, 'failure_detection')
         for name in ('stale_time_s', 'torque_residual_nm', 'tracking_error_rad', 'persist_time_s'):
             v = getattr(p, name)
             if not np.isfinite(v) or v <= 0:

@@ -24,6 +24,8 @@ from typing import List, Optional
 
 import numpy as np
 
+from .params_section import from_section
+
 STANCE, SWING, LOST = 0, 1, 2
 
 # search sub-states
@@ -54,12 +56,7 @@ class ReflexParams:
 
     @classmethod
     def from_dict(cls, d: Optional[dict]) -> 'ReflexParams':
-        d = dict(d or {})
-        names = {f.name for f in fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ValueError(f'reflexes: unknown parameter(s) {sorted(unknown)}')
-        p = cls(**d)
+        p = from_section(cls, d, 'reflexes')
         for f in fields(cls):
             v = getattr(p, f.name)
             if f.type is float and (not np.isfinite(v) or v < 0):
