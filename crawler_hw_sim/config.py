@@ -1,21 +1,21 @@
 """Parameters of the hardware emulator: one table shared by the ROS-free core and the node (no rclpy import).
 
-The node turns each row into a ``node_utils.Param`` (descriptor, range, read-only); the core uses the defaults.
+Each row is a ``crawler_msgs_py.params.Param``: the node declares it (descriptor, range, read-only), the core checks
+values with the same ``Param.validate``.
 ``params/hw_sim.yaml`` holds the same values in ROS 2 format (node ``hw_sim``); a test keeps the two equal.
 Defaults are the thesis' where it gives one (timeout, 1 kHz, Appendix A gains via robot.yaml); sensor noise has no
 thesis figure and defaults to ideal sensors (scenarios switch it on).
 """
-from collections import namedtuple
 from pathlib import Path
 
-Spec = namedtuple('Spec', 'name default description min max read_only choices')
+from crawler_msgs_py.params import Param
 
 MODES = ('realtime', 'fast', 'lockstep')
 TERRAIN_TYPES = ('flat', 'step', 'slope', 'gravel')
 
 
 def _s(name, default, description, lo=None, hi=None, read_only=False, choices=None):
-    return Spec(name, default, description, lo, hi, read_only, choices)
+    return Param(name, default, description, lo, hi, read_only, choices)
 
 
 SPECS = (
@@ -121,16 +121,7 @@ def check_value(name: str, value):
         value = int(value)
     elif isinstance(d, str) and not isinstance(value, str):
         raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected a string')
-    if spec.choices is not None and value not in spec.choices:
-        raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected one of {list(spec.choices)}')
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        if value != value or value in (float('inf'), float('-inf')):
-            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: must be finite')
-        if spec.min is not None and value < spec.min:
-            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: below the minimum {spec.min}')
-        if spec.max is not None and value > spec.max:
-            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: above the maximum {spec.max}')
-    return value
+    return spec.validate(value)   # choices, finite, range (ParameterError is a ValueError)
 
 
 def resolve(params: dict = None, defaults: dict = None) -> dict:

@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from crawler_msgs_py.layout import JOINT_NAMES, Topics
-from crawler_msgs_py.node_utils import Param, ParameterError, declare_and_validate, run_node
+from crawler_msgs_py.node_utils import ParameterError, declare_and_validate, run_node
 from crawler_msgs_py.ros import (QOS_CLOCK_PUB, QOS_CONTROLLER, QOS_DEFAULT, QOS_SENSOR_PUB, make_diagnostics,
                                  s_to_stamp)
 
@@ -33,10 +33,6 @@ from .faults import FaultError
 _LOG_PERIOD_S = 1.0           # rate limit of repeated warnings (wall time)
 _RESYNC_LAG_S = 0.05          # realtime: this far behind -> give up catching up, restart the schedule
 _WINDOW = 4096                # ring buffer of loop periods per diagnostics window
-
-
-def _specs():
-    return [Param(s.name, s.default, s.description, s.min, s.max, s.read_only, s.choices) for s in config.SPECS]
 
 
 class _Throttle:
@@ -62,7 +58,7 @@ class HwSimNode(Node):
                  node_name: str = 'hw_sim', **node_kw):
         po = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
         super().__init__(node_name, context=context, parameter_overrides=po or None, **node_kw)
-        self.p = declare_and_validate(self, _specs())
+        self.p = declare_and_validate(self, config.SPECS)
         self._throttle = _Throttle(self.get_logger())
         if self.get_parameter('use_sim_time').value:
             # The emulator produces /clock; listening to it would deadlock its own time.
@@ -75,7 +71,7 @@ class HwSimNode(Node):
             raise ParameterError(str(e)) from None
         except RuntimeError as e:   # e.g. gui=true without a display
             raise ParameterError(f"parameter 'gui' = {self.p['gui']}: {e}") from None
-        self._specs = {s.name: s for s in _specs()}
+        self._specs = config.SPEC_BY_NAME
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.mode = self.p['mode']
         self._clock_pub = self.create_publisher(Clock, Topics.CLOCK, QOS_CLOCK_PUB)
