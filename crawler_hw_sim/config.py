@@ -66,12 +66,20 @@ SPECS = (
     _s('joint_armature_kgm2', 5e-4, 'reflected drive inertia added about each actuated joint axis (the thesis '
        'model has massless legs; 100:1 harmonic drives reflect ~1e-4..1e-3); keeps the medial/distal gear '
        'coupling from slipping under contact loads', 0.0, 0.01, read_only=True),
+    _s('drive_stiffness_nm_per_rad', 500.0, 'elasticity between the measured (motor-side, Hall sensor) angle and '
+       'the link (harmonic drive + torque-sensor flexure): position = q_link + tau / k and the '
+       'compliance law acts on it, so k is in series with the commanded stiffness; 0 = rigid (exact link '
+       'angles)', 0.0, 1e6, read_only=True),
     # terrain
-    _s('terrain.type', 'flat', 'flat | step (height_m, distance_m; height < 0 = step down) | slope (angle_deg, '
-       'distance_m) | gravel (amplitude_m, seed, cell_size_m)', read_only=True, choices=TERRAIN_TYPES),
+    _s('terrain.type', 'flat', 'flat | step (height_m, distance_m, face_angle_deg; height < 0 = step down) | '
+       'slope (angle_deg, distance_m) | gravel (amplitude_m, seed, cell_size_m)', read_only=True,
+       choices=TERRAIN_TYPES),
     _s('terrain.height_m', 0.04, 'step height (negative: step down)', -0.2, 0.2, read_only=True),
-    _s('terrain.distance_m', 0.3, 'distance of the step edge / slope foot ahead (+x) of the start position',
-       -10.0, 10.0, read_only=True),
+    _s('terrain.distance_m', 0.3, 'distance of the step edge / slope foot ahead (+x) of the start position; '
+       'a slanted step face ends here (the new level begins here) and starts |height_m| / tan(face_angle_deg) '
+       'before it', -10.0, 10.0, read_only=True),
+    _s('terrain.face_angle_deg', 90.0, 'step: inclination of the step face from the horizontal (90 = vertical '
+       'face; the thesis simulations use slanted steps, sec. 4.4)', 10.0, 90.0, read_only=True),
     _s('terrain.angle_deg', 15.0, 'slope angle (positive: uphill along +x)', -45.0, 45.0, read_only=True),
     _s('terrain.amplitude_m', 0.01, 'gravel: peak height deviation of the heightfield', 0.0, 0.05,
        read_only=True),

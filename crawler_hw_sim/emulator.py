@@ -7,6 +7,14 @@ applied with TORQUE_CONTROL (the default velocity motors are disabled). The dist
 joint torque the drive applies to the leg (+ noise + bias, optionally the base-sensor offset effect of sec. 3.2):
 the sign ``RobotModel.foot_forces`` expects (a standing robot gives support forces pointing up).
 
+Drive elasticity (``drive_stiffness_nm_per_rad`` k, 0 = rigid): the Crawler measures the joint angles used for
+control and kinematics on the MOTOR side (Hall sensors behind the 100:1 harmonic drive, sec. 3.1 / Fig. 4.10),
+while the link is driven through the elastic drive (harmonic drive, torque-sensor flexure). The torque
+loop makes the link see the commanded torque tau, so the motor-side angle is ``q_link + tau / k`` and that is the
+reported ``position``; the compliance law acts on it as the real firmware does, which puts k in series with the
+commanded stiffness K (effective K k / (K + k); solved exactly each step, not with a one-step delay). The reported
+velocity stays the link velocity: the model has no motor inertia, so the deflection rate is not physical.
+
 Command stream: the latest valid command is applied until it is older than ``command_timeout_s`` (sim time); then
 the emulator holds the posture of that moment with the high stiffness of Appendix A ('hold'), and resumes with the
 next valid command. Before any command it holds the nominal stance ('waiting').
@@ -143,6 +151,8 @@ class Emulator:
         self._v_nl = np.deg2rad(float(self.params['drive_no_load_speed_dps']))
         self._inv_fade = 1.0 / (0.2 * self._v_nl) if self._v_nl > 0 else 0.0
         self._meas_factor = np.ones(18)
+        k_drive = float(self.params['drive_stiffness_nm_per_rad'])
+        self._inv_k_drive = 1.0 / k_drive if k_drive > 0 else 0.0     # 0 = rigid drive
         self._ready = False
         self._closed = False
         self.faults = FaultState()
@@ -289,7 +299,7 @@ class Emulator:
             if self._state != 'hold':
                 self._state = 'hold'
                 self.stats['hold_events'] += 1
-                self._hold[0] = self._q       # hold the posture of the moment the stream went stale
+                self._hold[0] = self._q_measured()   # hold the posture (as measured) of that moment
             self.stats['hold_steps'] += 1
             return self._hold
         if self._state == 'hold':
@@ -307,6 +317,12 @@ class Emulator:
         self._applied = applied
         self._coupling_err = q_all[18:] - q_all[2:18:3]
 
+    def _q_measured(self) -> np.ndarray:
+        """Motor-side joint angles (noise-free): the link angles plus the drive deflection tau / k."""
+        if self._inv_k_drive > 0.0:
+            return self._q + self._tau * self._inv_k_drive
+        return self._q.copy()
+
     def _physics_step(self):
         t = self._n * DT_S
         b = self._select_block(t)
@@ -314,12 +330,19 @@ class Emulator:
         if f.any and f.lift.any():
             b = np.where(f.lift, self._lift, b)
         q_d = np.clip(b[0], self._q_min, self._q_max)
+        # The law acts on the measured (motor-side) angle q + tau / k: tau = K (q_d - q - tau / k) + ...,
+        # solved for tau, i.e. tau (1 + K / k) = K (q_d - q) + D (qd_d - qd) + tau_ff (series elasticity).
         tau = b[2] * (q_d - self._q) + b[3] * (b[1] - self._qd) + b[4]
         if self._offset_on:
             # The torque loop regulates the under-reading sensor to tau_d, so the joint applies more
             # (sec. 3.2: the base joints are effectively stiffer than commanded).
             self._meas_factor = self._offset_factor()
-            tau /= self._meas_factor
+            if self._inv_k_drive > 0.0:
+                tau /= self._meas_factor + b[2] * self._inv_k_drive
+            else:
+                tau /= self._meas_factor
+        elif self._inv_k_drive > 0.0:
+            tau /= 1.0 + b[2] * self._inv_k_drive
         np.clip(tau, -self._tau_max, self._tau_max, out=tau)
         if self._v_nl > 0:
             # Drive speed limit: torque that would accelerate a joint fades out between 80 % and 100 % of the
@@ -343,7 +366,7 @@ class Emulator:
 
     def _sample(self) -> JointSample:
         prm = self.params
-        pos = self._q.copy()
+        pos = self._q_measured()
         vel = self._qd.copy()
         eff = self._tau.copy()
         if self._offset_on:
@@ -431,7 +454,7 @@ class Emulator:
         return self._coupling_err.copy()
 
     def true_joint_state(self):
-        """(q, qdot, tau) (6, 3) without sensor effects (evaluation only)."""
+        """(q, qdot, tau) (6, 3) without sensor effects, q = the link angles (evaluation only)."""
         return self._q.reshape(6, 3).copy(), self._qd.reshape(6, 3).copy(), self._tau.reshape(6, 3).copy()
 
     # ------------------------------------------------------------------ faults

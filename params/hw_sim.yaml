@@ -67,14 +67,29 @@ hw_sim:
     # harmonic drives reflect ~1e-4..1e-3); keeps the medial/distal gear coupling from slipping under contact
     # loads [0.0, 0.01] (read-only)
     joint_armature_kgm2: 0.0005
+    # elasticity between the measured (motor-side, Hall sensor) angle and the link (harmonic drive +
+    # torque-sensor flexure): position = q_link + tau / k and the compliance law acts on it, so k is in series
+    # with the commanded stiffness; 0 = rigid (exact link angles) [0.0, 1000000.0] (read-only)
+    # Default 500 Nm/rad (an estimate, no datasheet figure for the Crawler). The legs are DLR Hand II fingers:
+    # brushless motor (Hall sensors) -> tooth belt 1.2:1 / 2:1 -> 100:1 harmonic drive (1.8 Nm, 6000 rpm input:
+    # the belt sits on the motor side, its compliance is reflected with ratio^2 = 1e4 and vanishes) -> strain-gauge
+    # torque sensor -> link. A size-8 harmonic drive (~1e3 Nm/rad) in series with the sensor flexure (~1e3 Nm/rad)
+    # gives ~5e2: 0.2-0.4 Nm of stance torque deflect 0.02-0.05 deg. Lower values (e.g. 40) exaggerate it, for
+    # studies of unmeasured compliance (bench/odometry_emulator.py --hw-set drive_stiffness_nm_per_rad=40).
+    drive_stiffness_nm_per_rad: 500.0
     terrain:
-      # flat | step (height_m, distance_m; height < 0 = step down) | slope (angle_deg, distance_m) | gravel
-      # (amplitude_m, seed, cell_size_m) (read-only)
+      # flat | step (height_m, distance_m, face_angle_deg; height < 0 = step down) | slope (angle_deg, distance_m)
+      # | gravel (amplitude_m, seed, cell_size_m) (read-only)
       type: flat
       # step height (negative: step down) [-0.2, 0.2] (read-only)
       height_m: 0.04
-      # distance of the step edge / slope foot ahead (+x) of the start position [-10.0, 10.0] (read-only)
+      # distance of the step edge / slope foot ahead (+x) of the start position; a slanted step face ends here
+      # (the new level begins here) and starts |height_m| / tan(face_angle_deg) before it [-10.0, 10.0]
+      # (read-only)
       distance_m: 0.3
+      # step: inclination of the step face from the horizontal (90 = vertical face; the thesis simulations use
+      # slanted steps, sec. 4.4) [10.0, 90.0] (read-only)
+      face_angle_deg: 90.0
       # slope angle (positive: uphill along +x) [-45.0, 45.0] (read-only)
       angle_deg: 15.0
       # gravel: peak height deviation of the heightfield [0.0, 0.05] (read-only)

@@ -235,7 +235,8 @@ def test_yaml_defaults_equal_code_defaults():
 
 def test_sensor_noise_bias_and_offset_effect():
     with Emulator(params={'torque_noise_std_nm': 0.05, 'torque_bias_nm': 0.1,
-                          'joint_angle_noise_std_rad': 0.01, 'noise_seed': 4}) as e:
+                          'joint_angle_noise_std_rad': 0.01, 'noise_seed': 4,
+                          'drive_stiffness_nm_per_rad': 0.0}) as e:   # rigid: position - link q = noise only
         e.reset()
         effs, pos = [], []
         for _ in range(300):
@@ -396,7 +397,8 @@ def test_unloaded_swing_leg_with_appendix_a_damping_has_no_velocity_limit_cycle(
 
 def test_swing_limit_cycle_check_detects_the_bare_link_instability():
     # The check above must be able to fail: without the armature the same swing chatters.
-    e = Emulator(params={'joint_armature_kgm2': 0.0})
+    # (rigid drives: the drive elasticity in series lowers the loop gain and hides the chatter)
+    e = Emulator(params={'joint_armature_kgm2': 0.0, 'drive_stiffness_nm_per_rad': 0.0})
     try:
         e.reset()
         flips, qd_max, _ = _swing_l1_velocity_flips(e, n_steps=500)

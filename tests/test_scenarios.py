@@ -46,13 +46,34 @@ def test_step_down_8cm_crossed_only_with_reflexes(tmp_path, reflexes):
                      odometry=False)
     assert not s['fell']
     if reflexes:
-        # 14 s is the short version: the body is then well past the edge (front and middle legs on the lower
-        # plane); the full 30 s run crosses completely ('crossed' in the scenario table)
+        # 14 s is the short version: the body is then well past the upper edge (x = 0.25 m; front and middle legs
+        # on the lower plane); the full 30 s run crosses completely ('crossed' in the scenario table)
         assert s['final_pose']['x'] > 0.40, f'with reflexes the robot must get over the edge: x {s["final_pose"]["x"]:.3f} m'
         assert s['reflex_activations']['stretch'] > 0
     else:
         assert not s['crossed'] and s['final_pose']['x'] < 0.35, \
             f'without reflexes the robot gets stuck at the edge (x {s["final_pose"]["x"]:.3f} m)'
+        assert s['reflex_activations'] == {'stretch': 0, 'search': 0, 'elevator': 0}
+
+
+@pytest.mark.parametrize('reflexes', [True, False])
+def test_step_up_8cm_reflexes_get_the_front_legs_onto_the_upper_plane(tmp_path, reflexes):
+    """Thesis Fig. 4.16-4.19 (slanted 8 cm step up, safety value 0, 40 mm/s), first 14 s: with the reflexes the
+    front legs climb the face and stand on the upper plane, the body climbs and tilts upwards; without them the
+    robot stays at the foot of the face. (The complete crossing is not reached yet: the middle legs slide back down
+    the face under the upward-tilted body; see the scenario table.)"""
+    s = run_scenario(load_scenario('step_up_8cm'), tmp_path, overrides={'duration_s': 14.0, 'reflexes': reflexes},
+                     progress=False, plots=False, save_log=False, odometry=False)
+    x, z = s['final_pose']['x'], s['final_pose']['z']
+    assert not s['fell'] and not s['crossed']
+    if reflexes:
+        assert x > 0.22 and z > 0.110, \
+            f'with reflexes the front of the robot must get up the face: x {x:.3f} m, body z {z:.3f} m'
+        assert s['final_pose']['pitch'] < -5.0, \
+            f'the body tilts upwards (thesis: negative pitch): {s["final_pose"]["pitch"]:.1f} deg'
+        assert s['reflex_activations']['stretch'] > 0
+    else:
+        assert x < 0.19 and z < 0.107, f'without reflexes the robot stays at the face: x {x:.3f} m, z {z:.3f} m'
         assert s['reflex_activations'] == {'stretch': 0, 'search': 0, 'elevator': 0}
 
 

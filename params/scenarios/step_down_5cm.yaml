@@ -1,7 +1,9 @@
 # 5 cm downward step at 40 mm/s, all reflexes, safety value 1 vs 0 (thesis Fig. 4.20-4.23).
 description: 5 cm step down at 40 mm/s, reflexes on (variants --set safety_value=0|1)
 duration_s: 30.0
-terrain: {type: step, height_m: -0.05, distance_m: 0.25}
+# Slanted face as in the thesis' simulations (sec. 4.4; 30 deg, see step_up_8cm.yaml): upper edge at x = 0.25 m,
+# lower plane from distance_m = 0.25 + 0.05 / tan(30 deg) = 0.337 m.
+terrain: {type: step, height_m: -0.05, distance_m: 0.337, face_angle_deg: 30.0}
 safety_value: 1
 reflexes: true
 walking:

@@ -1,7 +1,9 @@
 # 8 cm downward step at 40 mm/s, safety value 0, Table 4.2 gait parameters (thesis Fig. 4.12-4.15).
 description: 8 cm step down at 40 mm/s, safety value 0 (variants --set reflexes=off)
 duration_s: 30.0
-terrain: {type: step, height_m: -0.08, distance_m: 0.25}
+# Slanted face as in the thesis' simulations (see step_up_8cm.yaml for the 30 deg): the upper edge stays at
+# x = 0.25 m, the face runs down to the lower plane at distance_m = 0.25 + 0.08 / tan(30 deg) = 0.389 m.
+terrain: {type: step, height_m: -0.08, distance_m: 0.389, face_angle_deg: 30.0}
 safety_value: 0
 reflexes: true
 walking:
