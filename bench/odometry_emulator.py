@@ -36,13 +36,14 @@ CASES = {
 }
 
 
-def simulate(name, cmds, duration, terrain, stiffness_factor, out: Path, progress=True):
+def simulate(name, cmds, duration, terrain, stiffness_factor, out: Path, progress=True, hw_params=None):
     """Emulator + walking layer in lockstep (like crawler_bringup.batch), the commanded joint stiffness scaled by
-    ``stiffness_factor`` (thesis: medium and doubled stiffness); writes out/log.npz in the scenario layout."""
+    ``stiffness_factor`` (thesis: medium and doubled stiffness); writes out/log.npz in the scenario layout.
+    ``hw_params``: emulator parameter overrides (e.g. {'drive_stiffness_nm_per_rad': 0.0} = rigid drives)."""
     import math
     from crawler_hw_sim.emulator import Emulator
     from crawler_walking.controller import WalkingController, load_walking_params
-    emu = Emulator(terrain=dict(terrain))
+    emu = Emulator(terrain=dict(terrain), params=dict(hw_params or {}))
     P = load_walking_params()
     P.setdefault('commands', {})['timeout_s'] = 0.0
     wc = WalkingController(params=P)
@@ -81,12 +82,17 @@ def simulate(name, cmds, duration, terrain, stiffness_factor, out: Path, progres
     np.savez(out / 'log.npz', **log)
 
 
-def run_case(name, out: Path, reuse=False, duration=None):
+def run_case(name, out: Path, reuse=False, duration=None, hw_params=None):
     cmds, dur, terrain, kf, profile = CASES[name]
     d = out / name
     if not (reuse and (d / 'log.npz').is_file()):
-        simulate(name, cmds, float(duration or dur), terrain, kf, d)
+        simulate(name, cmds, float(duration or dur), terrain, kf, d, hw_params=hw_params)
     return d, profile
+
+
+def _hw_value(text):
+    import yaml
+    return yaml.safe_load(text)
 
 
 def main(argv=None):
@@ -96,13 +102,21 @@ def main(argv=None):
     ap.add_argument('--reuse', action='store_true', help='re-evaluate existing log.npz files')
     ap.add_argument('--duration', type=float, default=None)
     ap.add_argument('--profile', default=None, help='evaluate with this profile instead of the case default')
+    ap.add_argument('--hw-set', action='append', default=[], metavar='KEY=VALUE',
+                    help='emulator parameter override, e.g. drive_stiffness_nm_per_rad=0 (rigid drives)')
     args = ap.parse_args(argv)
+    hw_params = {}
+    for kv in args.hw_set:
+        k, sep, v = kv.partition('=')
+        if not sep:
+            ap.error(f'--hw-set {kv!r}: expected KEY=VALUE')
+        hw_params[k.strip()] = _hw_value(v)
     from crawler_odometry.evaluation import evaluate_log, format_table
     out = Path(args.out)
     rows = {}
     for name in args.cases.split(','):
         t0 = time.time()
-        d, profile = run_case(name, out, args.reuse, args.duration)
+        d, profile = run_case(name, out, args.reuse, args.duration, hw_params)
         log = dict(np.load(d / 'log.npz'))
         r = evaluate_log(log, out_dir=d / 'odometry', params=args.profile or profile, label=name)
         rows[name] = r

@@ -13,11 +13,12 @@ NODE_NAME = 'leg_odometry'
 # Built-in copy of the base values, used when params/odometry.yaml cannot be found; the file wins.
 BUILTIN = {
     'contact': {'enter_force_n': 3.0, 'stay_force_n': 1.5},
-    'stage1': {'min_contacts': 3, 'min_spread_m': 0.02, 'slip_threshold_m': 3.0e-5,
+    'stage1': {'min_contacts': 3, 'min_spread_m': 0.02, 'slip_threshold_m': 1.0e-5,
                'discard_threshold_m': 8.0e-5, 'invalid_window_s': 1.0, 'invalid_after_discards': 100,
-               'foot_contact_point': True},
+               'foot_contact_point': True, 'full_weight_force_n': 15.0},
     'stage2': {'min_contacts': 3, 'min_force_ratio': 0.5, 'max_force_ratio': 1.6,
-               'init_tilt_from_torques': True, 'init_samples': 50, 'compensate_leg_gravity': True},
+               'init_tilt_from_torques': True, 'init_samples': 50, 'compensate_leg_gravity': True,
+               'support_force_n': 1.0},
     'stage3': {'qp_rad2': [2.0e-8, 2.0e-8], 'qm_rad2': [0.05, 0.05], 'p0_rad2': [1.0e-4, 1.0e-4]},
     'covariance': {'translation_noise_per_m': 0.02, 'min_translation_std_m': 1.0e-6,
                    'yaw_noise_rad_per_rad': 0.04},
@@ -120,7 +121,8 @@ def validate(cfg: dict):
               'covariance.min_translation_std_m', 'clock_jump_back_s'):
         _pos(cfg, p)
     for p in ('covariance.translation_noise_per_m', 'covariance.yaw_noise_rad_per_rad', 'twist_time_constant_s',
-              'stage1.invalid_after_discards', 'stage2.init_samples'):
+              'stage1.invalid_after_discards', 'stage2.init_samples', 'stage2.support_force_n',
+              'stage1.full_weight_force_n'):
         _pos(cfg, p, allow_zero=True)
     if get(cfg, 'contact.stay_force_n') > get(cfg, 'contact.enter_force_n'):
         raise ConfigError('parameter "odometry.contact.stay_force_n" must not exceed contact.enter_force_n '

@@ -92,6 +92,10 @@ class LegOdometry:
         s2 = self.cfg['stage2']
         self.leg_gravity = LegGravity(self.model, GRAVITY) if s2.get('compensate_leg_gravity', True) else None
         self._kernel = LegKernel(self.model, self.leg_gravity.A if self.leg_gravity is not None else None)
+        # Load-dependent fit weights (0 = the thesis' binary weights): a foot carrying less than this support
+        # force (at either step) weighs f_z / this. Lightly loaded feet, just touched down or about to lift
+        # off, are the ones that slide and roll, so they pull the fit less.
+        self.full_weight_force_n = float(s1c.get('full_weight_force_n', 0.0))
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
         self.init_samples = max(1, int(s2['init_samples']))
 
@@ -132,6 +136,7 @@ class LegOdometry:
         self._n_updates = 0
         self.last = None
         self._q_prev = None
+        self._fz_prev = None
         self._up_guess = None
 
     def _reinitialise(self):
@@ -140,6 +145,7 @@ class LegOdometry:
         self.contact.reset()
         self.last_stamp = None
         self._q_prev = None
+        self._fz_prev = None
         self.v_body[:] = 0.0
         self.w_body[:] = 0.0
         self.reinit_count += 1
@@ -174,8 +180,16 @@ class LegOdometry:
         feet, forces, shift = self._kernel.compute(q_l, tau.tolist(), up, self._q_prev if roll else None,
                                                    up_R if roll else None, self.rolling_radius)
         self._q_prev = q_l
-        contact = self.contact.update_fz([f[2] for f in forces])
-        s1 = self.stage1.step(t, feet, contact, shift)
+        fz = [f[2] for f in forces]
+        contact = self.contact.update_fz(fz)
+        load = None
+        if self.full_weight_force_n > 0.0:
+            inv = 1.0 / self.full_weight_force_n
+            prev = self._fz_prev if self._fz_prev is not None else fz
+            # NaN (singular leg) never has contact, so its weight is never used
+            load = [min(1.0, min(a, b) * inv) for a, b in zip(fz, prev)]
+        self._fz_prev = fz
+        s1 = self.stage1.step(t, feet, contact, shift, load)
         meas = self.stage2.measure(forces, contact)
 
         if not self.initialised and meas is not None:

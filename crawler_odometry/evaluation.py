@@ -148,9 +148,13 @@ def write_tum(path, t, p, quat_xyzw, rate_hz=100.0):
     np.savetxt(path, data, fmt='%.6f')
 
 
-def evaluate_log(log, out_dir=None, params=None, model=None, label: str = None) -> dict:
-    """Run the estimator over ``log`` and compare both stages with the ground truth (see module docstring)."""
-    run = run_estimator(log, params=params, model=model)
+def evaluate_log(log, out_dir=None, params=None, model=None, label: str = None, run: dict = None) -> dict:
+    """Run the estimator over ``log`` and compare both stages with the ground truth (see module docstring).
+
+    ``run``: the output of :func:`run_estimator` on this log computed beforehand (the batch runner's odometry
+    process runs it block by block while the simulation goes on); ``params``/``model`` are then not used."""
+    if run is None:
+        run = run_estimator(log, params=params, model=model)
     t = run['t']
     p_gt, R_gt = ground_truth_in_start_frame(log)
     e_gt = _euler(R_gt)

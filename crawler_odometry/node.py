@@ -246,7 +246,9 @@ def _joint_state_msg():
 
 
 def main(args=None):
-    return run_node(LegOdometryNode, args)
+    # Process parameters executor (default events) and realtime_priority (default none; crawler-bringup sets
+    # nice in realtime mode: not in the control loop, it takes every sample with a deep queue and may lag).
+    return run_node(LegOdometryNode, args, executor='events', realtime_priority='none')
 
 
 if __name__ == '__main__':

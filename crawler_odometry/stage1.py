@@ -200,9 +200,11 @@ class Stage1:
     def _usable(self, fit: FitResult) -> bool:
         return fit.n >= self.min_contacts and fit.spread_m >= self.min_spread_m / 2.0
 
-    def step(self, stamp_s: float, feet, contact, shift=None) -> Stage1Step:
+    def step(self, stamp_s: float, feet, contact, shift=None, load=None) -> Stage1Step:
         """feet (6, 3), contact (6,) bool; ``shift`` (6, 3), optional: added to the current feet for this step's
-        fit only (foot rolling). Arrays or lists of rows (the estimator passes lists: no numpy per call)."""
+        fit only (foot rolling). Arrays or lists of rows (the estimator passes lists: no numpy per call).
+        ``load`` (6,) optional, in (0, 1]: weight of each leg in contact at both steps instead of 1 (the
+        weighted fit of eq. 6.1 with load-dependent weights, see ``LegOdometry``)."""
         feet = feet.tolist() if isinstance(feet, np.ndarray) else list(feet)
         contact = contact.tolist() if isinstance(contact, np.ndarray) else list(contact)
         prev_feet, prev_contact = self.prev_feet, self.prev_contact
@@ -213,8 +215,11 @@ class Stage1:
             feet = [(f[0] + s[0], f[1] + s[1], f[2] + s[2]) for f, s in zip(feet, shift)]
         if prev_feet is None:
             return Stage1Step(np.eye(3), np.zeros(3), STATUS_INIT, 0.0, 0, np.zeros(len(feet)))
-        w = [1.0 if (c and pc) else 0.0 for c, pc in zip(contact, prev_contact)]   # contact at both steps
-        n_w = int(sum(w))
+        if load is None:
+            w = [1.0 if (c and pc) else 0.0 for c, pc in zip(contact, prev_contact)]   # contact at both steps
+        else:
+            w = [lw if (c and pc) else 0.0 for c, pc, lw in zip(contact, prev_contact, load)]
+        n_w = sum(1 for x in w if x > 0.0)
         if n_w < self.min_contacts:
             return self._neglect(stamp_s, STATUS_INSUFFICIENT, w, 0.0, n=n_w)
         R, t, rms, spread, n = _fit_lists(prev_feet, feet, w)

@@ -26,17 +26,24 @@ class Stage2:
         self.min_contacts = int(s['min_contacts'])
         self.min_force_ratio = float(s['min_force_ratio'])
         self.max_force_ratio = float(s['max_force_ratio'])
+        self.support_force_n = float(s.get('support_force_n', 0.0))
 
     def measure(self, foot_forces, contact):
         """-> (pitch, roll, total force (3,)) or None when the force cannot be gravity (too few legs, impact).
 
-        foot_forces (6, 3) and contact (6,) bool, as arrays or lists (scalar sums: no numpy per call)."""
-        if isinstance(contact, np.ndarray):
+        foot_forces (6, 3) and contact (6,) bool, as arrays or lists (scalar sums: no numpy per call).
+        With ``support_force_n`` > 0 the legs whose support force f_z exceeds it are summed instead of the
+        stance legs of the contact detector: a leg loading or unloading below the (higher) contact thresholds
+        still carries part of the weight, and its missing, partly horizontal, force would tilt the sum."""
+        if isinstance(foot_forces, np.ndarray):
+            foot_forces = foot_forces.tolist()
+        if self.support_force_n > 0.0:
+            lim = self.support_force_n
+            contact = [f[2] > lim for f in foot_forces]    # NaN > lim is False
+        elif isinstance(contact, np.ndarray):
             contact = contact.tolist()
         if sum(1 for c in contact if c) < self.min_contacts:
             return None
-        if isinstance(foot_forces, np.ndarray):
-            foot_forces = foot_forces.tolist()
         fx = fy = fz = 0.0
         for c, f in zip(contact, foot_forces):
             if c:                        # NaN entries count as 0 (numpy nansum)

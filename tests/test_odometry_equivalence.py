@@ -98,6 +98,7 @@ class _Reference:
         self.v, self.w, self.twist_var = np.zeros(3), np.zeros(3), np.zeros(6)
         self.state = np.zeros(6, bool)
         self.prev_feet = self.prev_contact = self.q_prev = self.up_guess = self.last_t = None
+        self.fz_prev = self.load = None     # load-dependent fit weights (stage1.full_weight_force_n)
         self.init_f, self.init_n, self.n_upd = np.zeros(3), 0, 0
         self.initialised = not s2['init_tilt_from_torques']
 
@@ -110,8 +111,10 @@ class _Reference:
         if prev_feet is None:
             return eye, zero, None
         w = (contact & prev_contact).astype(float)
+        if self.load is not None:
+            w = np.where(contact & prev_contact, self.load, 0.0)
         s = self.s1
-        if np.count_nonzero(w) < s['min_contacts']:
+        if np.count_nonzero(w > 0) < s['min_contacts']:
             return eye, zero, None
 
         def usable(f):
@@ -163,10 +166,17 @@ class _Reference:
         fz = np.nan_to_num(forces[:, 2], nan=-np.inf)
         self.state = fz > np.where(self.state, self.stay, self.enter)
         contact = self.state.copy()
+        fw = float(self.s1.get('full_weight_force_n', 0.0))
+        if fw > 0:
+            prev = self.fz_prev if self.fz_prev is not None else forces[:, 2]
+            self.load = np.minimum(1.0, np.minimum(forces[:, 2], prev) / fw)
+        self.fz_prev = forces[:, 2].copy()
         R_f, t_f, fit = self._fit_step(feet, contact, shift)
         meas = None
-        if np.count_nonzero(contact) >= self.s2['min_contacts']:
-            f = np.nansum(forces[contact], axis=0)
+        support = float(self.s2.get('support_force_n', 0.0))
+        s2_legs = np.nan_to_num(forces[:, 2], nan=-np.inf) > support if support > 0 else contact
+        if np.count_nonzero(s2_legs) >= self.s2['min_contacts']:
+            f = np.nansum(forces[s2_legs], axis=0)
             if self.s2['min_force_ratio'] <= float(np.linalg.norm(f)) / self.weight <= self.s2['max_force_ratio']:
                 meas = (*tilt_from_force(f), f)
         if not self.initialised and meas is not None:
