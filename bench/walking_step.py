@@ -2,8 +2,10 @@
 
 Records joint_states samples of a short emulator run (flat ground, 40 mm/s, the robot walking), then replays
 them through a fresh WalkingController and prints mean / median / p99 / max per step, for the default
-parameters and with all reflexes + failure detection off (the coordination share). Speed is printed, never
-asserted. Usage: .venv/bin/python bench/walking_step.py [--seconds 4] [--repeat 3] [--node]
+parameters and with all reflexes + failure detection off (the coordination share). Besides the wall-clock
+figures it prints the CPU time of this thread per step (``time.thread_time``): on a machine shared with other
+jobs the wall figures carry their load, the CPU figure much less. Speed is printed, never asserted.
+Usage: .venv/bin/python bench/walking_step.py [--seconds 4] [--repeat 3] [--node]
 """
 import argparse
 import os
@@ -48,11 +50,14 @@ def replay(samples, overrides=None):
     wc.reset(samples[0])
     wc.set_command(0.04, 0.0, 0.0)
     dts = np.empty(len(samples))
+    pc = time.perf_counter
+    cpu0 = time.thread_time()
     for k, s in enumerate(samples):
-        a = time.perf_counter()
+        a = pc()
         wc.step(s)
-        dts[k] = time.perf_counter() - a
-    return dts * 1e6
+        dts[k] = pc() - a
+    cpu_us = (time.thread_time() - cpu0) / len(samples) * 1e6
+    return dts * 1e6, cpu_us
 
 
 def node_callback(samples):
@@ -105,10 +110,12 @@ def main(argv=None):
                                                        'failure_detection': {'enabled': False}}))
     for label, ov in configs:
         runs = [replay(samples, ov) for _ in range(a.repeat)]
-        best = min(runs, key=lambda r: float(np.mean(r)))
+        best, _ = min(runs, key=lambda r: float(np.mean(r[0])))
+        cpu = min(c for _, c in runs)
         print(f'{label}: mean {np.mean(best):.0f} us, median {statistics.median(best):.0f} us, '
               f'p99 {np.percentile(best, 99):.0f} us, max {best.max():.0f} us, '
-              f'steps over 1 ms {int((best > 1000).sum())}/{len(best)}  (best of {a.repeat})')
+              f'steps over 1 ms {int((best > 1000).sum())}/{len(best)}; CPU {cpu:.0f} us/step  '
+              f'(best of {a.repeat})')
     if a.node:
         d = node_callback(samples)
         print(f'node joint_states callback: mean {np.mean(d):.0f} us, median {statistics.median(d):.0f} us, '

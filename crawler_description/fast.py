@@ -12,7 +12,8 @@ share, once:
   ``RobotModel.fk_B``);
 - ``foot_force``: J^T f = -tau solved in frame 0 in closed form (eq. 6.12/6.13): the tangential force from the
   first row, Cramer's rule for the radial/vertical pair, then mapped to base_link. Singular legs (X = 0 or
-  det = 0, fully extended/folded) return None; each caller decides (NaN row, or the numpy solve).
+  det = 0, fully extended/folded) return None; each caller decides (NaN row, or the numpy solve);
+  ``foot_force_at`` is the same from the joint angles in one call (no foot position).
 
 Functions take and return plain floats/tuples (no numpy) because they run 6 times per sample.
 """
@@ -89,8 +90,35 @@ class FastLegs:
                     m10 * fx + m11 * fy + m12 * fz,
                     m20 * fx + m21 * fy + m22 * fz)
 
+        def foot_force_at(i, t1, t2, t3, tx, ty, tz, cos=_cos, sin=_sin):
+            """``foot_force`` of leg ``i`` straight from its joint angles (the planar terms of ``foot_and_planar``
+            computed inline, without the foot position): one call per leg for callers that need only the force
+            (the walking layer's contact detection). Same operations, same results; None when singular."""
+            c1, s1 = cos(t1), sin(t1)
+            a23 = t2 + t3
+            a223 = t2 + 2 * t3
+            cA, sA = cos(t2), sin(t2)
+            cB, sB = cos(a23), sin(a23)
+            cC, sC = cos(a223), sin(a223)
+            X = l1 * cA + l2 * cB + l3 * cC
+            Z = l1 * sA + l2 * sB + l3 * sC
+            dX3 = -(l2 * sB + l3x2 * sC)
+            dZ3 = l2 * cB + l3x2 * cC
+            det = -Z * dZ3 - X * dX3
+            if X == 0.0 or det == 0.0 or not (det == det):
+                return None
+            m00, m01, m02, m10, m11, m12, m20, m21, m22, _, _, _ = legs[i]
+            ft = -tx / X
+            fr = (X * tz - ty * dZ3) / det
+            fz = (Z * tz + ty * dX3) / det
+            fx, fy = c1 * fr - s1 * ft, s1 * fr + c1 * ft
+            return (m00 * fx + m01 * fy + m02 * fz,
+                    m10 * fx + m11 * fy + m12 * fz,
+                    m20 * fx + m21 * fy + m22 * fz)
+
         self.foot_and_planar = foot_and_planar
         self.foot_force = foot_force
+        self.foot_force_at = foot_force_at
         self._model = model
 
     def __reduce__(self):

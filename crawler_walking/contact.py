@@ -50,12 +50,28 @@ class ContactParams:
         return p
 
 
-@dataclass
 class ContactState:
-    support: np.ndarray      # (6,) bool: ground support detected
-    collision: np.ndarray    # (6,) bool: unexpected load in swing
-    high_load: np.ndarray    # (6,) bool: stance load above high_load_n
-    force: np.ndarray        # (6, 3) estimated ground reaction force on each foot, base_link (N)
+    """Result of one ``ContactDetector.update``: support, collision, high_load (6,) bool arrays and the
+    estimated ground reaction force on each foot, ``force`` (6, 3) in base_link (N), built on first access
+    (the walking layer's step does not read it; issue 7)."""
+    __slots__ = ('support', 'collision', 'high_load', '_force', '_force_rows')
+
+    def __init__(self, support, collision, high_load, force=None, force_rows=None):
+        self.support = support
+        self.collision = collision
+        self.high_load = high_load
+        self._force = force
+        self._force_rows = force_rows
+
+    @property
+    def force(self) -> np.ndarray:
+        if self._force is None:
+            self._force = np.array(self._force_rows, float).reshape(6, 3)
+        return self._force
+
+    def __repr__(self):
+        return (f'ContactState(support={self.support}, collision={self.collision}, high_load={self.high_load}, '
+                f'force={self.force})')
 
 
 class ContactDetector:
@@ -63,6 +79,7 @@ class ContactDetector:
         self.model = model
         self.p = params or ContactParams()
         self._thr = np.asarray(self.p.collision_threshold_nm, float)
+        self._thr_f = tuple(float(v) for v in self._thr)
         self._kin = LegKinematics(model)
         self.reset()
 
@@ -73,7 +90,6 @@ class ContactDetector:
         self._prev_phase = [STANCE] * 6
         self._quiet_t = [0.0] * 6
         self._armed = [False] * 6
-        self.armed = np.zeros(6, bool)
         self.state = ContactState(np.zeros(6, bool), np.zeros(6, bool), np.zeros(6, bool), np.zeros((6, 3)))
 
     def update(self, q: np.ndarray, tau: np.ndarray, phase: np.ndarray, dt_s: float) -> ContactState:
@@ -102,7 +118,7 @@ class ContactDetector:
                 fi[1] += a * (ti[1] - fi[1])
                 fi[2] += a * (ti[2] - fi[2])
         f = self._kin.foot_forces_rows(ql, ft)
-        thr0, thr1, thr2 = (float(v) for v in self._thr)
+        thr0, thr1, thr2 = self._thr_f
         stay, enter, cforce, high_n, arm_t = (p.support_stay_n, p.support_enter_n, p.collision_force_n,
                                               p.high_load_n, p.arm_time_s)
         support, collision, high = [False] * 6, [False] * 6, [False] * 6
@@ -120,11 +136,14 @@ class ContactDetector:
             forces.append((fx, fy, fz))
             # Hysteresis: a leg already supported keeps support down to the lower threshold.
             sup = fz > (stay if prev_support[i] else enter) and finite[i]
-            t0, t1, t2 = ft[i]
-            loaded = abs(t0) > thr0 or abs(t1) > thr1 or abs(t2) > thr2 or math.hypot(fx, fy) > cforce
             # A leg that has just lifted off still unloads: collisions count only after it was quiet once.
             phi = ph[i]
             swing = phi == SWING
+            if swing:       # the load test matters only in swing (collision, quiet time)
+                t0, t1, t2 = ft[i]
+                loaded = abs(t0) > thr0 or abs(t1) > thr1 or abs(t2) > thr2 or math.hypot(fx, fy) > cforce
+            else:
+                loaded = False
             if swing and prev_phase[i] != SWING:
                 quiet_t[i] = 0.0
                 armed[i] = False
@@ -141,7 +160,11 @@ class ContactDetector:
             support[i] = sup and phi != LOST
         self._prev_phase = ph
         self._support = support
-        self.armed = np.array(armed)
         self.support = np.array(support)
-        self.state = ContactState(self.support, np.array(collision), np.array(high), np.array(forces))
+        self.state = ContactState(self.support, np.array(collision), np.array(high), force_rows=forces)
         return self.state
+
+    @property
+    def armed(self) -> np.ndarray:
+        """(6,) bool: collision detection armed (swinging legs unloaded for arm_time_s)."""
+        return np.array(self._armed)

@@ -142,8 +142,10 @@ class WalkingController:
         self._last_cmd = None
         self._q_prev_target = None
         self._prev_phase = np.zeros(6, int)
-        self._recovering = np.zeros(6, bool)
+        self._recovering_l = [False] * 6     # per leg: back from leg loss, not yet stood (plain list: step())
+        self._feet_prev_l = None
         self._paused = np.zeros(6, bool)
+        self._any_paused = False
         self._liftoff = np.zeros((6, 3))
         self._foothold_drift = np.zeros((6, 3))
         self._stance_dist = np.zeros(6)
@@ -367,10 +369,11 @@ class WalkingController:
                 self._event(name, leg=LEGS[i])
             self.reflexes.events.clear()
         pause = rx.pause
-        if pause.any() or self._paused.any():
+        if self._any_paused or pause.any():
             for i in np.flatnonzero(pause != self._paused):
                 self.coord.pause_swing(int(i), bool(pause[i]))
             self._paused = pause.copy()
+            self._any_paused = bool(pause.any())
         if rx.central_stop and 'search' not in self._central_stop_sources:
             self.coord.request_central_stop('search')
             self._central_stop_sources.add('search')
@@ -404,33 +407,35 @@ class WalkingController:
                 new_xy.append((dx + -(vx - wz * py) * dt, dy + -(vy + wz * px) * dt))
             drift[:, :2] = new_xy
         sd = self._stance_dist
-        if prev is not None:
-            d = feet_now - prev.foot_targets_body
-            moved = np.sqrt(np.einsum('ij,ij->i', d, d)).tolist()
-        rec = self._recovering.tolist()
+        feet_l = feet_now.tolist()
+        prev_feet = self._feet_prev_l if prev is not None else None
+        rec = self._recovering_l
         swing_l = [False] * 6
         for i in range(6):
             p_i = ph_l[i]
             if p_i == STANCE:
                 if prev_l[i] == SWING:
                     sd[i] = 0.0
-                if prev is not None:
-                    sd[i] += moved[i]
+                if prev_feet is not None:
+                    (ax, ay, az), (bx, by, bz) = feet_l[i], prev_feet[i]
+                    dx, dy, dz = ax - bx, ay - by, az - bz
+                    sd[i] += math.sqrt(dx * dx + dy * dy + dz * dz)
                 rec[i] = False
             elif p_i == LOST:
                 rec[i] = True
             # a leg coming back from leg loss swings (lifted) until its first touch-down: not an overlap
             swing_l[i] = p_i == SWING and not rec[i]
-        self._recovering = np.array(rec)
+        self._feet_prev_l = feet_l
         self._prev_phase = ph
-        self.overlap_steps += int(any(swing_l[a] and swing_l[b] for a, b in _PAIR_LIST))
+        if swing_l.count(True) > 1:      # an overlap needs two swinging legs
+            self.overlap_steps += int(any(swing_l[a] and swing_l[b] for a, b in _PAIR_LIST))
         lost_mask = ph == LOST
         # ---------------------------------------------------------------- targets -> joints
         q_t = out.joint_targets.copy()
         reach = out.reachable.copy()
         off = rx.offset
-        moved = np.any(off != 0.0, axis=1)
-        if moved.any():     # IK again only where a reflex moves the foot target
+        moved = np.any(off != 0.0, axis=1) if off.any() else None
+        if moved is not None:     # IK again only where a reflex moves the foot target
             p_rx = feet_now + off
             rows = self.coord._kin.ik_rows_where(p_rx, moved)
             if rows is None:        # non-finite target: the numpy IK and its semantics

@@ -626,7 +626,7 @@ class GaitBatch:
             v = r_nom + contrib[0][j] + contrib[1][j] + contrib[2][j]
             v = v if v > 0.0 else 0.0
             r_pep[j] = v if v < r_max else r_max
-        self.r_pep = np.array([r_pep])
+        self.r_pep[0] = r_pep
 
         # 3. step requests: a stance foot on/outside its PEP circle, moving outwards; mechanism 0 arbitration
         req = [stance[i] and rad[i] >= r_pep[i] - 1e-12 and bl[i] > 0.0 for i in R6]
@@ -650,13 +650,13 @@ class GaitBatch:
             held = [req[i] and not granted[i] and not recovering[i] for i in R6]
             self.held = np.array([held])
             istop = any(held[i] and rad[i] >= p.r_pep_max_m - 1e-9 for i in R6)
-            self.internal_stop = np.array([istop])
+            self.internal_stop = _ONE_TRUE if istop else self._no_stop
         else:
             self.held = self._no_event
             self.internal_stop = self._no_stop
             istop = False
         stop = istop if external_stop is None else (istop or bool(np.asarray(external_stop).reshape(-1)[0]))
-        self.central_stop = np.array([stop]) if (stop or external_stop is not None) else self.internal_stop
+        self.central_stop = _ONE_TRUE if stop else self._no_stop     # shared read-only flags, never written
 
         # 4. return strokes start at the granted legs: straight line to the AEP target of the current command
         if granted is not None and True in granted:
@@ -732,19 +732,21 @@ class GaitBatch:
             f[i] = [fi[0] + sx * dt, fi[1] + sy * dt]
         sv[:] = svl
         self.phase[0] = ph
-        self.f = np.array([f])
-        self.z = np.array([z])
+        # written in place (a fresh array from the nested lists costs twice as much); outputs copy them
+        self.f[0] = f
+        self.z[0] = z
         if s_changed:
-            self.s = np.array([s])
-        if self.lost_mask.any():
+            self.s[0] = s
+        if self.lost:           # = lost_mask.any(): set_lost/reset keep both in step
             self._lost_pose_update(dt)
         c = self.contrib[0]
         c[0] = [max(rad[i] - r_pep[i], 0.0) if held[i] else 0.0 for i in R6] if held is not None else 0.0
         c[1:] = contrib
         return self
 
-@dataclass
 class CoordinatorOutput:
+    """One coordination step. Fields (arrays are per leg, in LEGS order, base_link):
+
     phase: np.ndarray                 # (6,) int: 0 stance, 1 swing, 2 lost
     foot_targets_body: np.ndarray     # (6, 3) base_link
     joint_targets: np.ndarray         # (6, 3) IK, saturated to the joint ranges
@@ -766,8 +768,54 @@ class CoordinatorOutput:
     body_height_m: float
     body_offset_xy_m: np.ndarray      # (2,) COG shift applied (incl. the automatic leg-loss shift)
 
+    ``stance_velocity_body``, ``foot_velocity_body``, ``stance_distance_m`` and ``body_offset_xy_m`` are built on
+    first access from what the step captured (the walking layer's 1 kHz step reads none of them, issue 7)."""
+
+    FIELDS = ('phase', 'foot_targets_body', 'joint_targets', 'reachable', 'swing_progress', 'pep_radius_m',
+              'mechanism_contributions', 'waiting_for_support', 'central_stop', 'central_stop_sources',
+              'stance_velocity_body', 'foot_velocity_body', 'aep_targets', 'pep_centres', 'swing_started',
+              'touchdown', 'held', 'stance_distance_m', 'body_height_m', 'body_offset_xy_m')
+    _LAZY = frozenset(('stance_velocity_body', 'foot_velocity_body', 'stance_distance_m', 'body_offset_xy_m'))
+
+    def __init__(self, phase, foot_targets_body, joint_targets, reachable, swing_progress, pep_radius_m,
+                 mechanism_contributions, waiting_for_support, central_stop, central_stop_sources,
+                 stance_velocity_body, foot_velocity_body, aep_targets, pep_centres, swing_started, touchdown,
+                 held, stance_distance_m, body_height_m, body_offset_xy_m):
+        loc = locals()
+        self.__dict__.update({k: loc[k] for k in self.FIELDS})
+
+    @classmethod
+    def _of_step(cls, src, **eager):
+        """Eager fields given; the lazy ones from ``src`` = (feet, previous feet or None, dt, stance xy velocity
+        (6, 2), foot xy relative to the circle centres (6, 2), offset x, offset y), copies owned by this output."""
+        out = cls.__new__(cls)
+        out.__dict__.update(eager)
+        out._src = src
+        return out
+
+    def __getattr__(self, name):       # only called for attributes not set yet: the lazy fields
+        if name in CoordinatorOutput._LAZY and '_src' in self.__dict__:
+            feet, last, dt, sv_xy, f_xy, o0, o1 = self.__dict__['_src']
+            if name == 'stance_velocity_body':
+                v = np.zeros((6, 3))
+                v[:, :2] = sv_xy
+            elif name == 'foot_velocity_body':
+                v = np.zeros((6, 3)) if last is None or dt <= 0 else (feet - last) / dt
+            elif name == 'stance_distance_m':
+                v = np.hypot(f_xy[:, 0], f_xy[:, 1])
+            else:
+                v = np.array((o0, o1))
+            self.__dict__[name] = v
+            return v
+        raise AttributeError(f'{type(self).__name__!r} object has no attribute {name!r}')
+
+    def __repr__(self):
+        return 'CoordinatorOutput(' + ', '.join(f'{k}={getattr(self, k)!r}' for k in self.FIELDS) + ')'
+
 
 # external-stop flags handed to GaitBatch.step (read only there); shared instead of one new array per step
+_ONE_TRUE = np.ones(1, bool)        # GaitBatch(n=1) central/internal stop set (read only, never written)
+_ONE_TRUE.flags.writeable = False
 _EXT_STOP = np.ones(1, bool)
 _EXT_STOP.flags.writeable = False
 _EXT_NONE = np.zeros(1, bool)
@@ -877,20 +925,27 @@ class Coordinator:
             c = np.asarray(contact, bool).reshape(1, 6)
         ext = _EXT_STOP if self._stop_sources else _EXT_NONE
         core.step(float(dt_s), c, self.require_support[None], ext, self._paused)
-        feet = core.feet_body()[0]
-        q_ik, reach_ik = self._kin.ik(feet)
-        if self._last_targets is None or dt_s <= 0:
-            fv = np.zeros((6, 3))
+        # foot targets in base_link (GaitBatch.feet_body for n = 1) as rows: the IK takes them as they are
+        off = core.offset[0]
+        o0, o1 = off.tolist()
+        rows = [(cx + fx - o0, cy + fy - o1, zi)
+                for (cx, cy), (fx, fy), zi in zip(core._c_list, core.f[0].tolist(), core.z[0].tolist())]
+        feet = np.array(rows)
+        q_rows, reach_rows = self._kin._ik_rows(rows)
+        if q_rows is None:          # non-finite target: the numpy IK and its semantics
+            q_ik, reach_ik = self._kin.ik(feet)
         else:
-            fv = (feet - self._last_targets) / dt_s
+            q_ik, reach_ik = np.array(q_rows), np.array(reach_rows)
+        last = self._last_targets
         self._last_targets = feet
-        sources = tuple(sorted(self._stop_sources))
+        if self._stop_sources:
+            sources = tuple(sorted(self._stop_sources))
+        else:
+            sources = ()
         if core.internal_stop[0]:
             sources = ('mechanism0',) + sources
-        sv = np.zeros((6, 3))
-        sv[:, :2] = core.stance_vel[0]
-        off = core.offset[0]
-        key = (tuple(core.cmd[0].tolist()), tuple(off.tolist()), float(core.height[0]))
+        h = float(core.height[0])
+        key = (tuple(core.cmd[0].tolist()), o0, o1, h)
         if key != self._aep_key:       # AEP targets only change with the command / body pose
             centres = self.centres.copy()
             centres[:, :2] -= off
@@ -900,14 +955,14 @@ class Coordinator:
             self._aep_cache = (centres, aep)
             self._aep_key = key
         centres, aep = self._aep_cache
-        centres, aep = centres.copy(), aep.copy()
-        return CoordinatorOutput(
-            phase=core.phase[0].astype(int), foot_targets_body=feet, joint_targets=q_ik,
-            reachable=reach_ik, swing_progress=np.where(core.phase[0] == SWING, core.s[0], 0.0),
+        ph = core.phase[0]
+        # stance velocity and foot positions are written in place by the next step: copies for the lazy fields
+        src = (feet, last, dt_s, core.stance_vel[0].copy(), core.f[0].copy(), o0, o1)
+        return CoordinatorOutput._of_step(
+            src, phase=ph.astype(int), foot_targets_body=feet, joint_targets=q_ik,
+            reachable=reach_ik, swing_progress=core.s[0] * (ph == SWING),   # s in [0, 1]: = np.where(swing, s, 0)
             pep_radius_m=core.r_pep[0].copy(), mechanism_contributions=core.contrib[0].T.copy(),
             waiting_for_support=core.waiting[0].copy(), central_stop=bool(core.central_stop[0]),
-            central_stop_sources=sources, stance_velocity_body=sv, foot_velocity_body=fv,
-            aep_targets=aep, pep_centres=centres, swing_started=core.swing_started[0].copy(),
-            touchdown=core.touchdown[0].copy(), held=core.held[0].copy(),
-            stance_distance_m=np.hypot(core.f[0, :, 0], core.f[0, :, 1]),
-            body_height_m=float(core.height[0]), body_offset_xy_m=off.copy())
+            central_stop_sources=sources, aep_targets=aep.copy(), pep_centres=centres.copy(),
+            swing_started=core.swing_started[0].copy(), touchdown=core.touchdown[0].copy(),
+            held=core.held[0].copy(), body_height_m=h)

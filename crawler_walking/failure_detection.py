@@ -52,6 +52,7 @@ class FailureDetector:
     def __init__(self, model, params: FailureDetectionParams = None):
         self.model = model
         self.p = params or FailureDetectionParams()
+        self._lim = tuple(float(v) for v in np.broadcast_to(model.max_joint_torque, (3,)))   # per joint j1..j3
         self.reset()
 
     _no_skip = np.zeros(6, bool)
@@ -60,10 +61,11 @@ class FailureDetector:
     _all_finite.flags.writeable = False
 
     def reset(self):
-        self._last_pos = None
+        self._last_pos = None              # previous sample's position / effort rows (lists of 3 floats)
         self._last_eff = None
         self._stale_t = np.zeros(6)
         self._stale_cmd = np.zeros(6)
+        self._any_stale = False            # = self._stale_t.any() or self._stale_cmd.any()
         self._last_cmd_pos = None
         self.score = np.zeros(6)
         self.failed = np.zeros(6, bool)
@@ -72,6 +74,47 @@ class FailureDetector:
         self._n = 0
         self._acc_dt = 0.0
 
+    def _persistence(self, dt, pl, vl, el, cmd, nonfinite, skip, new):
+        """The limp/locked-leg test (module doc, rule 2) over the rows of this sample, leg by leg in scalar
+        Python (issue 7: the same element-wise formulas as numpy on (6, 3) arrays, about 3x cheaper). NaN
+        behaves as in numpy: comparisons with it are false, and min(max(x, lo), hi) keeps a NaN x."""
+        p = self.p
+        cq, ck, cd, cv, cf = (np.asarray(a, float).tolist() for a in (cmd.position, cmd.stiffness, cmd.damping,
+                                                                        cmd.velocity, cmd.torque_ff))
+        lim = self._lim
+        res, trk, rate = p.torque_residual_nm, p.tracking_error_rad, p.recovery_rate
+        nf, sk, failed = nonfinite.tolist(), skip.tolist(), self.failed.tolist()
+        score, ms = self.score.tolist(), self.max_score.tolist()
+        for i in range(6):
+            bad = False
+            qi, ki, di, vi, fi, pi, wi, ei = cq[i], ck[i], cd[i], cv[i], cf[i], pl[i], vl[i], el[i]
+            for j in range(3):
+                e = qi[j] - pi[j]
+                th = ki[j] * e + di[j] * (vi[j] - wi[j]) + fi[j]
+                th = min(max(th, -lim[j]), lim[j])          # np.clip(tau_hat, -lim, lim)
+                if abs(ei[j] - th) > res or abs(e) > trk:
+                    bad = True
+                    break
+            if sk[i]:
+                s = 0.0
+            elif bad and not nf[i]:
+                s = score[i] + dt
+            else:
+                s = max(0.0, score[i] - rate * dt)
+            score[i] = s
+            if s > ms[i]:
+                ms[i] = s
+        self.score = np.array(score)
+        self.max_score = np.array(ms)
+        for i in range(6):
+            if score[i] > p.persist_time_s and not failed[i] and not sk[i]:
+                self.failed[i] = True
+                err = [cq[i][j] - pl[i][j] for j in range(3)]
+                j = max(range(3), key=lambda k: abs(err[k]))     # first largest, as np.argmax
+                self.reason[i] = (f'persistent tracking error / torque inconsistent with command '
+                                  f'(joint {j + 1}: error {math.degrees(err[j]):.1f} deg)')
+                new.append(LEGS[i])
+
     def clear(self, legs=None):
         idx = range(6) if legs is None else [LEGS.index(l) for l in legs]
         for i in idx:
@@ -79,6 +122,7 @@ class FailureDetector:
             self.score[i] = 0.0
             self._stale_t[i] = 0.0
             self.reason[i] = ''
+        self._any_stale = bool(self._stale_t.any() or self._stale_cmd.any())
 
     def detected(self) -> Tuple[str, ...]:
         return tuple(l for i, l in enumerate(LEGS) if self.failed[i])
@@ -91,27 +135,34 @@ class FailureDetector:
         pos, vel, eff = (np.asarray(a, float) for a in (sample.position, sample.velocity, sample.effort))
         skip = self._no_skip if skip is None else np.asarray(skip, bool)
         new = []
+        # Rows as lists (issue 7: six list comparisons cost less than the numpy calls on (6, 3) arrays).
+        # List == compares the floats like numpy's == (fresh float objects: NaN never equals, -0.0 == 0.0).
+        pl, el = pos.tolist(), eff.tolist()
         # a finite total means every value is finite (NaN/inf propagate); only otherwise look per leg
-        if math.isfinite(float(pos.sum()) + float(vel.sum()) + float(eff.sum())):
+        if math.isfinite(sum(map(sum, pl)) + float(vel.sum()) + sum(map(sum, el))):
             nonfinite = self._all_finite
         else:
             nonfinite = ~(np.all(np.isfinite(pos), 1) & np.all(np.isfinite(vel), 1) & np.all(np.isfinite(eff), 1))
-        if self._last_pos is not None:
-            same = ((pos == self._last_pos) & (eff == self._last_eff)).all(1)
-            if same.any():
+        lp, le = self._last_pos, self._last_eff
+        if lp is not None:
+            same = [pl[i] == lp[i] and el[i] == le[i] for i in range(6)]
+            if True in same:
+                same = np.array(same)
                 moved = np.zeros(6)
                 if cmd is not None and self._last_cmd_pos is not None:
                     moved = np.abs(np.asarray(cmd.position) - self._last_cmd_pos).sum(axis=1)
                 self._stale_t = np.where(same, self._stale_t + dt, 0.0)
                 self._stale_cmd = np.where(same, self._stale_cmd + moved, 0.0)
-            elif self._stale_t.any() or self._stale_cmd.any():
+                self._any_stale = bool(self._stale_t.any() or self._stale_cmd.any())
+            elif self._any_stale:
                 self._stale_t = np.zeros(6)
                 self._stale_cmd = np.zeros(6)
-        self._last_pos, self._last_eff = pos.copy(), eff.copy()
+                self._any_stale = False
+        self._last_pos, self._last_eff = pl, el
         self._last_cmd_pos = None if cmd is None else np.array(cmd.position, float)
         # frozen readings while the leg is commanded to move: a measuring robot never repeats bit-identical
         # values then (standing still, e.g. in a central stop, is not blamed)
-        if nonfinite is self._all_finite and not self._stale_t.any():
+        if nonfinite is self._all_finite and not self._any_stale:
             cand = ()          # the common case: nothing frozen, nothing non-finite
         else:
             stale = (self._stale_t >= self.p.stale_time_s) & (self._stale_cmd > self.p.stale_min_command_rad)
@@ -124,21 +175,5 @@ class FailureDetector:
         self._acc_dt += dt
         if cmd is not None and self._n % max(1, int(self.p.check_every_n)) == 0:
             dt, self._acc_dt = self._acc_dt, 0.0
-            with np.errstate(invalid='ignore'):
-                err = np.asarray(cmd.position) - pos
-                tau_hat = (np.asarray(cmd.stiffness) * err + np.asarray(cmd.damping) * (np.asarray(cmd.velocity)
-                           - vel) + np.asarray(cmd.torque_ff))
-                lim = self.model.max_joint_torque
-                tau_hat = np.clip(tau_hat, -lim, lim)
-                bad = (np.abs(eff - tau_hat) > self.p.torque_residual_nm) | (np.abs(err) > self.p.tracking_error_rad)
-            bad_leg = np.any(bad, axis=1) & ~nonfinite & ~skip
-            self.score = np.where(bad_leg, self.score + dt, np.maximum(0.0, self.score - self.p.recovery_rate * dt))
-            self.score[skip] = 0.0
-            self.max_score = np.maximum(self.max_score, self.score)
-            for i in np.flatnonzero((self.score > self.p.persist_time_s) & ~self.failed & ~skip):
-                self.failed[i] = True
-                j = int(np.argmax(np.abs(err[i])))
-                self.reason[i] = (f'persistent tracking error / torque inconsistent with command '
-                                  f'(joint {j + 1}: error {np.degrees(err[i, j]):.1f} deg)')
-                new.append(LEGS[i])
+            self._persistence(dt, pl, vel.tolist(), el, cmd, nonfinite, skip, new)
         return tuple(new)

@@ -109,13 +109,11 @@ class LegKinematics:
         return np.array(self.foot_forces_rows(ql, tl))
 
     def foot_forces_rows(self, ql, tl):
-        fast = self._fast
-        foot_and_planar, foot_force = fast.foot_and_planar, fast.foot_force
-        out = []
+        foot_force_at = self._fast.foot_force_at
         try:
-            for i, ((t1, t2, t3), (tx, ty, tz)) in enumerate(zip(ql, tl)):
-                _, c1, s1, _, _, cB, sB, cC, sC, X, Z = foot_and_planar(i, t1, t2, t3)
-                out.append(foot_force(i, c1, s1, cB, sB, cC, sC, X, Z, tx, ty, tz))   # None: singular (below)
+            # None: singular (below)
+            out = [foot_force_at(i, t1, t2, t3, tx, ty, tz)
+                   for i, ((t1, t2, t3), (tx, ty, tz)) in enumerate(zip(ql, tl))]
         except (ValueError, OverflowError):     # absurd angles: the numpy semantics (NaN, no exception)
             return self.model.foot_forces(np.asarray(ql, float), np.asarray(tl, float)).tolist()
         if None in out:

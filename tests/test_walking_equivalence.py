@@ -216,3 +216,128 @@ def test_scalar_leg_kinematics_equal_the_robot_model():
     q, reach = k.ik(np.full((6, 3), np.nan))
     ref = m.ik(np.full((6, 3), np.nan))
     assert np.array_equal(reach, ref.reachable), 'non-finite targets keep the model semantics'
+
+
+class _ReferenceFailureDetector:
+    """The numpy implementation of FailureDetector.update before the scalar fast path (issue 7), verbatim."""
+
+    def __init__(self, model, p):
+        self.model, self.p = model, p
+        self._last_pos = self._last_eff = self._last_cmd_pos = None
+        self._stale_t, self._stale_cmd = np.zeros(6), np.zeros(6)
+        self.score, self.max_score = np.zeros(6), np.zeros(6)
+        self.failed = np.zeros(6, bool)
+        self.reason = [''] * 6
+        self._n, self._acc_dt = 0, 0.0
+
+    def update(self, dt, sample, cmd, skip):
+        from crawler_msgs_py.layout import LEGS
+        pos, vel, eff = (np.asarray(a, float) for a in (sample.position, sample.velocity, sample.effort))
+        new = []
+        nonfinite = ~(np.all(np.isfinite(pos), 1) & np.all(np.isfinite(vel), 1) & np.all(np.isfinite(eff), 1))
+        if self._last_pos is not None:
+            same = ((pos == self._last_pos) & (eff == self._last_eff)).all(1)
+            moved = np.zeros(6)
+            if cmd is not None and self._last_cmd_pos is not None:
+                moved = np.abs(np.asarray(cmd.position) - self._last_cmd_pos).sum(axis=1)
+            self._stale_t = np.where(same, self._stale_t + dt, 0.0)
+            self._stale_cmd = np.where(same, self._stale_cmd + moved, 0.0)
+        self._last_pos, self._last_eff = pos.copy(), eff.copy()
+        self._last_cmd_pos = None if cmd is None else np.array(cmd.position, float)
+        stale = (self._stale_t >= self.p.stale_time_s) & (self._stale_cmd > self.p.stale_min_command_rad)
+        for i in np.flatnonzero((nonfinite | stale) & ~skip & ~self.failed):
+            self.failed[i] = True
+            self.reason[i] = 'sensor dropout (NaN/inf)' if nonfinite[i] else 'sensor dropout (stale values)'
+            new.append(LEGS[i])
+        self._n += 1
+        self._acc_dt += dt
+        if cmd is not None and self._n % max(1, int(self.p.check_every_n)) == 0:
+            dt, self._acc_dt = self._acc_dt, 0.0
+            with np.errstate(invalid='ignore'):
+                err = np.asarray(cmd.position) - pos
+                tau_hat = (np.asarray(cmd.stiffness) * err + np.asarray(cmd.damping) * (np.asarray(cmd.velocity)
+                           - vel) + np.asarray(cmd.torque_ff))
+                lim = self.model.max_joint_torque
+                tau_hat = np.clip(tau_hat, -lim, lim)
+                bad = (np.abs(eff - tau_hat) > self.p.torque_residual_nm) | (np.abs(err) > self.p.tracking_error_rad)
+            bad_leg = np.any(bad, axis=1) & ~nonfinite & ~skip
+            self.score = np.where(bad_leg, self.score + dt, np.maximum(0.0, self.score - self.p.recovery_rate * dt))
+            self.score[skip] = 0.0
+            self.max_score = np.maximum(self.max_score, self.score)
+            for i in np.flatnonzero((self.score > self.p.persist_time_s) & ~self.failed & ~skip):
+                self.failed[i] = True
+                j = int(np.argmax(np.abs(err[i])))
+                self.reason[i] = (f'persistent tracking error / torque inconsistent with command '
+                                  f'(joint {j + 1}: error {np.degrees(err[i, j]):.1f} deg)')
+                new.append(LEGS[i])
+        return tuple(new)
+
+
+def test_failure_detector_fast_path_equals_the_numpy_reference():
+    """FailureDetector.update (list rows, scalar persistence test) decides exactly like the numpy version:
+    limp and locked joints, frozen (bit-identical) readings, NaN/inf rows, non-finite commands, skipped legs."""
+    from crawler_description import default_model
+    from crawler_msgs_py.layout import JointCommand, JointSample
+    from crawler_walking.failure_detection import FailureDetectionParams, FailureDetector
+    m = default_model()
+    rng = np.random.default_rng(11)
+    for run in range(6):
+        p = FailureDetectionParams(persist_time_s=0.05 + 0.05 * run, check_every_n=1 + run % 3)
+        fast, ref = FailureDetector(m, p), _ReferenceFailureDetector(m, p)
+        cmd = None
+        q = m.nominal_joint_angles() if hasattr(m, 'nominal_joint_angles') else np.zeros((6, 3))
+        q = np.broadcast_to(np.asarray(q, float), (6, 3)).copy()
+        frozen = None
+        for k in range(900):
+            qd = q + rng.normal(0.0, 0.01, (6, 3))
+            pos = q + rng.normal(0.0, 0.003, (6, 3))
+            vel = rng.normal(0.0, 0.05, (6, 3))
+            eff = rng.normal(0.0, 0.2, (6, 3))
+            limp = (run + k // 150) % 6
+            eff[limp] = 0.0                                   # a limp leg: no torque although asked
+            if k % 300 > 200:
+                pos[(limp + 1) % 6] += 0.6                   # a locked leg: large tracking error
+            if k % 97 == 5:
+                pos[k % 6, k % 3] = (np.nan, np.inf, -np.inf)[k % 3]
+            if k % 200 < 80:                                  # a frozen sensor on one leg
+                if frozen is None:
+                    frozen = (pos[2].copy(), eff[2].copy())
+                pos[2], eff[2] = frozen
+            else:
+                frozen = None
+            if k % 211 == 7:
+                pos[3] = -0.0 * pos[3]                       # signed zeros: equal as floats
+            s = JointSample(0.001 * k, pos, vel, eff)
+            skip = np.arange(6) == (k // 300) % 6 if run % 2 else np.zeros(6, bool)
+            a = fast.update(0.001, s, cmd, skip=skip)
+            b = ref.update(0.001, s, cmd, skip)
+            assert a == b, f'run {run} step {k}: newly failed {a} vs reference {b}'
+            assert np.array_equal(fast.score, ref.score), f'run {run} step {k}: score {fast.score} vs {ref.score}'
+            assert np.array_equal(fast.max_score, ref.max_score), f'run {run} step {k}: max_score differs'
+            assert np.array_equal(fast.failed, ref.failed) and fast.reason == ref.reason, \
+                f'run {run} step {k}: failed/reason {fast.reason} vs {ref.reason}'
+            stiff = np.full((6, 3), 2.0)
+            qcmd = qd.copy()
+            if k % 123 == 9:
+                qcmd[1, 1] = np.nan                           # a non-finite command value
+            cmd = JointCommand(position=qcmd, velocity=np.zeros((6, 3)), stiffness=stiff,
+                               damping=np.full((6, 3), 0.05), torque_ff=np.zeros((6, 3)))
+        assert fast.failed.any(), f'run {run}: the scenario should make the detector declare legs failed'
+
+
+def test_one_call_foot_force_equals_the_two_step_kernel():
+    """FastLegs.foot_force_at (the walking layer's contact detection) gives bit for bit what
+    foot_and_planar + foot_force give (the odometry kernel's path), singular legs included."""
+    from crawler_description import default_model
+    from crawler_description.fast import FastLegs
+    m = default_model()
+    fast = FastLegs(m)
+    rng = np.random.default_rng(5)
+    for n in range(3000):
+        i = n % 6
+        t1, t2, t3 = rng.uniform(m.q_min, m.q_max).tolist() if n % 100 else (0.0, 0.0, 0.0)
+        tx, ty, tz = rng.normal(0.0, 0.5, 3).tolist()
+        _, c1, s1, _, _, cB, sB, cC, sC, X, Z = fast.foot_and_planar(i, t1, t2, t3)
+        two = fast.foot_force(i, c1, s1, cB, sB, cC, sC, X, Z, tx, ty, tz)
+        one = fast.foot_force_at(i, t1, t2, t3, tx, ty, tz)
+        assert one == two, f'leg {i} at q {(t1, t2, t3)}: {one} vs {two}'
