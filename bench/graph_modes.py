@@ -9,7 +9,7 @@ the raw PyBullet step of the same model measured in the same run (the ceiling), 
   - the full graph in one process and one executor (crawler_bringup.demo.InProcessGraph, lockstep, lossless).
 Targets (issue 7): batch >= 3x real time, full graph in lockstep >= 1.5x real time.
 
-Usage: bench/graph_modes.py [--sim-s 4] [--graph-s 15] [--json FILE] [--skip-graph]
+Usage: bench/graph_modes.py [--sim-s 4] [--graph-s 15] [--json FILE] [--skip-graph] [--priority nice|fifo]
 """
 import argparse
 import os
@@ -85,22 +85,39 @@ def batch_cores(sim_s=4.0, vx=0.04):
 
 def batch_runner(sim_s=4.0):
     """The batch runner as users call it (no plots, no log file): its own real-time factor for the walking loop
-    and the whole call including the offline odometry evaluation."""
+    and the whole call including the odometry evaluation, with the odometry in a second process fed blocks of
+    samples while the loop runs (``odometry_mode='process'``) and in-process after the loop ('inline'); the
+    runner's default 'auto' takes 'process' only when a core is free.
+    ``cpu_us_per_step``: CPU time of this process per step of the whole call (less sensitive to other jobs)."""
     from crawler_bringup.batch import load_scenario, run_scenario
     sc = load_scenario('flat_forward')
-    with tempfile.TemporaryDirectory() as d:
-        t0 = time.perf_counter()
-        summ = run_scenario(sc, d, overrides={'duration_s': sim_s}, progress=False, plots=False, save_log=False)
-        wall = time.perf_counter() - t0
-    return {'sim_s': sim_s, 'loop_rtf': float(summ['real_time_factor']), 'total_wall_s': wall,
-            'total_rtf': sim_s / wall, 'odometry_evaluated': 'odometry' in summ and 'error' not in summ['odometry']}
+    out = {'sim_s': sim_s}
+    for mode in ('process', 'inline'):
+        with tempfile.TemporaryDirectory() as d:
+            t0, c0 = time.perf_counter(), time.process_time()
+            summ = run_scenario(sc, d, overrides={'duration_s': sim_s}, progress=False, plots=False,
+                                save_log=False, odometry_mode=mode)
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        out[mode] = {'loop_rtf': float(summ['real_time_factor']), 'total_wall_s': wall, 'total_rtf': sim_s / wall,
+                     'cpu_us_per_step': cpu / (sim_s * 1e3) * 1e6,
+                     'odometry_evaluated': 'odometry' in summ and 'error' not in summ['odometry']}
+    out.update(out['process'])        # at the top level as in the earlier JSON layout
+    return out
 
 
-def graph_processes(mode, seconds=15.0, warmup=3.0):
-    """The full graph as processes in ``mode``: sim seconds per wall second from hw_sim's loop diagnostics."""
-    from graph_realtime import Graph, loop_windows
-    with Graph(mode) as g:
+def graph_processes(mode, seconds=15.0, warmup=3.0, priority=None):
+    """The full graph as processes in ``mode``: sim seconds per wall second from hw_sim's loop diagnostics.
+    ``priority`` 'nice' / 'fifo': every thread of the three processes to nice -10 (and their autogroups) or
+    SCHED_FIFO 5 after the start (crawler-bringup raises priorities in realtime mode only)."""
+    from graph_realtime import Graph, loop_windows, renice, set_fifo
+    # diagnostics 5x per sim second: the sim time of the window edges is known to 0.2 s instead of 1 s
+    with Graph(mode, hw_params={'diagnostics_period_s': 0.2}) as g:
         g.wait_walking()
+        raised = None
+        if priority == 'nice':
+            raised = {n: renice(p, -10) for n, p in g.pids.items()}
+        elif priority == 'fifo':
+            raised = {n: set_fifo(p) for n, p in g.pids.items()}
         g.spin(warmup)
         l0, w0 = g.latest('hw_sim: loop'), time.perf_counter()
         g.spin(seconds)
@@ -111,7 +128,8 @@ def graph_processes(mode, seconds=15.0, warmup=3.0):
     sim = float(l1['sim_time_s']) - float(l0['sim_time_s'])
     steps = sim / 1e-3
     late = float(l1['late_commands']) - float(l0['late_commands'])
-    return {'mode': mode, 'sim_s': sim, 'wall_s': w1 - w0, 'rtf': sim / (w1 - w0),
+    return {'mode': mode, 'priority': priority, 'raised': raised, 'sim_s': sim, 'wall_s': w1 - w0,
+            'rtf': sim / (w1 - w0),
             'late_command_pct': 100.0 * late / max(steps, 1),
             'walking_answers': int(walk['commands']) if walk else None,
             'odometry_updates': int(odo['updates']) if odo else None,
@@ -151,6 +169,9 @@ def main(argv=None):
     ap.add_argument('--sim-s', type=float, default=4.0, help='sim seconds of the batch measurements')
     ap.add_argument('--graph-s', type=float, default=15.0, help='wall seconds per graph mode')
     ap.add_argument('--skip-graph', action='store_true', help='only the ROS-free figures')
+    ap.add_argument('--priority', choices=('nice', 'fifo'),
+                    help='also measure lockstep with every graph thread at nice -10 or SCHED_FIFO 5 (needs '
+                         'CAP_SYS_NICE; on a machine shared with other jobs)')
     ap.add_argument('--json')
     a = ap.parse_args(argv)
     res = {'cpu_count': os.cpu_count(), 'load_avg_1min_start': os.getloadavg()[0]}
@@ -164,6 +185,10 @@ def main(argv=None):
         res['graph_in_process_lockstep'] = graph_in_process(min(a.sim_s, 3.0))
         for mode in ('lockstep', 'fast'):
             res[f'graph_processes_{mode}'] = graph_processes(mode, a.graph_s)
+        if a.priority:
+            # lockstep only: its processes take turns (about one core in all); fast mode would hand SCHED_FIFO
+            # whole cores
+            res['graph_processes_lockstep_raised'] = graph_processes('lockstep', a.graph_s, priority=a.priority)
     # the ceiling again at the end: the load of the machine changes during the run
     raw2, _ = raw_steps(1000)
     res['raw_pybullet_step_us_end'] = raw2 * 1e6
@@ -181,7 +206,8 @@ def main(argv=None):
             ('  per step: emulator / walking / odometry', f'{u["emulator"]:.0f} / {u["walking"]:.0f} / '
                                                            f'{u["odometry"]:.0f} us (total {u["total"]:.0f} us)'),
             row('batch runner loop (run_scenario)', br['loop_rtf']),
-            row('batch runner incl. odometry evaluation', br['total_rtf'])]
+            row('batch runner incl. odometry evaluation', br['total_rtf'],
+                f'   [odometry process; inline: {br["inline"]["total_rtf"]:.2f} x]')]
     if not a.skip_graph:
         gi = res['graph_in_process_lockstep']
         rows.append(row('graph, one process + executor, lockstep', gi['rtf'], f'   late {gi["late_commands"]}'))
@@ -192,6 +218,11 @@ def main(argv=None):
             rows.append(row(f'graph, 3 processes, {mode}', g['rtf'], late + tgt))
             rows.append((f'  {mode}: walking answers / odometry updates / samples',
                          f'{g["walking_answers"]} / {g["odometry_updates"]} / {g["hw_steps"]}'))
+        if a.priority:
+            g = res['graph_processes_lockstep_raised']
+            rows.append(row(f'graph, 3 processes, lockstep, {a.priority}', g['rtf'],
+                            f'   late {g["late_command_pct"]:.1f} %   [target >= 1.5x: '
+                            f'{"MET" if g["rtf"] >= 1.5 else "MISSED"}] (raised: {g["raised"]})'))
     rows.append(('load average (1 min) start / end, cores',
                  f'{res["load_avg_1min_start"]:.2f} / {res["load_avg_1min_end"]:.2f}, {res["cpu_count"]}'))
     print_table('real-time factors (sim s / wall s), same run, same model', rows)

@@ -6,7 +6,8 @@ This process plays the operator (safety value 1, cmd_vel 40 mm/s forward, republ
 only to ``diagnostics`` (1 Hz), so it adds almost no load. Figures (over the measured window, after a warm-up):
   - joint_states rate (steps published per wall second, from hw_sim's loop diagnostics),
   - command round trip: joint_states publish -> the matching command (answers_stamp_s == stamp) received by
-    hw_sim's DDS reader (rmw received_timestamp), p50 / p99 / max and the share above 1 ms and 2 ms,
+    hw_sim's DDS reader (rmw received_timestamp), for the first answer of every sample whenever it arrives,
+    p50 / p99 / max and the share above 1 ms and 2 ms; samples answered / never answered (within 16 steps) in %,
   - emulator period p50 / p99 / max, overruns (steps started > 1 period late) and late commands (samples whose
     answer had not arrived when the next step started) in %,
   - CPU % (of one core) and resident memory per node process (/proc).
@@ -194,6 +195,16 @@ def renice(pid, nice):
     return True
 
 
+def set_fifo(pid, priority=5):
+    """Every thread of a process to SCHED_FIFO ``priority``; False without the permission."""
+    try:
+        for tid in os.listdir(f'/proc/{pid}/task'):
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+    except OSError:
+        return False
+    return True
+
+
 def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False, hw_params=None, nice=None):
     with Graph('realtime', priority=priority, composed=composed, hw_params=hw_params) as g:
         g.wait_walking()
@@ -219,6 +230,10 @@ def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False, h
     steps = (float(l1['sim_time_s']) - float(l0['sim_time_s'])) / 1e-3
     n_rt = f('roundtrip_n')
     answered, late = d('answered_steps'), d('late_commands')
+    # every sample's first answer, whenever it arrived (hw_sim matches the last 16 samples); older emulators
+    # without the figure: the answers before the next step
+    n_ans = d('answered_samples') if 'answered_samples' in l1 else answered
+    n_unans = d('unanswered_samples') if 'unanswered_samples' in l1 else float('nan')
     res = {
         'mode': 'realtime', 'composed': composed, 'duration_s': duration, 'cpu_count': os.cpu_count(),
         'load_avg_1min': os.getloadavg()[0],
@@ -227,8 +242,10 @@ def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False, h
                          'p99': wpct(f('roundtrip_ms_p99'), n_rt, 50),
                          'p99_worst_window': float(f('roundtrip_ms_p99').max()),
                          'max': float(f('roundtrip_ms_max').max())},
-        'roundtrip_over_1ms_pct': 100.0 * d('roundtrips_over_1ms') / max(answered, 1),
-        'roundtrip_over_2ms_pct': 100.0 * d('roundtrips_over_2ms') / max(answered, 1),
+        'roundtrip_over_1ms_pct': 100.0 * d('roundtrips_over_1ms') / max(n_ans, 1),
+        'roundtrip_over_2ms_pct': 100.0 * d('roundtrips_over_2ms') / max(n_ans, 1),
+        'answered_pct': 100.0 * n_ans / max(steps, 1),
+        'unanswered_pct': 100.0 * n_unans / max(steps, 1),
         'period_ms': {'p50': float(np.median(f('period_p50_ms'))), 'p99': float(np.median(f('period_p99_ms'))),
                       'p99_worst_window': float(f('period_p99_ms').max()), 'max': float(f('period_max_ms').max())},
         'steps': int(steps), 'overruns': int(d('overruns')), 'resyncs': int(d('resyncs')),
@@ -246,9 +263,10 @@ def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False, h
 
 def print_realtime(res):
     rt, per = res['roundtrip_ms'], res['period_ms']
-    target_rt = 'MET' if rt['p99'] < 2.0 and res['roundtrip_over_2ms_pct'] < 1.0 else 'MISSED'
+    target_rt = ('MET' if rt['p99'] < 2.0 and res['roundtrip_over_2ms_pct'] < 1.0
+                 and res.get('answered_pct', 100.0) > 99.0 else 'MISSED')
     target_ov = 'MET' if res['overrun_pct'] < 0.5 else 'MISSED'
-    if res['late_command_pct'] > 99.0:
+    if res.get('answered_pct', 0.0) < 1.0 and res['late_command_pct'] > 99.0:
         target_rt = 'MISSED'
         rt_text = 'no sample was answered before the next step'
     else:
@@ -257,13 +275,15 @@ def print_realtime(res):
             ('commands received by hw_sim', f'{res["commands_received_hz"]:.1f} Hz, answering samples older '
                                             f'than the previous step: {res["stale_answers"]}'),
             ('round trip p50 / p99 (worst 1-s window) / max', f'{rt_text}   [target p99 < 2 ms: {target_rt}]'),
+            ('samples answered / never answered', f'{res["answered_pct"]:.2f} % / {res["unanswered_pct"]:.2f} %'),
             ('round trips > 1 ms / > 2 ms', f'{res["roundtrip_over_1ms_pct"]:.2f} % / '
                                              f'{res["roundtrip_over_2ms_pct"]:.2f} %'),
             ('emulator period p50 / p99 (worst window) / max',
              f'{per["p50"]:.3f} / {per["p99"]:.3f} ({per["p99_worst_window"]:.3f}) / {per["max"]:.3f} ms'),
             ('overruns / resyncs', f'{res["overruns"]} of {res["steps"]} steps = {res["overrun_pct"]:.3f} % / '
                                    f'{res["resyncs"]}   [target < 0.5 %: {target_ov}]'),
-            ('late commands', f'{res["late_commands"]} = {res["late_command_pct"]:.3f} %'),
+            ('late commands (answer after the next step: applied 1 step later)',
+             f'{res["late_commands"]} = {res["late_command_pct"]:.3f} %'),
             ('emulator step / step + publish p50', f'{res["emulator_step_us_p50"]:.0f} / '
                                                    f'{res["emulator_work_us_p50"]:.0f} us')]
     for n, c in res['cpu_pct'].items():

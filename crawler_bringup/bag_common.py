@@ -6,7 +6,6 @@ No rclpy import at module level: the bag readers, the recovery and the tests of 
 import importlib
 import sqlite3
 import struct
-import sys
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -63,29 +62,11 @@ def has_definition(type_name: str) -> bool:
 
 
 def make_executor(ctx=None, kind: str = 'events'):
-    """'events': rclpy's EventsExecutor (C++ event queue; Jazzy's rclpy.experimental), several times cheaper per
-    callback than the SingleThreadedExecutor, which rebuilds its wait set on every spin_once (a recorder takes
-    ~6000 messages/s from the graph); 'single': the classic one (also the fallback where it is missing)."""
-    import rclpy
-    ctx = ctx or rclpy.get_default_context()
-    if kind == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-        except ImportError:
-            EventsExecutor = None
-        if EventsExecutor is not None:
-            # it calls faulthandler.enable(), which needs a real stderr (not so under pytest's capture)
-            saved = sys.stderr
-            try:
-                sys.stderr.fileno()
-            except Exception:
-                sys.stderr = sys.__stderr__
-            try:
-                return EventsExecutor(context=ctx)
-            finally:
-                sys.stderr = saved
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor(context=ctx)
+    """The EventsExecutor where rclpy has it (a recorder takes ~6000 messages/s from the graph), else the
+    SingleThreadedExecutor: crawler_msgs_py.node_utils.make_executor (imported here so the bag tools' pure parts
+    need no rclpy)."""
+    from crawler_msgs_py.node_utils import make_executor as _make
+    return _make(ctx, kind)
 
 
 # --------------------------------------------------------------------------- QoS

@@ -16,6 +16,10 @@
   5 s, SIGKILL after 10 s); if one node dies, bringup says which one and with which exit code, stops the others
   and exits with that code.
 - Arguments after ``--ros-args`` are passed to every node (e.g. ``--ros-args -r __ns:=/crawler``).
+- Scheduling: in realtime mode walking_layer runs with ``realtime_priority: fifo`` (SCHED_FIFO below the
+  emulator's loop: it must answer each 1 ms sample before other processes run) and leg_odometry with ``nice``
+  (REALTIME_PRIORITIES; a node-section params file, e.g. via --scenario, changes them); in lockstep and fast
+  mode all keep the normal priority. Every node spins rclpy's EventsExecutor (parameter ``executor``).
 """
 import argparse
 import os
@@ -38,6 +42,22 @@ PARAM_FILES = {'hw_sim': ('robot.yaml', 'hw_sim.yaml'),
                'leg_odometry': ('robot.yaml', 'odometry.yaml')}
 USES_SIM_TIME = {'hw_sim': False, 'walking_layer': True, 'leg_odometry': True}
 STOP_GRACE_S = 5.0
+# Scheduling of the consumers when the emulator runs in realtime mode (node_utils.run_node's realtime_priority):
+# the walking layer answers every 1 ms sample, so it preempts normal processes (SCHED_FIFO, below the emulator's
+# loop); the odometry takes every sample through a deep queue and may lag, so it only gets nice -10. In lockstep
+# and fast mode they keep the normal priority (fast mode would hand whole cores to SCHED_FIFO).
+REALTIME_PRIORITIES = {'walking_layer': 'fifo', 'leg_odometry': 'nice'}
+
+
+def effective_mode(mode: Optional[str]) -> str:
+    """The emulator's mode: the override, else hw_sim.yaml's, else the built-in realtime."""
+    if mode:
+        return mode
+    try:
+        from crawler_description.paths import load_ros_params
+        return str(load_ros_params(param_file('hw_sim.yaml'), 'hw_sim').get('mode', 'realtime'))
+    except Exception:   # no or unreadable file: the node's default
+        return 'realtime'
 
 
 @dataclass
@@ -124,12 +144,12 @@ def _nest(flat: dict) -> dict:
     return out
 
 
-def write_overrides(name: str, params: dict, directory: Path) -> Path:
+def write_overrides(name: str, params: dict, directory: Path, suffix: str = 'overrides') -> Path:
     """A params file with the node's own section, given last: rcl lets a node section of a file win over
     ``-p`` wildcard overrides, so mode/terrain/use_sim_time must travel this way to beat hw_sim.yaml."""
     import yaml
     directory.mkdir(parents=True, exist_ok=True)
-    path = directory / f'{name}_overrides.yaml'
+    path = directory / f'{name}_{suffix}.yaml'
     # '/**/<name>': the node in any namespace (a `-r __ns:=...` passthrough must not lose the overrides)
     path.write_text(yaml.safe_dump({f'/**/{name}': {'ros__parameters': _nest(params)}}, sort_keys=False))
     return path
@@ -147,6 +167,7 @@ def build_specs(mode: Optional[str] = None, scenario=None, terrain=None, only: S
     for n in NODES:
         if USES_SIM_TIME[n]:
             overrides[n]['use_sim_time'] = True
+    realtime = effective_mode(overrides['hw_sim'].get('mode')) == 'realtime'
     odir = Path(overrides_dir) if overrides_dir else Path(tempfile.mkdtemp(prefix='crawler_bringup_'))
     specs = []
     for name in NODES:
@@ -155,7 +176,12 @@ def build_specs(mode: Optional[str] = None, scenario=None, terrain=None, only: S
         code = (f'import sys; from {MODULES[name]} import main; '
                 f'sys.exit(main() or 0)')
         argv = [python, '-c', code, '--ros-args', '-r', f'__node:={name}']
-        for pf in [*node_param_files(name), *extra_files]:
+        files = node_param_files(name)
+        if realtime and name in REALTIME_PRIORITIES:
+            # a defaults file of its own, before the scenario's files and the overrides: those may change it
+            files.append(write_overrides(name, {'realtime_priority': REALTIME_PRIORITIES[name]}, odir,
+                                         suffix='realtime'))
+        for pf in [*files, *extra_files]:
             argv += ['--params-file', str(pf)]
         if overrides[name]:
             argv += ['--params-file', str(write_overrides(name, overrides[name], odir))]

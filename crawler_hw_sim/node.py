@@ -7,7 +7,6 @@ use_sim_time. Modes: realtime (wall-clock paced, sleep in the executor then busy
 fast (as fast as possible), lockstep (wait for the command answering each sample, bounded by a wall timeout).
 """
 import array
-import os
 import time
 
 import numpy as np
@@ -22,7 +21,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from crawler_msgs_py.layout import JOINT_NAMES, Topics
-from crawler_msgs_py.node_utils import ParameterError, declare_and_validate, run_node
+from crawler_msgs_py.node_utils import ParameterError, declare_and_validate, raise_priority, run_node
 from crawler_msgs_py.ros import (QOS_CLOCK_PUB, QOS_CONTROLLER, QOS_DEFAULT, QOS_SENSOR_PUB, make_diagnostics,
                                  s_to_stamp)
 
@@ -33,6 +32,8 @@ from .faults import FaultError
 _LOG_PERIOD_S = 1.0           # rate limit of repeated warnings (wall time)
 _RESYNC_LAG_S = 0.05          # realtime: this far behind -> give up catching up, restart the schedule
 _WINDOW = 4096                # ring buffer of loop periods per diagnostics window
+_LOOP_FIFO_PRIORITY = 10       # above node_utils.NODE_FIFO_PRIORITY (walking layer): the clock first
+_RING = 16                    # published samples whose answers are matched (round trip, unanswered)
 
 
 class _Throttle:
@@ -96,19 +97,27 @@ class HwSimNode(Node):
         self._window_start = (time.perf_counter(), 0)
         self.loop_stats = {'overruns': 0, 'resyncs': 0, 'late_commands': 0, 'rejected_faults': 0,
                            'stale_answers': 0, 'answered_steps': 0, 'roundtrips_over_1ms': 0,
-                           'roundtrips_over_2ms': 0}
+                           'roundtrips_over_2ms': 0, 'answered_samples': 0, 'unanswered_samples': 0}
         # Round trip joint_states publish -> matching command received by this node's DDS reader (the rmw's
         # received_timestamp, system clock): the latency of the whole control path, independent of when the
         # loop polls. One value per answered sample, per diagnostics window.
         self._rt_ms = np.zeros(_WINDOW)
         self._nrt = 0
         self._pub_ns = 0
+        # the last _RING published samples (step number, publish time): an answer arriving after the next step
+        # still gets its round trip measured (realtime: the emulator applies it one step later)
+        self._ring_step = np.full(_RING, -1, dtype=np.int64)
+        self._ring_ns = np.zeros(_RING, dtype=np.int64)
+        self._ring_answered = np.zeros(_RING, bool)
         self.last_diagnostics = {}
         self._answered = False
         self._published_stamp = None
         self._commander_present = False
         self._gt_listeners = True
         self._stop = False
+        self._cmd_ws = None
+        self._direct_service = None
+        self._own_ex = None
         self._sample = self.emu.reset()
         self.get_logger().info(
             f'hw_sim ready: mode {self.mode}, terrain {self.emu.terrain_spec["type"]}, '
@@ -146,16 +155,22 @@ class HwSimNode(Node):
         stamp = emu.last_command_stamp_s
         if self._published_stamp is not None:
             if abs(stamp - self._published_stamp) < 0.5 * emu.dt_s:
-                if not self._answered and received_ns and self._pub_ns:
-                    rt = (received_ns - self._pub_ns) * 1e-6
+                self._answered = True
+            elif self._published_stamp - stamp > 2.5 * emu.dt_s:
+                self.loop_stats['stale_answers'] += 1    # answers a sample older than the previous step
+            # round trip of the first answer to each of the last _RING samples, whenever it arrives
+            k = int(round(stamp / emu.dt_s))
+            i = k % _RING
+            if self._ring_step[i] == k and not self._ring_answered[i]:
+                self._ring_answered[i] = True
+                self.loop_stats['answered_samples'] += 1
+                if received_ns:
+                    rt = (received_ns - int(self._ring_ns[i])) * 1e-6
                     if self._nrt < _WINDOW:
                         self._rt_ms[self._nrt] = rt
                         self._nrt += 1
                     self.loop_stats['roundtrips_over_1ms'] += rt > 1.0
                     self.loop_stats['roundtrips_over_2ms'] += rt > 2.0
-                self._answered = True
-            elif self._published_stamp - stamp > 2.5 * emu.dt_s:
-                self.loop_stats['stale_answers'] += 1    # answers a sample older than the previous step
 
     def _on_fault(self, msg: String):
         try:
@@ -182,6 +197,11 @@ class HwSimNode(Node):
         self._published_stamp = t
         self._answered = False
         n = self.emu.stats['steps']
+        k = int(round(t / self.emu.dt_s))
+        i = k % _RING
+        if self._ring_step[i] >= 0 and not self._ring_answered[i] and self._commander_present:
+            self.loop_stats['unanswered_samples'] += 1    # no answer within _RING steps
+        self._ring_step[i], self._ring_ns[i], self._ring_answered[i] = k, self._pub_ns, False
         if n % 200 == 0:   # ground truth costs ~0.1 ms per step: only when someone listens (graph checked at 5 Hz)
             self._gt_listeners = self._gt_pub.get_subscription_count() > 0
         if self._gt_listeners and n % self.p['ground_truth_every_n'] == 0:
@@ -297,6 +317,11 @@ class HwSimNode(Node):
         ex = executor or SingleThreadedExecutor(context=self.context)
         if own:
             ex.add_node(self)
+            service = self._service_own_executor
+            self._own_ex = ex
+        else:
+            def service():
+                ex.spin_once(timeout_sec=0)
         self._raise_priority()
         dt = self.emu.dt_s
         busy = self.p['realtime_busy_wait_s']
@@ -314,7 +339,7 @@ class HwSimNode(Node):
                     # Slack of the period: other callbacks (faults, parameters) every few steps, sleep, then
                     # busy-wait the last part (sleep overshoots by ~0.1 ms), then take the newest commands.
                     if n % every == 0:
-                        ex.spin_once(timeout_sec=0)
+                        service()
                     rem = next_t - time.perf_counter() - busy
                     if rem > 0:
                         time.sleep(rem)
@@ -340,22 +365,27 @@ class HwSimNode(Node):
                         self._commander_present = self.count_publishers(Topics.JOINT_COMMANDS) > 0
                     self._poll_commands()
                     if n % every == 0 or not self._commander_present:
-                        ex.spin_once(timeout_sec=0)
+                        service()
                     if self._commander_present and not self._answered:
-                        # Block in the executor: it wakes on the command (and runs in-process commanders).
                         deadline = time.perf_counter() + lockstep_timeout
                         while self.context.ok():
                             rem = deadline - time.perf_counter()
                             if rem <= 0:
                                 self.loop_stats['late_commands'] += 1
                                 break
-                            ex.spin_once(timeout_sec=min(rem, 0.001))
+                            if own:
+                                # The commanders are other processes: block on the command subscription alone
+                                # (an executor spin_once rebuilds its whole wait set in Python, ~0.3 ms).
+                                self._wait_for_command(min(rem, 0.01))
+                            else:
+                                # A shared executor: it wakes on the command and runs in-process commanders.
+                                ex.spin_once(timeout_sec=min(rem, 0.001))
                             if self._answered or (self._poll_commands() and self._answered):
                                 break
                 else:   # fast
                     self._poll_commands()
                     if n % every == 0:
-                        ex.spin_once(timeout_sec=0)
+                        service()
                 self._step()
         finally:
             if own:
@@ -363,41 +393,84 @@ class HwSimNode(Node):
                 ex.shutdown(timeout_sec=0)
 
     def _raise_priority(self):
-        """Best effort: lower nice value of every thread (Linux nice is per thread), SCHED_FIFO on request."""
+        """Best effort: every thread at nice -10 (Linux nice is per thread), SCHED_FIFO 10 on request for the
+        loop thread and, when the node is alone in its process, the middleware threads too
+        (crawler_msgs_py.node_utils.raise_priority)."""
         kind = self.p['realtime_priority']
         if kind == 'none' or self.mode != 'realtime':
             return
-        done, failed = 0, None
-        try:
-            tids = [int(t) for t in os.listdir('/proc/self/task')]
-        except OSError:
-            tids = [0]
-        for tid in tids:
-            try:
-                os.setpriority(os.PRIO_PROCESS, tid, min(os.getpriority(os.PRIO_PROCESS, tid), -10))
-                done += 1
-            except (OSError, AttributeError) as e:
-                failed = e
-        try:
-            # sched_autogroup: thread nice values only count inside this session (bringup starts every node in
-            # its own); the autogroup's nice decides the share against the other sessions' processes
-            with open('/proc/self/autogroup', 'w') as f:
-                f.write('-10')
-        except OSError:
-            pass
-        fifo = False
-        if kind == 'fifo':
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-                fifo = True
-            except (OSError, AttributeError) as e:
-                failed = e
+        # The middleware threads deliver the commands: as normal threads they queued behind other processes
+        # (measured: 7 % of the samples never answered and 11 % overruns, against 0 % and 1 % at SCHED_FIFO).
+        # With other nodes' Python threads in the process (composition, GIL-bound) the loop thread only, as before.
+        import threading
+        alone = threading.active_count() == 1
+        text, failed = raise_priority(kind, fifo_priority=_LOOP_FIFO_PRIORITY,
+                                      fifo_threads='all' if alone else 'self')
         if failed is not None:
             self.get_logger().warning(f'realtime_priority={kind}: could not raise the priority fully ({failed}); '
-                                      f'{done} threads at nice -10, SCHED_FIFO {"on" if fifo else "off"}')
+                                      f'{text}')
         else:
-            self.get_logger().info(f'realtime_priority={kind}: {done} threads at nice -10'
-                                   + (', loop thread SCHED_FIFO 10' if fifo else ''))
+            self.get_logger().info(f'realtime_priority={kind}: {text}'
+                                   + (f' at priority {_LOOP_FIFO_PRIORITY} (the loop thread'
+                                      + (' and the middleware threads)' if alone else ' only)')
+                                      if kind == 'fifo' else ''))
+
+    def _service_own_executor(self):
+        """Serve the fault topic and the parameter services by taking from them directly, as an executor would:
+        about 5 us per idle entity, where a SingleThreadedExecutor spin_once costs 0.3-0.7 ms (its wait set is
+        rebuilt in Python and the rmw wait itself yields the core; measured under load), which delayed every
+        executor_every_n-th step. joint_commands are not served here: the loop takes them itself. Any other
+        entity (a timer, a client) or an unexpected error: the executor's spin_once as before."""
+        if self._direct_service is None:
+            import threading
+            self._direct_service = (threading.active_count() == 1
+                                    and not (list(self.timers) or list(self.clients) or list(self.guards)))
+        if not self._direct_service:
+            self._own_ex.spin_once(timeout_sec=0)
+            return
+        try:
+            for sub in self.subscriptions:
+                if sub is self._cmd_sub:
+                    continue
+                for _ in range(8):
+                    with sub.handle:
+                        got = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if got is None:
+                        break
+                    sub.callback(got[0])
+            for srv in self.services:
+                for _ in range(4):
+                    with srv.handle:
+                        taken = srv.handle.service_take_request(srv.srv_type.Request)
+                    request, header = taken if taken is not None else (None, None)
+                    if header is None:
+                        break
+                    srv.send_response(srv.callback(request, srv.srv_type.Response()), header)
+        except Exception as e:
+            if not self.context.ok():
+                return     # InvalidHandle at shutdown
+            self._throttle.warn('service', f'serving the fault topic / parameter services directly failed '
+                                           f'({type(e).__name__}: {e}); using the executor')
+            self._direct_service = False
+
+    def _wait_for_command(self, timeout_s: float):
+        """Block until joint_commands has data or ``timeout_s`` passes (an rcl wait set holding only that
+        subscription, built once)."""
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        sub = self._cmd_sub
+        try:
+            if self._cmd_ws is None:
+                with self.context.handle:
+                    self._cmd_ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, self.context.handle)
+            ws = self._cmd_ws
+            with sub.handle:
+                ws.clear_entities()
+                ws.add_subscription(sub.handle)
+                ws.wait(int(timeout_s * 1e9))
+        except Exception as e:   # InvalidHandle at shutdown
+            if self.context.ok():
+                self._throttle.warn('wait', f'waiting for joint_commands failed: {e}')
+                time.sleep(min(timeout_s, 0.001))
 
     def _poll_commands(self, limit: int = 50) -> int:
         """Take pending joint_commands directly from the subscription (an executor spin costs ~0.5 ms in

@@ -1,13 +1,22 @@
-"""Small helpers every node of the stack shares: declared parameters with descriptors and validation, and the
-``main()`` shape of demo_nodes_py with a clean shutdown on Ctrl-C and SIGTERM."""
+"""Small helpers every node of the stack shares: declared parameters with descriptors and validation, the
+executor and scheduling priority of a node process, and the ``main()`` shape of demo_nodes_py with a clean
+shutdown on Ctrl-C and SIGTERM."""
+import os
 import signal
 import sys
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Optional
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
 from .params import Param, ParameterError  # noqa: F401  (re-exported: nodes import them from here)
+
+EXECUTORS = ('events', 'single')
+PRIORITIES = ('none', 'nice', 'fifo')
+NICE_VALUE = -10
+# SCHED_FIFO priority of event-driven node processes (run_node): below the emulator's loop (10), which is the
+# clock and must never wait behind a consumer of its samples
+NODE_FIFO_PRIORITY = 5
 
 
 def declare_and_validate(node, specs: Iterable[Param]) -> dict:
@@ -31,9 +40,131 @@ def declare_and_validate(node, specs: Iterable[Param]) -> dict:
     return out
 
 
-def run_node(make_node: Callable[..., Any], args=None, executor_factory=None) -> int:
+# --------------------------------------------------------------------------- executor
+def events_executor_available() -> bool:
+    try:
+        from rclpy.experimental import EventsExecutor  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def make_executor(context=None, kind: str = 'events'):
+    """'events': rclpy's EventsExecutor (rclpy.experimental, Jazzy): a C++ event queue, no wait-set rebuild per
+    message, several times cheaper per callback than 'single', the SingleThreadedExecutor (also the fallback
+    where the EventsExecutor is missing, e.g. other rclpy versions)."""
+    if kind not in EXECUTORS:
+        raise ParameterError(f'executor {kind!r}: expected one of {list(EXECUTORS)}')
+    context = context or rclpy.get_default_context()
+    if kind == 'events' and events_executor_available():
+        from rclpy.experimental import EventsExecutor
+        # it calls faulthandler.enable(), which needs a real stderr (not so under pytest's capture)
+        saved = sys.stderr
+        try:
+            sys.stderr.fileno()
+        except Exception:
+            sys.stderr = sys.__stderr__
+        try:
+            return EventsExecutor(context=context)
+        finally:
+            sys.stderr = saved
+    return rclpy.executors.SingleThreadedExecutor(context=context)
+
+
+def process_specs(executor: str = 'events', realtime_priority: str = 'none') -> list:
+    """The parameters of a node's process (``run_node`` declares them when the node did not)."""
+    return [
+        Param('executor', executor, 'executor of the node process: events (rclpy.experimental.EventsExecutor, '
+              'several times cheaper per message) or single (SingleThreadedExecutor; the fallback where the '
+              'EventsExecutor is missing)', choices=EXECUTORS, read_only=True),
+        Param('realtime_priority', realtime_priority,
+              'scheduling priority of every thread of the node process, applied when it starts spinning: none | '
+              f'nice (nice {NICE_VALUE}, and the session autogroup) | fifo (nice plus SCHED_FIFO '
+              f'{NODE_FIFO_PRIORITY} for every thread, below the emulator loop: the process sleeps until a message '
+              'arrives, then preempts normal processes); needs CAP_SYS_NICE, else a warning',
+              choices=PRIORITIES, read_only=True),
+    ]
+
+
+# --------------------------------------------------------------------------- priority
+def _thread_ids():
+    try:
+        return [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        return [0]
+
+
+def raise_priority(kind: str, fifo_priority: int = 10, fifo_threads: str = 'all',
+                   other_fifo_priority: Optional[int] = None) -> tuple:
+    """Best effort (Linux): every thread to nice -10 (nice is per thread), the session's autogroup to -10, and
+    with 'fifo' SCHED_FIFO ``fifo_priority`` for the calling thread and, with ``fifo_threads='all'``, for every
+    other non-Python thread of the process too (at ``other_fifo_priority``, default the same): the DDS receive
+    threads that hand a message to the executor must not queue behind normal processes either.
+
+    Returns (summary text, error or None) for the caller to log. Call it after the executor and the DDS
+    participant exist: threads started later keep the normal priority.
+    """
+    if kind not in PRIORITIES:
+        raise ParameterError(f'realtime_priority {kind!r}: expected one of {list(PRIORITIES)}')
+    if kind == 'none':
+        return 'normal priority', None
+    me = _native_id()
+    tids = _thread_ids()
+    niced, failed = 0, None
+    for tid in tids:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, min(os.getpriority(os.PRIO_PROCESS, tid), NICE_VALUE))
+            niced += 1
+        except (OSError, AttributeError) as e:
+            failed = e
+    try:
+        # sched_autogroup: thread nice values only count inside the session (bringup starts every node in its
+        # own); the autogroup's nice decides the share against the other sessions' processes
+        with open('/proc/self/autogroup', 'w') as f:
+            f.write(str(NICE_VALUE))
+    except OSError:
+        pass
+    fifo = 0
+    if kind == 'fifo':
+        import threading
+        others = fifo_priority if other_fifo_priority is None else other_fifo_priority
+        # other Python threads (e.g. other nodes' executors in a composed process) stay at nice: SCHED_FIFO
+        # threads contending for the GIL would starve each other
+        python_threads = {t.native_id for t in threading.enumerate()} - {me}
+        for tid in tids:
+            if (fifo_threads != 'all' and tid != me) or tid in python_threads:
+                continue
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(fifo_priority if tid == me else others))
+                fifo += 1
+            except (OSError, AttributeError) as e:
+                failed = e
+    text = f'{niced} of {len(tids)} threads at nice {NICE_VALUE}' + (f', {fifo} SCHED_FIFO' if kind == 'fifo' else '')
+    return text, failed
+
+
+def _native_id() -> int:
+    import threading
+    return threading.get_native_id()
+
+
+def spin_executor(ex, context):
+    """Spin until the context shuts down. A loop of spin_once, not ``ex.spin()``: the EventsExecutor of rclpy
+    7.1.6 (Jazzy) never runs a callback in ``spin()`` (measured: zero joint_states answered), only in
+    ``spin_once``; the loop also lets Python signal handlers run at least every 0.2 s."""
+    try:
+        while context.ok():
+            ex.spin_once(timeout_sec=0.2)
+    except ExternalShutdownException:   # the SingleThreadedExecutor's way of saying the context went down
+        pass
+
+
+def run_node(make_node: Callable[..., Any], args=None, executor_factory=None, executor: str = 'events',
+             realtime_priority: str = 'none') -> int:
     """init, build the node, spin until Ctrl-C / SIGTERM / node request, shut down cleanly; exit code.
 
+    Nodes without their own ``spin()`` get the process parameters of ``process_specs`` (``executor``,
+    ``realtime_priority``; the arguments are their defaults) unless they declare them themselves.
     A ParameterError at construction prints one line naming the parameter and returns 2.
     """
     rclpy.init(args=args)
@@ -41,21 +172,39 @@ def run_node(make_node: Callable[..., Any], args=None, executor_factory=None) ->
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     node = None
     code = 0
+    ex = None
     try:
         node = make_node()
         spin = getattr(node, 'spin', None)
         if callable(spin):      # nodes that pace their own loop (the emulator)
             spin()
         else:
-            ex = executor_factory() if executor_factory else rclpy.executors.SingleThreadedExecutor()
+            specs = [s for s in process_specs(executor, realtime_priority) if not node.has_parameter(s.name)]
+            p = declare_and_validate(node, specs)
+            kind = p.get('executor', node.get_parameter('executor').value)
+            prio = p.get('realtime_priority', node.get_parameter('realtime_priority').value)
+            ex = executor_factory() if executor_factory else make_executor(node.context, kind)
             ex.add_node(node)
-            ex.spin()
+            text, err = raise_priority(prio, fifo_priority=NODE_FIFO_PRIORITY)
+            log = node.get_logger()
+            name = type(ex).__name__
+            if err is not None:
+                log.warning(f'realtime_priority={prio}: could not raise the priority fully ({err}); {text}; '
+                            f'executor {name}')
+            else:
+                log.info(f'executor {name}, realtime_priority={prio}: {text}')
+            spin_executor(ex, node.context)
     except ParameterError as e:
         print(f'[ERROR] {e}', file=sys.stderr)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if ex is not None:
+            try:
+                ex.remove_node(node)
+            except Exception:   # already shut down
+                pass
         if node is not None:
             close = getattr(node, 'close', None)
             if callable(close):

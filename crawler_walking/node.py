@@ -345,7 +345,10 @@ class WalkingLayerNode(Node):
 
 
 def main(args=None):
-    return run_node(WalkingLayerNode, args)
+    # Process parameters executor (default events) and realtime_priority (default none; crawler-bringup sets
+    # fifo in realtime mode: the walking layer closes the 1 kHz loop with the emulator, its process sleeps until a
+    # sample arrives and must then run before the machine's other processes).
+    return run_node(WalkingLayerNode, args, executor='events', realtime_priority='none')
 
 
 if __name__ == '__main__':
