@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install bench scenarios sweep clean
+.PHONY: demo test install bench scenarios leg-loss-study sweep clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -29,8 +29,12 @@ bench: $(STAMP)
 scenarios: $(STAMP)
 	$(BIN)/python -m crawler_bringup.scenario --all --out scenario_output
 
+# Fig. 5.11-5.13: 3 legs x 4 settings x 3 loss phases, 80 s each (about 25 min on 2 cores)
+leg-loss-study: $(STAMP)
+	$(BIN)/python -m crawler_bringup.leg_loss_study --jobs 2 --out leg_loss_study
+
 sweep: $(STAMP)
 	$(BIN)/crawler-gait-sim sweep --out sweep_output
 
 clean:
-	rm -rf $(VENV) build *.egg-info demo_output scenario_output sweep_output
+	rm -rf $(VENV) build *.egg-info demo_output scenario_output leg_loss_study sweep_output
