@@ -91,30 +91,17 @@ class FastLegs:
                     m20 * fx + m21 * fy + m22 * fz)
 
         def foot_force_at(i, t1, t2, t3, tx, ty, tz, cos=_cos, sin=_sin):
-            """``foot_force`` of leg ``i`` straight from its joint angles (the planar terms of ``foot_and_planar``
-            computed inline, without the foot position): one call per leg for callers that need only the force
-            (the walking layer's contact detection). Same operations, same results; None when singular."""
+            """``foot_force`` of leg ``i`` straight from its joint angles, without the foot position: one call
+            per leg for callers that need only the force (the walking layer's contact detection). Same
+            operations, same results; None when singular."""
             c1, s1 = cos(t1), sin(t1)
             a23 = t2 + t3
             a223 = t2 + 2 * t3
-            cA, sA = cos(t2), sin(t2)
             cB, sB = cos(a23), sin(a23)
             cC, sC = cos(a223), sin(a223)
-            X = l1 * cA + l2 * cB + l3 * cC
-            Z = l1 * sA + l2 * sB + l3 * sC
-            dX3 = -(l2 * sB + l3x2 * sC)
-            dZ3 = l2 * cB + l3x2 * cC
-            det = -Z * dZ3 - X * dX3
-            if X == 0.0 or det == 0.0 or not (det == det):
-                return None
-            m00, m01, m02, m10, m11, m12, m20, m21, m22, _, _, _ = legs[i]
-            ft = -tx / X
-            fr = (X * tz - ty * dZ3) / det
-            fz = (Z * tz + ty * dX3) / det
-            fx, fy = c1 * fr - s1 * ft, s1 * fr + c1 * ft
-            return (m00 * fx + m01 * fy + m02 * fz,
-                    m10 * fx + m11 * fy + m12 * fz,
-                    m20 * fx + m21 * fy + m22 * fz)
+            X = l1 * cos(t2) + l2 * cB + l3 * cC
+            Z = l1 * sin(t2) + l2 * sB + l3 * sC
+            return foot_force(i, c1, s1, cB, sB, cC, sC, X, Z, tx, ty, tz)
 
         self.foot_and_planar = foot_and_planar
         self.foot_force = foot_force
