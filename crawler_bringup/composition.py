@@ -46,12 +46,15 @@ class ComposedGraph:
         self.ex.add_node(self.odom)
         self._thread = threading.Thread(target=self._spin_others, name='walking+odometry', daemon=True)
         self.error = None
+        self._stopping = False
 
     def _spin_others(self):
         try:
             self.ex.spin()
-        except Exception as e:     # ExternalShutdownException at shutdown is normal
-            if self.hw.context.ok():
+        except Exception as e:
+            # ExternalShutdownException at shutdown is normal, and so is a handle the executor's own shutdown
+            # destroyed under a spin_once still running in this thread (InvalidHandle)
+            if self.hw.context.ok() and not self._stopping:
                 self.error = e
                 self.hw.request_stop()
 
@@ -60,6 +63,7 @@ class ComposedGraph:
         try:
             self.hw.spin()
         finally:
+            self._stopping = True
             self.ex.shutdown(timeout_sec=1.0)
             self._thread.join(timeout=2.0)
         if self.error is not None:

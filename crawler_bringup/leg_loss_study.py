@@ -7,9 +7,10 @@ the recovery gives the yaw drift rate and the pitch/roll oscillation minima, max
 
 Loss phases (``--phases-s``) shift the loss and recovery times by a fraction of a step cycle, to see whether a
 figure depends on the gait phase at which the leg is lost; the table reports the mean of |yaw drift| and of the
-amplitudes over them, and their spread. Measured on L3 at 30 mm/s (phases 0, 0.35, 0.7 s): the figures agree to
-0.003 deg/s and 0.02 deg, i.e. the adapted gait settles into the same cycle, so one phase per setting is the default
-and the comparison between settings is not a matter of chance.
+amplitudes over them, and their spread. Measured on L3 at 30 mm/s (phases 0, 0.35, 0.7 s; emulator of
+2026-12-12 before the friction fix): the figures agree to 0.003 deg/s and 0.02 deg, i.e. the adapted gait settles
+into the same cycle, so one phase per setting is the default and the comparison between settings is not a matter
+of chance.
 
 Writes DIR/study.json, DIR/study.md (a table per leg, measured and the thesis' statement) and DIR/leg_loss_study.png
 (one column per leg: |yaw drift| rate, pitch and roll amplitude per setting, mean with min-max bars).

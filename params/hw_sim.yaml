@@ -71,9 +71,9 @@ hw_sim:
     # torque-sensor flexure): position = q_link + tau / k and the compliance law acts on it, so k is in series
     # with the commanded stiffness; 0 = rigid (exact link angles) [0.0, 1000000.0] (read-only)
     # Default 500 Nm/rad (an estimate, no datasheet figure for the Crawler). The legs are DLR Hand II fingers:
-    # brushless motor (Hall sensors) -> tooth belt 1.2:1 / 2:1 -> 100:1 harmonic drive (1.8 Nm, 6000 rpm input:
-    # the belt sits on the motor side, its compliance is reflected with ratio^2 = 1e4 and vanishes) -> strain-gauge
-    # torque sensor -> link. A size-8 harmonic drive (~1e3 Nm/rad) in series with the sensor flexure (~1e3 Nm/rad)
+    # brushless motor (Hall sensors) -> tooth belt 1.2:1 / 2:1 -> 100:1 harmonic drive (1.8 Nm, 6000 rpm input;
+    # the proximal motor's 6000 rpm / 1.2 fits it, so the belt sits on the motor side, where its compliance is
+    # reflected with ratio^2 = 1e4 and vanishes) -> strain-gauge torque sensor -> link. A size-8 harmonic drive (~1e3 Nm/rad) in series with the sensor flexure (~1e3 Nm/rad)
     # gives ~5e2: 0.2-0.4 Nm of stance torque deflect 0.02-0.05 deg. Lower values (e.g. 40) exaggerate it, for
     # studies of unmeasured compliance (bench/odometry_emulator.py --hw-set drive_stiffness_nm_per_rad=40).
     drive_stiffness_nm_per_rad: 500.0
