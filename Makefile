@@ -29,7 +29,7 @@ bench: $(STAMP)
 scenarios: $(STAMP)
 	$(BIN)/python -m crawler_bringup.scenario --all --out scenario_output
 
-# Fig. 5.11-5.13: 3 legs x 3 speeds x 4 settings (reflexes off on loss), 80 s each (36 runs, about 20 min on 2 cores)
+# Fig. 5.11-5.13: 3 legs x 3 speeds x 4 settings (reflexes off on loss), 80 s each (36 runs, about 12 min on 2 cores)
 leg-loss-study: $(STAMP)
 	$(BIN)/python -m crawler_bringup.leg_loss_study --jobs 2 --speeds-mps 0.01,0.02,0.03 --out leg_loss_study
 

@@ -163,9 +163,9 @@ def plot_study(agg, path):
                 ax.set_ylabel(label)
             if i == 0:
                 ax.set_title(f'{leg} lost')
-    fig.legend(loc='upper center', ncol=len(SETTINGS), fontsize=9)
     fig.suptitle('Leg loss: COG shift and stiffness settings (mean, min-max over loss phases)', y=0.995, fontsize=10)
-    fig.tight_layout(rect=(0, 0, 1, 0.94))
+    fig.legend(loc='upper center', bbox_to_anchor=(0.5, 0.965), ncol=len(SETTINGS), fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 0.92))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
