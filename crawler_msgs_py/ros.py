@@ -42,9 +42,15 @@ def stamp_to_s(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def s_to_stamp(t: float) -> Time:
+def set_stamp(stamp: Time, t: float) -> Time:
+    """Write ``t`` seconds into an existing stamp (1 kHz paths reuse their messages); returns it."""
     ns = int(round(t * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+    return stamp
+
+
+def s_to_stamp(t: float) -> Time:
+    return set_stamp(Time(), t)
 
 
 # --------------------------------------------------------------------------- joint states

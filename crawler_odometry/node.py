@@ -16,7 +16,7 @@ from rclpy.parameter import Parameter
 from crawler_description.paths import flatten
 from crawler_msgs_py.layout import LEGS, MessageError, Topics
 from crawler_msgs_py.node_utils import Param, ParameterError, declare_and_validate, run_node
-from crawler_msgs_py.ros import QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state, make_diagnostics
+from crawler_msgs_py.ros import QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state, make_diagnostics, set_stamp
 
 from . import config as cfgmod
 from .estimator import LegOdometry
@@ -173,9 +173,7 @@ class LegOdometryNode(Node):
     def _fill(self, m: Odometry, est, position, quat, cov):
         # 1 kHz path: the message object is reused, the (fresh, float64) arrays of the estimate are assigned to
         # the fixed-size covariance fields as they are (rosidl takes ndarrays without a per-element copy).
-        ns = int(round(est.stamp_s * 1e9))                   # = s_to_stamp, without a new Time object
-        st = m.header.stamp
-        st.sec, st.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        set_stamp(m.header.stamp, est.stamp_s)
         pose = m.pose.pose
         pp, o = pose.position, pose.orientation
         pp.x, pp.y, pp.z = position.tolist()
