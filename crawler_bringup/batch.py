@@ -345,7 +345,8 @@ def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=T
         wc = WalkingController(params=wparams)
         wc.set_safety_value(bool(wparams.get('safety', {}).get('safety_value', True)))
         queues = _event_queues(sc)
-        wall, fell_at, yaw0, p0, emu_stats = _loop(emu, wc, queues, log, n, name, duration, progress, odo_proc)
+        wall, fell_at, yaw0, p0, emu_stats = _loop(emu, wc, queues, log, n, name, duration, progress, odo_proc,
+                                                   float(sc.get('joint_stiffness_factor', 1.0)))
     except BaseException:
         if odo_proc is not None:
             odo_proc.close()
@@ -420,8 +421,10 @@ def _base_pose_reader(emu):
     return via_ground_truth
 
 
-def _loop(emu, wc, queues, log, n, name, duration, progress, odo_proc):
-    """The 1 ms lockstep loop: timeline events, walking step, log row, emulator step."""
+def _loop(emu, wc, queues, log, n, name, duration, progress, odo_proc, stiffness_factor=1.0):
+    """The 1 ms lockstep loop: timeline events, walking step, log row, emulator step. ``stiffness_factor``
+    scales every commanded joint stiffness (scenario key ``joint_stiffness_factor``: the thesis' medium and
+    doubled stiffness settings of ch. 6)."""
     t0_wall = time.time()
     sample = emu.reset()
     wc.reset(sample)
@@ -456,6 +459,8 @@ def _loop(emu, wc, queues, log, n, name, duration, progress, odo_proc):
                     heads[qi] += 1
             next_ev = next_due()
         cmd = wc.step(sample)
+        if stiffness_factor != 1.0:
+            cmd.stiffness = cmd.stiffness * stiffness_factor
         L_t[k] = t
         L_pos[k] = sample.position
         L_vel[k] = sample.velocity

@@ -1,34 +1,116 @@
-"""Parameters of the leg odometry: defaults (= params/odometry.yaml), profiles per gait/terrain/stiffness, merging.
+"""Parameters of the leg odometry: one spec table (``SPECS``, ``crawler_msgs_py.params.Param``) shared by the core
+and the node, params/odometry.yaml holding the same values in ROS 2 format (node ``leg_odometry``, section
+``odometry``; a test keeps the two equal).
 
-The configuration is a nested dict like the ``odometry`` section of params/odometry.yaml. ``resolve`` accepts
-whatever the callers have at hand: None (file defaults), a profile name, the whole ``ros__parameters`` dict of the
-node (with ``odometry``, ``profiles``, ``profile``), or just an ``odometry`` dict, possibly partial.
+The configuration the core works with is the nested dict of that section (``contact``, ``stage1``, ``stage2``,
+``stage3``, ``covariance``, ``adaptation``, ...). ``resolve`` accepts what callers have at hand: None (file values),
+the node's ``ros__parameters`` dict (with ``odometry``), or a (partial) ``odometry`` dict whose values win. Every
+value is checked against its spec (range, type); a bad one raises ``ConfigError`` naming the key, e.g.
+``parameter 'odometry.contact.enter_force_n' = -5: below the minimum 0.1``.
+
+There are no per-case profiles: the estimator selects its parameter set itself (``adaptation``, thesis sec.
+6.3.2: "initiated automatically by stronger reflex activations and height differences within the legs").
 """
 import copy
 
-from crawler_description.paths import load_ros_params, param_file
+from crawler_description.paths import flatten, load_ros_params, param_file
+from crawler_msgs_py.params import Param, ParameterError
 
 NODE_NAME = 'leg_odometry'
-
-# Built-in copy of the base values, used when params/odometry.yaml cannot be found; the file wins.
-BUILTIN = {
-    'contact': {'enter_force_n': 3.0, 'stay_force_n': 1.5},
-    'stage1': {'min_contacts': 3, 'min_spread_m': 0.02, 'slip_threshold_m': 1.0e-5,
-               'discard_threshold_m': 8.0e-5, 'invalid_window_s': 1.0, 'invalid_after_discards': 100,
-               'foot_contact_point': True, 'full_weight_force_n': 15.0},
-    'stage2': {'min_contacts': 3, 'min_force_ratio': 0.5, 'max_force_ratio': 1.6,
-               'init_tilt_from_torques': True, 'init_samples': 50, 'compensate_leg_gravity': True,
-               'support_force_n': 1.0},
-    'stage3': {'qp_rad2': [2.0e-8, 2.0e-8], 'qm_rad2': [0.05, 0.05], 'p0_rad2': [1.0e-4, 1.0e-4]},
-    'covariance': {'translation_noise_per_m': 0.02, 'min_translation_std_m': 1.0e-6,
-                   'yaw_noise_rad_per_rad': 0.04},
-    'twist_time_constant_s': 0.1,
-    'clock_jump_back_s': 0.01,
-}
+PREFIX = 'odometry.'
 
 
-class ConfigError(ValueError):
+class ConfigError(ParameterError):
     """A bad odometry parameter; the message names it."""
+
+
+def _p(name, default, description, lo=None, hi=None):
+    return Param(PREFIX + name, default, description, lo, hi)
+
+
+def _pair(name, default, description, lo, hi):
+    def check(v):
+        if not isinstance(v, (list, tuple)) or len(v) != 2:
+            return 'expected [pitch, roll] values'
+        return None
+    return Param(PREFIX + name, default, description, lo, hi, check=check)
+
+
+SPECS = (
+    # contact (sec. 6.3.2): two thresholds on the support force f_z of each foot, a higher one to enter stance
+    _p('contact.enter_force_n', 4.0, 'support force f_z that starts a stance (skips touch-down and loading)',
+       0.1, 100.0),
+    _p('contact.stay_force_n', 3.0, 'support force f_z below which a stance ends (<= enter_force_n)', 0.0, 100.0),
+    # stage 1 (sec. 6.2.1)
+    Param(PREFIX + 'stage1.min_contacts', 3, 'feet needed for the rigid fit (>= 3, non-collinear)', 3, 6),
+    _p('stage1.min_spread_m', 0.02, 'second singular value of the centred foot cloud (non-collinear)', 1e-6, 1.0),
+    _p('stage1.slip_threshold_m', 1.0e-5, '1st threshold: rms fit residual per step that triggers the slip '
+       'handling (drop the leg whose distances changed most)', 1e-9, 0.01),
+    _p('stage1.discard_threshold_m', 2.0e-5, '2nd threshold: residual above it -> the increment is discarded',
+       1e-9, 0.01),
+    _p('stage1.invalid_window_s', 1.0, 'sliding window for counting discarded increments', 0.01, 60.0),
+    Param(PREFIX + 'stage1.invalid_after_discards', 100, 'more discards than this in the window -> invalid', 0,
+          100000),
+    Param(PREFIX + 'stage1.foot_contact_point', True, 'pair the material contact points of the rolling spherical '
+          'feet, not the sphere centres'),
+    _p('stage1.full_weight_force_n', 15.0, 'fit weight of a foot = min(1, f_z / this) (0 = binary weights)', 0.0,
+       1000.0),
+    # stage 2 (sec. 6.2.2)
+    Param(PREFIX + 'stage2.min_contacts', 3, 'legs needed for a gravity measurement', 1, 6),
+    _p('stage2.min_force_ratio', 0.5, '|sum f| / (m g) accepted range for a gravity measurement: low end', 0.01,
+       10.0),
+    _p('stage2.max_force_ratio', 1.6, '|sum f| / (m g) accepted range: high end', 0.01, 10.0),
+    Param(PREFIX + 'stage2.init_tilt_from_torques', True, 'start frame = gravity-aligned body frame at the start'),
+    Param(PREFIX + 'stage2.init_samples', 50, 'torque samples averaged for the initial tilt', 1, 100000),
+    Param(PREFIX + 'stage2.compensate_leg_gravity', True, 'subtract the torques carrying the leg links'),
+    _p('stage2.support_force_n', 1.0, 'legs with f_z above this make up the gravity vector (0 = the stance legs)',
+       0.0, 100.0),
+    # stage 3 (sec. 6.2.3): per-step (1 kHz) covariances of the tilt error-state Kalman filter
+    _pair('stage3.qp_rad2', [2.0e-8, 2.0e-8], 'process noise (pitch, roll) per step', 1e-15, 1.0),
+    _pair('stage3.qm_rad2', [0.05, 0.05], 'measurement noise (pitch, roll) of stage 2', 1e-12, 100.0),
+    _pair('stage3.p0_rad2', [1.0e-4, 1.0e-4], 'initial covariance (pitch, roll)', 1e-12, 100.0),
+    # published covariance
+    _p('covariance.translation_noise_per_m', 0.02, '1-sigma odometry drift per metre travelled', 0.0, 10.0),
+    _p('covariance.min_translation_std_m', 1.0e-6, 'floor per increment', 1e-12, 1.0),
+    _p('covariance.yaw_noise_rad_per_rad', 0.04, '1-sigma yaw drift per radian turned', 0.0, 10.0),
+    _p('twist_time_constant_s', 0.1, 'low-pass of the 1 kHz increments for the published twist', 0.0, 10.0),
+    _p('clock_jump_back_s', 0.01, 'a stamp this far behind the last one = emulator restart', 1e-6, 1e6),
+    # adaptation: what the estimator takes from the walking layer's gait_state, and its own parameter-set switch
+    Param(PREFIX + 'adaptation.exclude_lost_legs', True, 'legs the walking layer reports lost (gait_state phase 2) '
+          'never enter the fit or the gravity vector'),
+    Param(PREFIX + 'adaptation.exclude_reflex_legs', True, 'legs in a search or elevator reflex (gait_state) never '
+          'enter the fit; a gravity measurement with such a leg carrying load is skipped'),
+    Param(PREFIX + 'adaptation.exclude_swing_legs', False, 'legs in swing (gait_state phase 1) never enter the fit'),
+    _p('adaptation.rough_reflex_rate_per_s', 0.5, 'reflex activations per second (gait_state, all legs, over '
+       'rough_window_s) that switch to the rough parameter set (0 = never by reflexes)', 0.0, 100.0),
+    _p('adaptation.rough_height_deviation_m', 0.006, 'largest deviation of a stance foot from the plane through '
+       'the stance feet that switches to the rough set (0 = never by heights)', 0.0, 1.0),
+    _p('adaptation.rough_window_s', 4.0, 'window of the reflex rate and the foot-height deviation', 0.1, 600.0),
+    _p('adaptation.rough_hold_s', 6.0, 'the rough set stays this long after the last trigger', 0.0, 600.0),
+    _p('adaptation.rough.contact.stay_force_n', 2.5, 'rough set: stay threshold', 0.0, 100.0),
+    Param(PREFIX + 'adaptation.rough.stage1.foot_contact_point', False, 'rough set: rolling-foot pairing (feet '
+          'slide rather than roll on stones)'),
+    _pair('adaptation.rough.stage3.qp_rad2', [1.0e-8, 1.0e-8], 'rough set: process noise (pitch, roll)', 1e-15,
+          1.0),
+)
+SPEC_BY_NAME = {s.name: s for s in SPECS}
+MODES = ('level', 'rough')
+
+
+def _nest(flat: dict) -> dict:
+    out = {}
+    for name, value in flat.items():
+        node = out
+        parts = name.split('.')
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = copy.deepcopy(value)
+    return out
+
+
+def defaults() -> dict:
+    """The spec defaults as the nested ``odometry`` dict."""
+    return _nest({s.name[len(PREFIX):]: s.default for s in SPECS})
 
 
 def deep_update(dst: dict, src: dict) -> dict:
@@ -41,7 +123,7 @@ def deep_update(dst: dict, src: dict) -> dict:
 
 
 def load_file(path=None) -> dict:
-    """The node section of params/odometry.yaml ({'profile', 'odometry', 'profiles', ...}); {} if missing."""
+    """The node section of params/odometry.yaml ({'odometry', 'publish_tf', ...}); {} if missing."""
     try:
         path = path or param_file('odometry.yaml')
         return load_ros_params(path, NODE_NAME)
@@ -50,89 +132,72 @@ def load_file(path=None) -> dict:
 
 
 def base_config(file_params: dict = None) -> dict:
-    cfg = copy.deepcopy(BUILTIN)
+    cfg = defaults()
     fp = load_file() if file_params is None else file_params
-    return deep_update(cfg, fp.get('odometry', {}))
+    return deep_update(cfg, fp.get('odometry', {}) or {})
 
 
-def profiles(file_params: dict = None) -> dict:
-    fp = load_file() if file_params is None else file_params
-    return copy.deepcopy(fp.get('profiles', {}) or {})
-
-
-def resolve(params=None, profile: str = None):
-    """-> (config dict, profiles dict, active profile name or None)."""
-    file_params = load_file()
-    profs = profiles(file_params)
-    base = base_config(file_params)
-    active = file_params.get('profile')
-    override = {}
-    if isinstance(params, str):
-        active = params
-    elif isinstance(params, dict):
-        if 'odometry' in params or 'profiles' in params or 'profile' in params:
-            # The layout of params/odometry.yaml (node parameters): `odometry` is the base, the profile on top.
-            deep_update(base, params.get('odometry', {}) or {})
-            deep_update(profs, params.get('profiles', {}) or {})
-            active = params.get('profile', active)
-        else:
-            override = params   # a plain (partial) odometry dict: explicit values win over the profile
+def resolve(params=None) -> dict:
+    """-> the validated nested odometry config: file values, then ``params`` on top."""
+    cfg = base_config()
+    if isinstance(params, dict):
+        deep_update(cfg, params.get('odometry', {}) if 'odometry' in params else params)
     elif params is not None:
-        raise ConfigError(f'odometry params: expected a dict or a profile name, got {type(params).__name__}')
-    if profile is not None:
-        active = profile
-    if active in ('', None):
-        active = None
-    elif active not in profs:
-        raise ConfigError(f'parameter "profile" = {active!r}: unknown profile, expected one of {sorted(profs)}')
-    cfg = copy.deepcopy(base)
-    if active:
-        deep_update(cfg, profs[active])
-    deep_update(cfg, override)   # explicit values win over the profile
-    validate(cfg)
-    return cfg, profs, active
+        raise ConfigError(f'odometry params: expected a dict, got {type(params).__name__}')
+    return validate(cfg)
 
 
-def _pos(cfg, path, allow_zero=False):
-    v = get(cfg, path)
-    vals = v if isinstance(v, (list, tuple)) else [v]
-    for x in vals:
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or x != x or x in (float('inf'), float('-inf')):
-            raise ConfigError(f'parameter "odometry.{path}" = {v!r}: must be a finite number')
-        if x < 0 or (x == 0 and not allow_zero):
-            raise ConfigError(f'parameter "odometry.{path}" = {v!r}: must be {"" if allow_zero else "> 0"}'
-                              f'{">= 0" if allow_zero else ""}')
-    return v
+def mode_config(cfg: dict, mode: str) -> dict:
+    """The parameter set of ``mode``: the base values, with the ``adaptation.rough`` overrides for 'rough'."""
+    if mode not in MODES:
+        raise ConfigError(f'odometry mode {mode!r}: expected one of {MODES}')
+    out = copy.deepcopy(cfg)
+    if mode == 'rough':
+        deep_update(out, cfg['adaptation']['rough'])
+    return out
 
 
 def get(cfg: dict, path: str):
     node = cfg
     for part in path.split('.'):
         if not isinstance(node, dict) or part not in node:
-            raise ConfigError(f'parameter "odometry.{path}" missing')
+            raise ConfigError(f"parameter '{PREFIX}{path}' missing")
         node = node[part]
     return node
 
 
-def validate(cfg: dict):
-    for p in ('contact.enter_force_n', 'contact.stay_force_n', 'stage1.min_spread_m', 'stage1.slip_threshold_m',
-              'stage1.discard_threshold_m', 'stage1.invalid_window_s', 'stage2.min_force_ratio',
-              'stage2.max_force_ratio', 'stage3.qp_rad2', 'stage3.qm_rad2', 'stage3.p0_rad2',
-              'covariance.min_translation_std_m', 'clock_jump_back_s'):
-        _pos(cfg, p)
-    for p in ('covariance.translation_noise_per_m', 'covariance.yaw_noise_rad_per_rad', 'twist_time_constant_s',
-              'stage1.invalid_after_discards', 'stage2.init_samples', 'stage2.support_force_n',
-              'stage1.full_weight_force_n'):
-        _pos(cfg, p, allow_zero=True)
-    if get(cfg, 'contact.stay_force_n') > get(cfg, 'contact.enter_force_n'):
-        raise ConfigError('parameter "odometry.contact.stay_force_n" must not exceed contact.enter_force_n '
-                          '(sec. 6.3.2: the entry threshold is the higher one)')
+def validate(cfg: dict) -> dict:
+    """Every key known and within its spec; the cross checks of the thresholds. -> cfg."""
+    flat = flatten(cfg, PREFIX)
+    for name, value in flat.items():
+        spec = SPEC_BY_NAME.get(name)
+        if spec is None:
+            raise ConfigError(f'unknown parameter {name!r} (known: see crawler_odometry.config.SPECS)')
+        if isinstance(spec.default, bool):
+            if not isinstance(value, bool):
+                raise ConfigError(f'parameter {name!r} = {value!r}: expected true or false')
+        elif isinstance(spec.default, (int, float, list)) and not isinstance(spec.default, bool):
+            vals = value if isinstance(value, (list, tuple)) else [value]
+            if isinstance(spec.default, list) != isinstance(value, (list, tuple)) or any(
+                    isinstance(v, bool) or not isinstance(v, (int, float)) for v in vals):
+                raise ConfigError(f'parameter {name!r} = {value!r}: expected '
+                                  f'{"a list of numbers" if isinstance(spec.default, list) else "a number"}')
+        try:
+            spec.validate(value)
+        except ParameterError as e:
+            raise ConfigError(str(e)) from None
+    for name in SPEC_BY_NAME:
+        if name not in flat:
+            raise ConfigError(f'parameter {name!r} missing')
+    for mode in MODES:
+        m = cfg if mode == 'level' else deep_update(copy.deepcopy(cfg), cfg['adaptation']['rough'])
+        if get(m, 'contact.stay_force_n') > get(m, 'contact.enter_force_n'):
+            key = 'contact.stay_force_n' if mode == 'level' else 'adaptation.rough.contact.stay_force_n'
+            raise ConfigError(f"parameter '{PREFIX}{key}' = {get(m, 'contact.stay_force_n')}: must not exceed "
+                              f"odometry.contact.enter_force_n (sec. 6.3.2: the entry threshold is the higher one)")
     if get(cfg, 'stage1.discard_threshold_m') < get(cfg, 'stage1.slip_threshold_m'):
-        raise ConfigError('parameter "odometry.stage1.discard_threshold_m" must be >= stage1.slip_threshold_m')
-    if int(get(cfg, 'stage1.min_contacts')) < 3:
-        raise ConfigError('parameter "odometry.stage1.min_contacts" must be >= 3 (rigid fit, sec. 6.2.1)')
-    for p in ('stage3.qp_rad2', 'stage3.qm_rad2', 'stage3.p0_rad2'):
-        v = get(cfg, p)
-        if not isinstance(v, (list, tuple)) or len(v) != 2:
-            raise ConfigError(f'parameter "odometry.{p}" = {v!r}: expected [pitch, roll] variances')
+        raise ConfigError(f"parameter 'odometry.stage1.discard_threshold_m' = "
+                          f"{get(cfg, 'stage1.discard_threshold_m')}: must be >= stage1.slip_threshold_m")
+    if get(cfg, 'stage2.max_force_ratio') < get(cfg, 'stage2.min_force_ratio'):
+        raise ConfigError("parameter 'odometry.stage2.max_force_ratio' must be >= stage2.min_force_ratio")
     return cfg

@@ -5,7 +5,15 @@ Pure Python/numpy, no rclpy: the node, the tests, the evaluation harness and the
 
 Frames: ``odom`` is the gravity-aligned body frame at the start (sec. 6.2.1; REP-105: continuous, never jumps),
 ``base_link`` x forward, y left, z up. Orientation ``R`` maps base_link into odom, R = Rz(yaw) Ry(pitch) Rx(roll).
+
+Adaptation (sec. 6.3.2): besides the joint states, ``set_gait_state`` takes the walking layer's ``gait_state``
+(the node subscribes to it; the batch evaluation replays the logged one at the same rate). Lost legs and legs in a
+search or elevator reflex never enter the point-cloud fit, lost legs never the gravity vector, and a gravity
+measurement is skipped while a reflex leg carries load. The estimator selects its parameter set itself: the
+``rough`` set while reflexes fire often or its stance feet do not lie in one plane (gravel, steps), the level set
+otherwise ("initiated automatically by stronger reflex activations and height differences within the legs").
 """
+from collections import deque
 import math
 from dataclasses import dataclass, field
 from typing import Optional
@@ -13,6 +21,7 @@ from typing import Optional
 import numpy as np
 
 from crawler_description.model import LEGS, default_model
+from crawler_msgs_py.layout import GAIT_LEG_FIELDS, GAIT_STATE_LENGTH
 
 from . import config as cfgmod
 from .contact import ContactDetector
@@ -24,6 +33,10 @@ from .stage3 import TiltESKF, euler_zyx, matrix_to_quat_xyzw, orthonormalize, ro
 GRAVITY = 9.81
 _ORTHONORMALIZE_EVERY = 1000
 _ZEROS_6x6 = np.zeros((6, 6))
+_HEIGHT_EVERY = 20                 # samples between two checks of the stance-foot heights (50 Hz)
+_NF = len(GAIT_LEG_FIELDS)
+_PHASE, _SEARCH, _ELEVATOR = (GAIT_LEG_FIELDS.index(f) for f in ('phase', 'search', 'elevator'))
+_REFLEX_FIELDS = tuple(GAIT_LEG_FIELDS.index(f) for f in ('stretch', 'search', 'elevator'))
 
 
 @dataclass
@@ -51,15 +64,16 @@ class OdometryEstimate:
     fit_rms_m: float = 0.0
     discards_in_window: int = 0
     status: str = 'initialising'             # 'ok' | 'initialising' | 'invalid: ...'
+    mode: str = 'level'                      # the parameter set in use: 'level' | 'rough'
 
 
 class LegOdometry:
-    """Three-stage leg odometry. ``params``: None (params/odometry.yaml), a profile name, or a nested dict."""
+    """Three-stage leg odometry. ``params``: None (params/odometry.yaml) or a (partial) nested dict on top."""
 
     def __init__(self, model=None, params=None):
         self.model = model if model is not None else default_model()
-        self.cfg, self.profiles, self.profile = cfgmod.resolve(params)
-        self._explicit = params if isinstance(params, dict) else None
+        self.cfg = cfgmod.resolve(params)
+        self.mode = 'level'
         self.weight_n = float(self.model.total_mass) * GRAVITY
         self._M_body_0 = np.einsum('lij,jk->lik', self.model.R_body_B, self.model.R_B0)   # frame 0 -> base_link
         c = self.cfg['contact']
@@ -73,23 +87,36 @@ class LegOdometry:
 
     # ------------------------------------------------------------------ configuration
     def _apply_cfg(self):
-        c = self.cfg['contact']
+        base = self.cfg
+        ad = base['adaptation']
+        self.exclude_lost = bool(ad['exclude_lost_legs'])
+        self.exclude_reflex = bool(ad['exclude_reflex_legs'])
+        self.exclude_swing = bool(ad['exclude_swing_legs'])
+        self.rough_rate = float(ad['rough_reflex_rate_per_s'])
+        self.rough_dev = float(ad['rough_height_deviation_m'])
+        self.rough_window = float(ad['rough_window_s'])
+        self.rough_hold = float(ad['rough_hold_s'])
+        self.active_cfg = cfgmod.mode_config(base, self.mode)
+        self._configure_stages(self.active_cfg)
+
+    def _configure_stages(self, cfg):
+        c = cfg['contact']
         self.contact.set_thresholds(c['enter_force_n'], c['stay_force_n'])
-        self.stage1.configure(self.cfg)
-        self.stage2.configure(self.cfg)
+        self.stage1.configure(cfg)
+        self.stage2.configure(cfg)
         P = self.filter.P
-        self.filter.configure(self.cfg)
+        self.filter.configure(cfg)
         self.filter.P = P                      # keep the filter's current confidence across a switch
-        cv = self.cfg['covariance']
+        cv = cfg['covariance']
         self.k_trans = float(cv['translation_noise_per_m'])
         self.min_std = float(cv['min_translation_std_m'])
         self.k_yaw = float(cv['yaw_noise_rad_per_rad'])
-        self.twist_tau = float(self.cfg['twist_time_constant_s'])
-        self.jump_back_s = float(self.cfg['clock_jump_back_s'])
-        s1c = self.cfg['stage1']
+        self.twist_tau = float(cfg['twist_time_constant_s'])
+        self.jump_back_s = float(cfg['clock_jump_back_s'])
+        s1c = cfg['stage1']
         self.rolling_radius = (float(self.model.params.get('foot_radius_m', 0.0))
                                if s1c.get('foot_contact_point', True) else 0.0)
-        s2 = self.cfg['stage2']
+        s2 = cfg['stage2']
         self.leg_gravity = LegGravity(self.model, GRAVITY) if s2.get('compensate_leg_gravity', True) else None
         self._kernel = LegKernel(self.model, self.leg_gravity.A if self.leg_gravity is not None else None)
         # Load-dependent fit weights (0 = the thesis' binary weights): a foot carrying less than this support
@@ -99,16 +126,38 @@ class LegOdometry:
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
         self.init_samples = max(1, int(s2['init_samples']))
 
-    def set_profile(self, name: str):
-        """Switch the parameter set (sec. 6.3.2) at run time, without touching the pose."""
-        cfg, profs, active = cfgmod.resolve(self._explicit, profile=name)
-        self.cfg, self.profiles, self.profile = cfg, profs, active
-        self._apply_cfg()
-
     def set_config(self, cfg: dict):
-        """Replace the (already resolved) configuration at run time, e.g. from node parameters."""
+        """Replace the configuration at run time (e.g. from node parameters), without touching the pose."""
         self.cfg = cfgmod.validate(cfgmod.deep_update(cfgmod.base_config(), cfg))
         self._apply_cfg()
+
+    def _set_mode(self, mode: str):
+        """Switch the parameter set (sec. 6.3.2) without touching the pose."""
+        if mode != self.mode:
+            self.mode = mode
+            self.mode_switches += 1
+            self.active_cfg = cfgmod.mode_config(self.cfg, mode)
+            self._configure_stages(self.active_cfg)
+
+    def set_gait_state(self, data):
+        """The walking layer's ``gait_state`` (``crawler_msgs_py.layout``: GaitState or its flat array), as
+        published: lost legs (phase 2), swing legs, legs in reflexes, and reflex activations (rising edges)."""
+        a = data.to_array() if hasattr(data, 'to_array') else data
+        a = a.tolist() if isinstance(a, np.ndarray) else list(a)
+        if len(a) != GAIT_STATE_LENGTH:
+            return                              # malformed: keep the last one
+        legs = [a[i * _NF:(i + 1) * _NF] for i in range(6)]
+        self.lost = [row[_PHASE] == 2.0 for row in legs]
+        self.swing = [row[_PHASE] == 1.0 for row in legs]
+        self.in_reflex = [row[_SEARCH] > 0.5 or row[_ELEVATOR] > 0.5 for row in legs]
+        t = float(a[6 * _NF])                   # stamp_s
+        active = [[row[f] > 0.5 for f in _REFLEX_FIELDS] for row in legs]
+        if self._reflex_prev is not None:
+            n = sum(1 for now, before in zip(active, self._reflex_prev) for x, y in zip(now, before) if x and not y)
+            if n:
+                self._reflex_times.append((t, n))
+        self._reflex_prev = active
+        self._gait_seen = True
 
     # ------------------------------------------------------------------ state
     def reset(self):
@@ -138,6 +187,40 @@ class LegOdometry:
         self._q_prev = None
         self._fz_prev = None
         self._up_guess = None
+        self.lost = [False] * 6
+        self.swing = [False] * 6
+        self.in_reflex = [False] * 6
+        self._gait_seen = False
+        self._reflex_prev = None
+        self._reflex_times = deque()
+        self._heights = deque()
+        self._last_rough_trigger = -math.inf
+        self.mode_switches = 0
+        if self.mode != 'level':
+            self._set_mode('level')
+            self.mode_switches = 0
+
+    def _adapt(self, t, feet, contact):
+        """The automatic parameter-set switch: reflex rate (gait_state) and foot-height deviation (own FK)."""
+        if self._n_updates % _HEIGHT_EVERY == 0:
+            dev = _plane_deviation(feet, contact)
+            if dev is not None:
+                self._heights.append((t, dev))
+        w0 = t - self.rough_window
+        while self._heights and self._heights[0][0] < w0:
+            self._heights.popleft()
+        while self._reflex_times and self._reflex_times[0][0] < w0:
+            self._reflex_times.popleft()
+        trig = False
+        if self.rough_dev > 0.0 and self._heights:
+            # the median over the window: one foot touching a stone edge for a moment is not rough ground
+            devs = sorted(d for _, d in self._heights)
+            trig = devs[len(devs) // 2] > self.rough_dev
+        if not trig and self.rough_rate > 0.0 and self._reflex_times:
+            trig = sum(n for _, n in self._reflex_times) / self.rough_window > self.rough_rate
+        if trig:
+            self._last_rough_trigger = t
+        self._set_mode('rough' if t - self._last_rough_trigger <= self.rough_hold else 'level')
 
     def _reinitialise(self):
         """Emulator restart (clock jumped back): new contact history, same pose (odom stays continuous)."""
@@ -182,6 +265,15 @@ class LegOdometry:
         self._q_prev = q_l
         fz = [f[2] for f in forces]
         contact = self.contact.update_fz(fz)
+        lost = self.lost if self.exclude_lost else None
+        if self._gait_seen:
+            # legs the walking layer knows are not standing still on the ground leave the fit
+            fit_contact = [c and not ((lost is not None and lo) or (self.exclude_reflex and rx)
+                                      or (self.exclude_swing and sw))
+                           for c, lo, rx, sw in zip(contact, self.lost, self.in_reflex, self.swing)]
+        else:
+            fit_contact = contact
+        self._adapt(t, feet, fit_contact)
         load = None
         if self.full_weight_force_n > 0.0:
             inv = 1.0 / self.full_weight_force_n
@@ -189,8 +281,11 @@ class LegOdometry:
             # NaN (singular leg) never has contact, so its weight is never used
             load = [min(1.0, min(a, b) * inv) for a, b in zip(fz, prev)]
         self._fz_prev = fz
-        s1 = self.stage1.step(t, feet, contact, shift, load)
-        meas = self.stage2.measure(forces, contact)
+        s1 = self.stage1.step(t, feet, fit_contact, shift, load)
+        meas = self.stage2.measure(forces, contact, lost)
+        if meas is not None and self.exclude_reflex and self._gait_seen and any(
+                rx and f > self.stage2.support_force_n for rx, f in zip(self.in_reflex, fz)):
+            meas = None                          # a reflex leg pushing on an obstacle: not gravity
 
         if not self.initialised and meas is not None:
             # Start frame = gravity-aligned body frame at the start: average the first torque tilts.
@@ -227,7 +322,7 @@ class LegOdometry:
             w_odo = rotvec(R_odo)
             self._propagate_covariance(s1, R_odo, d_world, w_odo)
             self._update_twist(s1, R_odo, dt, w_odo)
-        return self._estimate(t, s1, contact, reinit, meas)
+        return self._estimate(t, s1, fit_contact, reinit, meas)
 
     def _rolling_correction(self, q, dq):
         """Per-foot shift that pairs the material contact point of each spherical foot over one step.
@@ -324,6 +419,22 @@ class LegOdometry:
             reinitialised=bool(reinit), stage1_rpy=np.array([roll1, pitch1, yaw1]), stage1_pose_covariance=cov1,
             tilt_measured=(np.array([meas[0], meas[1]]) if meas is not None else np.full(2, np.nan)),
             stage1_status=(s1.status if s1 is not None else STATUS_INIT),
-            fit_rms_m=(s1.rms_m if s1 is not None else 0.0), discards_in_window=in_window, status=status)
+            fit_rms_m=(s1.rms_m if s1 is not None else 0.0), discards_in_window=in_window, status=status,
+            mode=self.mode)
         self.last = est
         return est
+
+
+def _plane_deviation(feet, contact):
+    """Largest distance of a stance foot from the least-squares plane through the stance feet (None: < 4 feet).
+    Zero on any plane, level or sloped; gravel and steps put feet off the plane ("height differences within the
+    legs", sec. 6.3.2)."""
+    pts = [f for f, c in zip(feet, contact) if c]
+    if len(pts) < 4:
+        return None
+    a = np.array(pts, float)
+    if not np.isfinite(a).all():
+        return None
+    a -= a.mean(axis=0)
+    normal = np.linalg.svd(a, full_matrices=False)[2][2]
+    return float(np.abs(a @ normal).max())

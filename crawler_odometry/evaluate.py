@@ -97,7 +97,6 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='crawler-odometry-eval', description=__doc__.split('\n\n')[0])
     ap.add_argument('input', help='scenario output folder / log.npz, or a rosbag2 folder')
     ap.add_argument('--out', required=True, help='output folder: table, metrics JSON, TUM files, plots')
-    ap.add_argument('--profile', default=None, help='odometry parameter profile (params/odometry.yaml)')
     ap.add_argument('--params', default=None, help='an odometry.yaml in ROS 2 format (node leg_odometry)')
     ap.add_argument('--label', default=None, help='title of the plots and the table')
     args = ap.parse_args(argv)
@@ -111,23 +110,21 @@ def main(argv=None) -> int:
         params = None
         if args.params:
             params = cfgmod.load_file(args.params)
-        if args.profile:
-            params = dict(params or {})
-            params['profile'] = args.profile
         result = evaluate_log(log, out_dir=args.out, params=params, label=args.label or Path(args.input).name)
     except (InputError, cfgmod.ConfigError, OSError) as e:
         print(f'crawler-odometry-eval: error: {e}', file=sys.stderr)
         return 2
     print(format_table(result))
     f, s1 = result['fused'], result['stage1']
-    print(f'fused: {f["position_error_pct"]:.2f} % of {f["path_length_m"]:.3f} m, yaw error {f["yaw_error_deg"]:.2f}'
-          f' deg, pitch/roll rms {f["pitch_rms_deg"]:.2f}/{f["roll_rms_deg"]:.2f} deg; stage 1 alone: '
-          f'{s1["position_error_pct"]:.2f} %; {result["update_time_us"]:.0f} us per update')
+    print(f'fused: {f["endpoint_pct"]:.2f} % of {f["path_m"]:.3f} m (0.5 m pieces: median {f["rpe_median_pct"]:.2f}'
+          f' %, worst {f["rpe_worst_pct"]:.2f} %), yaw error {f["yaw_error_deg"]:+.2f} deg, pitch/roll rms '
+          f'{f["pitch_rms_deg"]:.2f}/{f["roll_rms_deg"]:.2f} deg; stage 1 alone: {s1["endpoint_pct"]:.2f} %; '
+          f'{result["update_time_us"]:.0f} us per update')
     print(f'written to {args.out}: {", ".join(result.get("files", []))}')
-    summary = {k: result[k] for k in ('stage1', 'fused', 'checkpoints', 'profile', 'valid_fraction')}
+    summary = {k: result[k] for k in ('stage1', 'fused', 'checkpoints', 'mode_switches', 'valid_fraction')}
     with open(Path(args.out) / 'summary_odometry.json', 'w') as fh:
-        from .evaluation import _json_safe
-        json.dump(_json_safe(summary), fh, indent=2)
+        from .metrics import json_safe
+        json.dump(json_safe(summary), fh, indent=2)
     return 0
 
 

@@ -3,8 +3,8 @@
 ``evaluate_log(log)`` runs the estimator over the recorded joint states (the same ``LegOdometry.update`` the node
 calls), expresses the ground truth in the odometry's start frame (gravity-aligned body frame at the start: the
 ground-truth start position and yaw removed) and reports, for stage 1 alone and for the fused estimate:
-- at the end of the run: dx, dy, dz, position error (m and % of the travelled path), absolute yaw error, rms of the
-  yaw/pitch/roll errors, KITTI-style drift over path segments;
+- over the whole run: the measures of ``crawler_odometry.metrics.segment_errors`` (endpoint error in % of the
+  smoothed ground-truth path, relative error over every 0.5 m, yaw error per 90 deg turned, pitch/roll rms, z);
 - checkpoints at 0.5/1.0/1.5 m travelled in x of the start frame (Table 6.1) and at |yaw| = 30/60/90 deg (Table 6.2);
 and, with ``out_dir``, writes TUM trajectories (for ``evo``), a markdown table, metrics JSON and plots.
 """
@@ -17,20 +17,45 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from crawler_msgs_py.layout import JointSample
+from crawler_msgs_py.layout import GAIT_GLOBAL_FIELDS, GAIT_LEG_FIELDS, GAIT_STATE_LENGTH, JointSample
 
 from .estimator import LegOdometry
+from .metrics import euler_angles, ground_truth_in_start_frame, json_safe, segment_errors, smoothed_path, turned_angle
 
 X_CHECKPOINTS_M = (0.5, 1.0, 1.5)
 YAW_CHECKPOINTS_DEG = (30.0, 60.0, 90.0)
-KITTI_SEGMENTS_M = (0.25, 0.5, 1.0)
-PATH_SAMPLE_S = 0.05          # the path length is measured on 20 Hz samples ...
-PATH_SMOOTH_S = 2.0           # ... of the body position averaged over about one gait cycle
 STAGES = ('stage1', 'fused')
+GAIT_STATE_PERIOD_S = 0.02    # the walking node's default gait_state_period_s: the replay has the node's rate
 
 
-def run_estimator(log, params=None, model=None, odometry: LegOdometry = None) -> dict:
-    """Feed every joint-state sample of ``log`` to the estimator; -> arrays of both stages (N rows)."""
+def gait_state_rows(log) -> np.ndarray:
+    """The ``gait_state`` messages the walking node would have published, rebuilt from a scenario log (phase,
+    reflex flags, applied command per sample): (N, GAIT_STATE_LENGTH); None when the log has no gait columns."""
+    if 'phase' not in log or 'reflex' not in log:
+        return None
+    t = np.asarray(log['t'], float)
+    n = len(t)
+    out = np.zeros((n, GAIT_STATE_LENGTH))
+    rows = out[:, :6 * len(GAIT_LEG_FIELDS)].reshape(n, 6, len(GAIT_LEG_FIELDS))
+    rows[:, :, GAIT_LEG_FIELDS.index('phase')] = np.asarray(log['phase'])
+    rx = np.asarray(log['reflex']).reshape(n, 6, 3)
+    for j, f in enumerate(('stretch', 'search', 'elevator')):
+        rows[:, :, GAIT_LEG_FIELDS.index(f)] = rx[:, :, j]
+    if 'contact_est' in log:
+        rows[:, :, GAIT_LEG_FIELDS.index('contact')] = np.asarray(log['contact_est'])
+    g0 = 6 * len(GAIT_LEG_FIELDS)
+    out[:, g0 + GAIT_GLOBAL_FIELDS.index('stamp_s')] = t
+    if 'cmd' in log:
+        for j, f in enumerate(('cmd_vx', 'cmd_vy', 'cmd_wz')):
+            out[:, g0 + GAIT_GLOBAL_FIELDS.index(f)] = np.asarray(log['cmd'])[:, j]
+    return out
+
+
+def run_estimator(log, params=None, model=None, odometry: LegOdometry = None, gait_state=True) -> dict:
+    """Feed every joint-state sample of ``log`` to the estimator; -> arrays of both stages (N rows).
+
+    ``gait_state``: also replay the walking layer's gait state of the log (``gait_state_rows``) every
+    ``GAIT_STATE_PERIOD_S``, the last one published before each sample, as the node receives it."""
     odo = odometry or LegOdometry(model=model, params=params)
     t = np.asarray(log['t'], float)
     q = np.asarray(log['position'], float).reshape(len(t), 6, 3)
@@ -44,8 +69,14 @@ def run_estimator(log, params=None, model=None, odometry: LegOdometry = None) ->
     out['contact'] = np.zeros((n, 6), bool)
     out['discarded'] = np.zeros(n, int)
     out['pos_std'] = np.zeros(n)
+    out['mode'] = np.zeros(n, '<U5')
+    gait = gait_state_rows(log) if gait_state else None
+    next_gait = -math.inf
     start = time.perf_counter()
     for k in range(n):
+        if gait is not None and k > 0 and t[k - 1] >= next_gait:
+            odo.set_gait_state(gait[k - 1])
+            next_gait = t[k - 1] + GAIT_STATE_PERIOD_S - 1e-9
         e = odo.update(JointSample(float(t[k]), q[k], vel[k], tau[k]))
         out['fused_position'][k] = e.position
         out['fused_quat'][k] = e.quaternion_xyzw
@@ -57,86 +88,10 @@ def run_estimator(log, params=None, model=None, odometry: LegOdometry = None) ->
         out['contact'][k] = e.contact
         out['discarded'][k] = e.discarded_increments
         out['pos_std'][k] = math.sqrt(max(float(np.trace(e.pose_covariance[:3, :3])), 0.0))
+        out['mode'][k] = e.mode
     out['update_time_us'] = (time.perf_counter() - start) / max(n, 1) * 1e6
     out['t'] = t
-    out['profile'] = odo.profile
-    return out
-
-
-def ground_truth_in_start_frame(log):
-    """-> (positions (N, 3), rotations) of base_link in the gravity-aligned start frame of the robot."""
-    p = np.asarray(log['gt_position'], float)
-    R = Rotation.from_quat(np.asarray(log['gt_quaternion_xyzw'], float))
-    yaw0 = R[0].as_euler('ZYX')[0]
-    R0 = Rotation.from_euler('z', yaw0)
-    return R0.inv().apply(p - p[0]), R0.inv() * R
-
-
-def _euler(R: Rotation):
-    """-> (N, 3) yaw (unwrapped), pitch, roll [rad] in the xyz convention of eq. 6.21."""
-    e = R.as_euler('ZYX')
-    e[:, 0] = np.unwrap(e[:, 0])
-    return e
-
-
-def _wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
-
-
-def path_length(t, p):
-    """Cumulative travelled path (N,) of the body: measured on PATH_SAMPLE_S samples after a moving average over
-    PATH_SMOOTH_S, so that the sway and bobbing of the gait do not count as travel; interpolated back to t."""
-    from scipy.ndimage import uniform_filter1d
-    t = np.asarray(t, float)
-    if len(t) < 2:
-        return np.zeros(len(t))
-    grid = np.arange(t[0], t[-1] + PATH_SAMPLE_S, PATH_SAMPLE_S)
-    pg = np.stack([np.interp(grid, t, p[:, i]) for i in range(3)], axis=-1)
-    width = max(1, int(round(PATH_SMOOTH_S / PATH_SAMPLE_S)))
-    pg = uniform_filter1d(pg, size=width, axis=0, mode='nearest')
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pg, axis=0), axis=1))])
-    return np.interp(t, grid, s)
-
-
-def _metrics(k, t, p_est, e_est, p_gt, e_gt, s_path):
-    """Errors of one estimate at sample k, rms over samples 0..k."""
-    d = p_est[k] - p_gt[k]
-    err = np.linalg.norm(d)
-    L = float(s_path[k])
-    de = e_est[:k + 1] - e_gt[:k + 1]
-    de[:, 0] = _wrap(de[:, 0])
-    rms = np.degrees(np.sqrt(np.mean(de ** 2, axis=0)))
-    pos_rms = np.sqrt(np.mean((p_est[:k + 1] - p_gt[:k + 1]) ** 2, axis=0))
-    return {'t_s': float(t[k]), 'dx_m': float(d[0]), 'dy_m': float(d[1]), 'dz_m': float(d[2]),
-            'position_error_m': float(err), 'path_length_m': L,
-            'position_error_pct': float(100.0 * err / L) if L > 1e-3 else float('nan'),
-            'yaw_error_deg': float(abs(np.degrees(_wrap(e_est[k, 0] - e_gt[k, 0])))),
-            'yaw_rms_deg': float(rms[0]), 'pitch_rms_deg': float(rms[1]), 'roll_rms_deg': float(rms[2]),
-            'x_rms_m': float(pos_rms[0]), 'y_rms_m': float(pos_rms[1]), 'z_rms_m': float(pos_rms[2])}
-
-
-def kitti_drift(t, p_est, R_est: Rotation, p_gt, R_gt: Rotation, s_path, segments=KITTI_SEGMENTS_M, step_s=0.5):
-    """KITTI-style drift: relative-pose translation error over path segments of each length, in % of the
-    segment length, and rotation error in deg/m; averaged over start points every ``step_s``."""
-    out = {}
-    if len(t) < 2:
-        return out
-    starts = np.searchsorted(t, np.arange(t[0], t[-1], step_s))
-    for L in segments:
-        errs, rot = [], []
-        for i in starts:
-            j = int(np.searchsorted(s_path, s_path[i] + L))
-            if j >= len(t):
-                break
-            dg = R_gt[i].inv().apply(p_gt[j] - p_gt[i])
-            de = R_est[i].inv().apply(p_est[j] - p_est[i])
-            Rg = R_gt[i].inv() * R_gt[j]
-            Re = R_est[i].inv() * R_est[j]
-            errs.append(np.linalg.norm(de - dg) / L * 100.0)
-            rot.append(np.degrees((Rg.inv() * Re).magnitude()) / L)
-        if errs:
-            out[f'{L:g}m'] = {'translation_pct': float(np.mean(errs)), 'rotation_deg_per_m': float(np.mean(rot)),
-                              'segments': len(errs)}
+    out['mode_switches'] = odo.mode_switches
     return out
 
 
@@ -157,36 +112,39 @@ def evaluate_log(log, out_dir=None, params=None, model=None, label: str = None, 
         run = run_estimator(log, params=params, model=model)
     t = run['t']
     p_gt, R_gt = ground_truth_in_start_frame(log)
-    e_gt = _euler(R_gt)
-    s_path = path_length(t, p_gt)
+    e_gt = euler_angles(R_gt)
     est = {'stage1': (run['stage1_position'], Rotation.from_quat(run['stage1_quat'])),
            'fused': (run['fused_position'], Rotation.from_quat(run['fused_quat']))}
-    e_est = {k: _euler(R) for k, (_, R) in est.items()}
-    result = {'label': label, 'profile': run['profile'], 'n_samples': int(len(t)),
+    e_est = {k: euler_angles(R) for k, (_, R) in est.items()}
+    result = {'label': label, 'mode_switches': int(run.get('mode_switches', 0)), 'n_samples': int(len(t)),
               'duration_s': float(t[-1] - t[0]) if len(t) else 0.0,
               'update_time_us': float(run['update_time_us']),
               'valid_fraction': float(np.mean(run['valid'])) if len(t) else 0.0,
               'discarded_increments': int(run['discarded'][-1]) if len(t) else 0,
               'mean_contacts': float(np.mean(run['n_contact'])) if len(t) else 0.0,
               'gt_yaw_deg_end': float(np.degrees(e_gt[-1, 0])), 'gt_x_m_end': float(p_gt[-1, 0])}
-    k_end = len(t) - 1
-    for name, (p, R) in est.items():
-        m = _metrics(k_end, t, p, e_est[name], p_gt, e_gt, s_path)
-        m['kitti'] = kitti_drift(t, p, R, p_gt, R_gt, s_path)
-        result[name] = m
+    if 'mode' in run and len(t):
+        result['rough_fraction'] = float(np.mean(np.asarray(run['mode']) == 'rough'))
+    kw = dict(s_path=smoothed_path(t, p_gt), turned=turned_angle(t, e_gt[:, 0]), yaw_gt=e_gt[:, 0])
+
+    def measures(name, t1=None):
+        p, R = est[name]
+        return segment_errors(t, p, R, p_gt, R_gt, t1=t1, yaw_est=e_est[name][:, 0], **kw)
+    for name in STAGES:
+        result[name] = measures(name)
     checkpoints = []
     for x in X_CHECKPOINTS_M:
         hit = np.flatnonzero(p_gt[:, 0] >= x)
         if hit.size:
             k = int(hit[0])
             checkpoints.append({'kind': 'x_m', 'value': x, 't_s': float(t[k]),
-                                **{n: _metrics(k, t, est[n][0], e_est[n], p_gt, e_gt, s_path) for n in STAGES}})
+                                **{n: measures(n, t[k]) for n in STAGES}})
     for a in YAW_CHECKPOINTS_DEG:
         hit = np.flatnonzero(np.abs(np.degrees(e_gt[:, 0])) >= a)
         if hit.size:
             k = int(hit[0])
             checkpoints.append({'kind': 'yaw_deg', 'value': a, 't_s': float(t[k]),
-                                **{n: _metrics(k, t, est[n][0], e_est[n], p_gt, e_gt, s_path) for n in STAGES}})
+                                **{n: measures(n, t[k]) for n in STAGES}})
     result['checkpoints'] = checkpoints
     if out_dir is not None:
         result['files'] = write_outputs(Path(out_dir), t, run, p_gt, R_gt, e_gt, est, e_est, result)
@@ -195,30 +153,18 @@ def evaluate_log(log, out_dir=None, params=None, model=None, label: str = None, 
 
 # --------------------------------------------------------------------------- outputs
 def format_table(result) -> str:
-    """Markdown table in the layout of Tables 6.1/6.2 (both stages)."""
-    lines = ['| checkpoint | stage | dx cm | dy cm | dz cm | dp % | |dyaw| deg | yaw rms deg | pitch rms deg |'
-             ' roll rms deg |', '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+    """Markdown table in the layout of Tables 6.1/6.2 (both stages; measures of ``metrics.segment_errors``)."""
+    lines = ['| checkpoint | stage | dx cm | dy cm | dz cm | dp % of path | 0.5 m RPE median % | dyaw deg |'
+             ' pitch rms deg | roll rms deg |', '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
     rows = [(f'{c["value"]:g} {"m in x" if c["kind"] == "x_m" else "deg yaw"}', c) for c in result['checkpoints']]
     rows.append(('end of run', result))
     for label, c in rows:
         for st in STAGES:
             m = c[st]
             lines.append(f'| {label} | {st} | {100 * m["dx_m"]:.2f} | {100 * m["dy_m"]:.2f} | {100 * m["dz_m"]:.2f}'
-                         f' | {m["position_error_pct"]:.2f} | {m["yaw_error_deg"]:.2f} | {m["yaw_rms_deg"]:.2f} |'
+                         f' | {m["endpoint_pct"]:.2f} | {m["rpe_median_pct"]:.2f} | {m["yaw_error_deg"]:+.2f} |'
                          f' {m["pitch_rms_deg"]:.2f} | {m["roll_rms_deg"]:.2f} |')
     return '\n'.join(lines) + '\n'
-
-
-def _json_safe(o):
-    if isinstance(o, dict):
-        return {k: _json_safe(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_json_safe(v) for v in o]
-    if isinstance(o, (np.floating, float)):
-        return None if not math.isfinite(float(o)) else float(o)
-    if isinstance(o, np.integer):
-        return int(o)
-    return o
 
 
 def write_outputs(out: Path, t, run, p_gt, R_gt, e_gt, est, e_est, result) -> list:
@@ -230,11 +176,12 @@ def write_outputs(out: Path, t, run, p_gt, R_gt, e_gt, est, e_est, result) -> li
     files += ['ground_truth.tum', 'stage1.tum', 'fused.tum']
     (out / 'odometry_table.md').write_text(
         f'# Leg odometry vs ground truth{" (" + result["label"] + ")" if result.get("label") else ""}\n\n'
-        f'profile: {result["profile"]}, {result["n_samples"]} samples, {result["duration_s"]:.1f} s\n\n'
+        f'{result["mode_switches"]} parameter-set switches, {result["n_samples"]} samples, '
+        f'{result["duration_s"]:.1f} s\n\n'
         + format_table(result))
     files.append('odometry_table.md')
     with open(out / 'odometry_metrics.json', 'w') as f:
-        json.dump(_json_safe({k: v for k, v in result.items() if k != 'files'}), f, indent=2)
+        json.dump(json_safe({k: v for k, v in result.items() if k != 'files'}), f, indent=2)
     files.append('odometry_metrics.json')
     files += plot_run(out, t, p_gt, e_gt, est, e_est, run, result.get('label'))
     return files

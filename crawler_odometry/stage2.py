@@ -28,13 +28,14 @@ class Stage2:
         self.max_force_ratio = float(s['max_force_ratio'])
         self.support_force_n = float(s.get('support_force_n', 0.0))
 
-    def measure(self, foot_forces, contact):
+    def measure(self, foot_forces, contact, exclude=None):
         """-> (pitch, roll, total force (3,)) or None when the force cannot be gravity (too few legs, impact).
 
         foot_forces (6, 3) and contact (6,) bool, as arrays or lists (scalar sums: no numpy per call).
         With ``support_force_n`` > 0 the legs whose support force f_z exceeds it are summed instead of the
         stance legs of the contact detector: a leg loading or unloading below the (higher) contact thresholds
-        still carries part of the weight, and its missing, partly horizontal, force would tilt the sum."""
+        still carries part of the weight, and its missing, partly horizontal, force would tilt the sum.
+        ``exclude`` (6,) bool, optional: legs left out whatever their force (lost legs)."""
         if isinstance(foot_forces, np.ndarray):
             foot_forces = foot_forces.tolist()
         if self.support_force_n > 0.0:
@@ -42,6 +43,8 @@ class Stage2:
             contact = [f[2] > lim for f in foot_forces]    # NaN > lim is False
         elif isinstance(contact, np.ndarray):
             contact = contact.tolist()
+        if exclude is not None:
+            contact = [c and not x for c, x in zip(contact, exclude)]
         if sum(1 for c in contact if c) < self.min_contacts:
             return None
         fx = fy = fz = 0.0

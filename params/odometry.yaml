@@ -1,11 +1,10 @@
 # Leg odometry (thesis ch. 6), node `leg_odometry`. ROS 2 parameter-file format; crawler_odometry loads the same
-# file ROS-free (crawler_odometry.config). `odometry.*` are the base values, `profiles.<name>.*` override them per
-# dominating gait / terrain / joint stiffness (sec. 6.3.2). Select one with `profile` at start or at run time
-# (`ros2 param set /leg_odometry profile flat_fast_high`).
+# file ROS-free (crawler_odometry.config, whose SPECS give every key's range and description). `odometry.*` are the
+# values of the level-ground parameter set; the estimator switches to the rough set (`odometry.adaptation.rough.*`)
+# by itself, from the reflex activity in gait_state and the height differences of its stance feet (sec. 6.3.2).
 leg_odometry:
   ros__parameters:
     use_sim_time: true
-    profile: flat_slow_low
     publish_tf: true              # only where tf2_msgs can be imported (not on the PyPI wheels)
     diagnostics_period_s: 0.5     # sim time between diagnostics messages
     reject_log_period_s: 2.0      # rate limit of the log line for rejected joint_states
@@ -13,14 +12,14 @@ leg_odometry:
       contact:
         # Two thresholds on the support force f_z (base_link) of each foot, from f = -(J^T)^-1 tau: a higher
         # one to enter stance (skips the error-prone touch-down and loading phase), a lower one to stay.
-        enter_force_n: 3.0
-        stay_force_n: 1.5
+        enter_force_n: 4.0
+        stay_force_n: 3.0
       stage1:
         min_contacts: 3                   # rigid fit needs >= 3 non-collinear feet
         min_spread_m: 0.02                # second singular value of the centred foot cloud (non-collinear)
         slip_threshold_m: 1.0e-5          # 1st threshold: rms fit residual per step that triggers slip handling
                                           # (3e-5 let the creeping slide of unloading feet through: yaw drift)
-        discard_threshold_m: 8.0e-5       # 2nd threshold: residual above it -> the increment is discarded
+        discard_threshold_m: 2.0e-5       # 2nd threshold: residual above it -> the increment is discarded
         invalid_window_s: 1.0             # sliding window for counting discarded increments
         invalid_after_discards: 100       # more discards than this in the window -> odometry invalid
         foot_contact_point: true          # pair the material contact points of the rolling spherical feet (foot
@@ -53,43 +52,17 @@ leg_odometry:
         yaw_noise_rad_per_rad: 0.04       # 1-sigma yaw drift per radian turned (thesis: 2-5 deg / 90 deg)
       twist_time_constant_s: 0.1          # low-pass of the 1 kHz increments for the published twist
       clock_jump_back_s: 0.01             # a stamp this far behind the last one = emulator restart
-    profiles:
-      # vdes 3 cm/s (pentapod/tetrapod) and 6 cm/s (tripod), low (medium) and high joint stiffness, lab
-      # floor and gravel. Thesis: the entry threshold depends on speed only; the stay threshold on terrain
-      # and gait; Qp is smaller on gravel, larger for the tripod and for high stiffness on the floor.
-      # Tuned on the emulator + walking layer runs of bench/odometry_emulator.py (elastic drives, one run per
-      # case, evaluated at 1.5 m): with the leg-gravity compensation a stay threshold close to the entry one gave
-      # the smallest yaw drift on the floor; on the gravel heightfield the feet slide rather than roll, so the
-      # rolling-foot pairing is off. The second slip threshold (discard) is lower at 3 cm/s: the slower gait has
-      # enough overlapping stance legs to drop the increments of sliding tripods, and stage 2 then removes the
-      # tilt the gaps leave (flat_30_low 2.1 -> 1.2 %); at 6 cm/s (tripod) it discarded too much. Qp is lowered
-      # where stage 1 tilts less than stage 2's dynamic force noise.
-      flat_slow_low:
-        contact: {enter_force_n: 4.0, stay_force_n: 3.0}
-        stage1: {discard_threshold_m: 2.0e-5}
-        stage3: {qp_rad2: [2.0e-8, 2.0e-8]}
-      flat_slow_high:
-        contact: {enter_force_n: 4.0, stay_force_n: 3.0}
-        stage1: {discard_threshold_m: 3.0e-5}
-        stage3: {qp_rad2: [1.0e-8, 1.0e-8]}
-      flat_fast_low:
-        contact: {enter_force_n: 4.0, stay_force_n: 3.0}
-        stage3: {qp_rad2: [1.0e-8, 1.0e-8]}
-      flat_fast_high:
-        contact: {enter_force_n: 4.0, stay_force_n: 3.0}
-        stage3: {qp_rad2: [5.0e-9, 5.0e-9]}
-      gravel_slow:
-        contact: {enter_force_n: 4.0, stay_force_n: 2.5}
-        stage1: {foot_contact_point: false}
-        stage3: {qp_rad2: [1.0e-8, 1.0e-8]}
-      gravel_fast:
-        contact: {enter_force_n: 4.0, stay_force_n: 2.5}
-        stage1: {foot_contact_point: false}
-        stage3: {qp_rad2: [2.0e-8, 2.0e-8]}
-      flat_turning:
-        contact: {enter_force_n: 3.0, stay_force_n: 1.5}
-        stage3: {qp_rad2: [2.0e-8, 2.0e-8]}
-      gravel_turning:
-        contact: {enter_force_n: 3.0, stay_force_n: 2.0}
-        stage1: {foot_contact_point: false}
-        stage3: {qp_rad2: [1.0e-8, 1.0e-8]}
+      adaptation:
+        # What the estimator takes from the walking layer (gait_state, the same message in the node and in the
+        # batch evaluation) and its own switch of the parameter set; never the course or ground truth.
+        exclude_lost_legs: true           # phase 2 (lost, reported or self-detected): out of the fit and gravity
+        exclude_reflex_legs: true         # search / elevator reflex: out of the fit; gravity skipped if loaded
+        exclude_swing_legs: false         # swing phase: out of the fit
+        rough_reflex_rate_per_s: 0.5      # reflex activations per second (all legs) that select the rough set
+        rough_height_deviation_m: 0.006   # stance foot this far off the plane of the stance feet -> rough set
+        rough_window_s: 4.0               # window of both triggers
+        rough_hold_s: 6.0                 # the rough set stays this long after the last trigger
+        rough:                            # overrides of the rough set (gravel, steps)
+          contact: {stay_force_n: 2.5}
+          stage1: {foot_contact_point: false}     # feet slide rather than roll on stones
+          stage3: {qp_rad2: [1.0e-8, 1.0e-8]}

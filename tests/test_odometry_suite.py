@@ -1,0 +1,84 @@
+"""The odometry measures (crawler_odometry.metrics) on synthetic trajectories, the course suite's generation, and a
+small fast subset of the suite through the closed loop with asserted bounds."""
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from crawler_odometry import metrics
+
+
+def _line(duration_s=20.0, v=0.03, sway_m=0.005, dt=0.001):
+    t = np.arange(0.0, duration_s, dt)
+    p = np.stack([v * t + sway_m * np.sin(2 * np.pi * 0.8 * t), 0.8 * sway_m * np.sin(2 * np.pi * 0.4 * t),
+                  0.4 * sway_m * np.sin(2 * np.pi * 1.6 * t)], axis=1)
+    return t, p
+
+
+def test_body_sway_does_not_count_as_path():
+    t, p = _line()
+    raw = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+    s = metrics.smoothed_path(t, p)
+    assert raw > 1.1 * 0.6, f'the synthetic sway should inflate the 1 kHz path (raw {raw:.3f} m)'
+    assert s[-1] == pytest.approx(0.6, rel=0.01), f'smoothed path {s[-1]:.4f} m, expected the 0.6 m travelled'
+    # walking on the spot: sway only
+    t2, p2 = _line(v=0.0)
+    assert metrics.smoothed_path(t2, p2)[-1] < 0.02, 'sway on the spot must not become path'
+
+
+def _yaw_rot(yaw):
+    return Rotation.from_euler('z', np.asarray(yaw)[:, None])
+
+
+def test_scale_error_gives_endpoint_and_relative_error_in_percent():
+    t, p = _line(duration_s=40.0, sway_m=0.0)
+    R = _yaw_rot(np.zeros(len(t)))
+    e = metrics.segment_errors(t, 1.02 * p, R, p, R)
+    assert e['endpoint_pct'] == pytest.approx(2.0, abs=0.05), e
+    assert e['rpe_median_pct'] == pytest.approx(2.0, abs=0.05) and e['rpe_pieces'] > 5, e
+    assert math.isnan(e['yaw_per_90_deg']), 'no turning: no yaw-per-90-deg figure'
+
+
+def test_cancelling_segment_errors_show_up_per_segment():
+    """The heading is +3 deg off in the first half and -3 deg in the second: the sideways drifts cancel at the end
+    of the run, the segments show them."""
+    t, p = _line(sway_m=0.0)
+    yaw_err = np.radians(3.0 * np.clip(t / 0.5, 0.0, 1.0) - 6.0 * np.clip((t - 10.0) / 0.5, 0.0, 1.0))
+    R_gt = _yaw_rot(np.zeros(len(t)))
+    R_est = _yaw_rot(yaw_err)
+    # the position estimate follows its own (wrong) heading
+    v = np.gradient(p, t, axis=0)
+    p_est = np.concatenate([[p[0]], p[0] + np.cumsum(R_est.apply(v)[1:] * np.diff(t)[:, None], axis=0)])
+    res = metrics.trajectory_errors(t, {'fused': (p_est, R_est)}, p, R_gt,
+                                    segments=[('first', 0.0, 10.0), ('second', 10.0, t[-1])])
+    whole = res['whole']['fused']
+    first, second = (s['fused'] for s in res['segments'])
+    assert whole['endpoint_pct'] < 0.5, f'whole run: the drifts cancel ({whole["endpoint_pct"]:.2f} %)'
+    assert first['endpoint_pct'] == pytest.approx(100 * math.radians(3.0), rel=0.1), first
+    assert second['endpoint_pct'] > 4.0, f'second segment: {second["endpoint_pct"]:.2f} %'
+    assert first['yaw_error_deg'] == pytest.approx(3.0, abs=0.05)
+    assert second['yaw_error_deg'] == pytest.approx(-6.0, abs=0.05)
+
+
+def test_yaw_error_per_90_deg_turned():
+    t = np.arange(0.0, 12.0, 0.001)
+    yaw = np.radians(9.0) * t                    # 108 deg
+    p = np.zeros((len(t), 3))
+    e = metrics.segment_errors(t, p, _yaw_rot(1.04 * yaw), p, _yaw_rot(yaw))
+    assert e['turned_deg'] == pytest.approx(108.0, abs=1.0)
+    assert e['yaw_per_90_deg'] == pytest.approx(3.6, abs=0.1), e
+    assert math.isnan(e['endpoint_pct']), 'turning on the spot: no % of path'
+
+
+def test_ground_truth_slip_is_the_slipping_foot_only():
+    from crawler_odometry.synthetic import synth_walk
+    clean = synth_walk(duration_s=4.0)
+    clean['contact_gt'] = clean['gt_contact']
+    s = metrics.foot_slip(clean, drive_stiffness_nm_per_rad=0.0, radius_m=0.0)
+    assert np.linalg.norm(s['cum'][-1]) < 1e-6, f'feet fixed in the world: no slip, got {s["cum"][-1]}'
+    slipping = synth_walk(duration_s=4.0, slip_leg='L2', slip_velocity_m_s=0.01, slip_window=(1.0, 3.0))
+    slipping['contact_gt'] = slipping['gt_contact']
+    s = metrics.foot_slip(slipping, drive_stiffness_nm_per_rad=0.0, radius_m=0.0)
+    assert s['per_leg_m'][1] > 10 * max(np.delete(s['per_leg_m'], 1)), f'L2 slips, the others do not: {s["per_leg_m"]}'
+    assert np.linalg.norm(s['cum'][-1]) > 1e-3, 'the slipping foot moves the load-weighted mean of the stance feet'
