@@ -30,44 +30,36 @@ HALVES = ('tuning', 'held-out')
 
 # name: {'kind': ..., fixed settings, ranges (lo, hi) drawn uniformly, choices [..] drawn from}
 FAMILIES = {
-    'flat_slow': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.010, 0.025), 'duration_s': 30.0},
-    'flat_fast': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.060, 0.080), 'duration_s': 22.0},
-    'flat_stiff': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.020, 0.060),
-                   'joint_stiffness_factor': 2.0, 'duration_s': 25.0},
+    'flat_slow': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.010, 0.025), 'duration_s': 16.0},
+    'flat_fast': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.060, 0.080), 'duration_s': 16.0},
+    'flat_stiff': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.030, 0.060),
+                   'joint_stiffness_factor': 2.0, 'duration_s': 16.0},
     'sideways': {'kind': 'sideways', 'terrain': {'type': 'flat'}, 'speed_mps': (0.020, 0.040), 'sign': [-1, 1],
-                 'duration_s': 25.0},
+                 'duration_s': 16.0},
     'omni': {'kind': 'omni', 'terrain': {'type': 'flat'}, 'speed_mps': (0.020, 0.040), 'lateral_mps': (0.010, 0.025),
-             'yaw_rate_dps': (3.0, 6.0), 'sign': [-1, 1], 'duration_s': 25.0},
+             'yaw_rate_dps': (3.0, 6.0), 'sign': [-1, 1], 'duration_s': 16.0},
     'turn_spot': {'kind': 'turn', 'terrain': {'type': 'flat'}, 'yaw_rate_dps': (8.0, 14.0), 'sign': [-1, 1],
-                  'duration_s': 14.0},
+                  'duration_s': 10.0},
     'curve': {'kind': 'curve', 'terrain': {'type': 'flat'}, 'speed_mps': (0.030, 0.050), 'yaw_rate_dps': (4.0, 8.0),
-              'sign': [-1, 1], 'duration_s': 25.0},
+              'sign': [-1, 1], 'duration_s': 16.0},
     'gravel': {'kind': 'forward', 'terrain': {'type': 'gravel'}, 'speed_mps': (0.030, 0.050),
                'amplitude_m': (0.005, 0.020), 'cell_size_m': (0.02, 0.04), 'gravel_seed': (1, 10 ** 6),
-               'duration_s': 28.0},
-    'slope_up': {'kind': 'forward', 'terrain': {'type': 'slope', 'distance_m': 0.25}, 'speed_mps': (0.025, 0.040),
-                 'angle_deg': (5.0, 20.0), 'duration_s': 30.0},
-    'slope_steep': {'kind': 'forward', 'terrain': {'type': 'slope', 'distance_m': 0.25},
-                    'speed_mps': (0.025, 0.035), 'angle_deg': (17.0, 20.0), 'duration_s': 30.0},
-    'slope_down': {'kind': 'forward', 'terrain': {'type': 'slope', 'distance_m': 0.25}, 'speed_mps': (0.025, 0.040),
-                   'angle_deg': (-20.0, -5.0), 'duration_s': 30.0},
-    'step_up': {'kind': 'forward', 'terrain': {'type': 'step', 'distance_m': 0.3}, 'speed_mps': (0.030, 0.040),
-                'height_m': (0.03, 0.06), 'face_angle_deg': [30.0, 45.0, 60.0], 'safety_value': 1,
-                'duration_s': 30.0},
-    'step_up_vertical': {'kind': 'forward', 'terrain': {'type': 'step', 'distance_m': 0.3},
-                         'speed_mps': (0.030, 0.040), 'height_m': (0.03, 0.06), 'face_angle_deg': 90.0,
-                         'safety_value': 0, 'duration_s': 30.0},
-    'step_down': {'kind': 'forward', 'terrain': {'type': 'step', 'distance_m': 0.3}, 'speed_mps': (0.030, 0.040),
-                  'height_m': (-0.06, -0.03), 'face_angle_deg': [30.0, 45.0, 60.0], 'safety_value': 0,
-                  'duration_s': 30.0},
-    'step_down_safe': {'kind': 'forward', 'terrain': {'type': 'step', 'distance_m': 0.3},
-                       'speed_mps': (0.030, 0.040), 'height_m': (-0.06, -0.03), 'face_angle_deg': 90.0,
-                       'safety_value': 1, 'duration_s': 30.0},
+               'duration_s': 16.0},
+    'slope_up': {'kind': 'forward', 'terrain': {'type': 'slope', 'distance_m': 0.15}, 'speed_mps': (0.030, 0.040),
+                 'angle_deg': (5.0, 20.0), 'duration_s': 20.0},
+    'slope_down': {'kind': 'forward', 'terrain': {'type': 'slope', 'distance_m': 0.15},
+                   'speed_mps': (0.030, 0.040), 'angle_deg': (-20.0, -5.0), 'duration_s': 20.0},
+    'step_up': {'kind': 'forward', 'terrain': {'type': 'step', 'distance_m': 0.25}, 'speed_mps': (0.030, 0.040),
+                'height_m': (0.03, 0.06), 'face_angle_deg': [90.0, 45.0, 60.0], 'safety_value': 1,
+                'duration_s': 20.0},
+    'step_down': {'kind': 'forward', 'terrain': {'type': 'step', 'distance_m': 0.25}, 'speed_mps': (0.030, 0.040),
+                  'height_m': (-0.06, -0.03), 'face_angle_deg': [90.0, 30.0, 45.0], 'safety_value': 0,
+                  'duration_s': 20.0},
     'leg_loss': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.020, 0.035),
                  'lost_leg': ['L1', 'L2', 'L3', 'R1', 'R2', 'R3'], 'loss_s': 6.0, 'recovery_s': 22.0,
                  'duration_s': 32.0},
     'limp_leg': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.020, 0.035),
-                 'limp_leg': ['L1', 'L2', 'L3', 'R1', 'R2', 'R3'], 'fault_s': 6.0, 'duration_s': 30.0},
+                 'limp_leg': ['L1', 'L2', 'L3', 'R1', 'R2', 'R3'], 'fault_s': 5.0, 'duration_s': 20.0},
     'fig_6_12': {'kind': 'fig_6_12', 'speed_mps': (0.025, 0.035), 'duration_s': 40.0},
 }
 
@@ -107,7 +99,7 @@ def make_course(family: str, seed: int) -> dict:
     if terrain.get('type') == 'step' and terrain.get('face_angle_deg', 90.0) < 90.0:
         # the upper edge stays where distance_m says for a vertical face: the slanted face ends at distance_m
         run = abs(terrain['height_m']) / math.tan(math.radians(terrain['face_angle_deg']))
-        terrain['distance_m'] = round(0.3 + run, 4)
+        terrain['distance_m'] = round(float(f['terrain']['distance_m']) + run, 4)
     v = d.get('speed_mps', 0.0)
     s = d.get('sign', 1)
     kind = f['kind']
@@ -218,11 +210,14 @@ def evaluate_course(sc, d: Path, params=None) -> dict:
 
 
 def _job(args):
-    sc, out, reuse, params, simulate = args
+    sc, out, reuse, params, simulate, evaluate = args
     _nice()
     t0 = time.time()
     try:
         d = simulate_course(sc, Path(out), reuse=reuse or not simulate)
+        if not evaluate:
+            return {'course': sc['name'], 'family': sc['course']['family'], 'half': sc['course']['half'],
+                    'description': describe(sc), 'simulated_only': True, 'wall_s': time.time() - t0}
         res = evaluate_course(sc, d, params)
         res['wall_s'] = time.time() - t0
         return res
@@ -231,12 +226,13 @@ def _job(args):
                 'description': describe(sc), 'error': f'{type(e).__name__}: {e}'}
 
 
-def run_suite(out, jobs=2, reuse=False, only=None, params=None, seed=0, simulate=True, progress=True) -> list:
+def run_suite(out, jobs=2, reuse=False, only=None, params=None, seed=0, simulate=True, progress=True,
+              evaluate=True) -> list:
     from multiprocessing import get_context
     cs = [c for c in courses(seed) if not only or c['name'] in only or c['course']['family'] in only]
     # longest first: the pool's tail is then short
     cs.sort(key=lambda c: -c['duration_s'])
-    args = [(c, str(out), reuse, params, simulate) for c in cs]
+    args = [(c, str(out), reuse, params, simulate, evaluate) for c in cs]
     results = []
     if jobs <= 1:
         for a in args:
@@ -257,6 +253,8 @@ def run_suite(out, jobs=2, reuse=False, only=None, params=None, seed=0, simulate
 def _progress(r, k, n):
     if 'error' in r:
         msg = r['error']
+    elif r.get('simulated_only'):
+        msg = f'simulated ({r["wall_s"]:.0f} s wall)'
     else:
         f = r['fused']
         msg = (f'endpoint {f["endpoint_pct"]:.2f} %, rpe0.5 median {f["rpe_median_pct"]:.2f} %, '
@@ -466,6 +464,7 @@ def main(argv=None) -> int:
     ap.add_argument('--reuse', action='store_true', help='re-evaluate existing logs, simulate only missing ones')
     ap.add_argument('--only', default='', help='comma-separated course or family names')
     ap.add_argument('--list', action='store_true', help='print the courses and exit')
+    ap.add_argument('--simulate-only', action='store_true', help='run the missing courses, evaluate nothing')
     args = ap.parse_args(argv)
     if args.list:
         for c in courses(args.seed):
@@ -475,7 +474,10 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     only = set(filter(None, args.only.split(',')))
-    results = run_suite(out, jobs=args.jobs, reuse=args.reuse, only=only, seed=args.seed)
+    results = run_suite(out, jobs=args.jobs, reuse=args.reuse, only=only, seed=args.seed,
+                        evaluate=not args.simulate_only)
+    if args.simulate_only:
+        return 0
     from crawler_odometry.metrics import json_safe
     (out / 'suite_results.json').write_text(json.dumps(json_safe(results), indent=1))
     md = write_suite_report(results, Path(args.docs) if args.docs else out, out,

@@ -53,6 +53,9 @@ SPECS = (
           100000),
     Param(PREFIX + 'stage1.foot_contact_point', True, 'pair the material contact points of the rolling spherical '
           'feet, not the sphere centres'),
+    _p('stage1.fallback_force_n', 1.0, 'fewer than min_contacts feet in contact at both steps: feet carrying more '
+       'than this at both steps join the fit (load-weighted) instead of the increment being lost (0 = off)', 0.0,
+       100.0),
     _p('stage1.full_weight_force_n', 15.0, 'fit weight of a foot = min(1, f_z / this) (0 = binary weights)', 0.0,
        1000.0),
     # stage 2 (sec. 6.2.2)

@@ -123,6 +123,8 @@ class LegOdometry:
         # force (at either step) weighs f_z / this. Lightly loaded feet, just touched down or about to lift
         # off, are the ones that slide and roll, so they pull the fit less.
         self.full_weight_force_n = float(s1c.get('full_weight_force_n', 0.0))
+        self.fallback_force_n = float(s1c['fallback_force_n'])
+        self.min_contacts = int(s1c['min_contacts'])
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
         self.init_samples = max(1, int(s2['init_samples']))
 
@@ -273,6 +275,21 @@ class LegOdometry:
                            for c, lo, rx, sw in zip(contact, self.lost, self.in_reflex, self.swing)]
         else:
             fit_contact = contact
+        prev_fz = self._fz_prev
+        if self.fallback_force_n > 0.0 and prev_fz is not None:
+            prev_c = self.stage1.prev_contact
+            if prev_c is None or sum(1 for a, b in zip(fit_contact, prev_c) if a and b) < self.min_contacts:
+                # Too few stance feet at both steps (a foot loading or unloading below the thresholds): the
+                # feet carrying more than the fallback force at both steps make the fit, load-weighted, rather
+                # than losing the increment.
+                lim = self.fallback_force_n
+                keep = [c or (a > lim and b > lim) for c, a, b in zip(fit_contact, fz, prev_fz)]
+                if self._gait_seen:
+                    keep = [k and not ((lost is not None and lo) or (self.exclude_reflex and rx))
+                            for k, lo, rx in zip(keep, self.lost, self.in_reflex)]
+                fit_contact = keep
+                if prev_c is not None:
+                    self.stage1.prev_contact = [pc or (b > lim and k) for pc, b, k in zip(prev_c, prev_fz, keep)]
         self._adapt(t, feet, fit_contact)
         load = None
         if self.full_weight_force_n > 0.0:

@@ -1,14 +1,17 @@
 """ROS 2 node ``leg_odometry``: a thin adapter around ``crawler_odometry.estimator.LegOdometry``.
 
-In: ``joint_states`` (every sample, QOS_ESTIMATOR). Out: ``odom`` (nav_msgs/Odometry odom -> base_link, with
-covariance), ``odom/stage1`` (joint-angles-only estimate, for comparison), ``/tf`` where tf2_msgs imports, and
-``diagnostics``. Event-driven: one estimator update per received sample, stamped with the sample's time.
-Parameters come from params/odometry.yaml (``odometry.*`` base values, ``profiles.<name>.*`` per gait, terrain and
-stiffness, ``profile`` selects one; all can be changed at run time).
+In: ``joint_states`` (every sample, QOS_ESTIMATOR) and the walking layer's ``gait_state`` (lost legs, legs in
+reflexes, reflex activations: ``LegOdometry.set_gait_state``, the same call the batch evaluation makes). Out:
+``odom`` (nav_msgs/Odometry odom -> base_link, with covariance), ``odom/stage1`` (joint-angles-only estimate, for
+comparison), ``/tf`` where tf2_msgs imports, and ``diagnostics`` (with the parameter set the estimator chose).
+Event-driven: one estimator update per received sample, stamped with the sample's time. Parameters:
+params/odometry.yaml, one ROS parameter per ``crawler_odometry.config.SPECS`` row (range in the descriptor), all
+settable at run time; there are no profiles to select, the estimator switches its parameter set itself.
 """
 import math
 
 from nav_msgs.msg import Odometry
+from std_msgs.msg import Float64MultiArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -57,11 +60,7 @@ class LegOdometryNode(Node):
         if 'use_sim_time' not in overrides:   # the emulator is the clock (DESIGN.md)
             self.set_parameters([Parameter('use_sim_time', value=True)])
         file_params = cfgmod.load_file()
-        profile_names = tuple(sorted((file_params.get('profiles') or {}).keys()))
         specs = [
-            Param('profile', file_params.get('profile', profile_names[0] if profile_names else ''),
-                  'parameter set per dominating gait / terrain / stiffness (thesis sec. 6.3.2)',
-                  choices=profile_names + ('',)),
             Param('publish_tf', bool(file_params.get('publish_tf', True)),
                   'publish odom -> base_link on /tf (only where tf2_msgs can be imported)'),
             Param('diagnostics_period_s', float(file_params.get('diagnostics_period_s', 0.5)),
@@ -69,12 +68,13 @@ class LegOdometryNode(Node):
             Param('reject_log_period_s', float(file_params.get('reject_log_period_s', 2.0)),
                   'rate limit of the log line for rejected joint_states', min=0.0, max=600.0),
         ]
-        base = cfgmod.base_config(file_params)
-        for name, value in flatten(base, 'odometry.').items():
-            specs.append(Param(name, _yaml_value(value), f'leg odometry {name[9:]} (params/odometry.yaml)',
-                               check=_finite_check))
-        for name, value in flatten(file_params.get('profiles') or {}, 'profiles.').items():
-            specs.append(Param(name, _yaml_value(value), f'profile override {name[9:]}', check=_finite_check))
+        try:
+            base = cfgmod.validate(cfgmod.base_config(file_params))
+        except cfgmod.ConfigError as e:
+            raise ParameterError(f'params/odometry.yaml: {e}') from None
+        for name, value in flatten(base, cfgmod.PREFIX).items():
+            spec = cfgmod.SPEC_BY_NAME[name]
+            specs.append(Param(name, _yaml_value(value), spec.description, spec.min, spec.max, check=spec.check))
         self.p = declare_and_validate(self, specs)
         try:
             self.odo = LegOdometry(params=self._estimator_params(self.p))
@@ -90,6 +90,8 @@ class LegOdometryNode(Node):
                        if TFMessage is not None and self.p['publish_tf'] else None)
         self.sub = self.create_subscription(type(_joint_state_msg()), Topics.JOINT_STATES, self._on_joint_state,
                                             QOS_ESTIMATOR)
+        self.sub_gait = self.create_subscription(Float64MultiArray, Topics.GAIT_STATE, self._on_gait_state,
+                                                 QOS_DEFAULT)
         self.rejected = 0
         self._last_reject_log = -math.inf
         self._last_reject_reason = ''
@@ -102,14 +104,14 @@ class LegOdometryNode(Node):
         for m in (self._msg, self._msg1):
             m.header.frame_id = 'odom'
             m.child_frame_id = 'base_link'
-        self.get_logger().info(f'leg odometry ready (profile {self.odo.profile!r}), listening on '
-                               f'{self.resolve_topic_name(Topics.JOINT_STATES)}')
+        self.get_logger().info(f'leg odometry ready, listening on {self.resolve_topic_name(Topics.JOINT_STATES)}'
+                               f' and {self.resolve_topic_name(Topics.GAIT_STATE)}')
+        self._mode = self.odo.mode
 
     # ------------------------------------------------------------------ parameters
     @staticmethod
     def _estimator_params(p: dict) -> dict:
-        return {'odometry': _nested(p, 'odometry.'), 'profiles': _nested(p, 'profiles.'),
-                'profile': p.get('profile') or None}
+        return {'odometry': _nested(p, cfgmod.PREFIX)}
 
     def _on_set_parameters(self, params):
         new = dict(self.p)
@@ -121,19 +123,14 @@ class LegOdometryNode(Node):
                 v = float(v)
             new[prm.name] = v
         try:
-            cfg, profs, active = cfgmod.resolve(self._estimator_params(new))
+            cfg = cfgmod.resolve(self._estimator_params(new))
             for spec_name in ('diagnostics_period_s', 'reject_log_period_s'):
                 if not (isinstance(new[spec_name], (int, float)) and new[spec_name] >= 0):
                     raise cfgmod.ConfigError(f'parameter {spec_name!r} must be >= 0')
         except cfgmod.ConfigError as e:
             return SetParametersResult(successful=False, reason=str(e))
-        changed_profile = new['profile'] != self.p['profile']
         self.p = new
-        self.odo._explicit = self._estimator_params(new)
-        self.odo.cfg, self.odo.profiles, self.odo.profile = cfg, profs, active
-        self.odo._apply_cfg()
-        if changed_profile:
-            self.get_logger().info(f'odometry profile -> {active!r}')
+        self.odo.set_config(cfg)
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ input
@@ -144,6 +141,9 @@ class LegOdometryNode(Node):
         if now - self._last_reject_log >= self.p['reject_log_period_s'] or now < self._last_reject_log:
             self._last_reject_log = now
             self.get_logger().warning(f'rejected joint_states ({self.rejected} so far): {reason}')
+
+    def _on_gait_state(self, msg):
+        self.odo.set_gait_state(msg.data)      # a malformed one is ignored by the estimator
 
     def _on_joint_state(self, msg):
         try:
@@ -163,6 +163,9 @@ class LegOdometryNode(Node):
                 f'clock jumped back to {sample.stamp_s:.3f} s (emulator restart?): odometry re-initialised, '
                 f'odom continues from the last pose')
         self.n_updates += 1
+        if est.mode != self._mode:
+            self._mode = est.mode
+            self.get_logger().info(f'odometry parameter set -> {est.mode!r} (reflex activity / foot heights)')
         self._publish(est)
         if est.reinitialised or sample.stamp_s - self._last_diag >= self.p['diagnostics_period_s'] \
                 or sample.stamp_s < self._last_diag:
@@ -219,7 +222,7 @@ class LegOdometryNode(Node):
                   'discarded_increments': est.discarded_increments, 'discards_in_window': est.discards_in_window,
                   'invalid_after_discards': self.odo.stage1.invalid_after_discards,
                   'stage1_status': est.stage1_status, 'fit_rms_m': float(est.fit_rms_m),
-                  'dropped_leg': est.dropped_leg or '-', 'profile': self.odo.profile or '-',
+                  'dropped_leg': est.dropped_leg or '-', 'parameter_set': est.mode,
                   'reinitialisations': self.odo.reinit_count, 'rejected_samples': self.rejected,
                   'updates': self.n_updates}
         self.pub_diag.publish(make_diagnostics(est.stamp_s, [(DIAG_NAME, level, message, values)]))
@@ -228,14 +231,6 @@ class LegOdometryNode(Node):
 def _has_subscribers(pub) -> bool:
     count = getattr(pub, 'get_subscription_count', None)
     return count is None or count() > 0     # stand-in publishers (tests, tools) without the count get everything
-
-
-def _finite_check(value):
-    vals = value if isinstance(value, (list, tuple)) else [value]
-    for v in vals:
-        if isinstance(v, float) and not math.isfinite(v):
-            return 'must be finite'
-    return None
 
 
 def _joint_state_msg():

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from crawler_description.model import default_model
+from crawler_description.model import LEGS, default_model
 from crawler_msgs_py.layout import JointSample
 from crawler_odometry import config as cfgmod
 from crawler_odometry.estimator import LegOdometry
@@ -60,7 +60,7 @@ def test_rigid_fit_on_coplanar_feet_returns_a_rotation_not_a_reflection():
 
 
 def test_stage1_needs_three_non_collinear_feet():
-    s1 = Stage1(cfgmod.resolve()[0])
+    s1 = Stage1(cfgmod.resolve())
     feet = MODEL.nominal_foot_positions()
     two = np.array([1, 1, 0, 0, 0, 0], bool)
     s1.step(0.0, feet, two)
@@ -74,7 +74,7 @@ def test_stage1_needs_three_non_collinear_feet():
 
 
 def test_a_slipping_foot_is_identified_and_dropped():
-    cfg = cfgmod.resolve()[0]
+    cfg = cfgmod.resolve()
     s1 = Stage1(cfg)
     feet = MODEL.nominal_foot_positions()
     R, t = _rot(0.001, 0.0, 0.0), np.array([-6e-5, 0.0, 0.0])
@@ -89,7 +89,7 @@ def test_a_slipping_foot_is_identified_and_dropped():
 
 
 def test_slip_with_three_feet_is_discarded_and_many_discards_invalidate():
-    cfg = cfgmod.resolve()[0]
+    cfg = cfgmod.resolve()
     cfg['stage1']['invalid_after_discards'] = 5
     s1 = Stage1(cfg)
     feet = MODEL.nominal_foot_positions()
@@ -191,18 +191,65 @@ def test_non_finite_sample_keeps_the_last_state():
     assert e is est[-1] and odo.rejected_samples == 1
 
 
-def test_profiles_are_loaded_and_switchable_at_run_time():
-    cfg, profs, active = cfgmod.resolve()
-    assert {'flat_slow_low', 'flat_fast_high', 'gravel_slow', 'gravel_fast', 'flat_turning'} <= set(profs)
-    odo = LegOdometry(params='gravel_fast')
-    assert odo.profile == 'gravel_fast'
-    assert odo.contact.enter_force_n == profs['gravel_fast']['contact']['enter_force_n']
-    odo.set_profile('flat_slow_low')
-    assert odo.filter.Qp[0, 0] == pytest.approx(profs['flat_slow_low']['stage3']['qp_rad2'][0])
-    with pytest.raises(cfgmod.ConfigError, match='profile'):
-        odo.set_profile('ice')
-    with pytest.raises(cfgmod.ConfigError, match='stay_force_n'):
-        LegOdometry(params={'contact': {'enter_force_n': 1.0, 'stay_force_n': 2.0}})
+def test_bad_parameters_are_rejected_naming_the_key():
+    for params, key in (({'contact': {'enter_force_n': -5}}, 'enter_force_n'),
+                        ({'stage3': {'qm_rad2': [-1.0, 0.05]}}, 'qm_rad2'),
+                        ({'contact': {'enter_force_n': 1.0, 'stay_force_n': 2.0}}, 'stay_force_n'),
+                        ({'stage1': {'no_such_key': 1.0}}, 'no_such_key'),
+                        ({'adaptation': {'rough_hold_s': 'long'}}, 'rough_hold_s')):
+        with pytest.raises(cfgmod.ConfigError, match=key):
+            LegOdometry(params=params)
+
+
+def test_the_file_holds_every_spec_within_its_range():
+    """params/odometry.yaml and crawler_odometry.config.SPECS: the same keys, file values valid."""
+    from crawler_description.paths import flatten
+    file_keys = set(flatten(cfgmod.load_file()['odometry'], cfgmod.PREFIX))
+    assert file_keys == set(cfgmod.SPEC_BY_NAME), f'file vs specs: {file_keys ^ set(cfgmod.SPEC_BY_NAME)}'
+    cfgmod.validate(cfgmod.base_config())
+
+
+def _gait_state(lost=(), search=()):
+    from crawler_msgs_py.layout import GaitState
+    g = GaitState()
+    for leg in lost:
+        g.legs[leg]['phase'] = 2.0
+    for leg in search:
+        g.legs[leg]['search'] = 1.0
+    return g
+
+
+def test_lost_and_searching_legs_never_enter_the_fit_or_the_gravity_vector():
+    log = synth_walk(duration_s=1.0, vx=0.03, stand_s=0.2)
+    odo = LegOdometry(params={'stage1': {'foot_contact_point': False}})
+    odo.set_gait_state(_gait_state(lost=('L2',), search=('R1',)))
+    for k in range(len(log['t'])):
+        e = odo.update(JointSample(float(log['t'][k]), log['position'][k].reshape(6, 3),
+                                   log['velocity'][k].reshape(6, 3), log['effort'][k].reshape(6, 3)))
+        assert not e.contact[LEGS.index('L2')] and not e.contact[LEGS.index('R1')], \
+            f'a lost / searching leg was used in the fit at t = {log["t"][k]:.3f} s'
+    # the measured tilt with L2 left out of the sum is not the measured tilt of all legs
+    forces = np.tile((0.0, 0.0, 34.3 / 6), (6, 1))
+    forces[LEGS.index('L2')] = (5.0, 0.0, 34.3 / 6)
+    assert odo.stage2.measure(forces, [True] * 6, [leg == 'L2' for leg in LEGS])[0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_parameter_set_switches_by_itself_on_reflex_activity_and_back():
+    log = synth_walk(duration_s=2.5, vx=0.03, stand_s=0.2)
+    odo = LegOdometry(params={'adaptation': {'rough_reflex_rate_per_s': 1.0, 'rough_window_s': 1.0,
+                                             'rough_hold_s': 0.5}})
+    quiet, busy = _gait_state().to_array(), _gait_state(search=('L1', 'R2')).to_array()
+    modes = []
+    for k in range(len(log['t'])):
+        t = float(log['t'][k])
+        g = busy if (0.3 < t < 0.5 and k % 40 < 20) else quiet    # reflexes firing every 40 ms for 0.2 s
+        g[6 * 8] = t
+        odo.set_gait_state(g)
+        modes.append(odo.update(JointSample(t, log['position'][k].reshape(6, 3), log['velocity'][k].reshape(6, 3),
+                                            log['effort'][k].reshape(6, 3))).mode)
+    assert modes[100] == 'level' and 'rough' in modes[300:600], 'reflex activity must select the rough set'
+    assert modes[-1] == 'level', 'the level set must come back once the reflexes are quiet'
+    assert odo.contact.stay_force_n == odo.cfg['contact']['stay_force_n']
 
 
 def test_rolling_foot_correction_pairs_the_material_contact_point():

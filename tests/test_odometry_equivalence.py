@@ -238,16 +238,21 @@ def _compare(log, params=None):
     return worst, statuses, contact_mismatch
 
 
+# the reference has one parameter set: the automatic switch (tested in test_odometry_core) stays off here
+FIXED_SET = {'adaptation': {'rough_height_deviation_m': 0.0, 'rough_reflex_rate_per_s': 0.0},
+             'stage1': {'fallback_force_n': 0.0}}
+
+
 @pytest.mark.parametrize('name,kwargs,params', [
     ('tilted turning walk with a slipping foot', dict(duration_s=2.5, vx=0.03, wz=0.2, ground_pitch=0.05,
                                                        slip_leg='L1', slip_velocity_m_s=0.15,
-                                                       slip_window=(1.0, 1.3)), None),
+                                                       slip_window=(1.0, 1.3)), FIXED_SET),
     ('fast walk with a compliance-like pitch drift', dict(duration_s=3.0, vx=0.05, pitch_drift_rad_s=0.005),
-     None),
-    ('point feet, no link-gravity compensation, gravel profile',
+     FIXED_SET),
+    ('point feet, no link-gravity compensation, other thresholds',
      dict(duration_s=2.0, vx=0.04, wz=-0.1, ground_roll=0.04),
-     {'profile': 'gravel_fast', 'odometry': {'stage1': {'foot_contact_point': False},
-                                             'stage2': {'compensate_leg_gravity': False}}}),
+     {**FIXED_SET, 'contact': {'enter_force_n': 4.0, 'stay_force_n': 2.5}, 'stage3': {'qp_rad2': [2e-8, 2e-8]},
+      'stage1': {'foot_contact_point': False}, 'stage2': {'compensate_leg_gravity': False}}),
 ])
 def test_optimised_estimator_reproduces_the_original_trajectory(name, kwargs, params):
     # Walks whose legs stay away from the fully extended (singular) posture: there f = -(J^T)^-1 tau is

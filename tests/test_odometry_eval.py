@@ -21,12 +21,12 @@ def walk_log():
 def test_evaluate_log_reports_table_6_1_figures_for_both_stages(walk_log, tmp_path):
     r = evaluate_log(walk_log, out_dir=tmp_path, label='synthetic', params=POINT_FEET)
     for stage in ('stage1', 'fused'):
-        for key in ('position_error_pct', 'yaw_error_deg', 'pitch_rms_deg', 'roll_rms_deg', 'dx_m', 'dy_m',
-                    'dz_m', 'kitti'):
+        for key in ('endpoint_pct', 'rpe_median_pct', 'yaw_error_deg', 'pitch_rms_deg', 'roll_rms_deg', 'dx_m',
+                    'dy_m', 'dz_m', 'z_error_m'):
             assert key in r[stage], f'{stage} lacks {key}'
     xs = [c['value'] for c in r['checkpoints'] if c['kind'] == 'x_m']
     assert xs == [0.5], f'checkpoints at 0.5/1.0/1.5 m travelled in x expected where reached, got {xs}'
-    assert r['fused']['position_error_pct'] < r['stage1']['position_error_pct'], 'fusion must beat stage 1'
+    assert r['fused']['endpoint_pct'] < r['stage1']['endpoint_pct'], 'fusion must beat stage 1'
     assert r['fused']['pitch_rms_deg'] < 1.0 < r['stage1']['pitch_rms_deg']
     for f in ('ground_truth.tum', 'stage1.tum', 'fused.tum', 'odometry_table.md', 'odometry_metrics.json',
               'odometry_paths.png', 'odometry_euler.png'):
@@ -41,7 +41,7 @@ def test_turning_checkpoints_report_the_absolute_yaw_error():
     r = evaluate_log(log, params=POINT_FEET)
     yaws = [c['value'] for c in r['checkpoints'] if c['kind'] == 'yaw_deg']
     assert yaws == [30.0], yaws
-    assert r['fused']['yaw_error_deg'] < 0.01
+    assert abs(r['fused']['yaw_error_deg']) < 0.01
 
 
 def test_cli_on_a_scenario_output_folder(walk_log, tmp_path, capsys):
@@ -49,9 +49,9 @@ def test_cli_on_a_scenario_output_folder(walk_log, tmp_path, capsys):
     run.mkdir()
     np.savez(run / 'log.npz', **walk_log)
     out = tmp_path / 'eval'
-    assert eval_main([str(run), '--out', str(out), '--profile', 'flat_fast_low']) == 0
+    assert eval_main([str(run), '--out', str(out)]) == 0
     s = json.loads((out / 'summary_odometry.json').read_text())
-    assert s['profile'] == 'flat_fast_low' and s['fused']['position_error_pct'] is not None
+    assert s['mode_switches'] >= 0 and s['fused']['endpoint_pct'] is not None
     assert 'fused:' in capsys.readouterr().out
 
 

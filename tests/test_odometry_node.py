@@ -64,11 +64,13 @@ def test_node_publishes_odom_with_covariance_and_diagnostics(ros_context):
         x_gt = log['gt_position'][-1, 0] - log['gt_position'][0, 0]
         assert last.pose.pose.position.x == pytest.approx(x_gt, abs=1e-4), 'odom does not follow the motion'
         assert len(stage1) >= n and stage1[-1].header.frame_id == 'odom'
-        # Run-time profile switch through a parameter.
-        res = node.set_parameters([Parameter('profile', value='gravel_fast')])[0]
-        assert res.successful and node.odo.profile == 'gravel_fast'
-        res = node.set_parameters([Parameter('profiles.gravel_fast.contact.stay_force_n', value=100.0)])[0]
+        # Run-time parameter change; invalid values are rejected naming the key.
+        res = node.set_parameters([Parameter('odometry.adaptation.rough.contact.stay_force_n', value=2.0)])[0]
+        assert res.successful and node.odo.cfg['adaptation']['rough']['contact']['stay_force_n'] == 2.0
+        res = node.set_parameters([Parameter('odometry.contact.stay_force_n', value=100.0)])[0]
         assert not res.successful and 'stay_force_n' in res.reason, 'an invalid value must be rejected'
+        res = node.set_parameters([Parameter('odometry.stage3.qm_rad2', value=[-1.0, 0.05])])[0]
+        assert not res.successful and 'qm_rad2' in res.reason, 'a negative covariance must be rejected'
         pub.publish(make_joint_state(log['t'][-1] + 1.0, log['position'][-1], log['velocity'][-1],
                                      log['effort'][-1]))
         assert _spin_until(ex, lambda: any(DIAG_NAME in diagnostics_to_dict(d) and
@@ -76,7 +78,7 @@ def test_node_publishes_odom_with_covariance_and_diagnostics(ros_context):
                                            for d in diags)), 'diagnostics must report the rejected input'
         d = [diagnostics_to_dict(m)[DIAG_NAME] for m in diags if DIAG_NAME in diagnostics_to_dict(m)][-1]
         assert d['legs_in_contact'] not in ('', '-') and int(d['discarded_increments']) >= 0
-        assert d['valid'] == 'True' and d['profile'] == 'gravel_fast'
+        assert d['valid'] == 'True' and d['parameter_set'] in ('level', 'rough')
     finally:
         ex.shutdown()
         node.destroy_node()

@@ -19,7 +19,7 @@ MODEL = default_model()
 
 
 def _stage1_no_slip_handling():
-    cfg = cfgmod.resolve()[0]
+    cfg = cfgmod.resolve()
     cfg['stage1']['slip_threshold_m'] = 1.0        # isolate the weighting from the slip handling
     cfg['stage1']['discard_threshold_m'] = 1.0
     return Stage1(cfg)
@@ -72,7 +72,7 @@ def test_load_weighting_keeps_ideal_walking_exact_and_is_validated():
 
 
 def test_gravity_vector_counts_loading_legs_above_the_support_threshold():
-    cfg = cfgmod.resolve()[0]
+    cfg = cfgmod.resolve()
     weight = 34.3
     # Four stance legs carry most of the weight straight up; L1 is loading (2 N, below the contact thresholds)
     # and pushes backwards, balanced by a forward push of the stance legs: the true total is vertical.
