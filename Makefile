@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install bench scenarios leg-loss-study sweep clean
+.PHONY: demo test install bench scenarios leg-loss-study sweep odometry-suite clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -33,8 +33,13 @@ scenarios: $(STAMP)
 leg-loss-study: $(STAMP)
 	$(BIN)/python -m crawler_bringup.leg_loss_study --jobs 2 --speeds-mps 0.01,0.02,0.03 --out leg_loss_study
 
+# Leg odometry course suite: 30 courses (tuning + held-out halves), closed loop + odometry, 2 processes at nice 10;
+# writes docs/odometry_suite.md and docs/img/odometry_suite_*.png (evo figures where the 'eval' extra is installed)
+odometry-suite: $(STAMP)
+	nice -n 10 $(BIN)/python -m crawler_bringup.odometry_suite --jobs 2 --out odometry_suite_output --docs docs
+
 sweep: $(STAMP)
 	$(BIN)/crawler-gait-sim sweep --out sweep_output
 
 clean:
-	rm -rf $(VENV) build *.egg-info demo_output scenario_output leg_loss_study sweep_output
+	rm -rf $(VENV) build *.egg-info demo_output scenario_output leg_loss_study sweep_output odometry_suite_output

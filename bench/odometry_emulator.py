@@ -1,7 +1,8 @@
 """Leg odometry on the emulator with the walking layer (ROS-free, crawler_bringup.batch.run_scenario).
 
-Runs the evaluation cases of issue 5 (thesis sec. 6.3.3-6.3.5), each through the scenario runner (which records
-log.npz), then evaluates the log with the odometry profile of the case and prints the Table 6.1/6.2 figures.
+Runs the evaluation cases of the thesis (sec. 6.3.3-6.3.5) with emulator + walking layer, records log.npz, then
+evaluates the log (one estimator for every case: it selects its parameter set itself) and prints the Table 6.1/6.2
+figures. The broader held-out evaluation is the course suite (crawler_bringup.odometry_suite).
 
     .venv/bin/python bench/odometry_emulator.py --out /tmp/odo_runs [--cases flat_30_low,turn_90] [--reuse]
 """
@@ -13,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-# name: (commands, duration_s, terrain, stiffness_factor, profile)
+# name: (commands, duration_s, terrain, stiffness_factor)
 DIST_M = 1.6
 
 
@@ -22,17 +23,16 @@ def _forward(v):
 
 
 CASES = {
-    'flat_30_low': (*_forward(0.03), {'type': 'flat'}, 1.0, 'flat_slow_low'),
-    'flat_30_high': (*_forward(0.03), {'type': 'flat'}, 2.0, 'flat_slow_high'),
-    'flat_60_low': (*_forward(0.06), {'type': 'flat'}, 1.0, 'flat_fast_low'),
-    'flat_60_high': (*_forward(0.06), {'type': 'flat'}, 2.0, 'flat_fast_high'),
-    'gravel_60_low': (*_forward(0.06), {'type': 'gravel'}, 1.0, 'gravel_fast'),
-    'turn_90': ([{'t_s': 0.0}, {'t_s': 1.0, 'wz_dps': -10.0}], 1.0 + 9.0 + 1.5, {'type': 'flat'}, 1.0,
-                'flat_turning'),
+    'flat_30_low': (*_forward(0.03), {'type': 'flat'}, 1.0),
+    'flat_30_high': (*_forward(0.03), {'type': 'flat'}, 2.0),
+    'flat_60_low': (*_forward(0.06), {'type': 'flat'}, 1.0),
+    'flat_60_high': (*_forward(0.06), {'type': 'flat'}, 2.0),
+    'gravel_60_low': (*_forward(0.06), {'type': 'gravel'}, 1.0),
+    'turn_90': ([{'t_s': 0.0}, {'t_s': 1.0, 'wz_dps': -10.0}], 1.0 + 9.0 + 1.5, {'type': 'flat'}, 1.0),
     'rectangle': ([{'t_s': 0.0}, {'t_s': 1.0, 'vx_mps': 0.06}, {'t_s': 11.0, 'wz_dps': 10.0},
                    {'t_s': 20.0, 'vx_mps': 0.06}, {'t_s': 27.0, 'wz_dps': 10.0}, {'t_s': 36.0, 'vx_mps': 0.06},
                    {'t_s': 46.0, 'wz_dps': 10.0}, {'t_s': 55.0, 'vx_mps': 0.06}, {'t_s': 62.0}],
-                  64.0, {'type': 'flat'}, 1.0, 'flat_fast_low'),
+                  64.0, {'type': 'flat'}, 1.0),
 }
 
 
@@ -83,11 +83,11 @@ def simulate(name, cmds, duration, terrain, stiffness_factor, out: Path, progres
 
 
 def run_case(name, out: Path, reuse=False, duration=None, hw_params=None):
-    cmds, dur, terrain, kf, profile = CASES[name]
+    cmds, dur, terrain, kf = CASES[name]
     d = out / name
     if not (reuse and (d / 'log.npz').is_file()):
         simulate(name, cmds, float(duration or dur), terrain, kf, d, hw_params=hw_params)
-    return d, profile
+    return d
 
 
 def _hw_value(text):
@@ -101,7 +101,6 @@ def main(argv=None):
     ap.add_argument('--cases', default=','.join(CASES))
     ap.add_argument('--reuse', action='store_true', help='re-evaluate existing log.npz files')
     ap.add_argument('--duration', type=float, default=None)
-    ap.add_argument('--profile', default=None, help='evaluate with this profile instead of the case default')
     ap.add_argument('--hw-set', action='append', default=[], metavar='KEY=VALUE',
                     help='emulator parameter override, e.g. drive_stiffness_nm_per_rad=0 (rigid drives)')
     args = ap.parse_args(argv)
@@ -116,19 +115,19 @@ def main(argv=None):
     rows = {}
     for name in args.cases.split(','):
         t0 = time.time()
-        d, profile = run_case(name, out, args.reuse, args.duration, hw_params)
+        d = run_case(name, out, args.reuse, args.duration, hw_params)
         log = dict(np.load(d / 'log.npz'))
-        r = evaluate_log(log, out_dir=d / 'odometry', params=args.profile or profile, label=name)
+        r = evaluate_log(log, out_dir=d / 'odometry', label=name)
         rows[name] = r
         f, s = r['fused'], r['stage1']
-        print(f'== {name} (profile {r["profile"]}, {time.time() - t0:.0f} s wall)')
+        print(f'== {name} ({r["mode_switches"]} parameter-set switches, {time.time() - t0:.0f} s wall)')
         print(format_table(r))
-        print(f'   fused {f["position_error_pct"]:.2f} % (stage 1 {s["position_error_pct"]:.2f} %), yaw err '
+        print(f'   fused {f["endpoint_pct"]:.2f} % (stage 1 {s["endpoint_pct"]:.2f} %), yaw err '
               f'{f["yaw_error_deg"]:.2f} deg, pitch/roll rms {f["pitch_rms_deg"]:.2f}/{f["roll_rms_deg"]:.2f}, '
-              f'path {f["path_length_m"]:.2f} m, gt yaw {r["gt_yaw_deg_end"]:.1f} deg, valid '
+              f'path {f["path_m"]:.2f} m, gt yaw {r["gt_yaw_deg_end"]:.1f} deg, valid '
               f'{r["valid_fraction"]:.2f}, contacts {r["mean_contacts"]:.2f}', flush=True)
-    from crawler_odometry.evaluation import _json_safe
-    (out / 'odometry_cases.json').write_text(json.dumps(_json_safe(rows), indent=1))
+    from crawler_odometry.metrics import json_safe
+    (out / 'odometry_cases.json').write_text(json.dumps(json_safe(rows), indent=1))
     print(summary_table(rows))
     return 0
 
@@ -146,10 +145,10 @@ def summary_table(rows) -> str:
              ' stage 1 pitch/roll rms deg | path m |', '| --- | --- | --- | --- | --- | --- | --- | --- |']
     for name, r in rows.items():
         f, s = r['fused'], r['stage1']
-        lines.append(f'| {name} | {THESIS.get(name, "")} | {f["position_error_pct"]:.2f} | '
-                     f'{s["position_error_pct"]:.2f} | {f["yaw_error_deg"]:.2f} | {f["pitch_rms_deg"]:.2f} / '
+        lines.append(f'| {name} | {THESIS.get(name, "")} | {f["endpoint_pct"]:.2f} | '
+                     f'{s["endpoint_pct"]:.2f} | {f["yaw_error_deg"]:.2f} | {f["pitch_rms_deg"]:.2f} / '
                      f'{f["roll_rms_deg"]:.2f} | {s["pitch_rms_deg"]:.2f} / {s["roll_rms_deg"]:.2f} | '
-                     f'{f["path_length_m"]:.2f} |')
+                     f'{f["path_m"]:.2f} |')
     return '\n'.join(lines)
 
 

@@ -426,7 +426,15 @@ def plot_suite(results, img: Path, prefix='odometry_suite') -> list:
     return files
 
 
-def write_suite_report(results, docs: Path, out: Path, command='', wall_s=None, evo=None) -> Path:
+def _evo_version():
+    try:
+        import evo
+        return evo.__version__
+    except ImportError:
+        return '(absent)'
+
+
+def write_suite_report(results, docs: Path, out: Path, command='', wall_s=None) -> Path:
     docs = Path(docs)
     img = docs / 'img'
     img.mkdir(parents=True, exist_ok=True)
@@ -447,8 +455,23 @@ def write_suite_report(results, docs: Path, out: Path, command='', wall_s=None, 
     lines += ['"GT slip net %": the load-weighted mean displacement of the stance feet in the world (ground truth, '
               'feet above 5 N), summed over the course, in % of the path: motion no proprioceptive estimator can '
               'see. "rough set %": share of the time the estimator ran its rough parameter set (its own choice).', '']
-    if evo:
-        lines += ['## Cross-check with evo', ''] + evo + ['']
+    ev = [r for r in results if 'evo' in r]
+    if ev:
+        worst_ape = max(abs(r['evo']['ape_final_m'] - r['fused']['endpoint_error_m']) for r in ev)
+        lines += ['## Cross-check with evo', '',
+                  f'evo {_evo_version()} APE / RPE (translation part) of the same fused trajectories, 10 Hz '
+                  f'(`crawler_odometry/evo_check.py`). Final APE vs the own endpoint error: largest difference '
+                  f'{1000 * worst_ape:.4f} mm over {len(ev)} courses. RPE: evo measures its 0.5 m pieces on the raw '
+                  'ground-truth path and in the full pose frame of the piece start, the project on the smoothed path '
+                  'in the heading frame.', '',
+                  '| course | own endpoint mm | evo final APE mm | own rms mm | evo APE rmse mm | own 0.5 m median % '
+                  '| evo RPE 0.5 m median % |', '| --- | --- | --- | --- | --- | --- | --- |']
+        for r in ev:
+            e, f = r['evo'], r['fused']
+            lines.append(f'| {r["course"]} | {1000 * f["endpoint_error_m"]:.2f} | {1000 * e["ape_final_m"]:.2f} | '
+                         f'{1000 * e["own_ape_rmse_m"]:.2f} | {1000 * e["ape_rmse_m"]:.2f} | '
+                         f'{_fmt(f["rpe_median_pct"], 2)} | {_fmt(e["rpe_median_pct"], 2)} |')
+        lines.append('')
     lines += ['## Pictures', ''] + [f'![{p}](img/{p})' for p in pics] + ['']
     md = docs / 'odometry_suite.md'
     md.write_text('\n'.join(lines))

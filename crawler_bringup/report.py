@@ -123,45 +123,61 @@ class Segment:
     t1: float
 
 
-def error_table(d: RunData, segments: Sequence[Segment] = ()) -> List[dict]:
-    """Per segment (and the whole run): distance travelled (ground truth), final position error of the odometry
-    relative to the segment start [m and % of distance, the thesis' measure], max error, yaw drift."""
-    t, gxy, gyaw = align_ground_truth(d)
-    if len(t) < 2:
+SEGMENT_S = 5.0      # the report's fixed-length segments
+
+
+def error_table(d: RunData, segments: Sequence[Segment] = (), every_s: float = SEGMENT_S) -> List[dict]:
+    """Per named segment, per ``every_s`` segment and for the whole run: the odometry measures of
+    ``crawler_odometry.metrics.segment_errors`` (each segment in the frame of its own start, so errors of different
+    segments cannot cancel; distance = path of the smoothed 10 Hz ground truth, not the 1 kHz sway)."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from crawler_odometry.metrics import trajectory_errors
+    t = np.asarray(d.odom_t, float)
+    if len(t) < 2 or len(d.gt_t) < 2:
         return []
-    oxy = d.odom_position[:, :2]
-    oyaw = np.unwrap(yaw_of(d.odom_quaternion_xyzw))
+    tc = np.clip(t, d.gt_t[0], d.gt_t[-1])
+    gp = np.stack([np.interp(tc, d.gt_t, d.gt_position[:, k]) for k in range(3)], axis=1)
+    gR = Slerp(d.gt_t, Rotation.from_quat(d.gt_quaternion_xyzw))(tc)
+    oR = Rotation.from_quat(d.odom_quaternion_xyzw)
+    op = np.asarray(d.odom_position, float)
+
+    def start_frame(p, R):
+        R0 = Rotation.from_euler('z', R[0].as_euler('ZYX')[0])
+        return R0.inv().apply(p - p[0]), R0.inv() * R
+    gp, gR = start_frame(gp, gR)
+    op, oR = start_frame(op, oR)
+    segs = [(s.name, s.t0, s.t1) for s in segments]
+    if every_s:
+        edges = np.arange(t[0], t[-1] - 0.5 * every_s, every_s).tolist() + [float(t[-1])]
+        segs += [(f'{a:.0f}-{b:.0f} s', a, b) for a, b in zip(edges[:-1], edges[1:])]
+    res = trajectory_errors(t, {'fused': (op, oR)}, gp, gR, segs)
     rows = []
-    segs = list(segments) + [Segment('whole run', float(t[0]), float(t[-1]))]
-    for seg in segs:
-        m = (t >= seg.t0) & (t <= seg.t1)
-        if m.sum() < 2:
+    for name, m in [(s['name'], s['fused']) for s in res['segments']] + [('whole run', res['whole']['fused'])]:
+        if m['t1_s'] - m['t0_s'] < 1e-3:
             continue
-        i = np.flatnonzero(m)
-        g = gxy[i] - gxy[i[0]]
-        o = oxy[i] - oxy[i[0]]
-        # compare displacements in the frame of the segment start (drift accumulated before is removed)
-        dy = oyaw[i[0]] - gyaw[i[0]]
-        c, s = math.cos(dy), math.sin(dy)
-        g = g @ np.array([[c, s], [-s, c]])
-        err = np.linalg.norm(o - g, axis=1)
-        dist = float(np.sum(np.linalg.norm(np.diff(gxy[i], axis=0), axis=1)))
-        yaw_err = float(np.degrees((oyaw[i[-1]] - oyaw[i[0]]) - (gyaw[i[-1]] - gyaw[i[0]])))
-        rows.append({'segment': seg.name, 't0_s': float(t[i[0]]), 't1_s': float(t[i[-1]]), 'distance_m': dist,
-                     'final_error_m': float(err[-1]), 'max_error_m': float(err.max()),
-                     'error_pct': float(100 * err[-1] / dist) if dist > 0.01 else float('nan'),
-                     'yaw_error_deg': yaw_err})
+        rows.append({'segment': name, 't0_s': m['t0_s'], 't1_s': m['t1_s'], 'distance_m': m['path_m'],
+                     'net_motion_m': m['net_motion_m'], 'final_error_m': m['endpoint_error_m'],
+                     'max_error_m': m['max_error_m'], 'error_pct': m['endpoint_pct'],
+                     'rpe_median_pct': m['rpe_median_pct'], 'rpe_worst_pct': m['rpe_worst_pct'],
+                     'yaw_error_deg': m['yaw_error_deg'], 'turned_deg': m['turned_deg'],
+                     'yaw_per_90_deg': m['yaw_per_90_deg'], 'pitch_rms_deg': m['pitch_rms_deg'],
+                     'roll_rms_deg': m['roll_rms_deg'], 'z_error_m': m['z_error_m']})
     return rows
 
 
 def table_markdown(rows: List[dict]) -> str:
-    out = ['| segment | t [s] | distance [m] | final error [mm] | max error [mm] | error [% of distance] | '
-           'yaw error [deg] |', '| --- | --- | --- | --- | --- | --- | --- |']
+    def f(x, fmt='.1f'):
+        return '-' if x is None or not np.isfinite(x) else format(x, fmt)
+    out = ['| segment | t [s] | path [m] | net motion [m] | final error [mm] | max error [mm] | error [% of path] | '
+           '0.5 m pieces: median / worst [%] | yaw error [deg] (turned) | pitch / roll rms [deg] | z error [mm] |',
+           '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
     for r in rows:
-        pct = '-' if not np.isfinite(r['error_pct']) else f'{r["error_pct"]:.1f}'
         out.append(f'| {r["segment"]} | {r["t0_s"]:.1f}-{r["t1_s"]:.1f} | {r["distance_m"]:.3f} | '
-                   f'{1000 * r["final_error_m"]:.1f} | {1000 * r["max_error_m"]:.1f} | {pct} | '
-                   f'{r["yaw_error_deg"]:+.1f} |')
+                   f'{r["net_motion_m"]:.3f} | {1000 * r["final_error_m"]:.1f} | {1000 * r["max_error_m"]:.1f} | '
+                   f'{f(r["error_pct"])} | {f(r["rpe_median_pct"])} / {f(r["rpe_worst_pct"])} | '
+                   f'{r["yaw_error_deg"]:+.1f} ({r["turned_deg"]:.0f}) | {r["pitch_rms_deg"]:.1f} / '
+                   f'{r["roll_rms_deg"]:.1f} | {1000 * r["z_error_m"]:+.1f} |')
     return '\n'.join(out)
 
 
@@ -326,8 +342,10 @@ def write_report(d: RunData, out_dir, segments: Sequence[Segment] = (), terrain=
     lines += ['## Gait', '', '![gait diagram](gait_diagram.png)', '',
               '## Trajectory: ground truth vs leg odometry', '', '![trajectory](trajectory.png)', '',
               '## Odometry error', '',
-              'Errors of the odometry displacement against the emulator ground truth over each segment '
-              '(segment start aligned), in % of the distance travelled (the thesis measure, ch. 6).', '',
+              'Errors of the odometry against the emulator ground truth over each course segment and every '
+              f'{SEGMENT_S:g} s, each segment in the frame of its own start (errors of different segments cannot '
+              'cancel), in % of the path of the smoothed 10 Hz ground truth (the thesis measure, ch. 6; '
+              '`crawler_odometry.metrics`).', '',
               table_markdown(rows) if rows else '(no odometry in the data)', '',
               '## The robot (PyBullet offscreen renderer, ER_TINY_RENDERER)', '']
     for pth in pngs:

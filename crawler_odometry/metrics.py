@@ -131,11 +131,19 @@ def segment_errors(t, p_est, R_est: Rotation, p_gt, R_gt: Rotation, t0=None, t1=
     e_gt = R_gt[i0:i1 + 1].as_euler('ZYX')
     tilt = np.degrees(_wrap(e_est[:, 1:] - e_gt[:, 1:]))
     z_rel = (p_est[i0:i1 + 1, 2] - p_est[i0, 2]) - (p_gt[i0:i1 + 1, 2] - p_gt[i0, 2])
+    # largest error within the segment (heading of the segment start removed from both, as for the endpoint)
+    rel = []
+    for p, yw in ((p_est, yaw_est), (p_gt, yaw_gt)):
+        c, s_ = math.cos(yw[i0]), math.sin(yw[i0])
+        dd = p[i0:i1 + 1] - p[i0]
+        rel.append(np.stack([c * dd[:, 0] + s_ * dd[:, 1], -s_ * dd[:, 0] + c * dd[:, 1], dd[:, 2]], axis=1))
+    max_err = float(np.linalg.norm(rel[0] - rel[1], axis=1).max())
     r = rpe(p_est, yaw_est, p_gt, yaw_gt, s_path, i0, i1)
     ok = path >= MIN_PATH_M
     out = {'t0_s': float(t[i0]), 't1_s': float(t[i1]), 'path_m': path,
            'net_motion_m': float(np.linalg.norm(p_gt[i1] - p_gt[i0])),
            'endpoint_error_m': err, 'endpoint_pct': 100.0 * err / path if ok else float('nan'),
+           'max_error_m': max_err,
            'dx_m': float(d[0]), 'dy_m': float(d[1]), 'dz_m': float(d[2]),
            'xy_error_m': float(np.hypot(d[0], d[1])), 'z_error_m': float(d[2]),
            'z_rms_m': float(np.sqrt(np.mean(z_rel ** 2))),
@@ -276,6 +284,11 @@ def evaluate_course_log(log, params=None, run=None, segment_s=None, slip=True) -
     if 'mode' in run:
         m = np.asarray(run['mode'])
         out['mode_fractions'] = {str(k): float(np.mean(m == k)) for k in np.unique(m)}
+    try:
+        from .evo_check import evo_figures
+        out['evo'] = evo_figures(t, run['fused_position'], run['fused_quat'], p_gt, R_gt.as_quat())
+    except ImportError:        # evo is the optional extra 'eval'
+        pass
     out['traces'] = {'t': t[::100], 'gt': p_gt[::100], 'stage1': run['stage1_position'][::100],
                      'fused': run['fused_position'][::100], 's_path': smoothed_path(t, p_gt)[::100]}
     return out

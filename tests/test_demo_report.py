@@ -32,10 +32,10 @@ def _log(tmp_path, odom_scale=1.0, n=2001):
 def test_error_table_is_zero_for_a_perfect_estimate_and_scales_with_drift(tmp_path):
     d = load_log_npz(_log(tmp_path))
     rows = error_table(d, [Segment('first half', 0.0, 2.0)])
-    assert [r['segment'] for r in rows] == ['first half', 'whole run']
+    assert [r['segment'] for r in rows] == ['first half', '0-4 s', 'whole run'], 'named, 5 s and whole-run rows'
     for r in rows:
         assert r['final_error_m'] < 1e-9, f'perfect odometry (in its own start frame) must give 0 error: {r}'
-    assert rows[1]['distance_m'] == pytest.approx(0.2, rel=1e-3)
+    assert rows[-1]['distance_m'] == pytest.approx(0.2, rel=1e-3)
     d = load_log_npz(_log(tmp_path, odom_scale=0.9))
     whole = error_table(d)[-1]
     assert whole['error_pct'] == pytest.approx(10.0, rel=1e-3), 'a 10 % short estimate is 10 % of distance'

@@ -82,3 +82,16 @@ def test_ground_truth_slip_is_the_slipping_foot_only():
     s = metrics.foot_slip(slipping, drive_stiffness_nm_per_rad=0.0, radius_m=0.0)
     assert s['per_leg_m'][1] > 10 * max(np.delete(s['per_leg_m'], 1)), f'L2 slips, the others do not: {s["per_leg_m"]}'
     assert np.linalg.norm(s['cum'][-1]) > 1e-3, 'the slipping foot moves the load-weighted mean of the stance feet'
+
+
+def test_evo_agrees_with_the_own_figures():
+    pytest.importorskip('evo')
+    from crawler_odometry.evo_check import evo_figures
+    t, p = _line(duration_s=40.0)
+    q = np.tile([0.0, 0.0, 0.0, 1.0], (len(t), 1))
+    p_est = p * np.array([1.03, 1.0, 1.0])          # 3 % long
+    ev = evo_figures(t, p_est, q, p, q)
+    own = metrics.segment_errors(t, p_est, Rotation.from_quat(q), p, Rotation.from_quat(q))
+    assert ev['ape_final_m'] == pytest.approx(own['endpoint_error_m'], rel=1e-6), (ev, own['endpoint_error_m'])
+    assert ev['ape_rmse_m'] == pytest.approx(ev['own_ape_rmse_m'], rel=1e-6)
+    assert ev['rpe_median_pct'] == pytest.approx(own['rpe_median_pct'], abs=0.5), (ev, own['rpe_median_pct'])
