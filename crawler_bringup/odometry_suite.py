@@ -64,6 +64,10 @@ FAMILIES = {
 }
 
 
+RUN_ORDER = ('leg_loss', 'fig_6_12', 'slope_up', 'flat_fast', 'step_down', 'gravel', 'turn_spot', 'limp_leg',
+             'curve', 'flat_slow', 'step_up', 'sideways', 'slope_down', 'omni', 'flat_stiff')
+
+
 def _draw(rng, spec):
     if isinstance(spec, tuple):
         lo, hi = spec
@@ -174,9 +178,10 @@ def describe(sc) -> str:
 
 
 # --------------------------------------------------------------------------- running
-def _nice():
+def _nice(level=10):
+    """Workers run at niceness ``level`` (not on top of a nice the caller already has)."""
     try:
-        os.nice(10)
+        os.nice(max(0, level - os.nice(0)))
     except OSError:
         pass
 
@@ -230,8 +235,9 @@ def run_suite(out, jobs=2, reuse=False, only=None, params=None, seed=0, simulate
               evaluate=True) -> list:
     from multiprocessing import get_context
     cs = [c for c in courses(seed) if not only or c['name'] in only or c['course']['family'] in only]
-    # longest first: the pool's tail is then short
-    cs.sort(key=lambda c: -c['duration_s'])
+    # the families with targets first (a run cut short still covers them), longest first within a rank
+    rank = {f: i for i, f in enumerate(RUN_ORDER)}
+    cs.sort(key=lambda c: (rank.get(c['course']['family'], len(rank)), -c['duration_s']))
     args = [(c, str(out), reuse, params, simulate, evaluate) for c in cs]
     results = []
     if jobs <= 1:

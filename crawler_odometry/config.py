@@ -53,6 +53,8 @@ SPECS = (
           100000),
     Param(PREFIX + 'stage1.foot_contact_point', True, 'pair the material contact points of the rolling spherical '
           'feet, not the sphere centres'),
+    Param(PREFIX + 'stage1.contact_normal_from_feet', True, 'the rolling feet touch the ground along the normal of '
+          'the plane through the stance feet (a slope\'s normal), not along gravity'),
     _p('stage1.fallback_force_n', 1.0, 'fewer than min_contacts feet in contact at both steps: feet carrying more '
        'than this at both steps join the fit (load-weighted) instead of the increment being lost (0 = off)', 0.0,
        100.0),

@@ -124,6 +124,9 @@ class LegOdometry:
         # off, are the ones that slide and roll, so they pull the fit less.
         self.full_weight_force_n = float(s1c.get('full_weight_force_n', 0.0))
         self.fallback_force_n = float(s1c['fallback_force_n'])
+        self.normal_from_feet = bool(s1c['contact_normal_from_feet'])
+        if not self.normal_from_feet:
+            self._ground_normal = None
         self.min_contacts = int(s1c['min_contacts'])
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
         self.init_samples = max(1, int(s2['init_samples']))
@@ -197,6 +200,7 @@ class LegOdometry:
         self._reflex_times = deque()
         self._heights = deque()
         self._last_rough_trigger = -math.inf
+        self._ground_normal = None
         self.mode_switches = 0
         if self.mode != 'level':
             self._set_mode('level')
@@ -205,9 +209,18 @@ class LegOdometry:
     def _adapt(self, t, feet, contact):
         """The automatic parameter-set switch: reflex rate (gait_state) and foot-height deviation (own FK)."""
         if self._n_updates % _HEIGHT_EVERY == 0:
-            dev = _plane_deviation(feet, contact)
-            if dev is not None:
+            plane = _plane_deviation(feet, contact)
+            if plane is not None:
+                dev, normal = plane
                 self._heights.append((t, dev))
+                if self.normal_from_feet and dev <= max(self.rough_dev, 0.002):
+                    # the ground's normal (base_link) where the stance feet lie in one plane, low-passed
+                    up = self.R[2]
+                    if float(normal @ up) < 0.0:
+                        normal = -normal
+                    g = self._ground_normal
+                    g = normal if g is None else g + 0.2 * (normal - g)
+                    self._ground_normal = g / np.linalg.norm(g)
         w0 = t - self.rough_window
         while self._heights and self._heights[0][0] < w0:
             self._heights.popleft()
@@ -256,6 +269,8 @@ class LegOdometry:
         # One scalar pass over the legs (kernel.py): FK, rolling shift, link-gravity-compensated foot forces.
         q_l = q.tolist()
         up_R = self.R[2].tolist()
+        # the contact point of a rolling spherical foot lies along the ground's normal (a slope tilts it)
+        roll_up = self._ground_normal.tolist() if self._ground_normal is not None else up_R
         up = None
         if self.leg_gravity is not None:
             # World up in base_link: the estimate once initialised; before, the direction of the last total
@@ -263,7 +278,7 @@ class LegOdometry:
             up = up_R if self.initialised else (self._up_guess.tolist() if self._up_guess is not None else None)
         roll = self.rolling_radius > 0.0 and self._q_prev is not None
         feet, forces, shift = self._kernel.compute(q_l, tau.tolist(), up, self._q_prev if roll else None,
-                                                   up_R if roll else None, self.rolling_radius)
+                                                   roll_up if roll else None, self.rolling_radius)
         self._q_prev = q_l
         fz = [f[2] for f in forces]
         contact = self.contact.update_fz(fz)
@@ -443,9 +458,9 @@ class LegOdometry:
 
 
 def _plane_deviation(feet, contact):
-    """Largest distance of a stance foot from the least-squares plane through the stance feet (None: < 4 feet).
-    Zero on any plane, level or sloped; gravel and steps put feet off the plane ("height differences within the
-    legs", sec. 6.3.2)."""
+    """-> (largest distance of a stance foot from the least-squares plane through the stance feet, the plane's unit
+    normal) or None (< 4 feet). The distance is zero on any plane, level or sloped; gravel and steps put feet off
+    the plane ("height differences within the legs", sec. 6.3.2)."""
     pts = [f for f, c in zip(feet, contact) if c]
     if len(pts) < 4:
         return None
@@ -454,4 +469,4 @@ def _plane_deviation(feet, contact):
         return None
     a -= a.mean(axis=0)
     normal = np.linalg.svd(a, full_matrices=False)[2][2]
-    return float(np.abs(a @ normal).max())
+    return float(np.abs(a @ normal).max()), normal

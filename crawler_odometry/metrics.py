@@ -154,9 +154,10 @@ def segment_errors(t, p_est, R_est: Rotation, p_gt, R_gt: Rotation, t0=None, t1=
            'pitch_rms_deg': float(np.sqrt(np.mean(tilt[:, 0] ** 2))),
            'roll_rms_deg': float(np.sqrt(np.mean(tilt[:, 1] ** 2)))}
     if slip is not None:
-        net = slip['cum'][i1] - slip['cum'][i0]
+        # feet that roll (material point) or slide (sphere centre): the smaller net slip is the floor
+        nets = [float(np.linalg.norm((slip[k][i1] - slip[k][i0])[:2])) for k in ('cum', 'cum_centre') if k in slip]
         tot = float(slip['total'][i1] - slip['total'][i0])
-        n = float(np.linalg.norm(net[:2]))
+        n = min(nets)
         out['slip'] = {'net_m': n, 'total_m': tot, 'net_pct': 100.0 * n / path if ok else float('nan')}
     return out
 
@@ -165,7 +166,8 @@ def segment_errors(t, p_est, R_est: Rotation, p_gt, R_gt: Rotation, t0=None, t1=
 def foot_slip(log, model=None, drive_stiffness_nm_per_rad=None, radius_m=None) -> dict:
     """Ground-truth slip of the stance feet: per sample, the load-weighted mean world displacement of the material
     contact points of the feet in ground contact (``contact_gt``) at both samples -> {'cum': (N, 3) cumulative
-    vector, 'total': (N,) cumulative length, 'per_leg_m': (6,) load-weighted slip path of each leg}.
+    vector, 'total': (N,) cumulative length, 'per_leg_m': (6,) load-weighted slip path of each leg}; 'cum_centre': the same for the
+    sphere centres (feet that slide instead of rolling; the report takes the smaller of the two nets).
     Load weights (support force f_z from the joint torques, the share of the total): a foot touching down or
     lifting off moves while it carries almost nothing, and its motion is not slip the body rides on.
 
@@ -192,10 +194,12 @@ def foot_slip(log, model=None, drive_stiffness_nm_per_rad=None, radius_m=None) -
     kern = LegKernel(model, None)
     radius = float(model.params.get('foot_radius_m', 0.0)) if radius_m is None else float(radius_m)
     cum = np.zeros((n, 3))
+    cum_c = np.zeros((n, 3))
     total = np.zeros(n)
     per_leg = np.zeros(6)
     prev_world = None
     acc = np.zeros(3)
+    acc_c = np.zeros(3)
     tot = 0.0
     for k in range(n):
         ql = q[k].tolist()
@@ -217,12 +221,14 @@ def foot_slip(log, model=None, drive_stiffness_nm_per_rad=None, radius_m=None) -
                 dd = np.nan_to_num(world_now - prev_world)
                 m = w @ dd
                 acc = acc + m
+                acc_c = acc_c + w @ np.nan_to_num(p[k] + feet @ Rm[k].T - prev_world)
                 tot += float(np.linalg.norm(m))
                 per_leg += w * np.linalg.norm(dd, axis=1)
         cum[k] = acc
+        cum_c[k] = acc_c
         total[k] = tot
         prev_world = p[k] + feet @ Rm[k].T
-    return {'cum': cum, 'total': total, 'per_leg_m': per_leg}
+    return {'cum': cum, 'cum_centre': cum_c, 'total': total, 'per_leg_m': per_leg}
 
 
 # --------------------------------------------------------------------------- a whole course

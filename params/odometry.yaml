@@ -24,6 +24,8 @@ leg_odometry:
         invalid_after_discards: 100       # more discards than this in the window -> odometry invalid
         foot_contact_point: true          # pair the material contact points of the rolling spherical feet (foot
                                           # radius of robot.yaml), not the sphere centres, which move as they roll
+        contact_normal_from_feet: true    # rolling feet touch the ground along the normal of the stance-foot
+                                          # plane, not gravity (slope_up_0, tuning, rolling feet: 10.4 -> 10.0 %)
         fallback_force_n: 1.0             # < min_contacts feet in contact at both steps: feet above this force
                                           # at both steps make the fit (load-weighted): no lost increment
         full_weight_force_n: 15.0         # fit weight of a foot = min(1, f_z / this) (f_z at both steps); 0 = the
