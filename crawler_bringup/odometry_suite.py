@@ -219,6 +219,9 @@ def _job(args):
     _nice()
     t0 = time.time()
     try:
+        if not simulate and not (Path(out) / sc['name'] / 'log.npz').is_file():
+            return {'course': sc['name'], 'family': sc['course']['family'], 'half': sc['course']['half'],
+                    'description': describe(sc), 'error': 'not run'}
         d = simulate_course(sc, Path(out), reuse=reuse or not simulate)
         if not evaluate:
             return {'course': sc['name'], 'family': sc['course']['family'], 'half': sc['course']['half'],
@@ -494,6 +497,7 @@ def main(argv=None) -> int:
     ap.add_argument('--only', default='', help='comma-separated course or family names')
     ap.add_argument('--list', action='store_true', help='print the courses and exit')
     ap.add_argument('--simulate-only', action='store_true', help='run the missing courses, evaluate nothing')
+    ap.add_argument('--evaluate-only', action='store_true', help='evaluate the existing logs, simulate nothing')
     args = ap.parse_args(argv)
     if args.list:
         for c in courses(args.seed):
@@ -504,7 +508,7 @@ def main(argv=None) -> int:
     t0 = time.time()
     only = set(filter(None, args.only.split(',')))
     results = run_suite(out, jobs=args.jobs, reuse=args.reuse, only=only, seed=args.seed,
-                        evaluate=not args.simulate_only)
+                        evaluate=not args.simulate_only, simulate=not args.evaluate_only)
     if args.simulate_only:
         return 0
     from crawler_odometry.metrics import json_safe

@@ -46,7 +46,7 @@ SPECS = (
     _p('stage1.min_spread_m', 0.02, 'second singular value of the centred foot cloud (non-collinear)', 1e-6, 1.0),
     _p('stage1.slip_threshold_m', 1.0e-5, '1st threshold: rms fit residual per step that triggers the slip '
        'handling (drop the leg whose distances changed most)', 1e-9, 0.01),
-    _p('stage1.discard_threshold_m', 2.0e-5, '2nd threshold: residual above it -> the increment is discarded',
+    _p('stage1.discard_threshold_m', 8.0e-5, '2nd threshold: residual above it -> the increment is discarded',
        1e-9, 0.01),
     _p('stage1.invalid_window_s', 1.0, 'sliding window for counting discarded increments', 0.01, 60.0),
     Param(PREFIX + 'stage1.invalid_after_discards', 100, 'more discards than this in the window -> invalid', 0,
@@ -93,6 +93,8 @@ SPECS = (
     _p('adaptation.rough_window_s', 4.0, 'window of the reflex rate and the foot-height deviation', 0.1, 600.0),
     _p('adaptation.rough_hold_s', 6.0, 'the rough set stays this long after the last trigger', 0.0, 600.0),
     _p('adaptation.rough.contact.stay_force_n', 2.5, 'rough set: stay threshold', 0.0, 100.0),
+    _p('adaptation.rough.stage1.discard_threshold_m', 2.0e-5, 'rough set: 2nd slip threshold (sliding feet on '
+       'stones and slopes: drop their increments)', 1e-9, 0.01),
     Param(PREFIX + 'adaptation.rough.stage1.foot_contact_point', False, 'rough set: rolling-foot pairing (feet '
           'slide rather than roll on stones)'),
     _pair('adaptation.rough.stage3.qp_rad2', [1.0e-8, 1.0e-8], 'rough set: process noise (pitch, roll)', 1e-15,
@@ -200,9 +202,9 @@ def validate(cfg: dict) -> dict:
             key = 'contact.stay_force_n' if mode == 'level' else 'adaptation.rough.contact.stay_force_n'
             raise ConfigError(f"parameter '{PREFIX}{key}' = {get(m, 'contact.stay_force_n')}: must not exceed "
                               f"odometry.contact.enter_force_n (sec. 6.3.2: the entry threshold is the higher one)")
-    if get(cfg, 'stage1.discard_threshold_m') < get(cfg, 'stage1.slip_threshold_m'):
-        raise ConfigError(f"parameter 'odometry.stage1.discard_threshold_m' = "
-                          f"{get(cfg, 'stage1.discard_threshold_m')}: must be >= stage1.slip_threshold_m")
+    for key in ('stage1.discard_threshold_m', 'adaptation.rough.stage1.discard_threshold_m'):
+        if get(cfg, key) < get(cfg, 'stage1.slip_threshold_m'):
+            raise ConfigError(f"parameter '{PREFIX}{key}' = {get(cfg, key)}: must be >= stage1.slip_threshold_m")
     if get(cfg, 'stage2.max_force_ratio') < get(cfg, 'stage2.min_force_ratio'):
         raise ConfigError("parameter 'odometry.stage2.max_force_ratio' must be >= stage2.min_force_ratio")
     return cfg

@@ -19,7 +19,9 @@ leg_odometry:
         min_spread_m: 0.02                # second singular value of the centred foot cloud (non-collinear)
         slip_threshold_m: 1.0e-5          # 1st threshold: rms fit residual per step that triggers slip handling
                                           # (3e-5 let the creeping slide of unloading feet through: yaw drift)
-        discard_threshold_m: 2.0e-5       # 2nd threshold: residual above it -> the increment is discarded
+        discard_threshold_m: 8.0e-5       # 2nd threshold: residual above it -> the increment is discarded
+                                          # (tuning half: 2e-5 lost the increments of loaded feet on the floor,
+                                          # flat_fast_0 4.3 -> 1.6 %, leg_loss_0 5.6 -> 3.5 %)
         invalid_window_s: 1.0             # sliding window for counting discarded increments
         invalid_after_discards: 100       # more discards than this in the window -> odometry invalid
         foot_contact_point: true          # pair the material contact points of the rolling spherical feet (foot
@@ -68,5 +70,6 @@ leg_odometry:
         rough_hold_s: 6.0                 # the rough set stays this long after the last trigger
         rough:                            # overrides of the rough set (gravel, steps)
           contact: {stay_force_n: 2.5}
-          stage1: {foot_contact_point: false}     # feet slide rather than roll on stones
+          stage1: {foot_contact_point: false,     # feet slide rather than roll on stones and slopes
+                   discard_threshold_m: 2.0e-5}   # slope_up_0: 6.6 % with 8e-5, 4.6 % with 2e-5
           stage3: {qp_rad2: [1.0e-8, 1.0e-8]}
