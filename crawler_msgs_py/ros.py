@@ -35,6 +35,45 @@ QOS_COMMAND = qos_stream(100)        # 1 kHz command stream: a lagging recorder 
 QOS_CLOCK_PUB = qos_stream(10)
 QOS_DEFAULT = qos_stream(10)
 QOS_LATCHED = qos_latched()
+# what `ros2 topic pub` and most nodes offer (reliable, volatile); a subscription asking for transient-local never
+# matches such a publisher, so state topics are also read with this profile (see StateSubscription)
+QOS_STATE_VOLATILE = qos_stream(1)
+
+
+class StateSubscription:
+    """A state topic (safety_value, leg_loss) read with both durabilities, each message handled once.
+
+    The transient-local subscription gets the current latched state from transient-local publishers (also after
+    the reader restarts); the volatile one matches every reliable publisher, e.g. ``ros2 topic pub --once`` with
+    its default QoS. A transient-local publisher reaches both, so a message equal to one the other subscription
+    delivered within ``window_s`` is that message's copy and dropped (DDS delivers each publisher's messages in
+    order, so the copies are matched oldest first)."""
+
+    def __init__(self, node, msg_type, topic: str, callback, window_s: float = 0.5):
+        import collections
+        self._callback = callback
+        self._window_s = float(window_s)
+        self._unmatched = (collections.deque(maxlen=32), collections.deque(maxlen=32))
+        self.subscriptions = tuple(
+            node.create_subscription(msg_type, topic, (lambda msg, lane=lane: self.receive(lane, msg)), qos)
+            for lane, qos in enumerate((QOS_LATCHED, QOS_STATE_VOLATILE)))
+
+    def receive(self, lane: int, msg):
+        """Handle ``msg`` from subscription ``lane`` (0 transient-local, 1 volatile); returns whether it was
+        passed on (False: the copy of a message already handled)."""
+        import time
+        now = time.monotonic()
+        other = self._unmatched[1 - lane]
+        while other and now - other[0][1] > self._window_s:
+            other.popleft()
+        for k, (m, _) in enumerate(other):
+            if m == msg:
+                for _ in range(k + 1):
+                    other.popleft()
+                return False
+        self._unmatched[lane].append((msg, now))
+        self._callback(msg)
+        return True
 
 
 # --------------------------------------------------------------------------- time

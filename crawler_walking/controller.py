@@ -23,7 +23,7 @@ import numpy as np
 from crawler_msgs_py.layout import LEGS, NEIGHBOUR_PAIRS, GaitState, JointCommand, JointSample
 
 from .contact import ContactDetector, ContactParams
-from .failure_detection import FailureDetectionParams, FailureDetector
+from .failure_detection import MIN_FUNCTIONAL_LEGS, FailureDetectionParams, FailureDetector, leg_set_with_minimum
 from .reflexes import ReflexParams, Reflexes
 from .stability import stability_margin
 from .trajectory import stance_velocity
@@ -34,9 +34,6 @@ ENVELOPE_MODES = ('scale', 'reject', 'pass')
 _PAIR_IDX = np.array([(LEGS.index(a), LEGS.index(b)) for a, b in NEIGHBOUR_PAIRS])
 _PAIR_LIST = [tuple(int(v) for v in r) for r in _PAIR_IDX]
 
-
-# fewest functional legs a leg-loss report may leave (issue 7: "all legs lost" is refused, the robot stands)
-MIN_FUNCTIONAL_LEGS = 4
 
 @dataclass
 class CommandParams:
@@ -120,6 +117,7 @@ class WalkingController:
         self.safety_value = bool(self.safety_params.safety_value)
         self.operator_lost = ()
         self.detected_lost = ()
+        self.below_minimum_legs = False
         self.lost = ()
         self._envelope = None
         self._envelope_error = ''
@@ -218,7 +216,7 @@ class WalkingController:
                                                  or np.any(self.reflexes.search_state == 4)):
             self._clear_higher_level('new command')
         self.applied = tuple(v)
-        self.coord.set_command(*v)
+        self.coord.set_command(*((0.0, 0.0, 0.0) if self.below_minimum_legs else v))
 
     def set_safety_value(self, value: bool):
         value = bool(value)
@@ -227,8 +225,15 @@ class WalkingController:
             if not value:
                 self._clear_higher_level('safety value 0')
         self.safety_value = value
-        # The coordinator applies it at each leg's next swing-to-stance transition.
-        self.coord.require_support = np.full(6, value, bool)
+        self._apply_support_requirement()
+
+    def _apply_support_requirement(self):
+        # The coordinator applies it at each leg's next swing-to-stance transition. A detected leg still walked
+        # (too few legs to drop it) cannot sense support: it steps down at its swing end like safety value 0.
+        req = np.full(6, self.safety_value, bool)
+        if self.below_minimum_legs:
+            req[[LEGS.index(l) for l in self.detected_lost]] = False
+        self.coord.require_support = req
 
     def set_leg_loss(self, legs):
         """Operator/navigation report (the ``leg_loss`` topic): these legs are lost, the others functional."""
@@ -242,15 +247,21 @@ class WalkingController:
                              f'at least {MIN_FUNCTIONAL_LEGS} are needed to stand and walk; keeping lost legs '
                              f'{",".join(self.lost) or "none"}')
         recovered = [l for l in self.detected_lost if l not in legs]
-        if recovered and set(self.operator_lost) - set(legs):
-            # the operator clears a leg the detector had found: trust the operator
+        if recovered and (not legs or set(self.operator_lost) - set(legs)):
+            # "" (all functional) or clearing a leg: trust the operator, also over the detector's findings
             self.detector.clear(recovered)
             self.detected_lost = tuple(l for l in self.detected_lost if l in legs)
         self.operator_lost = legs
         self._update_lost()
 
     def _update_lost(self):
-        lost = tuple(l for l in LEGS if l in set(self.operator_lost) | set(self.detected_lost))
+        lost, below = leg_set_with_minimum(self.operator_lost, self.detected_lost, self.lost)
+        if below != self.below_minimum_legs:    # too few legs left: stop and stand, never walk on
+            self.below_minimum_legs = below
+            (self.coord.request_central_stop if below else self.coord.release_central_stop)('too_few_legs')
+            self._apply_command(self.applied)      # stand still while below the minimum
+            self._event('too_few_legs' if below else 'too_few_legs_cleared', detected=','.join(self.detected_lost))
+        self._apply_support_requirement()
         if lost == self.lost:
             return
         old = set(self.lost)
@@ -285,6 +296,7 @@ class WalkingController:
         self._reset_state()
         self.detector.reset()
         self.detected_lost = ()
+        self.below_minimum_legs = False
         feet = None
         if sample is not None:
             q = np.asarray(sample.position, float)
@@ -347,6 +359,8 @@ class WalkingController:
             q_meas = np.where(good[:, None], q, self._q_prev_target if self._q_prev_target is not None else 0.0)
             tau = np.where(good[:, None], effort, 0.0)
         cs = self.contact.update(q_meas, tau, phase, dt)
+        if q_meas is not q:     # no readings: support as commanded (no reflex acting on a missing sensor)
+            cs.support = np.where(good, cs.support, phase == STANCE)
         if prev is not None:
             progress = prev.swing_progress
             waiting = prev.waiting_for_support
@@ -550,7 +564,11 @@ class WalkingController:
                      'elevator_enabled': p.elevator_enabled, **{f'{k}_activations': v for k, v in
                                                                self.reflexes.activations.items()}}))
         lost_lvl = 2 if self.detected_lost else (1 if self.lost else 0)
-        out.append(('walking_layer/leg_loss', lost_lvl, ', '.join(self.lost) or 'all legs functional',
+        msg = ', '.join(self.lost) or 'all legs functional'
+        if self.below_minimum_legs:
+            msg = (f'central stop: detected {",".join(self.detected_lost)} failed, fewer than '
+                   f'{MIN_FUNCTIONAL_LEGS} functional legs would be left (lost {msg})')
+        out.append(('walking_layer/leg_loss', lost_lvl, msg,
                     {'operator': ','.join(self.operator_lost), 'detected': ','.join(self.detected_lost),
                      **{f'reason_{LEGS[i]}': self.detector.reason[i] for i in range(6) if self.detector.reason[i]}}))
         cstop = bool(self.out.central_stop) if self.out is not None else False

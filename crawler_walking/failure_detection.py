@@ -16,10 +16,22 @@ Rule (per leg, evaluated every sample; a leg already lost is not evaluated):
 
 The commands compared are the ones the walking layer sent for the previous sample (the answer to it).
 Measured false-alarm behaviour: see README (flat walking, steps, gravel: no detection with the defaults).
+
+Evidence only from a continuous, timely stream: both rules compare a sample with the command answering the one
+before, which is only meaningful when the emulator applied that command. A sample is *discontinuous* when its stamp
+is not 0 < gap <= ``max_sample_gap_s`` after the previous one (missing samples, a forward clock jump, the same
+sample twice, a backward jump) or when the caller marks it late (``note_late_sample``: the walking layer answered
+it long after its stamp, so the emulator ran on an older command or held its posture stiffly, the emulator's
+'hold'). After a discontinuity, for ``settle_time_s`` of sample time, neither rule gathers evidence: the stale
+timers restart and the persistence integrator is frozen (it neither rises nor falls, so a real fault seen between
+disturbances is still found). NaN/inf readings stay a dropout at once: no timing makes a sensor produce them.
+
+Minimum legs: the detector's findings obey the operator's rule (at least ``MIN_FUNCTIONAL_LEGS`` functional legs,
+see ``leg_set_with_minimum``); below it the walking layer stops instead of walking on.
 """
 from dataclasses import dataclass
 import math
-from typing import Optional, Tuple
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -37,15 +49,43 @@ class FailureDetectionParams:
     persist_time_s: float = 0.6
     recovery_rate: float = 0.5
     check_every_n: int = 5            # the persistence test runs every n samples (its time scale is 0.6 s)
+    max_sample_gap_s: float = 0.0025  # a larger stamp gap (missed samples at 1 kHz) is a discontinuity
+    settle_time_s: float = 0.1        # no evidence gathered this long after a discontinuity
+    max_sample_lag_s: float = 0.003   # a sample handled later than this after its stamp is late
 
     @classmethod
     def from_dict(cls, d: Optional[dict]) -> 'FailureDetectionParams':
         p = from_section(cls, d, 'failure_detection')
-        for name in ('stale_time_s', 'torque_residual_nm', 'tracking_error_rad', 'persist_time_s'):
+        for name in ('stale_time_s', 'torque_residual_nm', 'tracking_error_rad', 'persist_time_s',
+                     'max_sample_gap_s', 'max_sample_lag_s'):
             v = getattr(p, name)
             if not np.isfinite(v) or v <= 0:
                 raise ValueError(f'failure_detection.{name} = {v!r}: must be > 0')
+        if not (np.isfinite(p.settle_time_s) and p.settle_time_s >= 0):
+            raise ValueError(f'failure_detection.settle_time_s = {p.settle_time_s!r}: must be >= 0')
         return p
+
+
+# fewest functional legs a leg-loss report may leave: statically stable walking needs 3 legs in stance while one
+# swings (the operator's leg_loss and the detector obey the same rule)
+MIN_FUNCTIONAL_LEGS = 4
+
+
+def leg_set_with_minimum(operator: Sequence[str], detected: Sequence[str], applied: Sequence[str],
+                         min_functional: int = MIN_FUNCTIONAL_LEGS) -> Tuple[Tuple[str, ...], bool]:
+    """The lost legs the walking layer acts on, and whether the detector's findings went below the minimum.
+
+    Operator and detected legs together when at least ``min_functional`` legs stay functional. Otherwise the
+    operator's legs (already checked against the minimum) plus the detected legs that were already applied while
+    that still fits, and ``below_minimum`` True: the walking layer then stops (central stop) and reports instead
+    of walking on without the newly detected legs."""
+    union = set(operator) | set(detected)
+    if len(LEGS) - len(union) >= min_functional:
+        return tuple(l for l in LEGS if l in union), False
+    keep = set(operator) | (set(applied) & set(detected))
+    if len(LEGS) - len(keep) < min_functional:
+        keep = set(operator)
+    return tuple(l for l in LEGS if l in keep), True
 
 
 class FailureDetector:
@@ -73,6 +113,10 @@ class FailureDetector:
         self.max_score = np.zeros(6)       # for the false-alarm statistics
         self._n = 0
         self._acc_dt = 0.0
+        self._last_stamp = None
+        self._settle_until = -math.inf     # sample time before which no evidence is gathered
+        self._late = False                 # the next sample was marked late by the caller
+        self.discontinuities = 0           # samples that were not evidence (gaps, repeats, jumps, late)
 
     def _persistence(self, dt, pl, vl, el, cmd, nonfinite, skip, new):
         """The limp/locked-leg test (module doc, rule 2) over the rows of this sample, leg by leg in scalar
@@ -124,6 +168,22 @@ class FailureDetector:
             self.reason[i] = ''
         self._any_stale = bool(self._stale_t.any() or self._stale_cmd.any())
 
+    def note_late_sample(self):
+        """The next sample is late: answered well after its stamp (the caller knows, e.g. from its clock)."""
+        self._late = True
+
+    def note_sample_lag(self, lag_s: float):
+        """The next sample is handled ``lag_s`` after its stamp (the caller's clock); late above
+        ``max_sample_lag_s``."""
+        if lag_s > self.p.max_sample_lag_s:
+            self._late = True
+
+    def _restart_stale(self):
+        if self._any_stale:
+            self._stale_t = np.zeros(6)
+            self._stale_cmd = np.zeros(6)
+            self._any_stale = False
+
     def detected(self) -> Tuple[str, ...]:
         return tuple(l for i, l in enumerate(LEGS) if self.failed[i])
 
@@ -143,8 +203,19 @@ class FailureDetector:
             nonfinite = self._all_finite
         else:
             nonfinite = ~(np.all(np.isfinite(pos), 1) & np.all(np.isfinite(vel), 1) & np.all(np.isfinite(eff), 1))
+        t, t_prev = float(sample.stamp_s), self._last_stamp
+        self._last_stamp = t
+        if t_prev is None or not (0.0 < t - t_prev <= self.p.max_sample_gap_s) or self._late:
+            self._late = False
+            if t_prev is not None:
+                self.discontinuities += 1
+            self._settle_until = t + self.p.settle_time_s
+        settled = t >= self._settle_until
         lp, le = self._last_pos, self._last_eff
-        if lp is not None:
+        if not settled:
+            self._restart_stale()
+            self._acc_dt = 0.0
+        elif lp is not None:
             same = [pl[i] == lp[i] and el[i] == le[i] for i in range(6)]
             if True in same:
                 same = np.array(same)
@@ -154,10 +225,8 @@ class FailureDetector:
                 self._stale_t = np.where(same, self._stale_t + dt, 0.0)
                 self._stale_cmd = np.where(same, self._stale_cmd + moved, 0.0)
                 self._any_stale = bool(self._stale_t.any() or self._stale_cmd.any())
-            elif self._any_stale:
-                self._stale_t = np.zeros(6)
-                self._stale_cmd = np.zeros(6)
-                self._any_stale = False
+            else:
+                self._restart_stale()
         self._last_pos, self._last_eff = pl, el
         self._last_cmd_pos = None if cmd is None else np.array(cmd.position, float)
         # frozen readings while the leg is commanded to move: a measuring robot never repeats bit-identical
@@ -171,6 +240,8 @@ class FailureDetector:
             self.failed[i] = True
             self.reason[i] = 'sensor dropout (NaN/inf)' if nonfinite[i] else 'sensor dropout (stale values)'
             new.append(LEGS[i])
+        if not settled:
+            return tuple(new)
         self._n += 1
         self._acc_dt += dt
         if cmd is not None and self._n % max(1, int(self.p.check_every_n)) == 0:

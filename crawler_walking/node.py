@@ -29,9 +29,9 @@ from crawler_description.paths import flatten
 from crawler_msgs_py.layout import (LEGS, N_JOINTS, JointCommand, JointSample, MessageError, Topics, decode_leg_loss,
                                     encode_leg_loss, joint_permutation)
 from crawler_msgs_py.node_utils import Param, ParameterError, declare_and_validate, run_node
-from crawler_msgs_py.ros import (QOS_COMMAND, QOS_CONTROLLER, QOS_DEFAULT, QOS_LATCHED, decode_twist,
-                                 encode_envelope, encode_gait_state, encode_joint_command, make_diagnostics,
-                                 s_to_stamp, stamp_to_s)
+from crawler_msgs_py.ros import (QOS_COMMAND, QOS_CONTROLLER, QOS_DEFAULT, QOS_LATCHED, StateSubscription,
+                                 decode_twist, encode_envelope, encode_gait_state, encode_joint_command,
+                                 make_diagnostics, s_to_stamp, stamp_to_s)
 
 from .controller import (CommandParams, SafetyParams, WalkingController, load_walking_params)
 from .contact import ContactParams
@@ -156,8 +156,9 @@ class WalkingLayerNode(Node):
         self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_states, QOS_CONTROLLER)
         twist_type = TwistStamped if self.cfg['twist_stamped'] else Twist
         self.create_subscription(twist_type, Topics.CMD_VEL, self._on_cmd_vel, QOS_DEFAULT)
-        self.create_subscription(Bool, Topics.SAFETY_VALUE, self._on_safety, QOS_LATCHED)
-        self.create_subscription(String, Topics.LEG_LOSS, self._on_leg_loss, QOS_LATCHED)
+        # state topics: latched state from transient-local publishers and `ros2 topic pub` (volatile) alike
+        self._state_subs = (StateSubscription(self, Bool, Topics.SAFETY_VALUE, self._on_safety),
+                            StateSubscription(self, String, Topics.LEG_LOSS, self._on_leg_loss))
         self._publish_envelope(0.0)
         self._publish_detected(force=True)
         self.get_logger().info(
@@ -201,6 +202,9 @@ class WalkingLayerNode(Node):
             self._next_gait = self._next_markers = self._next_diag = -1.0
         self._last_stamp = t
         self.counters['joint_states'] += 1
+        clock = self.get_clock()
+        if clock.ros_time_is_active:    # answered long after its stamp: not evidence for the failure detector
+            self.wc.detector.note_sample_lag(clock.now().nanoseconds * 1e-9 - t)
         try:
             cmd = self.wc.step(sample)
         except Exception as e:   # never crash the robot's controller: hold the last command, report
@@ -292,8 +296,9 @@ class WalkingLayerNode(Node):
             self.pub_detected.publish(String(data=encode_leg_loss(det)))
             if det:
                 reasons = '; '.join(f'{l}: {self.wc.detector.reason[LEGS.index(l)]}' for l in det)
-                self.get_logger().warning(f'failure detector: leg(s) {",".join(det)} failed ({reasons}); '
-                                          'walking on without them')
+                then = ('too few functional legs left: central stop until leg_loss clears them'
+                        if self.wc.below_minimum_legs else 'walking on without them')
+                self.get_logger().warning(f'failure detector: leg(s) {",".join(det)} failed ({reasons}); {then}')
 
     def diagnostics(self):
         out = self.wc.diagnostics()
