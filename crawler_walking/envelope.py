@@ -61,25 +61,36 @@ class VelocityEnvelope:
         self.lost = tuple(lost)
         self.metadata = dict(metadata or {})
         self.source = source
+        # per plane: edge starts, edge vectors and their cross products, for the exact ray test (ray_limit)
+        self._edges = {}
+        for p, poly in self.polygons.items():
+            x1, y1 = poly[:, 0], poly[:, 1]
+            ex, ey = np.roll(x1, -1) - x1, np.roll(y1, -1) - y1
+            self._edges[p] = (x1, y1, ex, ey, x1 * ey - y1 * ex)
 
     # ------------------------------------------------------------------ io
     @classmethod
     def load(cls, lost: Sequence[str] = (), directory=None) -> 'VelocityEnvelope':
-        """Envelope for this set of lost legs; falls back to 'none' (with a warning) when no file exists."""
+        """Envelope for this set of lost legs. Without a file for the set: derived (with a warning) as the
+        conservative_envelope of the single-loss envelopes of its legs (the intact one for a leg without a
+        file), scaled by 0.5 -- never the intact robot's envelope itself, the most permissive one."""
         d = Path(directory) if directory else envelope_dir()
         name = config_name(lost)
         path = d / f'{name}.yaml'
-        if not path.is_file():
-            fallback = d / 'none.yaml'
-            if not fallback.is_file():
-                raise FileNotFoundError(f'no envelope file {path} and no fallback {fallback}: run '
-                                        f'`crawler-gait-sim sweep`')
-            warnings.warn(f'no velocity envelope for lost legs {name!r} in {d}; using the intact one (none)',
-                          RuntimeWarning, stacklevel=2)
-            env = cls.from_file(fallback)
-            env.lost = tuple(lost)
-            return env
-        return cls.from_file(path)
+        if path.is_file():
+            return cls.from_file(path)
+        fallback = d / 'none.yaml'
+        legs = [l for l in LEGS if l in set(lost)]
+        if not legs or not fallback.is_file():
+            raise FileNotFoundError(f'no envelope file {path}' + ('' if legs else ' (intact robot)')
+                                    + ': run `crawler-gait-sim sweep`')
+        parts = [cls.from_file(d / f'{l}.yaml') if (d / f'{l}.yaml').is_file() else cls.from_file(fallback)
+                 for l in legs]
+        warnings.warn(f'no velocity envelope file for lost legs {name!r} in {d}; using half of the intersection '
+                      f'of {", ".join(config_name(e.lost) for e in parts)}', RuntimeWarning, stacklevel=2)
+        env = conservative_envelope(parts, legs, scale=0.5, metadata={'derived_at_load': True})
+        env.source = f'derived from {", ".join(str(e.source) for e in parts)}'
+        return env
 
     @classmethod
     def from_file(cls, path) -> 'VelocityEnvelope':
@@ -130,29 +141,25 @@ class VelocityEnvelope:
                 return False
         return True
 
-    def _inside_along(self, c: np.ndarray, s: np.ndarray) -> np.ndarray:
-        pts = s[:, None] * c[None, :]
-        inside = np.ones(len(s), bool)
+    def ray_limit(self, c, s_max: float = 1.0) -> float:
+        """Largest s <= s_max such that the whole segment 0 -> s c is inside (every plane projection inside its
+        polygon). Exact and cheap (a few numpy operations per plane, as cheap as ``contains``): in each plane the
+        ray from the origin leaves the polygon at its first edge crossing, t = (p1 x e) / (u x e) for the edge
+        p1 -> p1 + e hit at w = (p1 x u) / (u x e) in [0, 1]; a plane the command does not move in sets no limit."""
+        s = float(s_max)
         for p, (i, j) in PLANE_AXES.items():
-            inside &= points_in_polygon(pts[:, [i, j]], self.polygons[p])
-        return inside
-
-    def _ray_limit(self, c: np.ndarray, s_max: float = 1.0, samples: int = 400) -> float:
-        """Largest s <= s_max such that the whole segment 0 -> s c is inside (to 1e-4 relative)."""
-        s = np.linspace(0.0, s_max, samples + 1)[1:]
-        inside = self._inside_along(c, s)
-        if inside.all():
-            return s_max
-        k = int(np.flatnonzero(~inside)[0])
-        lo = s[k - 1] if k > 0 else 0.0
-        hi = s[k]
-        for _ in range(12):
-            mid = 0.5 * (lo + hi)
-            if self._inside_along(c, np.array([mid]))[0]:
-                lo = mid
-            else:
-                hi = mid
-        return float(lo)
+            ux, uy = float(c[i]), float(c[j])
+            if ux == 0.0 and uy == 0.0:
+                continue
+            x1, y1, ex, ey, p1_x_e = self._edges[p]
+            den = ux * ey - uy * ex
+            with np.errstate(divide='ignore', invalid='ignore'):
+                t = p1_x_e / den
+                w = (x1 * uy - y1 * ux) / den
+            hit = (den != 0.0) & (w >= -1e-12) & (w <= 1.0 + 1e-12) & (t > 0.0)
+            if hit.any():
+                s = min(s, float(t[hit].min()) * (1.0 - 1e-9))    # on the boundary, not beyond by rounding
+        return max(s, 0.0)
 
     def scale_into(self, vx: float, vy: float, wz: float):
         """The command scaled towards zero (direction kept) by the least amount that puts it inside
@@ -162,7 +169,7 @@ class VelocityEnvelope:
             return 0.0, 0.0, 0.0
         if self.contains(*c):
             return float(c[0]), float(c[1]), float(c[2])
-        s = self._ray_limit(c)
+        s = self.ray_limit(c)
         return float(s * c[0]), float(s * c[1]), float(s * c[2])
 
     def extremes(self) -> dict:
@@ -170,7 +177,7 @@ class VelocityEnvelope:
         def ray(axis, sign):
             c = np.zeros(3)
             c[axis] = sign
-            return round(self._ray_limit(c, s_max=2.0, samples=2000), 5)
+            return round(self.ray_limit(c, s_max=2.0), 5)
         return {'vx_forward_m_s': ray(0, 1), 'vx_backward_m_s': ray(0, -1),
                 'vy_left_m_s': ray(1, 1), 'vy_right_m_s': ray(1, -1),
                 'wz_left_rad_s': ray(2, 1), 'wz_right_rad_s': ray(2, -1)}
@@ -243,3 +250,39 @@ def make_metadata(grid: dict, duration_s: float, dt_s: float, **extra) -> dict:
           'duration_s': float(duration_s), 'dt_s': float(dt_s), 'grid': grid}
     md.update(extra)
     return md
+
+
+# ---------------------------------------------------------------------- leg sets without a sweep of their own
+def ray_directions(plane: str, n_rays: int) -> np.ndarray:
+    """(n_rays, 3) unit-scale command directions in one plane, evenly spaced in angle after scaling wz by
+    0.1 m/s per 30 deg/s (the sweep grid's aspect), so linear and turning commands are sampled alike."""
+    i, j = PLANE_AXES[plane]
+    scale = np.array([0.1, 0.1, np.deg2rad(30.0)])
+    ang = np.linspace(0.0, 2 * np.pi, n_rays, endpoint=False)
+    d = np.zeros((n_rays, 3))
+    d[:, i] = np.cos(ang) * scale[i]
+    d[:, j] = np.sin(ang) * scale[j]
+    return d
+
+
+def conservative_envelope(parts: Sequence['VelocityEnvelope'], lost: Sequence[str], scale: float = 0.5,
+                          n_rays: int = 24, radii: Dict[str, np.ndarray] = None,
+                          metadata: dict = None) -> 'VelocityEnvelope':
+    """A star polygon per plane inside every envelope of ``parts`` (e.g. the single-loss envelopes of the lost
+    legs), shrunk by ``scale``: on each of ``n_rays`` rays the smallest feasible length of the parts times
+    ``scale``. Losing more legs never enlarges the feasible set, so this is an upper bound made conservative
+    by ``scale``; ``radii`` ({plane: (n_rays,) lengths, in units of ray_directions}) overrides it (e.g. after a
+    gait-simulator check shortened some rays)."""
+    polys = {}
+    for p in PLANES:
+        d = ray_directions(p, n_rays)
+        if radii is not None and p in radii:
+            r = np.asarray(radii[p], float)
+        else:
+            r = scale * np.array([min(e.ray_limit(di, s_max=2.0) for e in parts) for di in d])
+        i, j = PLANE_AXES[p]
+        polys[p] = np.stack([r * d[:, i], r * d[:, j]], 1)
+    md = {'generator': 'conservative_envelope', 'date': datetime.date.today().isoformat(),
+          'parts': [config_name(e.lost) for e in parts], 'scale': float(scale), 'rays_per_plane': int(n_rays)}
+    md.update(metadata or {})
+    return VelocityEnvelope(polys, tuple(l for l in LEGS if l in set(lost)), md)

@@ -223,3 +223,65 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
         shutil.copy(out / 'margin_leg_loss.png', d / 'margin_leg_loss.png')
     log.write(f'[sweep] done in {summary["wall_time_s"]["total"]:.0f} s -> {out}\n')
     return summary
+
+
+def two_leg_envelopes(out_dir, scale: float = 0.7, n_rays: int = 24, duration_s: float = 40.0,
+                      dt_s: float = 0.02, rounds: int = 3, shrink: float = 0.6, processes: int = 2,
+                      envelope_dir=None, params: CoordinationParams = None, log=sys.stderr) -> dict:
+    """Envelopes of every set of two lost legs (the most the walking layer accepts: four functional legs).
+
+    No full sweep per set (15 sets): each starts as the conservative_envelope of its two single-loss
+    envelopes scaled by ``scale``; the command at the end of every ray is then simulated (with and without
+    the COG shift, like the single-loss sweeps) and the rays whose command is unstable are shortened by
+    ``shrink``, for up to ``rounds`` rounds; a ray still unstable after that is set to zero length (a
+    tiny polygon around the origin keeps the envelope valid). Returns {name: {'rays': n, 'shortened': k}}."""
+    import itertools
+    from .envelope import LEGS, PLANE_AXES, conservative_envelope, ray_directions
+    params = params or CoordinationParams()
+    d = Path(envelope_dir) if envelope_dir else None
+    singles = {l: VelocityEnvelope.load((l,), directory=d) for l in LEGS}
+    report = {}
+    for pair in itertools.combinations(LEGS, 2):
+        name = config_name(pair)
+        first = conservative_envelope([singles[l] for l in pair], pair, scale=scale, n_rays=n_rays)
+        dirs = {p: ray_directions(p, n_rays) for p in PLANES}
+        radii = {}
+        for p in PLANES:     # ray lengths back from the vertices (vertex k = r_k x the in-plane direction k)
+            i, j = PLANE_AXES[p]
+            d2 = dirs[p][:, [i, j]]
+            radii[p] = np.sum(first.polygons[p] * d2, 1) / np.sum(d2 * d2, 1)
+        shortened = np.zeros((len(PLANES), n_rays), bool)
+        todo = np.ones((len(PLANES), n_rays), bool)
+        t0 = time.time()
+        for rnd in range(rounds):
+            idx = np.argwhere(todo)
+            if not len(idx):
+                break
+            cmds = np.array([radii[PLANES[a]][k] * dirs[PLANES[a]][k] for a, k in idx])
+            stable = np.ones(len(cmds), bool)
+            for cog in (False, True):
+                res = simulate_parallel(cmds, processes=processes, label=f'{name} round {rnd}', quiet=True,
+                                        params=params, lost=pair, cog_shift=cog, duration_s=duration_s,
+                                        dt_s=dt_s, drop_unstable=True)
+                stable &= res.stable
+            todo[:] = False
+            for (a, k), ok in zip(idx, stable):
+                if not ok:
+                    shortened[a, k] = True
+                    last = rnd == rounds - 1
+                    radii[PLANES[a]][k] = 0.0 if last else radii[PLANES[a]][k] * shrink
+                    todo[a, k] = not last
+        for p in PLANES:     # a zero ray would make a degenerate polygon: keep 1 % of the ray instead
+            radii[p] = np.maximum(radii[p], 0.01)
+        md = {'generator': 'crawler_walking.sweep.two_leg_envelopes', 'scale': scale, 'shrink': shrink,
+              'rounds': rounds, 'duration_s': duration_s, 'dt_s': dt_s,
+              'criterion': 'ray-end commands stable in the gait simulator with and without the COG shift',
+              'rays_shortened': int(shortened.sum())}
+        env = conservative_envelope([singles[l] for l in pair], pair, scale=scale, n_rays=n_rays, radii=radii,
+                                    metadata=md)
+        for target in [Path(out_dir)] + ([d] if d else []):
+            env.save(target / f'{name}.yaml')
+        report[name] = {'rays': 3 * n_rays, 'shortened': int(shortened.sum()), 'wall_s': round(time.time() - t0)}
+        log.write(f'[two-leg envelopes] {name}: {int(shortened.sum())} of {3 * n_rays} rays shortened '
+                  f'({time.time() - t0:.0f} s)\n')
+    return report

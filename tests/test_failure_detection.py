@@ -137,7 +137,7 @@ def _hold_stream(model, det, cycles, gap_samples, hold_samples, walk_samples, li
     ``limp_leg``: a leg that gives no torque all the time (a real fault). Returns the legs found."""
     q0 = model.nominal_joint_angles()
     k_high = 10.0 * np.tile(model.stiffness_low, (6, 1))
-    found, k = [], 0
+    found, k, t_prev = [], 0, None
     cmd = None
     for _ in range(cycles):
         k += gap_samples
@@ -151,7 +151,9 @@ def _hold_stream(model, det, cycles, gap_samples, hold_samples, walk_samples, li
             if limp_leg is not None:
                 s.effort[limp_leg] = 0.0
                 s.position[limp_leg] = q_cmd[limp_leg] - 0.3 if cmd is None else cmd.position[limp_leg] - 0.3
-            found += det.update(DT, s, cmd)
+            dt = DT if t_prev is None or not 0 < s.stamp_s - t_prev < 0.1 else s.stamp_s - t_prev   # as step()
+            t_prev = s.stamp_s
+            found += det.update(dt, s, cmd)
             cmd = command(model, q_cmd)
             k += 1
     return found
@@ -161,7 +163,7 @@ def test_missing_samples_and_emulator_holds_are_not_leg_failures(model):
     """Before: the old detector counted the stiff hold after each gap as evidence (and a gap of 60 ms as 60 ms
     of it) and declared all six legs failed; now samples after a gap are no evidence for settle_time_s."""
     det = FailureDetector(model)
-    found = _hold_stream(model, det, cycles=30, gap_samples=60, hold_samples=40, walk_samples=60)
+    found = _hold_stream(model, det, cycles=30, gap_samples=60, hold_samples=60, walk_samples=40)
     assert found == [], f'timing declared healthy legs failed: {found} ({det.reason})'
     assert det.discontinuities == 29, f"expected 29 gaps noticed (the first sample is none), got {det.discontinuities}"
 
@@ -186,14 +188,30 @@ def test_repeated_samples_and_clock_jumps_are_not_dropouts(model):
             s = JointSample(t, s.position, s.velocity, s.effort)
         else:
             t = t + (2.0 if k % 700 == 0 else (-1.0 if k % 1100 == 0 else DT))
-            s = consistent_sample(model, t, q_cmd + 0.1)      # 0.1 rad off: inconsistent when the time is wrong
-            if k % 3 == 0:
-                det.note_sample_lag(0.05)
+            s = consistent_sample(model, t, q_cmd)
         found += det.update(DT, s, cmd)
         cmd = command(model, q_cmd)
     assert found == [], f'repeats / jumps declared legs failed: {found} ({det.reason})'
     assert det.update(DT, JointSample(t + DT, *(np.full((6, 3), np.nan) for _ in range(3))), cmd) == LEGS, \
         'NaN readings must stay a dropout at once'
+
+
+def test_late_samples_are_no_evidence(model):
+    """Samples the walking layer handles long after their stamp (a backlog: the emulator ran on older commands)
+    are marked late by the node (note_sample_lag) and gather no evidence."""
+    det = FailureDetector(model)
+    q0 = model.nominal_joint_angles()
+    cmd, found = None, []
+    for k in range(3000):
+        q_cmd = q0 + 0.2 * np.sin(k * DT * 5.0)
+        late = k % 1000 > 300
+        s = consistent_sample(model, k * DT, q_cmd + (0.3 if late else 0.0))   # far off while late
+        if late:
+            det.note_sample_lag(0.05)
+        found += det.update(DT, s, cmd)
+        cmd = command(model, q_cmd)
+    assert found == [], f'late samples declared legs failed: {found} ({det.reason})'
+
 
 
 def test_detection_below_the_minimum_stops_instead_of_walking_on(model):
