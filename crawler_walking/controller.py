@@ -198,13 +198,15 @@ class WalkingController:
         lim = np.array([cp.max_vx_mps, cp.max_vy_mps, math.radians(cp.max_wz_dps)])
         v = np.clip(v, -lim, lim)
         out = tuple(float(x) for x in v)
-        if self._envelope is not None and cp.envelope_mode != 'pass' and not self._envelope.contains(*out):
+        # scale_into returns an inside command unchanged (one envelope test for inside and outside alike)
+        scaled = out if self._envelope is None or cp.envelope_mode == 'pass' else self._envelope.scale_into(*out)
+        if scaled != out:
             if cp.envelope_mode == 'reject':
                 self.counters['rejected_commands'] += 1
                 self._event('command_rejected', reason='outside envelope', value=str(out))
                 self._cmd_stamp = self.t
                 return self.applied
-            out = tuple(float(x) for x in self._envelope.scale_into(*out))
+            out = scaled
             self.counters['scaled_commands'] += 1
         self._requested = out
         self._cmd_stamp = self.t

@@ -94,6 +94,9 @@ walking_layer:
       persist_time_s: 0.6
       recovery_rate: 0.5
       check_every_n: 5              # persistence test every n samples
+      max_sample_gap_s: 0.0025      # a larger stamp gap (missed samples) is no evidence ...
+      settle_time_s: 0.1            # ... nor is anything this long after it
+      max_sample_lag_s: 0.003       # a sample handled later than this after its stamp is late (no evidence)
     # Safety value (sec. 4.4); the leg-loss responses are in section leg_loss
     safety:
       safety_value: true            # start value; 1 = careful mode (a leg needs support to enter stance)
