@@ -37,8 +37,8 @@ def main(argv=None):
     for lost in ((), ('L1',), ('L1', 'R1')):
         wc.set_leg_loss(lost)
         env = wc.envelope
-        q_in = cpu_per_call(lambda: env.scale_into(*INSIDE), a.n)
-        q_out = cpu_per_call(lambda: env.scale_into(*OUTSIDE), a.n)
+        q_in = cpu_per_call(lambda env=env: env.scale_into(*INSIDE), a.n)
+        q_out = cpu_per_call(lambda env=env: env.scale_into(*OUTSIDE), a.n)
         c_in = cpu_per_call(lambda: wc.set_command(*INSIDE), a.n)
         c_out = cpu_per_call(lambda: wc.set_command(*OUTSIDE), a.n)
         print(f'{",".join(lost) or "none":8} {q_in:12.1f} {q_out:13.1f} {q_out / q_in:6.2f} {c_in:18.1f} '

@@ -269,8 +269,8 @@ def ray_directions(plane: str, n_rays: int) -> np.ndarray:
 
 
 def conservative_envelope(parts: Sequence['VelocityEnvelope'], lost: Sequence[str], scale: float = 0.5,
-                          n_rays: int = 24, radii: Dict[str, np.ndarray] = None,
-                          metadata: dict = None) -> 'VelocityEnvelope':
+                          n_rays: int = 24, radii: dict | None = None,
+                          metadata: dict | None = None) -> 'VelocityEnvelope':
     """A star polygon per plane inside every envelope of ``parts`` (e.g. the single-loss envelopes of the lost
     legs), shrunk by ``scale``: on each of ``n_rays`` rays the smallest feasible length of the parts times
     ``scale``. Losing more legs never enlarges the feasible set, so this is an upper bound made conservative

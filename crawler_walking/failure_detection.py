@@ -29,13 +29,15 @@ disturbances is still found). NaN/inf readings stay a dropout at once: no timing
 Minimum legs: the detector's findings obey the operator's rule (at least ``MIN_FUNCTIONAL_LEGS`` functional legs,
 see ``leg_set_with_minimum``); below it the walking layer stops instead of walking on.
 """
-from dataclasses import dataclass
 import math
-from typing import Optional, Sequence, Tuple
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Optional, Tuple
 
 import numpy as np
 
 from crawler_msgs_py.layout import LEGS
+
 from .params_section import from_section
 
 
@@ -72,7 +74,7 @@ MIN_FUNCTIONAL_LEGS = 4
 
 
 def leg_set_with_minimum(operator: Sequence[str], detected: Sequence[str], applied: Sequence[str],
-                         min_functional: int = MIN_FUNCTIONAL_LEGS) -> Tuple[Tuple[str, ...], bool]:
+                         min_functional: int = MIN_FUNCTIONAL_LEGS) -> tuple[tuple[str, ...], bool]:
     """The lost legs the walking layer acts on, and whether the detector's findings went below the minimum.
 
     Operator and detected legs together when at least ``min_functional`` legs stay functional. Otherwise the

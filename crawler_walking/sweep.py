@@ -236,6 +236,7 @@ def two_leg_envelopes(out_dir, scale: float = 0.7, n_rays: int = 24, duration_s:
     ``shrink``, for up to ``rounds`` rounds; a ray still unstable after that is set to zero length (a
     tiny polygon around the origin keeps the envelope valid). Returns {name: {'rays': n, 'shortened': k}}."""
     import itertools
+
     from .envelope import LEGS, PLANE_AXES, conservative_envelope, ray_directions
     params = params or CoordinationParams()
     d = Path(envelope_dir) if envelope_dir else None

@@ -7,7 +7,13 @@ import warnings
 import numpy as np
 import pytest
 
-from crawler_walking.envelope import LEGS, PLANES, VelocityEnvelope, config_name, envelope_dir
+from crawler_walking.envelope import (
+    LEGS,
+    PLANES,
+    VelocityEnvelope,
+    config_name,
+    envelope_dir,
+)
 
 ACCEPTED = [()] + [(l,) for l in LEGS] + list(itertools.combinations(LEGS, 2))
 

@@ -102,17 +102,24 @@ def test_limp_leg_is_detected_after_the_persistence_time(model):
     assert 'inconsistent' in det.reason[1]
 
 
-def test_in_the_loop_limp_leg_on_the_emulator_is_detected_and_walking_goes_on(model):
+def walking_on_emulator(vx):
+    """An emulator (flat ground) and a WalkingController started on it, walking at ``vx`` with no command
+    timeout; returns (emulator, controller, first sample)."""
     from crawler_hw_sim.emulator import Emulator
     from crawler_walking.controller import WalkingController, load_walking_params
     P = load_walking_params()
     P.setdefault('commands', {})['timeout_s'] = 0.0
     emu = Emulator(terrain={'type': 'flat'})
+    wc = WalkingController(params=P)
+    s = emu.reset()
+    wc.reset(s)
+    wc.set_command(vx, 0.0, 0.0)
+    return emu, wc, s
+
+
+def test_in_the_loop_limp_leg_on_the_emulator_is_detected_and_walking_goes_on(model):
+    emu, wc, s = walking_on_emulator(0.03)
     try:
-        wc = WalkingController(params=P)
-        s = emu.reset()
-        wc.reset(s)
-        wc.set_command(0.03, 0.0, 0.0)
         t_fault, t_found = 2.0, None
         for k in range(int(5.0 / DT)):
             if abs(s.stamp_s - t_fault) < 0.5 * DT:
@@ -218,16 +225,8 @@ def test_detection_below_the_minimum_stops_instead_of_walking_on(model):
     """Lose L1, R1 by operator, then a sensor dropout on L2 and R2: before, the walking layer walked on two legs
     (lost == L1, L2, R1, R2, the body on the ground); now it keeps four legs, stops centrally, reports, and the
     operator's "" clears the detected legs (the documented "all functional")."""
-    from crawler_hw_sim.emulator import Emulator
-    from crawler_walking.controller import WalkingController, load_walking_params
-    P = load_walking_params()
-    P.setdefault('commands', {})['timeout_s'] = 0.0
-    emu = Emulator(terrain={'type': 'flat'})
+    emu, wc, s = walking_on_emulator(0.02)
     try:
-        wc = WalkingController(params=P)
-        s = emu.reset()
-        wc.reset(s)
-        wc.set_command(0.02, 0.0, 0.0)
         wc.set_leg_loss(('L1', 'R1'))
         z0 = None
         for k in range(int(3.0 / DT)):

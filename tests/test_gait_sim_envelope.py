@@ -36,7 +36,8 @@ def test_save_load_round_trip_and_fallback(tmp_path):
     assert l1.lost == ('L1',) and l1.metadata['grid'] == 'test'
     with pytest.warns(RuntimeWarning, match='L2'):
         fb = VelocityEnvelope.load(lost=('L2',), directory=tmp_path)
-    np.testing.assert_allclose(fb.polygon('vx_vy'), box_env().polygon('vx_vy'))
+    # no file: half of what the parts allow (here the intact box), never the intact envelope itself
+    assert fb.lost == ('L2',) and fb.extremes()['vx_forward_m_s'] == pytest.approx(0.04, abs=1e-4), fb.extremes()
     with pytest.raises(ValueError):
         e.polygon('vx_vz')
 

@@ -4,9 +4,8 @@ still gets the current latched leg-loss and safety state from transient-local pu
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-
 from geometry_msgs.msg import Twist  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_msgs.msg import Bool, String  # noqa: E402
 
 from crawler_msgs_py.layout import Topics  # noqa: E402
@@ -79,18 +78,19 @@ def test_restarted_walking_layer_gets_the_latched_state_once(ros_context):
     try:
         for run in range(2):            # the first start and a restart: both find the current state
             wl = WalkingLayerNode(context=ctx)
+            wc = wl.wc
             ex.add_node(wl)
-            assert spin_until(ex, lambda: wl.wc.operator_lost == ('L2',) and wl.wc.safety_value is False), \
-                f'start {run}: latched state not received (lost {wl.wc.operator_lost}, safety {wl.wc.safety_value})'
+            assert spin_until(ex, lambda wc=wc: wc.operator_lost == ('L2',) and wc.safety_value is False), \
+                f'start {run}: latched state not received (lost {wc.operator_lost}, safety {wc.safety_value})'
             calls = counting(wl, 'set_leg_loss')
             # a new message from the transient-local publisher reaches both subscriptions: handled once
             pub_loss.publish(String(data='R3'))
-            assert spin_until(ex, lambda: wl.wc.operator_lost == ('R3',))
+            assert spin_until(ex, lambda wc=wc: wc.operator_lost == ('R3',))
             for _ in range(30):
                 ex.spin_once(timeout_sec=0.01)
             assert calls == [(('R3',),)], f'start {run}: a latched-publisher message was handled {len(calls)} times'
             pub_loss.publish(String(data='L2'))
-            assert spin_until(ex, lambda: wl.wc.operator_lost == ('L2',))
+            assert spin_until(ex, lambda wc=wc: wc.operator_lost == ('L2',))
             ex.remove_node(wl)
             wl.destroy_node()
     finally:
