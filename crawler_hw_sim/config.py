@@ -10,7 +10,7 @@ from pathlib import Path
 
 from crawler_msgs_py.params import Param
 
-MODES = ('realtime', 'fast', 'lockstep')
+from .loop import MODES  # noqa: F401  (re-exported: the mode parameter's choices)
 TERRAIN_TYPES = ('flat', 'step', 'slope', 'gravel')
 
 
@@ -20,11 +20,13 @@ def _s(name, default, description, lo=None, hi=None, read_only=False, choices=No
 
 SPECS = (
     # loop / node
-    _s('mode', 'realtime', 'realtime: paced to the wall clock at 1 kHz; fast: as fast as possible; lockstep: '
-       'wait for the command answering each joint_states sample (deterministic)', read_only=True, choices=MODES),
+    _s('mode', 'paced', 'paced: lockstep capped at the wall clock (never ahead of real time, never steps without '
+       'the answer; an overloaded machine slows the simulation down); realtime: strict 1 kHz wall clock (latency '
+       'work); lockstep: wait for the command answering each joint_states sample (deterministic); fast: as fast as '
+       'possible (crawler_hw_sim.loop)', read_only=True, choices=MODES),
     _s('gui', False, 'open the PyBullet GUI instead of DIRECT mode', read_only=True),
     _s('duration_s', 0.0, 'sim time after which the node exits (0 = run forever)', 0.0, 1e7),
-    _s('lockstep_timeout_s', 0.2, 'lockstep: wall time to wait for the answering command before stepping '
+    _s('lockstep_timeout_s', 0.2, 'lockstep and paced: wall time to wait for the answering command before stepping '
        'anyway (counted as a late command)', 0.001, 60.0, read_only=True),
     _s('ground_truth_every_n', 1, 'publish ground_truth/odom every N physics steps', 1, 1000),
     _s('diagnostics_period_s', 1.0, 'diagnostics period in sim time', 0.05, 60.0),

@@ -46,6 +46,7 @@ class Topics:
     MARKERS = 'walking/markers'
     FAULTS = 'hw_sim/fault'           # fault injection into the emulator (std_msgs/String, see crawler_hw_sim)
     TF = '/tf'
+    ROBOT_DESCRIPTION = 'robot_description'   # the URDF (std_msgs/String, latched), published by hw_sim
 
     @classmethod
     def envelope(cls, plane: str) -> str:

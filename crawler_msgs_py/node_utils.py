@@ -4,6 +4,7 @@ shutdown on Ctrl-C and SIGTERM."""
 import os
 import signal
 import sys
+import threading
 from typing import Any, Callable, Iterable, Optional
 
 import rclpy
@@ -148,68 +149,122 @@ def _native_id() -> int:
     return threading.get_native_id()
 
 
-def spin_executor(ex, context):
-    """Spin until the context shuts down. A loop of spin_once, not ``ex.spin()``: the EventsExecutor of rclpy
-    7.1.6 (Jazzy) never runs a callback in ``spin()`` (measured: zero joint_states answered), only in
-    ``spin_once``; the loop also lets Python signal handlers run at least every 0.2 s."""
+def spin_executor(ex, context, stop: Optional[threading.Event] = None):
+    """Spin until the context shuts down or ``stop`` is set. A loop of spin_once, not ``ex.spin()``: the
+    EventsExecutor of rclpy 7.1.6 (Jazzy) never runs a callback in ``spin()`` (measured: zero joint_states
+    answered), only in ``spin_once``; the loop also lets Python signal handlers run at least every 0.2 s."""
     try:
-        while context.ok():
+        while context.ok() and not (stop is not None and stop.is_set()):
             ex.spin_once(timeout_sec=0.2)
     except ExternalShutdownException:   # the SingleThreadedExecutor's way of saying the context went down
         pass
+
+
+class StopSignals:
+    """SIGINT and SIGTERM set an event (and call ``on_stop``) instead of raising in whatever runs.
+
+    rclpy's own handler shuts the context down from the signal, under callbacks still running: a publish in a
+    subscription callback then raises ("[FATAL] Exception in 'subscriptions' callback", RCLError "context is
+    invalid") and the process exits 1 with a traceback. With ``rclpy.init(signal_handler_options=NO)`` and this,
+    the spin loop ends first, then the node is destroyed, then the context shut down: exit 0, nothing printed.
+    A second signal while stopping raises KeyboardInterrupt (a stop that hangs can still be forced)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, on_stop: Optional[Callable[[], None]] = None):
+        self.event = threading.Event()
+        self.on_stop = on_stop
+        self._previous = {}
+
+    def _handle(self, signum, frame):
+        if self.event.is_set():
+            raise KeyboardInterrupt
+        self.event.set()
+        if self.on_stop is not None:
+            self.on_stop()
+
+    def __enter__(self):
+        for sig in self.SIGNALS:
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._previous.items():
+            signal.signal(sig, old)
+        return False
+
+
+def init_without_signal_handlers(args=None, context=None):
+    """rclpy.init without rclpy's signal handlers (see StopSignals)."""
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
 
 
 def run_node(make_node: Callable[..., Any], args=None, executor_factory=None, executor: str = 'events',
              realtime_priority: str = 'none') -> int:
     """init, build the node, spin until Ctrl-C / SIGTERM / node request, shut down cleanly; exit code.
 
-    Nodes without their own ``spin()`` get the process parameters of ``process_specs`` (``executor``,
-    ``realtime_priority``; the arguments are their defaults) unless they declare them themselves.
-    A ParameterError at construction prints one line naming the parameter and returns 2.
+    Nodes with their own ``spin()`` (the emulator) run it; it returns when ``request_stop()`` is called (by the
+    signal handler) and may return an exit code. Other nodes get the process parameters of ``process_specs``
+    (``executor``, ``realtime_priority``; the arguments are their defaults) unless they declare them themselves.
+    A ParameterError at construction prints one line naming the parameter and returns 2. SIGINT and SIGTERM end
+    the spin, then the node is closed and destroyed and the context shut down: exit 0 (StopSignals).
     """
-    rclpy.init(args=args)
-    # SIGTERM is treated like Ctrl-C so `kill` and process managers stop the node cleanly.
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    init_without_signal_handlers(args)
     node = None
     code = 0
     ex = None
+    signals = StopSignals()
     try:
-        node = make_node()
-        spin = getattr(node, 'spin', None)
-        if callable(spin):      # nodes that pace their own loop (the emulator)
-            spin()
-        else:
-            specs = [s for s in process_specs(executor, realtime_priority) if not node.has_parameter(s.name)]
-            p = declare_and_validate(node, specs)
-            kind = p.get('executor', node.get_parameter('executor').value)
-            prio = p.get('realtime_priority', node.get_parameter('realtime_priority').value)
-            ex = executor_factory() if executor_factory else make_executor(node.context, kind)
-            ex.add_node(node)
-            text, err = raise_priority(prio, fifo_priority=NODE_FIFO_PRIORITY)
-            log = node.get_logger()
-            name = type(ex).__name__
-            if err is not None:
-                log.warning(f'realtime_priority={prio}: could not raise the priority fully ({err}); {text}; '
-                            f'executor {name}')
+        with signals:
+            node = make_node()
+            request_stop = getattr(node, 'request_stop', None)
+            if callable(request_stop):
+                signals.on_stop = request_stop
+            if signals.event.is_set():
+                return 0
+            spin = getattr(node, 'spin', None)
+            if callable(spin):      # nodes that pace their own loop (the emulator)
+                code = spin() or 0
             else:
-                log.info(f'executor {name}, realtime_priority={prio}: {text}')
-            spin_executor(ex, node.context)
+                specs = [s for s in process_specs(executor, realtime_priority) if not node.has_parameter(s.name)]
+                p = declare_and_validate(node, specs)
+                kind = p.get('executor', node.get_parameter('executor').value)
+                prio = p.get('realtime_priority', node.get_parameter('realtime_priority').value)
+                ex = executor_factory() if executor_factory else make_executor(node.context, kind)
+                ex.add_node(node)
+                text, err = raise_priority(prio, fifo_priority=NODE_FIFO_PRIORITY)
+                log = node.get_logger()
+                name = type(ex).__name__
+                if err is not None:
+                    log.warning(f'realtime_priority={prio}: could not raise the priority fully ({err}); {text}; '
+                                f'executor {name}')
+                else:
+                    log.info(f'executor {name}, realtime_priority={prio}: {text}')
+                spin_executor(ex, node.context, signals.event)
     except ParameterError as e:
         print(f'[ERROR] {e}', file=sys.stderr)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if ex is not None:
+        shutdown_node(node, ex)
+    return code
+
+
+def shutdown_node(node, ex=None):
+    """Remove ``node`` from ``ex`` and shut the executor down, ``close()`` and destroy the node, then shut the
+    default context down; each step tolerates what an earlier one already released."""
+    if ex is not None:
+        for release in (lambda: ex.remove_node(node), lambda: ex.shutdown(timeout_sec=1.0)):
             try:
-                ex.remove_node(node)
+                release()
             except Exception:   # already shut down
                 pass
-        if node is not None:
-            close = getattr(node, 'close', None)
-            if callable(close):
-                close()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+    if node is not None:
+        close = getattr(node, 'close', None)
+        if callable(close):
+            close()
+        node.destroy_node()
+    if rclpy.ok():
+        rclpy.shutdown()

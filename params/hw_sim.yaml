@@ -4,14 +4,17 @@
 # the clock. Terrain keys are nested (terrain.type etc. as ROS parameters).
 hw_sim:
   ros__parameters:
-    # realtime: paced to the wall clock at 1 kHz; fast: as fast as possible; lockstep: wait for the command
-    # answering each joint_states sample (deterministic) (read-only)
-    mode: realtime
+    # paced: lockstep capped at the wall clock (never ahead of real time, never steps without the answer; an
+    # overloaded machine slows the simulation down, diagnostics report the real-time factor); realtime: strict
+    # 1 kHz wall clock (latency work); lockstep: wait for the command answering each joint_states sample
+    # (deterministic); fast: as fast as possible (crawler_hw_sim.loop) (paced | realtime | lockstep | fast)
+    # (read-only)
+    mode: paced
     # open the PyBullet GUI instead of DIRECT mode (read-only)
     gui: false
     # sim time after which the node exits (0 = run forever) [0.0, 10000000.0]
     duration_s: 0.0
-    # lockstep: wall time to wait for the answering command before stepping anyway (counted as a late command)
+    # lockstep and paced: wall time to wait for the answering command before stepping anyway (counted as a late command)
     # [0.001, 60.0] (read-only)
     lockstep_timeout_s: 0.2
     # publish ground_truth/odom every N physics steps [1, 1000]

@@ -164,39 +164,31 @@ def test_raise_priority_reports_and_never_raises():
     assert fifo == ok, f'SCHED_FIFO set ({fifo}) must match "no error" ({ok}): {text}'
 
 
-def test_hw_sim_measures_round_trips_of_answers_after_the_next_step(ros_context):
+def test_hw_sim_measures_round_trips_of_answers_after_the_next_step():
     """An answer arriving after the emulator's next step still counts as answered (with its round trip); a
     sample never answered within 16 steps counts as unanswered."""
-    from std_msgs.msg import Float64MultiArray
-    from crawler_description import default_model
-    from crawler_hw_sim.emulator import make_command
-    from crawler_hw_sim.node import HwSimNode
-    hw = HwSimNode(context=ros_context, overrides={'mode': 'lockstep'})
-    try:
-        m = default_model()
-        hw._commander_present = True
-        s0 = hw._sample
-        hw._publish(s0)
-        pub0 = hw._pub_ns
-        s1 = hw.emu.step()
-        hw._publish(s1)                       # the next step happened before the answer to s0 arrived
-        assert hw._answered is False
-        msg = Float64MultiArray(data=make_command(m, m.nominal_joint_angles(),
-                                                  answers_stamp_s=s0.stamp_s).to_array().tolist())
-        hw._on_command(msg, received_ns=pub0 + 1_500_000)
-        st = hw.loop_stats
-        assert st['answered_samples'] == 1, f'late answer not counted as answered: {st}'
-        assert not hw._answered, 'a late answer must not count as the answer to the current sample'
-        assert hw._nrt == 1 and abs(hw._rt_ms[0] - 1.5) < 1e-6, f'round trip {hw._rt_ms[:hw._nrt]} != 1.5 ms'
-        assert st['roundtrips_over_1ms'] == 1 and st['roundtrips_over_2ms'] == 0
-        hw._on_command(msg, received_ns=pub0 + 1_600_000)    # a duplicate answer: not counted twice
-        assert st['answered_samples'] == 1 and hw._nrt == 1, f'duplicate answer counted: {st}'
-        for _ in range(17):                   # s1 and the next ones never answered
-            hw._publish(hw.emu.step())
-        assert st['unanswered_samples'] >= 1, f'unanswered samples not counted: {st}'
-    finally:
-        hw.close()
-        hw.destroy_node()
+    from crawler_hw_sim.loop import AnswerTracker, LoopStats
+    dt = 1e-3
+    stats = LoopStats(dt)
+    tr = AnswerTracker(dt, stats)
+    pub0 = 10_000_000
+    tr.published(0.0, pub0, commander_present=True)
+    tr.published(dt, pub0 + 1_000_000, commander_present=True)   # the next step before the answer to the first
+    assert tr.newest_answered is False
+    tr.answer(0.0, received_ns=pub0 + 1_500_000)
+    st = stats.counters
+    assert st['answered_samples'] == 1, f'late answer not counted as answered: {st}'
+    assert not tr.newest_answered, 'a late answer must not count as the answer to the current sample'
+    w = stats.window(2)
+    assert w['roundtrip_n'] == 1 and abs(w['roundtrip_ms_max'] - 1.5) < 1e-6, f'round trip != 1.5 ms: {w}'
+    assert st['roundtrips_over_1ms'] == 1 and st['roundtrips_over_2ms'] == 0
+    tr.answer(0.0, received_ns=pub0 + 1_600_000)    # a duplicate answer: not counted twice
+    assert st['answered_samples'] == 1 and stats.window(2)['roundtrip_n'] == 0, f'duplicate answer counted: {st}'
+    for k in range(2, 19):                   # the second sample and the next ones never answered
+        tr.published(k * dt, pub0 + k * 1_000_000, commander_present=True)
+    assert st['unanswered_samples'] >= 1, f'unanswered samples not counted: {st}'
+    tr.answer(18 * dt)
+    assert tr.newest_answered, 'the answer to the newest sample must count as its answer'
 
 
 def test_hw_sim_own_loop_serves_fault_topic_and_parameter_services(ros_context):

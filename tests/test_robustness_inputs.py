@@ -128,7 +128,7 @@ def test_hw_sim_rejects_bad_commands_and_faults_and_keeps_the_robot_standing(ros
         assert not emu.faults.active(), f'a rejected fault request became active: {emu.faults.active()}'
         # the robot keeps standing on the last valid command
         for _ in range(300):
-            hw._step()
+            hw.step()
         z1 = emu.ground_truth()['position'][2]
         assert abs(z1 - z0) < 0.01, f'body height went from {z0:.3f} to {z1:.3f} m after rejected input'
         sink = _Sink()
@@ -177,13 +177,13 @@ def test_hw_sim_survives_a_10khz_command_burst_and_keeps_the_newest(ros_context)
             sent += 1
             # 10 kHz: one loop step (poll + physics) per ten commands
             if k % 10 == 9:
-                hw._poll_commands()
-                hw._step()
+                hw.poll_commands()
+                hw.step()
             while time.perf_counter() < t0 + (k + 1) * 1e-4:
                 pass
         for _ in range(200):
-            hw._poll_commands()
-            hw._step()
+            hw.poll_commands()
+            hw.step()
         st = hw.emu.stats
         taken = st['accepted_commands'] + st['rejected_commands']
         assert hw.emu.stats['steps'] - steps0 == 1200, 'the loop did not keep stepping'
