@@ -183,7 +183,7 @@ def main(argv=None):
     res['batch_runner'] = batch_runner(a.sim_s)
     if not a.skip_graph:
         res['graph_in_process_lockstep'] = graph_in_process(min(a.sim_s, 3.0))
-        for mode in ('lockstep', 'fast'):
+        for mode in ('paced', 'lockstep', 'fast'):
             res[f'graph_processes_{mode}'] = graph_processes(mode, a.graph_s)
         if a.priority:
             # lockstep only: its processes take turns (about one core in all); fast mode would hand SCHED_FIFO
@@ -211,10 +211,10 @@ def main(argv=None):
     if not a.skip_graph:
         gi = res['graph_in_process_lockstep']
         rows.append(row('graph, one process + executor, lockstep', gi['rtf'], f'   late {gi["late_commands"]}'))
-        for mode in ('lockstep', 'fast'):
+        for mode in ('paced', 'lockstep', 'fast'):
             g = res[f'graph_processes_{mode}']
             tgt = (f'   [target >= 1.5x: {"MET" if g["rtf"] >= 1.5 else "MISSED"}]' if mode == 'lockstep' else '')
-            late = f'   late {g["late_command_pct"]:.1f} %' if mode == 'lockstep' else ''
+            late = f'   late {g["late_command_pct"]:.1f} %' if mode != 'fast' else ''
             rows.append(row(f'graph, 3 processes, {mode}', g['rtf'], late + tgt))
             rows.append((f'  {mode}: walking answers / odometry updates / samples',
                          f'{g["walking_answers"]} / {g["odometry_updates"]} / {g["hw_steps"]}'))

@@ -205,8 +205,9 @@ def set_fifo(pid, priority=5):
     return True
 
 
-def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False, hw_params=None, nice=None):
-    with Graph('realtime', priority=priority, composed=composed, hw_params=hw_params) as g:
+def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False, hw_params=None, nice=None,
+                     mode='realtime'):
+    with Graph(mode, priority=priority, composed=composed, hw_params=hw_params) as g:
         g.wait_walking()
         reniced = None
         if nice is not None:
@@ -235,9 +236,10 @@ def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False, h
     n_ans = d('answered_samples') if 'answered_samples' in l1 else answered
     n_unans = d('unanswered_samples') if 'unanswered_samples' in l1 else float('nan')
     res = {
-        'mode': 'realtime', 'composed': composed, 'duration_s': duration, 'cpu_count': os.cpu_count(),
+        'mode': mode, 'composed': composed, 'duration_s': duration, 'cpu_count': os.cpu_count(),
         'load_avg_1min': os.getloadavg()[0],
         'joint_states_hz': steps / (w1 - w0) if w1 > w0 else 0.0,
+        'real_time_factor': steps * 1e-3 / (w1 - w0) if w1 > w0 else 0.0,
         'roundtrip_ms': {'p50': wpct(f('roundtrip_ms_p50'), n_rt, 50),
                          'p99': wpct(f('roundtrip_ms_p99'), n_rt, 50),
                          'p99_worst_window': float(f('roundtrip_ms_p99').max()),
@@ -271,7 +273,8 @@ def print_realtime(res):
         rt_text = 'no sample was answered before the next step'
     else:
         rt_text = f'{rt["p50"]:.3f} / {rt["p99"]:.3f} ({rt["p99_worst_window"]:.3f}) / {rt["max"]:.3f} ms'
-    rows = [('joint_states rate', f'{res["joint_states_hz"]:.1f} Hz'),
+    rows = [('joint_states rate (real-time factor)', f'{res["joint_states_hz"]:.1f} Hz '
+                                                      f'({res.get("real_time_factor", 0.0):.3f}x)'),
             ('commands received by hw_sim', f'{res["commands_received_hz"]:.1f} Hz, answering samples older '
                                             f'than the previous step: {res["stale_answers"]}'),
             ('round trip p50 / p99 (worst 1-s window) / max', f'{rt_text}   [target p99 < 2 ms: {target_rt}]'),
@@ -290,9 +293,12 @@ def print_realtime(res):
         rows.append((f'{n}: CPU / RSS', f'{c:.0f} % / {res["rss_mb"][n]:.0f} MB' if c is not None else 'gone'))
     if res.get('consumers_nice') is not None:
         rows.append(('walking_layer / leg_odometry reniced to', f'{res["consumers_nice"]} ({res["reniced"]})'))
+    known = [c for c in res['cpu_pct'].values() if c is not None]
+    rows.append(('CPU of the graph (all nodes)', f'{sum(known) / 100:.2f} cores   [target <= 1.2 cores: '
+                                                 f'{"MET" if sum(known) <= 120 else "MISSED"}]'))
     rows.append(('load average (1 min), cores', f'{res["load_avg_1min"]:.2f}, {res["cpu_count"]}'))
     w = max(len(r[0]) for r in rows)
-    print(f'full graph, realtime mode, walking 40 mm/s, {res["duration_s"]:.0f} s'
+    print(f'full graph, {res["mode"]} mode, walking 40 mm/s, {res["duration_s"]:.0f} s'
           f'{" (composed: one process)" if res["composed"] else " (three processes)"}')
     for k, v in rows:
         print(f'  {k:<{w}}  {v}')
@@ -304,6 +310,8 @@ def main(argv=None):
     ap.add_argument('--warmup', type=float, default=5.0)
     ap.add_argument('--priority', choices=('fifo', 'nice', 'none'), help="hw_sim realtime_priority (default: "
                     "the node's, fifo)")
+    ap.add_argument('--mode', default='realtime', choices=('realtime', 'paced'),
+                    help='emulator mode (default realtime; paced: the default of hw_sim, capped at real time)')
     ap.add_argument('--composed', action='store_true', help='the three nodes in one process')
     ap.add_argument('--hw', action='append', metavar='KEY=VALUE',
                     help='hw_sim parameter, e.g. realtime_busy_wait_s=0.0001 (repeatable)')
@@ -312,7 +320,7 @@ def main(argv=None):
     ap.add_argument('--json', help='write the figures to this file')
     a = ap.parse_args(argv)
     from crawler_bringup.composition import parse_hw
-    res = measure_realtime(a.duration, a.warmup, a.priority, a.composed, parse_hw(a.hw), a.nice)
+    res = measure_realtime(a.duration, a.warmup, a.priority, a.composed, parse_hw(a.hw), a.nice, a.mode)
     res['hw_params'] = parse_hw(a.hw)
     print_realtime(res)
     if a.json:

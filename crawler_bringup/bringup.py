@@ -1,6 +1,7 @@
 """bringup: start the whole graph (hw_sim, walking_layer, leg_odometry) as separate processes.
 
-    crawler-bringup [--scenario NAME|FILE] [--terrain type=step,height_m=0.04] [--mode realtime|fast|lockstep]
+    crawler-bringup [--scenario NAME|FILE] [--terrain type=step,height_m=0.04]
+                    [--mode paced|realtime|lockstep|fast]
                     [--only hw_sim,walking_layer] [--record BAG] [--commands FILE] [--ros-args ...]
 
 - Each node runs as ``python -c 'from <module> import main; main()'`` with robot.yaml and its own parameter file
@@ -18,7 +19,7 @@
 - Arguments after ``--ros-args`` are passed to every node (e.g. ``--ros-args -r __ns:=/crawler``).
 - Scheduling: in realtime mode walking_layer runs with ``realtime_priority: fifo`` (SCHED_FIFO below the
   emulator's loop: it must answer each 1 ms sample before other processes run) and leg_odometry with ``nice``
-  (REALTIME_PRIORITIES; a node-section params file, e.g. via --scenario, changes them); in lockstep and fast
+  (REALTIME_PRIORITIES; a node-section params file, e.g. via --scenario, changes them); in paced, lockstep and fast
   mode all keep the normal priority. Every node spins rclpy's EventsExecutor (parameter ``executor``).
 """
 import argparse
@@ -33,6 +34,7 @@ from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from crawler_description.paths import param_file, params_dir
+from crawler_hw_sim.loop import MODES
 
 NODES = ('hw_sim', 'walking_layer', 'leg_odometry')
 MODULES = {'hw_sim': 'crawler_hw_sim.node', 'walking_layer': 'crawler_walking.node',
@@ -50,14 +52,15 @@ REALTIME_PRIORITIES = {'walking_layer': 'fifo', 'leg_odometry': 'nice'}
 
 
 def effective_mode(mode: Optional[str]) -> str:
-    """The emulator's mode: the override, else hw_sim.yaml's, else the built-in realtime."""
+    """The emulator's mode: the override, else hw_sim.yaml's, else the node's built-in default (paced)."""
+    from crawler_hw_sim.config import DEFAULTS
     if mode:
         return mode
     try:
         from crawler_description.paths import load_ros_params
-        return str(load_ros_params(param_file('hw_sim.yaml'), 'hw_sim').get('mode', 'realtime'))
+        return str(load_ros_params(param_file('hw_sim.yaml'), 'hw_sim').get('mode', DEFAULTS['mode']))
     except Exception:   # no or unreadable file: the node's default
-        return 'realtime'
+        return DEFAULTS['mode']
 
 
 @dataclass
@@ -65,6 +68,11 @@ class ProcessSpec:
     name: str
     argv: List[str]
     env: Dict[str, str] = field(default_factory=dict)
+    # (process name, text): start when that process prints a line containing the text
+    start_after: Optional[Tuple[str, str]] = None
+
+
+HW_SIM_READY = ('hw_sim', 'hw_sim ready')   # the emulator's log line once its publishers (/clock) exist
 
 
 def node_param_files(name: str) -> List[Path]:
@@ -200,6 +208,8 @@ class ProcessGroup:
         self.procs: Dict[str, subprocess.Popen] = {}
         self._threads: List[threading.Thread] = []
         self._print_lock = threading.Lock()
+        self._start_lock = threading.Lock()
+        self.stopping = False
         self.width = max([len('bringup')] + [len(s.name) for s in self.specs])
 
     def say(self, name: str, line: str):
@@ -209,21 +219,31 @@ class ProcessGroup:
 
     def start(self):
         for s in self.specs:
-            env = dict(os.environ)
-            env.update(s.env)
-            # Own session: a terminal Ctrl-C reaches bringup only, which stops the nodes in order.
-            p = subprocess.Popen(s.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=self.cwd,
-                                 start_new_session=True, bufsize=1, text=True, errors='replace',
-                                 preexec_fn=_die_with_parent)
-            self.procs[s.name] = p
-            t = threading.Thread(target=self._pump, args=(s.name, p), daemon=True)
-            t.start()
-            self._threads.append(t)
-            self.say('bringup', f'started {s.name} (pid {p.pid})')
+            if s.start_after is None:
+                self._start(s)
+
+    def _start(self, s: ProcessSpec):
+        env = dict(os.environ)
+        env.update(s.env)
+        # Own session: a terminal Ctrl-C reaches bringup only, which stops the nodes in order.
+        p = subprocess.Popen(s.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=self.cwd,
+                             start_new_session=True, bufsize=1, text=True, errors='replace',
+                             preexec_fn=_die_with_parent)
+        self.procs[s.name] = p
+        t = threading.Thread(target=self._pump, args=(s.name, p), daemon=True)
+        t.start()
+        self._threads.append(t)
+        self.say('bringup', f'started {s.name} (pid {p.pid})')
 
     def _pump(self, name, p):
+        waiting = [s for s in self.specs if s.start_after and s.start_after[0] == name]
         for line in p.stdout:
             self.say(name, line.rstrip('\n'))
+            for s in [s for s in waiting if s.start_after[1] in line]:
+                waiting.remove(s)
+                with self._start_lock:
+                    if not self.stopping:
+                        self._start(s)
 
     def first_exited(self) -> Optional[str]:
         for name, p in self.procs.items():
@@ -233,6 +253,8 @@ class ProcessGroup:
 
     def stop(self, grace_s: float = STOP_GRACE_S) -> Dict[str, int]:
         """SIGINT to every live process, SIGTERM after ``grace_s``, SIGKILL after 2 x ``grace_s``."""
+        with self._start_lock:
+            self.stopping = True
         live = {n: p for n, p in self.procs.items() if p.poll() is None}
         for p in live.values():
             _signal(p, signal.SIGINT)
@@ -320,7 +342,8 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     p.add_argument('--scenario', help='scenario file or name in params/scenarios/')
     p.add_argument('--terrain', help='hw_sim terrain, e.g. "step" or "type=step,height_m=0.04,distance_m=0.3"')
-    p.add_argument('--mode', choices=('realtime', 'fast', 'lockstep'), help='emulator mode (default: hw_sim.yaml)')
+    p.add_argument('--mode', choices=MODES, help='emulator mode (default: hw_sim.yaml, paced: lockstep capped at '
+                   'the wall clock; realtime for latency work)')
     p.add_argument('--only', default=','.join(NODES), help=f'comma-separated subset of {",".join(NODES)}')
     p.add_argument('--record', metavar='BAG', help='also run bag_record into BAG (all contract topics)')
     p.add_argument('--commands', metavar='FILE', help='also run command_script FILE (a timeline on sim time)')
@@ -334,33 +357,49 @@ def main(argv=None) -> int:
     import shutil
     import tempfile
     odir = Path(tempfile.mkdtemp(prefix='crawler_bringup_'))
+    try:     # the overrides directory goes in every case (dry run, errors, stop)
+        return _main(args, only, ros_args, odir)
+    finally:
+        shutil.rmtree(odir, ignore_errors=True)
+
+
+def graph_specs(mode=None, scenario=None, terrain=None, only: Sequence[str] = NODES, ros_args: Sequence[str] = (),
+                record: Optional[str] = None, commands: Optional[str] = None, python: str = sys.executable,
+                overrides_dir: Optional[Path] = None) -> List[ProcessSpec]:
+    """Every process of a run (the nodes, and the recorder / command player when asked), as crawler-bringup and
+    launch/crawler.launch.py start them. The recorder starts once hw_sim is ready (its /clock publisher exists),
+    so its sim-time stamps never fall back to wall time."""
+    specs = build_specs(mode, scenario, terrain, only, ros_args, python, overrides_dir)
+    tail = ['--ros-args', *ros_args] if ros_args else []
+    env = {'PYTHONUNBUFFERED': '1'}
+    if record:
+        after = HW_SIM_READY if 'hw_sim' in only else None
+        specs.append(ProcessSpec('bag_record', [python, '-m', 'crawler_bringup.bag_record', '-o', record, *tail],
+                                 env, start_after=after))
+    if not commands and scenario and scenario_has_commands(scenario):
+        commands = str(scenario_path(scenario))    # a batch-runner scenario: play its commands too
+    if commands:
+        specs.append(ProcessSpec('command_script', [python, '-m', 'crawler_bringup.command_script', commands,
+                                                    '--hold', *tail], env))
+    return specs
+
+
+def _main(args, only, ros_args, odir: Path) -> int:
     try:
-        specs = build_specs(args.mode, args.scenario, args.terrain, only, ros_args, overrides_dir=odir)
+        specs = graph_specs(args.mode, args.scenario, args.terrain, only, ros_args, args.record, args.commands,
+                            overrides_dir=odir)
     except (FileNotFoundError, ValueError) as e:
         print(f'[bringup] ERROR: {e}', file=sys.stderr)
-        shutil.rmtree(odir, ignore_errors=True)
         return 2
-    tail = ['--ros-args', *ros_args] if ros_args else []
-    if args.record:
-        specs.append(ProcessSpec('bag_record', [sys.executable, '-m', 'crawler_bringup.bag_record', '-o',
-                                                args.record, *tail], {'PYTHONUNBUFFERED': '1'}))
-    commands = args.commands
-    if not commands and args.scenario and scenario_has_commands(args.scenario):
-        commands = str(scenario_path(args.scenario))    # a batch-runner scenario: play its commands too
-    if commands:
-        specs.append(ProcessSpec('command_script', [sys.executable, '-m', 'crawler_bringup.command_script',
-                                                    commands, '--hold', *tail], {'PYTHONUNBUFFERED': '1'}))
     if args.dry_run:
         for s in specs:
-            print(f'{s.name}: {" ".join(s.argv)}')
+            print(f'{s.name}: {" ".join(s.argv)}' + (f'   (after {s.start_after[0]}: {s.start_after[1]!r})'
+                                                      if s.start_after else ''))
         return 0
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    try:
-        return run(specs, stop_event=stop)
-    finally:
-        shutil.rmtree(odir, ignore_errors=True)
+    return run(specs, stop_event=stop)
 
 
 if __name__ == '__main__':

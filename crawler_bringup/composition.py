@@ -1,7 +1,7 @@
 """composition: hw_sim, walking_layer and leg_odometry in ONE process (an option; crawler-bringup's separate
 processes stay the default).
 
-    python -m crawler_bringup.composition [--mode realtime|fast|lockstep] [--hw key=value ...] [--ros-args ...]
+    python -m crawler_bringup.composition [--mode paced|realtime|lockstep|fast] [--hw key=value ...] [--ros-args ...]
 
 hw_sim paces its own loop in the main thread (its own executor, as in its own process); walking_layer and
 leg_odometry share a MultiThreadedExecutor (2 threads) spun in a second thread. Messages still travel through
@@ -11,7 +11,6 @@ core at a time. bench/graph_realtime.py --composed measures it against the three
 Ctrl-C / SIGTERM stop all three cleanly.
 """
 import argparse
-import signal
 import sys
 import threading
 
@@ -31,7 +30,7 @@ def parse_hw(items) -> dict:
 class ComposedGraph:
     """The three nodes on one context. ``run()`` blocks until stop/shutdown/duration; ``stop()`` from any thread."""
 
-    def __init__(self, context=None, mode='realtime', hw_overrides=None, threads: int = 2):
+    def __init__(self, context=None, mode='paced', hw_overrides=None, threads: int = 2):
         from rclpy.executors import MultiThreadedExecutor
         from rclpy.parameter import Parameter
         from crawler_hw_sim.node import HwSimNode
@@ -83,11 +82,12 @@ class ComposedGraph:
 def main(argv=None) -> int:
     import rclpy
     from crawler_bringup.bringup import split_ros_args
-    from crawler_msgs_py.node_utils import ParameterError
+    from crawler_hw_sim.loop import MODES
+    from crawler_msgs_py.node_utils import ParameterError, StopSignals, init_without_signal_handlers
     argv = sys.argv[1:] if argv is None else list(argv)
     own, ros_args = split_ros_args(argv)
     p = argparse.ArgumentParser(prog='crawler-composition', description=__doc__.split('\n')[0])
-    p.add_argument('--mode', choices=('realtime', 'fast', 'lockstep'), default='realtime')
+    p.add_argument('--mode', choices=MODES, default='paced')
     p.add_argument('--hw', action='append', metavar='KEY=VALUE', help='hw_sim parameter (repeatable)')
     a = p.parse_args(own)
     try:
@@ -95,14 +95,16 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f'[composition] ERROR: {e}', file=sys.stderr)
         return 2
-    rclpy.init(args=['composition', '--ros-args', *ros_args] if ros_args else None)
+    init_without_signal_handlers(['composition', '--ros-args', *ros_args] if ros_args else None)
     g = None
     code = 0
+    signals = StopSignals()
     try:
-        g = ComposedGraph(mode=a.mode, hw_overrides=hw)
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: g.stop())
-        g.run()
+        with signals:
+            g = ComposedGraph(mode=a.mode, hw_overrides=hw)
+            signals.on_stop = g.stop
+            if not signals.event.is_set():
+                g.run()
     except ParameterError as e:
         print(f'[ERROR] {e}', file=sys.stderr)
         code = 2

@@ -1,98 +1,86 @@
-"""Launch the Crawler graph on a machine with a full ROS 2 Jazzy install (ros2 launch crawler_bringup
-crawler.launch.py): the same three nodes and parameter files as `crawler-bringup`.
+"""Launch the Crawler graph with ``ros2 launch crawler_bringup crawler.launch.py``: the processes of
+``crawler-bringup`` (crawler_bringup.bringup.graph_specs: the same nodes, parameter files, mode default (paced),
+scheduling priorities in realtime mode, recorder started once hw_sim is ready so its stamps are sim time).
 
     ros2 launch crawler_bringup crawler.launch.py mode:=lockstep terrain:=step scenario:=/path/to/scenario.yaml
 
-Arguments: mode (realtime | fast | lockstep; default from hw_sim.yaml), terrain (flat | step | slope | gravel;
-default from hw_sim.yaml), scenario (an extra ROS 2 parameter file given to every node, optional),
-namespace, record (a bag directory: also runs bag_record), commands (a timeline for command_script).
-If any node exits, the whole launch is shut down (as crawler-bringup does), with the node named in the log.
+Arguments: mode (paced | realtime | lockstep | fast; default from hw_sim.yaml), terrain (flat | step | slope |
+gravel, or type=step,height_m=0.04; default from hw_sim.yaml), scenario (a scenario name or file, as
+``crawler-bringup --scenario``), namespace, record (a bag directory: also runs bag_record), commands (a timeline
+for command_script). If any node exits, the whole launch is shut down, with the node named in the log; the
+generated parameter files are removed at shutdown.
+
+Only the ``launch`` package is used (plain processes, no launch_ros): the PyPI ROS wheels lack launch_ros'
+dependency composition_interfaces. The ``ros2 launch`` command itself needs launch_ros, so on a PyPI-only machine
+use ``crawler-bringup`` (same graph) instead.
 """
-import os
+try:
+    from launch import LaunchDescription
+    from launch.actions import (DeclareLaunchArgument, EmitEvent, ExecuteProcess, LogInfo, OpaqueFunction,
+                                RegisterEventHandler)
+    from launch.event_handlers import OnProcessExit, OnProcessIO, OnShutdown
+    from launch.events import Shutdown
+    from launch.substitutions import LaunchConfiguration
+except ImportError as e:    # pragma: no cover - depends on the machine
+    raise ImportError(f'crawler.launch.py needs the ROS 2 "launch" package ({e}); on a machine with only the PyPI '
+                      'ROS wheels (no launch / launch_ros) run the same graph with `crawler-bringup` '
+                      '(crawler_bringup.bringup)') from None
 
-from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
-from launch.event_handlers import OnProcessExit
-from launch.events import Shutdown
-from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
-
-PARAM_FILES = {'hw_sim': ('robot.yaml', 'hw_sim.yaml'),
-               'walking_layer': ('robot.yaml', 'walking.yaml', 'walking_reflexes.yaml'),
-               'leg_odometry': ('robot.yaml', 'odometry.yaml')}
-EXECUTABLES = {'hw_sim': ('crawler_hw_sim', 'hw_sim'), 'walking_layer': ('crawler_walking', 'walking_layer'),
-               'leg_odometry': ('crawler_odometry', 'leg_odometry')}
-
-
-def _params_dir():
-    return os.environ.get('CRAWLER_PARAMS_DIR',
-                          os.path.join(get_package_share_directory('crawler_bringup'), 'params'))
+ARGUMENTS = (('mode', 'paced | realtime | lockstep | fast (hw_sim; default: hw_sim.yaml)'),
+             ('terrain', 'flat | step | slope | gravel, or type=step,height_m=0.04 (hw_sim)'),
+             ('scenario', 'scenario name or file, as crawler-bringup --scenario'),
+             ('namespace', 'namespace of every node'),
+             ('record', 'bag directory: also record the contract'),
+             ('commands', 'command timeline for command_script'))
 
 
-def _overrides_file(name, flat):
+def _process(spec):
+    return ExecuteProcess(cmd=spec.argv, name=spec.name, additional_env=spec.env, output='screen',
+                          emulate_tty=True, sigterm_timeout='5', sigkill_timeout='5')
+
+
+def _actions(context, *args, **kwargs):
+    import shutil
     import tempfile
-    import yaml
-    nested = {}
-    for k, v in flat.items():
-        d = nested
-        for part in k.split('.')[:-1]:
-            d = d.setdefault(part, {})
-        d[k.split('.')[-1]] = v
-    fd, path = tempfile.mkstemp(prefix=f'crawler_{name}_', suffix='.yaml')
-    with os.fdopen(fd, 'w') as f:
-        yaml.safe_dump({f'/**/{name}': {'ros__parameters': nested}}, f)
-    return path
+    from pathlib import Path
 
-
-def _nodes(context, *args, **kwargs):
-    pdir = _params_dir()
-    mode = LaunchConfiguration('mode').perform(context)
-    terrain = LaunchConfiguration('terrain').perform(context)
-    scenario = LaunchConfiguration('scenario').perform(context)
-    ns = LaunchConfiguration('namespace').perform(context)
-    record = LaunchConfiguration('record').perform(context)
-    commands = LaunchConfiguration('commands').perform(context)
-    actions = []
-    for name, (pkg, exe) in EXECUTABLES.items():
-        params = [os.path.join(pdir, f) for f in PARAM_FILES[name] if os.path.isfile(os.path.join(pdir, f))]
-        overrides = {}
-        if name == 'hw_sim':
-            if mode:
-                overrides['mode'] = mode
-            if terrain:
-                overrides['terrain.type'] = terrain
+    from crawler_bringup.bringup import graph_specs
+    value = {name: LaunchConfiguration(name).perform(context) for name, _ in ARGUMENTS}
+    ns = value['namespace']
+    odir = Path(tempfile.mkdtemp(prefix='crawler_launch_'))
+    specs = graph_specs(value['mode'] or None, value['scenario'] or None, value['terrain'] or None,
+                        ros_args=['-r', f'__ns:={ns}'] if ns else (), record=value['record'] or None,
+                        commands=value['commands'] or None, overrides_dir=odir)
+    actions = [RegisterEventHandler(OnShutdown(on_shutdown=[OpaqueFunction(
+        function=lambda *_: shutil.rmtree(odir, ignore_errors=True))]))]
+    started = {}
+    for spec in specs:
+        proc = _process(spec)
+        started[spec.name] = proc
+        if spec.start_after is None:
+            actions.append(proc)
         else:
-            overrides['use_sim_time'] = True     # the emulator is the clock; never on hw_sim itself
-        if scenario:
-            params.append(scenario)
-        if overrides:
-            # A file with the node's own section, given last. A plain dict would be written under '/**' and,
-            # merged with robot.yaml's '/**' section, lose against the node section of hw_sim.yaml (rcl applies
-            # the sections in the order they first appear).
-            params.append(_overrides_file(name, overrides))
-        node = Node(package=pkg, executable=exe, name=name, namespace=ns, parameters=params, output='screen',
-                    emulate_tty=True)
-        actions.append(node)
-        actions.append(RegisterEventHandler(OnProcessExit(target_action=node, on_exit=[
-            LogInfo(msg=f'{name} exited: shutting the Crawler graph down'),
-            EmitEvent(event=Shutdown(reason=f'{name} exited'))])))
-    if record:
-        actions.append(Node(package='crawler_bringup', executable='bag_record', name='bag_record', namespace=ns,
-                            arguments=['-o', record], output='screen'))
-    if commands:
-        actions.append(Node(package='crawler_bringup', executable='command_script', name='command_script',
-                            namespace=ns, arguments=[commands, '--hold'], output='screen'))
+            actions.append(_start_on_output(started[spec.start_after[0]], spec.start_after[1], proc))
+        if spec.name in ('hw_sim', 'walking_layer', 'leg_odometry'):
+            actions.append(RegisterEventHandler(OnProcessExit(target_action=proc, on_exit=[
+                LogInfo(msg=f'{spec.name} exited: shutting the Crawler graph down'),
+                EmitEvent(event=Shutdown(reason=f'{spec.name} exited'))])))
     return actions
 
 
+def _start_on_output(target, text, action):
+    """``action`` once ``target`` prints a line containing ``text`` (stdout or stderr, once)."""
+    fired = []
+
+    def on_output(event):
+        if not fired and text.encode() in event.text:
+            fired.append(1)
+            return [action]
+        return None
+    return RegisterEventHandler(OnProcessIO(target_action=target, on_stdout=on_output, on_stderr=on_output))
+
+
 def generate_launch_description():
-    return LaunchDescription([
-        DeclareLaunchArgument('mode', default_value='', description='realtime | fast | lockstep (hw_sim)'),
-        DeclareLaunchArgument('terrain', default_value='', description='flat | step | slope | gravel (hw_sim)'),
-        DeclareLaunchArgument('scenario', default_value='', description='extra parameter file for every node'),
-        DeclareLaunchArgument('namespace', default_value='', description='namespace of every node'),
-        DeclareLaunchArgument('record', default_value='', description='bag directory: also record the contract'),
-        DeclareLaunchArgument('commands', default_value='', description='command timeline for command_script'),
-        OpaqueFunction(function=_nodes),
-    ])
+    return LaunchDescription([*(DeclareLaunchArgument(name, default_value='', description=text)
+                                for name, text in ARGUMENTS),
+                              OpaqueFunction(function=_actions)])
