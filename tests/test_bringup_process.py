@@ -109,25 +109,26 @@ def test_stop_request_stops_every_node_cleanly():
     assert 'n1 (0)' in text and 'n2 (0)' in text
 
 
-def test_launch_file_uses_the_same_nodes_and_parameter_files():
-    """launch/crawler.launch.py (for full ROS 2 installs; `launch` is not importable here) must start the same
-    executables with the same parameter files as crawler-bringup."""
+def test_launch_file_is_bringup_without_launch_ros(tmp_path):
+    """launch/crawler.launch.py (`launch` is not importable here) starts crawler-bringup's processes
+    (graph_specs: same nodes, files, mode default, priorities, recorder after hw_sim is ready), imports nothing of
+    launch_ros (its composition_interfaces is missing from the PyPI wheels), shuts the graph down when a node
+    exits and removes its generated files at shutdown."""
     import ast
     from pathlib import Path
-    from crawler_bringup import bringup
+    from crawler_bringup.bringup import HW_SIM_READY, graph_specs
     src = (Path(__file__).resolve().parent.parent / 'launch' / 'crawler.launch.py').read_text()
     tree = ast.parse(src)
-    consts = {}
-    for node in tree.body:
-        if isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Name):
-            try:
-                consts[node.targets[0].id] = ast.literal_eval(node.value)
-            except ValueError:
-                pass
-    assert consts['PARAM_FILES'] == bringup.PARAM_FILES, 'launch file and bringup disagree on parameter files'
-    assert set(consts['EXECUTABLES']) == set(bringup.NODES)
-    assert consts['EXECUTABLES']['hw_sim'] == ('crawler_hw_sim', 'hw_sim')
-    assert 'generate_launch_description' in src and 'OnProcessExit' in src and 'use_sim_time' in src
+    imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    imported |= {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert not any(m and m.startswith('launch_ros') for m in imported), f'launch file imports launch_ros: {imported}'
+    assert 'crawler_bringup.bringup' in imported and 'graph_specs' in src, 'launch file must use bringup.graph_specs'
+    for needed in ('OnProcessExit', 'OnShutdown', 'rmtree', 'start_after', 'crawler-bringup'):
+        assert needed in src, f'launch file lacks {needed}'
+    specs = {s.name: s for s in graph_specs('realtime', record=str(tmp_path / 'bag'), overrides_dir=tmp_path)}
+    assert set(specs) == {'hw_sim', 'walking_layer', 'leg_odometry', 'bag_record'}
+    assert specs['bag_record'].start_after == HW_SIM_READY, 'the recorder must start once hw_sim is ready'
+    assert any('walking_layer_realtime' in a for a in specs['walking_layer'].argv), 'realtime priorities missing'
 
 
 @pytest.mark.ros

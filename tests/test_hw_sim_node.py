@@ -146,3 +146,59 @@ def test_executable_runs_fast_and_exits(tmp_path):
     r = subprocess.run([sys.executable, '-m', 'crawler_hw_sim.node', '--ros-args', '-p', 'mode:=warp'],
                        env=env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "'mode'" in r.stderr, f'bad parameter must exit 2 naming it: {r.stderr}'
+
+
+def test_robot_description_use_sim_time_and_second_emulator(ros_context):
+    """hw_sim latches robot_description (the URDF) for late joiners; refuses use_sim_time at run time (it is the
+    clock); and a second publisher of /clock on the domain stops it with exit code 2 and an error."""
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
+
+    from crawler_hw_sim.node import EXIT_SECOND_EMULATOR, HwSimNode
+    from crawler_msgs_py.layout import Topics
+    from crawler_msgs_py.ros import QOS_CLOCK_PUB, QOS_LATCHED
+    sim = HwSimNode(context=ros_context, overrides={'mode': 'fast'})
+    helper = rclpy_node(ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(helper)
+    try:
+        got = []
+        helper.create_subscription(String, Topics.ROBOT_DESCRIPTION, lambda m: got.append(m.data), QOS_LATCHED)
+        t_end = time.monotonic() + 20
+        while not got and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.05)
+        assert got and got[0].lstrip().startswith('<') and '<robot' in got[0], 'no latched URDF on robot_description'
+        res = sim.set_parameters([Parameter('use_sim_time', value=True)])[0]
+        assert not res.successful and 'clock' in res.reason, 'use_sim_time=true must be refused on hw_sim'
+        assert sim.get_parameter('use_sim_time').value is False
+        other = helper.create_publisher(Clock, Topics.CLOCK, QOS_CLOCK_PUB)   # a second emulator's clock
+        t_end = time.monotonic() + 20
+        while time.monotonic() < t_end and not sim.other_emulators():
+            ex.spin_once(timeout_sec=0.05)
+        assert sim.other_emulators(), 'the second /clock publisher was not seen'
+        code = sim.spin(until=lambda: sim.emu.time_s > 5.0)
+        assert code == EXIT_SECOND_EMULATOR, f'hw_sim ran on beside another emulator (exit code {code})'
+        assert sim.emu.time_s < 1.5, f'hw_sim kept stepping for {sim.emu.time_s:.2f} s sim beside another clock'
+        helper.destroy_publisher(other)
+    finally:
+        ex.shutdown(timeout_sec=0)
+        sim.close()
+        sim.destroy_node()
+        helper.destroy_node()
+
+
+def test_default_mode_is_paced_everywhere():
+    """paced is the default of the node, params/hw_sim.yaml, crawler-bringup and the composition."""
+    import inspect
+
+    from crawler_bringup import bringup, composition
+    from crawler_description.paths import load_ros_params, param_file
+    from crawler_hw_sim import config
+    assert config.DEFAULTS['mode'] == 'paced'
+    assert load_ros_params(param_file('hw_sim.yaml'), 'hw_sim')['mode'] == 'paced'
+    assert bringup.effective_mode(None) == 'paced'
+    assert inspect.signature(composition.ComposedGraph).parameters['mode'].default == 'paced'
