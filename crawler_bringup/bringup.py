@@ -19,8 +19,9 @@
 - Arguments after ``--ros-args`` are passed to every node (e.g. ``--ros-args -r __ns:=/crawler``).
 - Scheduling: in realtime mode walking_layer runs with ``realtime_priority: fifo`` (SCHED_FIFO below the
   emulator's loop: it must answer each 1 ms sample before other processes run) and leg_odometry with ``nice``
-  (REALTIME_PRIORITIES; a node-section params file, e.g. via --scenario, changes them); in paced, lockstep and fast
-  mode all keep the normal priority. Every node spins rclpy's EventsExecutor (parameter ``executor``).
+  (MODE_PRIORITIES; a node-section params file, e.g. via --scenario, changes them); in paced mode (the default)
+  every node runs at nice -10, nothing SCHED_FIFO (hw_sim itself lowers ``fifo`` to nice in paced mode); in
+  lockstep and fast mode all keep the normal priority. Every node spins rclpy's EventsExecutor (parameter ``executor``).
 """
 import argparse
 import os
@@ -47,8 +48,13 @@ STOP_GRACE_S = 5.0
 # Scheduling of the consumers when the emulator runs in realtime mode (node_utils.run_node's realtime_priority):
 # the walking layer answers every 1 ms sample, so it preempts normal processes (SCHED_FIFO, below the emulator's
 # loop); the odometry takes every sample through a deep queue and may lag, so it only gets nice -10. In lockstep
-# and fast mode they keep the normal priority (fast mode would hand whole cores to SCHED_FIFO).
-REALTIME_PRIORITIES = {'walking_layer': 'fifo', 'leg_odometry': 'nice'}
+# and fast mode they keep the normal priority (fast mode would hand whole cores to SCHED_FIFO). In paced mode
+# (the default) every node gets nice -10 and nothing SCHED_FIFO: the graph sleeps or waits between steps and owns
+# no core, but on a loaded machine it gets the larger share (measured with load 14 on 2 cores: 0.07x real time
+# at normal priority).
+MODE_PRIORITIES = {'realtime': {'walking_layer': 'fifo', 'leg_odometry': 'nice'},
+                   'paced': {'walking_layer': 'nice', 'leg_odometry': 'nice'}}
+REALTIME_PRIORITIES = MODE_PRIORITIES['realtime']
 
 
 def effective_mode(mode: Optional[str]) -> str:
@@ -175,7 +181,7 @@ def build_specs(mode: Optional[str] = None, scenario=None, terrain=None, only: S
     for n in NODES:
         if USES_SIM_TIME[n]:
             overrides[n]['use_sim_time'] = True
-    realtime = effective_mode(overrides['hw_sim'].get('mode')) == 'realtime'
+    priorities = MODE_PRIORITIES.get(effective_mode(overrides['hw_sim'].get('mode')), {})
     odir = Path(overrides_dir) if overrides_dir else Path(tempfile.mkdtemp(prefix='crawler_bringup_'))
     specs = []
     for name in NODES:
@@ -185,10 +191,9 @@ def build_specs(mode: Optional[str] = None, scenario=None, terrain=None, only: S
                 f'sys.exit(main() or 0)')
         argv = [python, '-c', code, '--ros-args', '-r', f'__node:={name}']
         files = node_param_files(name)
-        if realtime and name in REALTIME_PRIORITIES:
+        if name in priorities:
             # a defaults file of its own, before the scenario's files and the overrides: those may change it
-            files.append(write_overrides(name, {'realtime_priority': REALTIME_PRIORITIES[name]}, odir,
-                                         suffix='realtime'))
+            files.append(write_overrides(name, {'realtime_priority': priorities[name]}, odir, suffix='priority'))
         for pf in [*files, *extra_files]:
             argv += ['--params-file', str(pf)]
         if overrides[name]:

@@ -302,11 +302,14 @@ class HwSimNode(Node):
         return self.exit_code
 
     def _raise_priority(self):
-        """Realtime mode only, best effort: every thread at nice -10 (Linux nice is per thread), SCHED_FIFO 10 on
+        """Best effort: realtime mode every thread at nice -10 (Linux nice is per thread), SCHED_FIFO 10 on
         request for the loop thread and, when the node is alone in its process, the middleware threads too
-        (crawler_msgs_py.node_utils.raise_priority). Paced mode keeps the normal priority: it sleeps and yields."""
+        (crawler_msgs_py.node_utils.raise_priority). Paced mode: at most nice -10, never SCHED_FIFO (the loop
+        sleeps and waits, it must never own a core). Lockstep and fast: normal priority."""
         kind = self.p['realtime_priority']
-        if kind == 'none' or self.mode != 'realtime':
+        if self.mode == 'paced' and kind == 'fifo':
+            kind = 'nice'
+        if kind == 'none' or self.mode not in ('realtime', 'paced'):
             return
         # The middleware threads deliver the commands: as normal threads they queued behind other processes
         # (measured: 7 % of the samples never answered and 11 % overruns, against 0 % and 1 % at SCHED_FIFO).

@@ -128,7 +128,7 @@ def test_launch_file_is_bringup_without_launch_ros(tmp_path):
     specs = {s.name: s for s in graph_specs('realtime', record=str(tmp_path / 'bag'), overrides_dir=tmp_path)}
     assert set(specs) == {'hw_sim', 'walking_layer', 'leg_odometry', 'bag_record'}
     assert specs['bag_record'].start_after == HW_SIM_READY, 'the recorder must start once hw_sim is ready'
-    assert any('walking_layer_realtime' in a for a in specs['walking_layer'].argv), 'realtime priorities missing'
+    assert any('walking_layer_priority' in a for a in specs['walking_layer'].argv), 'realtime priorities missing'
 
 
 @pytest.mark.ros

@@ -132,10 +132,11 @@ def test_walking_process_answers_every_sample(ros_context, kind):
     assert f'executor {name}' in out, f'the node did not log its executor {name}:\n{out[-2000:]}'
 
 
-def test_bringup_sets_consumer_priorities_only_in_realtime(tmp_path):
+def test_bringup_sets_consumer_priorities_in_realtime_and_paced_only(tmp_path):
     import yaml
     from crawler_bringup import bringup
     for mode, want in (('realtime', {'walking_layer': 'fifo', 'leg_odometry': 'nice'}),
+                       ('paced', {'walking_layer': 'nice', 'leg_odometry': 'nice'}),
                        ('lockstep', {}), ('fast', {})):
         specs = {s.name: s for s in bringup.build_specs(mode=mode, overrides_dir=tmp_path / mode)}
         for name in ('walking_layer', 'leg_odometry'):
