@@ -600,6 +600,9 @@ def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
         # Crossed: the whole robot (hind feet ~0.17 m behind the body centre) is past the edge.
         summary['edge_distance_m'] = edge
         summary['crossed'] = bool(pos[-1, 0] > edge + 0.2)
+    elif terr.get('type') == 'fig6_12_course':
+        from crawler_hw_sim.terrain import course_completed
+        summary['crossed'] = course_completed(terr, pos[-1])
     ll = _timeline(sc.get('leg_loss'))
     if ll:
         t_loss = float(ll[0]['t_s'])

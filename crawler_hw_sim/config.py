@@ -11,7 +11,7 @@ from pathlib import Path
 from crawler_msgs_py.params import Param
 
 MODES = ('realtime', 'fast', 'lockstep')
-TERRAIN_TYPES = ('flat', 'step', 'slope', 'gravel')
+TERRAIN_TYPES = ('flat', 'step', 'slope', 'gravel', 'fig6_12_course')
 
 
 def _s(name, default, description, lo=None, hi=None, read_only=False, choices=None):
@@ -72,7 +72,9 @@ SPECS = (
        'angles)', 0.0, 1e6, read_only=True),
     # terrain
     _s('terrain.type', 'flat', 'flat | step (height_m, distance_m, face_angle_deg; height < 0 = step down) | '
-       'slope (angle_deg, distance_m) | gravel (amplitude_m, seed, cell_size_m)', read_only=True,
+       'slope (angle_deg, distance_m) | gravel (amplitude_m, seed, cell_size_m) | fig6_12_course (the thesis\' '
+       'mixed course of Fig. 6.12: distance_m, angle_deg, height_m = the edge; see crawler_hw_sim.terrain)',
+       read_only=True,
        choices=TERRAIN_TYPES),
     _s('terrain.height_m', 0.04, 'step height (negative: step down)', -0.2, 0.2, read_only=True),
     _s('terrain.distance_m', 0.3, 'distance of the step edge / slope foot ahead (+x) of the start position; '

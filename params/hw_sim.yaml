@@ -79,7 +79,8 @@ hw_sim:
     drive_stiffness_nm_per_rad: 500.0
     terrain:
       # flat | step (height_m, distance_m, face_angle_deg; height < 0 = step down) | slope (angle_deg, distance_m)
-      # | gravel (amplitude_m, seed, cell_size_m) (read-only)
+      # | gravel (amplitude_m, seed, cell_size_m) | fig6_12_course (the thesis' mixed course of Fig. 6.12:
+      # distance_m, angle_deg, height_m = the edge; see crawler_hw_sim.terrain) (read-only)
       type: flat
       # step height (negative: step down) [-0.2, 0.2] (read-only)
       height_m: 0.04
