@@ -224,7 +224,8 @@ class Loop:
                     c['answered_steps' if io.answered() else 'late_commands'] += 1
             else:
                 io.poll()
-                if n % self.service_every_n == 0 or not self._commander:
+                # waiting modes with nobody to wait for: serve every step (as fast as the fault topic needs)
+                if n % self.service_every_n == 0 or (self.waits_for_answers and not self._commander):
                     io.service()
                 if self.waits_for_answers and self._commander and not io.answered():
                     self._await_answer(io, done)
