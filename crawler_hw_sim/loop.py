@@ -247,18 +247,13 @@ class Loop:
 
     def _sleep_until(self, next_t: float) -> float:
         """Sleep to ``next_t`` (never busy-wait); far behind: restart the schedule at now (the simulation slows
-        down instead of bursting to catch up). Returns the schedule's time of this step."""
+        down instead of bursting to catch up). Returns the schedule's time of this step. Being behind is no
+        overrun here: it is how paced mode slows down, and ``real_time_factor`` says by how much."""
         now = self._clock()
         if now < next_t:
             self._sleep(next_t - now)
             return next_t
-        lag = now - next_t
-        if lag > self.dt_s:
-            self.stats.counters['overruns'] += 1
-            if lag > self.resync_lag_s:
-                self.stats.counters['resyncs'] += 1
-                return now
-        return next_t
+        return now if now - next_t > self.resync_lag_s else next_t
 
     def _realtime_wait(self, io, n, next_t):
         """Slack of the period: other callbacks every few steps, sleep, then busy-wait the last part, then take

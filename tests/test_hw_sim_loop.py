@@ -158,3 +158,9 @@ def test_rcl_direct_matches_the_installed_rclpy(ros_context):
         assert got[0][1] > 0, 'no received_timestamp from the rmw (round trips would be unmeasured)'
     finally:
         node.destroy_node()
+
+
+def test_paced_slowdown_is_no_overrun():
+    loop, io, stats, clock, t0 = _run('paced', latency_s=0.003, steps=200)
+    assert stats.counters['overruns'] == 0 and stats.counters['resyncs'] == 0, \
+        f'paced slowing down is reported by real_time_factor, not as overruns: {stats.counters}'
