@@ -93,7 +93,7 @@ class Graph:
                 argv += ['--hw', f'{k}={v}']
             specs = [bringup.ProcessSpec('composed', argv, {'PYTHONUNBUFFERED': '1'})]
         else:
-            specs = bringup.build_specs(mode=mode)
+            specs = bringup.build_specs(mode=mode, overrides_dir=_tmpdir())
             if hw:
                 # a last params file with hw_sim's own section: wins over hw_sim.yaml
                 hs = specs[0]
@@ -149,11 +149,16 @@ class Graph:
         return {n: proc_cpu_s(p) for n, p in self.pids.items()}
 
     def close(self):
+        global _TMP
         try:
             self.node.destroy_node()
             self.rclpy.try_shutdown()
         finally:
             self.group.stop(grace_s=3.0)
+            if _TMP is not None:        # the generated parameter files
+                import shutil
+                shutil.rmtree(_TMP, ignore_errors=True)
+                _TMP = None
 
     def __enter__(self):
         return self
