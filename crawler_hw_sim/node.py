@@ -8,8 +8,10 @@ lockstep, fast; paced is the default). Like a ros2_control hardware component it
 (``poll_commands``, ``step``) and the loop lives elsewhere.
 
 The node IS the clock: ``use_sim_time:=true`` is warned about and ignored at start, and refused at run time.
-A second emulator on the domain (another publisher of /clock or joint_states) makes both clocks meaningless: the
-node logs an error naming it, publishes diagnostics ERROR and exits with code 2.
+A second emulator on the domain (another publisher of /clock or joint_states) makes both clocks meaningless: a
+starting hw_sim that finds one (within STARTUP_DISCOVERY_S) logs an error naming it and exits with code 2; a
+running one reports a newcomer (error, diagnostics ERROR) and stops too (exit 2) only if it stays
+OTHER_EMULATOR_GRACE_S.
 """
 import array
 import time
@@ -36,7 +38,8 @@ from .faults import FaultError
 from .loop import PACED_SLOW_RTF, AnswerTracker, Loop, LoopIO, LoopStats, Throttle
 
 _LOOP_FIFO_PRIORITY = 10       # above node_utils.NODE_FIFO_PRIORITY (walking layer): the clock first
-_OTHER_EMULATOR_CHECK_EVERY_N = 1000   # steps between two looks for a second emulator on the domain
+STARTUP_DISCOVERY_S = 1.0      # wall time a starting hw_sim looks for a running emulator on the domain
+OTHER_EMULATOR_GRACE_S = 5.0   # wall time a newcomer emulator gets to refuse by itself before this one stops
 EXIT_SECOND_EMULATOR = 2
 
 
@@ -84,6 +87,8 @@ class HwSimNode(Node):
         self._stop = False
         self._direct_service = None
         self._own_ex = None
+        self._other_checked = time.monotonic()
+        self._other_since = None
         self._sample = self.emu.reset()
         from crawler_description.urdf import urdf_string
         self._description_pub.publish(String(data=urdf_string(self.emu.model)))
@@ -252,17 +257,47 @@ class HwSimNode(Node):
                 found.append(f'{mine.topic_name}: {", ".join(others)}')
         return found
 
+    def refuse_beside_other_emulator(self) -> bool:
+        """At start: wait up to STARTUP_DISCOVERY_S for the graph, and stop (exit code 2) if another emulator is
+        there already. The running one wins: it only stops if the newcomer stays (``_check_other_emulator``)."""
+        t_end = time.monotonic() + STARTUP_DISCOVERY_S
+        while not self._stop and self.context.ok():
+            found = self.other_emulators()
+            if found:
+                self._stop_for_other_emulator(found, 'already runs on this domain')
+                return True
+            if time.monotonic() >= t_end:
+                return False
+            time.sleep(0.05)
+        return False
+
     def _check_other_emulator(self, steps: int):
-        if steps % _OTHER_EMULATOR_CHECK_EVERY_N or not self.context.ok():
+        """While running, about once per wall second: another emulator that appeared gets
+        OTHER_EMULATOR_GRACE_S to refuse by itself (diagnostics ERROR meanwhile); if it stays, this one stops."""
+        now = time.monotonic()
+        if now - self._other_checked < 1.0 or not self.context.ok():
             return
+        self._other_checked = now
         found = self.other_emulators()
-        if found:
-            text = ('another emulator on this domain (' + '; '.join(found) + '): two clocks make every consumer\'s '
-                    'time meaningless; hw_sim stops (exit 2). Stop the other one or use another ROS_DOMAIN_ID')
+        if not found:
+            self._other_since = None
+            return
+        if self._other_since is None:
+            self._other_since = now
+            text = (f'another emulator appeared ({"; ".join(found)}); it should refuse to start beside this one; if '
+                    f'it stays {OTHER_EMULATOR_GRACE_S:.0f} s, this one stops too')
             self.get_logger().error(text)
             self._publish_diagnostics(self.emu.time_s, loop_override=(2, text))
-            self.exit_code = EXIT_SECOND_EMULATOR
-            self._stop = True
+        elif now - self._other_since > OTHER_EMULATOR_GRACE_S:
+            self._stop_for_other_emulator(found, 'stayed on this domain')
+
+    def _stop_for_other_emulator(self, found, what):
+        text = (f'another emulator {what} ({"; ".join(found)}): two clocks make every consumer\'s time '
+                'meaningless; hw_sim stops (exit 2). Stop the other one or use another ROS_DOMAIN_ID')
+        self.get_logger().error(text)
+        self._publish_diagnostics(self.emu.time_s, loop_override=(2, text))
+        self.exit_code = EXIT_SECOND_EMULATOR
+        self._stop = True
 
     # ------------------------------------------------------------------ loop
     def request_stop(self):
@@ -288,6 +323,10 @@ class HwSimNode(Node):
             ex.add_node(self)
             self._own_ex = ex
         io = _NodeIO(self, ex, own)
+        if own and self.refuse_beside_other_emulator():   # a process of its own: the graph is the domain's
+            ex.remove_node(self)
+            ex.shutdown(timeout_sec=0)
+            return self.exit_code
         self._raise_priority()
         self.stats.start_window(self.emu.stats['steps'])
         self._publish(self._sample)
