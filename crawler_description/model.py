@@ -7,15 +7,17 @@ the DH row B->0). Joint angles th1, th2, th3 are the thesis' (th1 > 0 swings the
 lowers it, th3 > 0 flexes it; the distal joint follows th3 1:1).
 
 All functions are vectorised: ``q`` has shape (..., 3) per leg or (6, 3) for the robot, positions (..., 3).
+The arithmetic is the compiled kinematics kernel of ``fast.py`` (one FK, IK, Jacobian and foot-force solve).
 """
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .paths import load_ros_params, param_file
+from crawler_msgs_py.layout import LEGS
 
-LEGS = ('L1', 'L2', 'L3', 'R1', 'R2', 'R3')
+from . import fast as kernel
+from .paths import load_ros_params, param_file
 
 
 def _dh(phi, a, theta, d):
@@ -74,8 +76,9 @@ class RobotModel:
         self.R_body_B[:, 2, 2] = 1.0
         self._R_B_body = np.ascontiguousarray(np.swapaxes(self.R_body_B, 1, 2))
         # Planar reach limits of the l1-l2-l3 chain (th3 in [0, th3_max]), for out-of-reach clamping.
-        self._r_max = self._planar_reach(max(0.0, self.q_min[2]))
-        self._r_min = self._planar_reach(self.q_max[2])
+        self.reach_max_m = self._planar_reach(max(0.0, self.q_min[2]))
+        self.reach_min_m = self._planar_reach(self.q_max[2])
+        self.geometry = kernel.LegGeometry(self)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -107,43 +110,30 @@ class RobotModel:
         return np.matmul(self._R_B_body, (p_body - self.hip_positions)[..., None])[..., 0]
 
     # ------------------------------------------------------------------ kinematics in B
-    def _planar(self, t2, t3):
-        l1, l2, l3 = self.l1, self.l2, self.l3
-        a2, a23, a223 = t2, t2 + t3, t2 + 2 * t3
-        X = l1 * np.cos(a2) + l2 * np.cos(a23) + l3 * np.cos(a223)
-        Z = l1 * np.sin(a2) + l2 * np.sin(a23) + l3 * np.sin(a223)
-        return X, Z
-
     def _planar_reach(self, t3):
-        X, Z = self._planar(0.0, t3)
-        return float(np.hypot(X, Z))
+        """Distance hip -> foot with th2 = 0 and this th3 (the planar chain of eq. 3.6)."""
+        planar = kernel.foot_and_planar_at(np.eye(3)[None], np.zeros((1, 3)), np.array([self.l1, self.l2, self.l3]),
+                                           0, 0.0, 0.0, float(t3))
+        return float(np.hypot(planar[11], planar[12]))
 
     def fk_B(self, q: np.ndarray) -> np.ndarray:
         """Foot position in the leg base frame B (eq. 3.6), q (..., 3) -> (..., 3)."""
         q = np.asarray(q, float)
-        t1, t2, t3 = q[..., 0], q[..., 1], q[..., 2]
-        X, Z = self._planar(t2, t3)
-        p0 = np.stack([np.cos(t1) * X, np.sin(t1) * X, Z], axis=-1)
-        return p0 @ self.R_B0.T
+        out = np.empty(q.shape)
+        g = self.geometry
+        kernel.fk_points(g.B_frames, g.B_origins, g.lengths, _rows(q, 3), out.reshape(-1, 3))
+        return out
 
     def jacobian_B(self, q: np.ndarray) -> np.ndarray:
         """Leg Jacobian d(p_B)/dq (eq. 3.7), q (..., 3) -> (..., 3, 3)."""
         q = np.asarray(q, float)
-        l2, l3 = self.l2, self.l3
-        t1, t2, t3 = q[..., 0], q[..., 1], q[..., 2]
-        X, Z = self._planar(t2, t3)
-        a23, a223 = t2 + t3, t2 + 2 * t3
-        dX3 = -(l2 * np.sin(a23) + 2 * l3 * np.sin(a223))
-        dZ3 = l2 * np.cos(a23) + 2 * l3 * np.cos(a223)
-        c1, s1 = np.cos(t1), np.sin(t1)
-        J0 = np.empty(q.shape[:-1] + (3, 3))
-        J0[..., 0, 0], J0[..., 1, 0], J0[..., 2, 0] = -s1 * X, c1 * X, 0.0
-        J0[..., 0, 1], J0[..., 1, 1], J0[..., 2, 1] = c1 * -Z, s1 * -Z, X
-        J0[..., 0, 2], J0[..., 1, 2], J0[..., 2, 2] = c1 * dX3, s1 * dX3, dZ3
-        return np.matmul(self.R_B0, J0)
+        out = np.empty(q.shape + (3,))
+        rot = np.broadcast_to(self.geometry.R_B0, (max(1, q.size // 3), 3, 3))
+        kernel.jacobians_points(rot, self.geometry.lengths, _rows(q, 3), out.reshape(-1, 3, 3))
+        return out
 
     def ik_B(self, p_B: np.ndarray) -> IKResult:
-        """Analytic inverse kinematics (eq. 3.8-3.12) in B, p (..., 3).
+        """Analytic inverse kinematics (eq. 3.8-3.12) in B, p (..., 3) (``fast.ik_frame0`` per point).
 
         Out-of-reach targets are clamped, never rejected: the target is moved radially (in the leg plane of
         th1) onto the reachable shell, then the angles are saturated to the joint ranges, like the joint
@@ -151,70 +141,59 @@ class RobotModel:
         how far the clamped foot is from the target. The flexed branch th3 >= 0 is returned.
         """
         p_B = np.asarray(p_B, float)
-        p0 = p_B @ self.R_B0            # R_B0^T p, rows
-        x0, y0, z1 = p0[..., 0], p0[..., 1], p0[..., 2]
-        t1 = np.arctan2(y0, x0)
-        # eq. 3.8 assumes the foot in front of the protraction axis; a strongly depressed leg reaches behind it
-        # (negative leg-plane x): take the other atan2 branch so th1 stays near its +-37 deg range
-        behind = np.abs(t1) > np.pi / 2
-        if behind.any():
-            t1 = np.where(behind, t1 - np.pi * np.sign(t1), t1)
-        x1 = np.cos(t1) * x0 + np.sin(t1) * y0
-        r = np.hypot(x1, z1)
-        r_cl = np.clip(r, self._r_min, self._r_max)
-        clamped = r != r_cl
-        if clamped.any():               # move the target radially onto the reachable shell
-            scale = np.where(r > 1e-12, r_cl / np.maximum(r, 1e-12), 1.0)
-            x1, z1 = x1 * scale, z1 * scale
-        l1, l2, l3 = self.l1, self.l2, self.l3
-        A = l2 * (l1 + l3) / (4 * l1 * l3)
-        C = (l1 ** 2 + l2 ** 2 + l3 ** 2 - 2 * l1 * l3 - r_cl * r_cl) / (4 * l1 * l3)
-        u = -A + np.sqrt(np.maximum(A * A - C, 0.0))
-        t3 = np.arccos(np.clip(u, -1.0, 1.0))
-        s3, c3 = np.sin(t3), np.cos(t3)
-        t2 = np.arctan2(z1, x1) - np.arctan2(l2 * s3 + 2 * l3 * s3 * c3, l1 + l2 * c3 + l3 * (2 * c3 * c3 - 1))
-        q = np.stack([t1, t2, t3], axis=-1)
-        q_sat = np.clip(q, self.q_min, self.q_max)
-        saturated = np.any(q_sat != q, axis=-1)
-        reachable = ~(clamped | saturated)
+        q = np.empty(p_B.shape)
+        reachable = np.empty(p_B.shape[:-1], bool)
+        g = self.geometry
+        kernel.ik_points_B(g.R_B0, g.lengths, g.limits, _rows(p_B, 3), q.reshape(-1, 3), reachable.reshape(-1))
+        return IKResult(q=q, reachable=reachable, error_m=self._ik_error(q, p_B, reachable, self.fk_B))
+
+    @staticmethod
+    def _ik_error(q, target, reachable, fk):
         if reachable.all():             # exact solution: FK(q) = p up to rounding, skip the check's cost
-            err = np.zeros(reachable.shape)
-        else:
-            err = np.linalg.norm(self.fk_B(q_sat) - p_B, axis=-1)
-        return IKResult(q=q_sat, reachable=reachable, error_m=err)
+            return np.zeros(reachable.shape)
+        return np.linalg.norm(fk(q) - target, axis=-1)
 
     # ------------------------------------------------------------------ whole robot, base_link
     def fk(self, q: np.ndarray) -> np.ndarray:
-        """Foot positions of all six legs in base_link, q (6, 3) -> (6, 3)."""
-        return self.b_to_body(self.fk_B(q))
+        """Foot positions of all six legs in base_link, q (..., 6, 3) -> (..., 6, 3)."""
+        q = np.asarray(q, float)
+        out = np.empty(q.shape)
+        g = self.geometry
+        kernel.fk_body(g.frame0_to_body, g.hips, g.lengths, _rows(q, 6, 3), out.reshape(-1, 6, 3))
+        return out
 
     def jacobians(self, q: np.ndarray) -> np.ndarray:
         """Foot Jacobians of all six legs in base_link, (6, 3) -> (6, 3, 3)."""
-        return np.matmul(self.R_body_B, self.jacobian_B(q))
+        q = np.asarray(q, float)
+        out = np.empty(q.shape + (3,))
+        rot = np.broadcast_to(self.geometry.frame0_to_body, q.shape[:-2] + (6, 3, 3)).reshape(-1, 3, 3)
+        kernel.jacobians_points(rot, self.geometry.lengths, _rows(q, 3), out.reshape(-1, 3, 3))
+        return out
 
     def ik(self, p_body: np.ndarray) -> IKResult:
-        """Joint angles for six foot targets in base_link (6, 3), clamped as in :meth:`ik_B`."""
-        return self.ik_B(self.body_to_b(np.asarray(p_body, float)))
+        """Joint angles for six foot targets in base_link (..., 6, 3), clamped as in :meth:`ik_B`."""
+        p = np.asarray(p_body, float)
+        q = np.empty(p.shape)
+        reachable = np.empty(p.shape[:-1], bool)
+        g = self.geometry
+        kernel.ik_body(g.frame0_to_body, g.hips, g.lengths, g.limits, _rows(p, 6, 3), q.reshape(-1, 6, 3),
+                       reachable.reshape(-1, 6))
+        return IKResult(q=q, reachable=reachable, error_m=self._ik_error(q, p, reachable, self.fk))
 
     def foot_forces(self, q: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Ground reaction force on each foot in base_link from joint torques (eq. 6.12/6.13).
 
         ``tau`` (6, 3) is the joint torque the joints apply to the legs (``joint_states.effort``). In statics
         tau + J^T f = 0 for a force f acting on the foot, so f = -(J^T)^-1 tau: a standing robot gives f_z > 0
-        (the support force, opposite to gravity). Singular legs (fully extended) give NaN rows.
+        (the support force, opposite to gravity). Singular legs (fully extended or folded) give NaN rows.
         """
-        JT = np.swapaxes(self.jacobians(q), -1, -2)
-        tau = np.asarray(tau, float)
-        try:
-            return -np.linalg.solve(JT, tau[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            out = np.full(tau.shape, np.nan)
-            for i in range(tau.shape[0]):
-                try:
-                    out[i] = -np.linalg.solve(JT[i], tau[i])
-                except np.linalg.LinAlgError:
-                    pass
-            return out
+        q = np.asarray(q, float)
+        tau = np.broadcast_to(np.asarray(tau, float), q.shape)
+        out = np.empty(q.shape)
+        g = self.geometry
+        kernel.foot_forces_body(g.frame0_to_body, g.hips, g.lengths, _rows(q, 6, 3), _rows(tau, 6, 3),
+                                out.reshape(-1, 6, 3))
+        return out
 
     def nominal_foot_positions(self, body_height_m: float = None, reach_m: float = None) -> np.ndarray:
         """Workspace-centre foot positions (6, 3) in base_link: below each hip at the body height, reach out."""
@@ -225,6 +204,11 @@ class RobotModel:
 
     def nominal_joint_angles(self, body_height_m: float = None) -> np.ndarray:
         return self.ik(self.nominal_foot_positions(body_height_m)).q
+
+
+def _rows(a, *shape):
+    """a as a C-contiguous float array of rows of the given trailing shape (what the kernels take)."""
+    return np.ascontiguousarray(a, dtype=float).reshape((-1,) + shape)
 
 
 _DEFAULT = None

@@ -13,6 +13,8 @@ LEGS: Tuple[str, ...] = ('L1', 'L2', 'L3', 'R1', 'R2', 'R3')
 JOINTS_PER_LEG = 3
 JOINT_NAMES: Tuple[str, ...] = tuple(f'{leg}_j{j}' for leg in LEGS for j in (1, 2, 3))
 N_JOINTS = len(JOINT_NAMES)  # 18
+# Leg phases of the walking layer (gait_state ``phase`` field, the coordination kernel's state).
+STANCE, SWING, LOST = 0, 1, 2
 
 # Neighbours in the coordination network (ipsilateral and contralateral, sec. 4.2): used by gait checks.
 NEIGHBOURS: Dict[str, Tuple[str, ...]] = {

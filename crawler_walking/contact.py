@@ -23,10 +23,9 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .kinematics import LegKinematics
-from .params_section import from_section
+from crawler_msgs_py.layout import LOST, STANCE, SWING
 
-STANCE, SWING, LOST = 0, 1, 2
+from .params_section import from_section
 
 
 @dataclass
@@ -80,7 +79,6 @@ class ContactDetector:
         self.p = params or ContactParams()
         self._thr = np.asarray(self.p.collision_threshold_nm, float)
         self._thr_f = tuple(float(v) for v in self._thr)
-        self._kin = LegKinematics(model)
         self.reset()
 
     def reset(self):
@@ -117,7 +115,7 @@ class ContactDetector:
                 fi[0] += a * (ti[0] - fi[0])
                 fi[1] += a * (ti[1] - fi[1])
                 fi[2] += a * (ti[2] - fi[2])
-        f = self._kin.foot_forces_rows(ql, ft)
+        f = self.model.foot_forces(np.array(ql), np.array(ft)).tolist()
         thr0, thr1, thr2 = self._thr_f
         stay, enter, cforce, high_n, arm_t = (p.support_stay_n, p.support_enter_n, p.collision_force_n,
                                               p.high_load_n, p.arm_time_s)

@@ -20,19 +20,19 @@ from typing import Optional
 
 import numpy as np
 
-from crawler_msgs_py.layout import LEGS, NEIGHBOUR_PAIRS, GaitState, JointCommand, JointSample
+from crawler_description.jit import njit
+from crawler_msgs_py.layout import LEGS, LOST, STANCE, SWING, GaitState, JointCommand, JointSample
 
 from .contact import ContactDetector, ContactParams
 from .failure_detection import FailureDetectionParams, FailureDetector
+from .gait_kernel import NEIGHBOUR_PAIR_INDICES, neighbour_overlap
 from .reflexes import ReflexParams, Reflexes
 from .stability import stability_margin
-from .trajectory import stance_velocity
+from .trajectory import stance_velocity_at
 from .params_section import from_section
 
-STANCE, SWING, LOST = 0, 1, 2
 ENVELOPE_MODES = ('scale', 'reject', 'pass')
-_PAIR_IDX = np.array([(LEGS.index(a), LEGS.index(b)) for a, b in NEIGHBOUR_PAIRS])
-_PAIR_LIST = [tuple(int(v) for v in r) for r in _PAIR_IDX]
+JOINT_SPEED_LIMIT_RAD_S = 6.0          # feed-forward joint velocity of the command, clipped
 
 
 # fewest functional legs a leg-loss report may leave (issue 7: "all legs lost" is refused, the robot stands)
@@ -87,6 +87,106 @@ def load_walking_params(path=None) -> dict:
         return {}
 
 
+@njit
+def leg_history_step(phase, prev_phase, feet, prev_feet, have_prev_feet, liftoff, foothold_drift,
+                     stance_distance, recovering, vx, vy, wz, dt, central_stop, pairs):
+    """Per-leg history of the gait: lift-off point of each swing, where the last foothold is now in the body
+    frame (it moves like a stance foot, except during a central stop), distance travelled in the current
+    stance, and whether a leg is back from leg loss and has not stood yet. Returns 1 when two neighbouring
+    legs swing together in this step (a leg swinging back from leg loss not counted), else 0."""
+    for i in range(6):
+        if phase[i] == SWING and prev_phase[i] != SWING:
+            for k in range(3):
+                liftoff[i, k] = feet[i, k]
+                foothold_drift[i, k] = 0.0
+    if not central_stop:
+        for i in range(6):
+            sx, sy = stance_velocity_at(liftoff[i, 0] + foothold_drift[i, 0], liftoff[i, 1] + foothold_drift[i, 1],
+                                        vx, vy, wz)
+            foothold_drift[i, 0] += sx * dt
+            foothold_drift[i, 1] += sy * dt
+    for i in range(6):
+        if phase[i] == STANCE:
+            if prev_phase[i] == SWING:
+                stance_distance[i] = 0.0
+            if have_prev_feet:
+                dx, dy, dz = feet[i, 0] - prev_feet[i, 0], feet[i, 1] - prev_feet[i, 1], feet[i, 2] - prev_feet[i, 2]
+                stance_distance[i] += math.sqrt(dx * dx + dy * dy + dz * dz)
+            recovering[i] = False
+        elif phase[i] == LOST:
+            recovering[i] = True
+    return neighbour_overlap(phase, recovering, pairs)
+
+
+class LegHistory:
+    """The walking layer's per-leg memory between steps (``leg_history_step``): the reflexes read the lift-off
+    points and the last footholds, the gait state the stance distances; counts neighbour overlaps."""
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self):
+        self.liftoff = np.zeros((6, 3))
+        self.foothold_drift = np.zeros((6, 3))
+        self.stance_distance = np.zeros(6)
+        self.recovering = np.zeros(6, bool)
+        self.phase = np.zeros(6, np.int64)
+        self.feet = np.zeros((6, 3))
+        self.has_feet = False
+        self.overlap_steps = 0
+
+    def swing_directions_xy(self, aep_targets):
+        """(6, 2) from each lift-off point to the AEP target (the elevator reflex retracts against it)."""
+        return (aep_targets - self.liftoff)[:, :2]
+
+    def foothold_offsets_xy(self, foot_targets):
+        """(6, 2) from each foot target to the last foothold (where a failed search returns)."""
+        return (self.liftoff + self.foothold_drift - foot_targets)[:, :2]
+
+    def update(self, phase, feet, command, dt, central_stop):
+        vx, vy, wz = command
+        self.overlap_steps += leg_history_step(phase, self.phase, feet, self.feet, self.has_feet, self.liftoff,
+                                               self.foothold_drift, self.stance_distance, self.recovering,
+                                               vx, vy, wz, dt, central_stop, NEIGHBOUR_PAIR_INDICES)
+        self.phase = phase
+        self.feet = feet
+        self.has_feet = True
+
+
+class LegLossResponse:
+    """The joint-level responses to leg loss (sec. 5.3): stiffer joints (x ``stiffness_factor``) on the
+    remaining legs while a leg is lost, and optionally no reflexes. Rewiring, rest pose and COG shift are
+    the coordinator's (sec. 5.2)."""
+
+    def __init__(self, model, stiffness_factor: float, disable_reflexes: bool, damping_scale: float):
+        self.model = model
+        self.factor_when_lost = float(stiffness_factor)
+        self.disable_reflexes = bool(disable_reflexes)
+        self.damping_scale = float(damping_scale)
+        self.lost = ()
+        self._gain_key = None
+
+    def stiffness_factor(self) -> float:
+        """Factor applied to the joint stiffness now (x2 while a leg is lost, sec. 5.3)."""
+        return self.factor_when_lost if self.lost else 1.0
+
+    def reflexes_enabled(self, configured):
+        """(stretch, search, elevator) enabled now, from the configured flags."""
+        return (False, False, False) if (self.lost and self.disable_reflexes) else tuple(configured)
+
+    def gains(self, lost_mask):
+        """(stiffness (6, 3), damping (6, 3)) of the joint command; lost_mask (6,): legs in the LOST phase."""
+        key = (self.lost, lost_mask.tobytes())
+        if key != self._gain_key:
+            stiff = np.tile(self.model.stiffness_low, (6, 1))
+            if self.lost:
+                stiff[~lost_mask] *= self.stiffness_factor()
+            damp = np.tile(self.model.damping * self.damping_scale, (6, 1))
+            self._gains = (stiff, damp)
+            self._gain_key = key
+        return self._gains
+
+
 def _deep_update(dst, src):
     for k, v in src.items():
         if isinstance(v, dict) and isinstance(dst.get(k), dict):
@@ -97,6 +197,14 @@ def _deep_update(dst, src):
 
 
 class WalkingController:
+    """The walking layer of one robot. ``step`` runs the pipeline per joint_states sample; the stages own their
+    state: ``contact`` (ContactDetector), ``reflexes`` (Reflexes), ``coord`` (Coordinator), ``history``
+    (LegHistory), ``leg_loss`` (LegLossResponse), ``detector`` (FailureDetector).
+
+    Read-only results of the last step: ``out`` (CoordinatorOutput), ``contact_state`` (ContactState),
+    ``reflex_output`` (ReflexOutput), ``reachable`` (6,) bool; ``reflexes_configured``: (stretch, search,
+    elevator) as configured, before the leg-loss response."""
+
     def __init__(self, model=None, params: Optional[dict] = None):
         from crawler_description.model import default_model
         from .coordination import CoordinationParams, Coordinator
@@ -111,16 +219,18 @@ class WalkingController:
         self.coord_params = CoordinationParams.from_dict(P)    # reads only its own sections
         self.coord = Coordinator(self.model, self.coord_params)
         self.contact = ContactDetector(self.model, self.contact_params)
-        self._reflex_cfg = (self.reflex_params.stretch_enabled, self.reflex_params.search_enabled,
-                            self.reflex_params.elevator_enabled)
+        self.reflexes_configured = (self.reflex_params.stretch_enabled, self.reflex_params.search_enabled,
+                                    self.reflex_params.elevator_enabled)
         self.reflexes = Reflexes(self.reflex_params)
+        self.history = LegHistory()
+        self.leg_loss = LegLossResponse(self.model, self.coord_params.stiffness_factor,
+                                        self.coord_params.disable_reflexes, self.command_params.joint_damping_scale)
         self.detector = FailureDetector(self.model, self.fd_params)
         self.events = collections.deque(maxlen=500)
         self.detection_log = []        # every failure-detector decision (events is a bounded ring)
         self.safety_value = bool(self.safety_params.safety_value)
         self.operator_lost = ()
         self.detected_lost = ()
-        self.lost = ()
         self._envelope = None
         self._envelope_error = ''
         self._envelope_cache = {}
@@ -132,31 +242,46 @@ class WalkingController:
         self._timed_out = False
         self.t = None
         self._initialised = False
-        self._skip_key = None
-        self._gain_key = None
         self._reset_state()
 
     # ------------------------------------------------------------------ set-up
     def _reset_state(self):
         self.out = None
+        self.contact_state = None
+        self.reflex_output = None
+        self.reachable = np.ones(6, bool)
         self._last_cmd = None
         self._q_prev_target = None
-        self._prev_phase = np.zeros(6, int)
-        self._recovering_l = [False] * 6     # per leg: back from leg loss, not yet stood (plain list: step())
-        self._feet_prev_l = None
         self._paused = np.zeros(6, bool)
-        self._any_paused = False
-        self._liftoff = np.zeros((6, 3))
-        self._foothold_drift = np.zeros((6, 3))
-        self._stance_dist = np.zeros(6)
         self._body_raise_t = 0.0
         self._body_raise_applied = 0.0
         self._central_stop_sources = set()
         self.contact.reset()
         self.reflexes.reset()
-        self.overlap_steps = 0
+        self.history.reset()
         self.margin = 0.0
         self._cstop_prev = False
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def lost(self) -> tuple:
+        """Legs lost now (operator report and failure detection), in LEGS order."""
+        return self.leg_loss.lost
+
+    @property
+    def overlap_steps(self) -> int:
+        """Steps in which two neighbouring legs swung together (mechanism 0 should make it 0)."""
+        return self.history.overlap_steps
+
+    @property
+    def envelope_error(self) -> str:
+        """Why no velocity envelope is loaded ('' when one is)."""
+        return self._envelope_error
+
+    @property
+    def _reflex_cfg(self):
+        # old name of reflexes_configured, still read by the node's start-up log line
+        return self.reflexes_configured
 
     def _load_envelope(self):
         # Loaded once per set of lost legs: parsing the YAML takes tens of ms, too long for the 1 kHz step
@@ -214,8 +339,7 @@ class WalkingController:
         return out
 
     def _apply_command(self, v):
-        if tuple(v) != tuple(self.applied) and (self.reflexes._failed.any()
-                                                 or np.any(self.reflexes.search_state == 4)):
+        if tuple(v) != tuple(self.applied) and self.reflexes.needs_higher_level:
             self._clear_higher_level('new command')
         self.applied = tuple(v)
         self.coord.set_command(*v)
@@ -254,7 +378,7 @@ class WalkingController:
         if lost == self.lost:
             return
         old = set(self.lost)
-        self.lost = lost
+        self.leg_loss.lost = lost
         for l in set(lost) - old:
             self._event('leg_lost', leg=l)
         for l in old - set(lost):
@@ -266,11 +390,7 @@ class WalkingController:
             self.set_command(*self._requested)
 
     def _apply_reflex_enable(self):
-        st, se, el = self._reflex_cfg
-        if self.lost and self.coord_params.disable_reflexes:
-            st = se = el = False
-        p = self.reflexes.p
-        p.stretch_enabled, p.search_enabled, p.elevator_enabled = st, se, el
+        self.reflexes.set_enabled(*self.leg_loss.reflexes_enabled(self.reflexes_configured))
 
     def _clear_higher_level(self, why):
         self.reflexes.clear_higher_level()
@@ -293,7 +413,7 @@ class WalkingController:
             self.t = float(sample.stamp_s)
         self.coord.reset(foot_positions_body=feet)
         self.coord.require_support = np.full(6, self.safety_value, bool)
-        self.lost = tuple(l for l in LEGS if l in self.operator_lost)
+        self.leg_loss.lost = tuple(leg for leg in LEGS if leg in self.operator_lost)
         self.coord.set_lost(self.lost, immediate=True)
         self._apply_reflex_enable()
         self._load_envelope()
@@ -302,6 +422,23 @@ class WalkingController:
         self._cmd_stamp = self.t
 
     def step(self, sample: JointSample) -> JointCommand:
+        """One control step per joint_states sample: sense contacts -> reflexes -> coordination ->
+        trajectories (foot targets + reflex offsets) -> one IK -> joint command with the leg-loss gains."""
+        dt = self._advance_clock(sample)
+        q_measured, tau_measured = self._measured_rows(sample)
+        self._detect_failed_legs(dt, sample)
+        self._command_timeout()
+        contacts = self.contact.update(q_measured, tau_measured, self.history.phase, dt)
+        reflex = self._reflex_stage(dt, contacts, q_measured)
+        gait = self._coordination_stage(dt, contacts, reflex)
+        self.history.update(gait.phase, gait.foot_targets_body, self.applied, dt, gait.central_stop)
+        ik = self.model.ik(gait.foot_targets_body + reflex.offset)
+        cmd = self._joint_command(ik.q, gait.phase == LOST, dt)
+        self.contact_state, self.reflex_output, self.reachable = contacts, reflex, ik.reachable
+        return cmd
+
+    # ------------------------------------------------------------------ pipeline stages
+    def _advance_clock(self, sample) -> float:
         t = float(sample.stamp_s)
         if not self._initialised:
             self.reset(sample)
@@ -310,25 +447,31 @@ class WalkingController:
             self._event('clock_jump', from_s=self.t, to_s=t)
             self.reset(sample)
         dt = 0.001 if self.t is None else t - self.t
-        if not (0.0 < dt < 0.1):
-            dt = 0.001
         self.t = t
+        return dt if 0.0 < dt < 0.1 else 0.001
+
+    def _measured_rows(self, sample):
+        """Joint angles and torques; a leg with a non-finite reading keeps its last target and no torque."""
         q = np.asarray(sample.position, float)
-        # ---------------------------------------------------------------- failure detection
-        lost = self.lost
-        if self._skip_key != lost:          # cached per lost set (issue 7: no per-sample list comprehension)
-            self._skip = np.array([l in lost for l in LEGS])
-            self._skip_key = lost
-        new_failed = self.detector.update(dt, sample, self._last_cmd, skip=self._skip)
+        effort = np.asarray(sample.effort, float)
+        if math.isfinite(float(q.sum())):
+            return q, effort
+        good = np.all(np.isfinite(q), axis=1)
+        last = self._q_prev_target if self._q_prev_target is not None else 0.0
+        return np.where(good[:, None], q, last), np.where(good[:, None], effort, 0.0)
+
+    def _detect_failed_legs(self, dt, sample):
+        new_failed = self.detector.update(dt, sample, self._last_cmd, skip=self.coord.lost_mask)
         if new_failed:
-            self.detected_lost = tuple(l for l in LEGS if l in set(self.detected_lost) | set(new_failed))
-            for l in new_failed:
-                self._event('leg_loss_detected', leg=l, reason=self.detector.reason[LEGS.index(l)])
+            self.detected_lost = tuple(leg for leg in LEGS if leg in set(self.detected_lost) | set(new_failed))
+            for leg in new_failed:
+                self._event('leg_loss_detected', leg=leg, reason=self.detector.reason[LEGS.index(leg)])
                 self.detection_log.append(dict(self.events[-1]))
             self._update_lost()
-        # ---------------------------------------------------------------- command timeout
+
+    def _command_timeout(self):
         cp = self.command_params
-        if cp.timeout_s > 0 and self._cmd_stamp is not None and t - self._cmd_stamp > cp.timeout_s:
+        if cp.timeout_s > 0 and self._cmd_stamp is not None and self.t - self._cmd_stamp > cp.timeout_s:
             if not self._timed_out and self.applied != (0.0, 0.0, 0.0):
                 self._event('command_timeout')
                 self._timed_out = True
@@ -336,136 +479,56 @@ class WalkingController:
                 self.coord.set_command(0.0, 0.0, 0.0)
         else:
             self._timed_out = False
-        # ---------------------------------------------------------------- contact + reflexes
+
+    def _reflex_stage(self, dt, contacts, q_measured):
+        """Stretch, search and elevator (sec. 4.4) on the previous step's gait; their requests (paused swings,
+        central stop, body raise) go to the coordinator before it steps."""
         prev = self.out
-        phase = self._prev_phase.copy()
-        effort = np.asarray(sample.effort, float)
-        if math.isfinite(float(q.sum())):
-            q_meas, tau = q, effort
-        else:
-            good = np.all(np.isfinite(q), axis=1)
-            q_meas = np.where(good[:, None], q, self._q_prev_target if self._q_prev_target is not None else 0.0)
-            tau = np.where(good[:, None], effort, 0.0)
-        cs = self.contact.update(q_meas, tau, phase, dt)
         if prev is not None:
-            progress = prev.swing_progress
-            waiting = prev.waiting_for_support
-            aep = prev.aep_targets
-            targets = prev.foot_targets_body
+            progress, waiting = prev.swing_progress, prev.waiting_for_support
+            targets, aep = prev.foot_targets_body, prev.aep_targets
         else:
-            progress = np.zeros(6)
-            waiting = np.zeros(6, bool)
-            targets = self.model.fk(q_meas)
-            aep = targets
-        liftoff = self._liftoff
-        swing_dir = (aep - liftoff)[:, :2]
-        vx, vy, wz = self.applied
+            progress, waiting = np.zeros(6), np.zeros(6, bool)
+            targets = aep = self.model.fk(q_measured)
+        vx, vy, _ = self.applied
         walk_dir = np.array([vx, vy]) if abs(vx) + abs(vy) > 1e-6 else np.array([1.0, 0.0])
-        foothold_off = (liftoff + self._foothold_drift - targets)[:, :2]
-        rx = self.reflexes.step(dt, phase, cs.support, cs.collision, cs.high_load, progress, waiting,
-                                swing_dir, walk_dir, foothold_off)
-        if self.reflexes.events:
-            for name, i in self.reflexes.events:
-                self._event(name, leg=LEGS[i])
-            self.reflexes.events.clear()
-        pause = rx.pause
-        if self._any_paused or pause.any():
-            for i in np.flatnonzero(pause != self._paused):
-                self.coord.pause_swing(int(i), bool(pause[i]))
-            self._paused = pause.copy()
-            self._any_paused = bool(pause.any())
-        if rx.central_stop and 'search' not in self._central_stop_sources:
+        reflex = self.reflexes.step(dt, self.history.phase, contacts.support, contacts.collision,
+                                    contacts.high_load, progress, waiting, self.history.swing_directions_xy(aep),
+                                    walk_dir, self.history.foothold_offsets_xy(targets))
+        for name, i in self.reflexes.drain_events():
+            self._event(name, leg=LEGS[i])
+        if reflex.pause.any() or self._paused.any():
+            for i in np.flatnonzero(reflex.pause != self._paused):
+                self.coord.pause_swing(int(i), bool(reflex.pause[i]))
+            self._paused = reflex.pause.copy()
+        if reflex.central_stop and 'search' not in self._central_stop_sources:
             self.coord.request_central_stop('search')
             self._central_stop_sources.add('search')
-        if rx.body_raise_m > self._body_raise_applied + 1e-9 or self._body_raise_applied > 0:
-            self._body_raise(rx.body_raise_m, dt)
-        # ---------------------------------------------------------------- coordination
-        out = self.coord.step(dt, contact=cs.support.copy())
-        cstop = out.central_stop
-        if cstop and not self._cstop_prev:
-            self._event('central_stop', source='coordination' if 'search' not in self._central_stop_sources
-                        else 'search')
-        self._cstop_prev = cstop
+        if reflex.body_raise_m > self._body_raise_applied + 1e-9 or self._body_raise_applied > 0:
+            self._body_raise(reflex.body_raise_m, dt)
+        return reflex
+
+    def _coordination_stage(self, dt, contacts, reflex):
+        """Cruse rules + mechanism 0 (sec. 4.2/4.3): phases and foot targets of this step."""
+        out = self.coord.step(dt, contact=contacts.support)
+        if out.central_stop and not self._cstop_prev:
+            self._event('central_stop', source='search' if 'search' in self._central_stop_sources
+                        else 'coordination')
+        self._cstop_prev = out.central_stop
         self.out = out
-        ph = out.phase
-        # per-leg bookkeeping in scalar Python (six legs: cheaper than a dozen numpy calls, issue 7)
-        ph_l = ph.tolist()
-        prev_l = self._prev_phase.tolist()
-        feet_now = out.foot_targets_body
-        for i in range(6):
-            if ph_l[i] == SWING and prev_l[i] != SWING:
-                self._liftoff[i] = feet_now[i]
-                self._foothold_drift[i] = 0.0
-        # where the last foothold is now (body frame): it moves like a stance foot would
-        if not cstop:
-            drift = self._foothold_drift
-            lo_l, dr_l = liftoff.tolist(), drift.tolist()
-            new_xy = []
-            for (lx, ly, _), (dx, dy, _) in zip(lo_l, dr_l):
-                px, py = lx + dx, ly + dy
-                # stance_velocity() of trajectory.py: -(vx - wz y), -(vy + wz x)
-                new_xy.append((dx + -(vx - wz * py) * dt, dy + -(vy + wz * px) * dt))
-            drift[:, :2] = new_xy
-        sd = self._stance_dist
-        feet_l = feet_now.tolist()
-        prev_feet = self._feet_prev_l if prev is not None else None
-        rec = self._recovering_l
-        swing_l = [False] * 6
-        for i in range(6):
-            p_i = ph_l[i]
-            if p_i == STANCE:
-                if prev_l[i] == SWING:
-                    sd[i] = 0.0
-                if prev_feet is not None:
-                    (ax, ay, az), (bx, by, bz) = feet_l[i], prev_feet[i]
-                    dx, dy, dz = ax - bx, ay - by, az - bz
-                    sd[i] += math.sqrt(dx * dx + dy * dy + dz * dz)
-                rec[i] = False
-            elif p_i == LOST:
-                rec[i] = True
-            # a leg coming back from leg loss swings (lifted) until its first touch-down: not an overlap
-            swing_l[i] = p_i == SWING and not rec[i]
-        self._feet_prev_l = feet_l
-        self._prev_phase = ph
-        if swing_l.count(True) > 1:      # an overlap needs two swinging legs
-            self.overlap_steps += int(any(swing_l[a] and swing_l[b] for a, b in _PAIR_LIST))
-        lost_mask = ph == LOST
-        # ---------------------------------------------------------------- targets -> joints
-        q_t = out.joint_targets.copy()
-        reach = out.reachable.copy()
-        off = rx.offset
-        moved = np.any(off != 0.0, axis=1) if off.any() else None
-        if moved is not None:     # IK again only where a reflex moves the foot target
-            p_rx = feet_now + off
-            rows = self.coord._kin.ik_rows_where(p_rx, moved)
-            if rows is None:        # non-finite target: the numpy IK and its semantics
-                ik = self.model.ik(p_rx)
-                q_t[moved] = ik.q[moved]
-                reach[moved] = ik.reachable[moved]
-            else:
-                for i, qi, ri in rows:
-                    q_t[i] = qi
-                    reach[i] = ri
+        return out
+
+    def _joint_command(self, q_target, lost_mask, dt) -> JointCommand:
+        """Impedance command: joint targets, their rate as feed-forward velocity, the leg-loss gains."""
         if self._q_prev_target is None:
             qd = np.zeros((6, 3))
         else:
-            qd = np.minimum(np.maximum((q_t - self._q_prev_target) / dt, -6.0), 6.0)   # = np.clip, cheaper
-        self._q_prev_target = q_t.copy()
-        key = (lost, self.coord.stiffness_factor(), lost_mask.tobytes(), self.command_params.joint_damping_scale)
-        if key != self._gain_key:       # gains change only with the lost legs (sec. 5.3)
-            stiff = np.tile(self.model.stiffness_low, (6, 1))
-            if lost:      # sec. 5.3: stiffer joints reduce the rocking of the impaired robot
-                stiff[~lost_mask] *= self.coord.stiffness_factor()
-            damp = np.tile(self.model.damping * self.command_params.joint_damping_scale, (6, 1))
-            self._gains = (stiff, damp)
-            self._gain_key = key
-        stiff, damp = self._gains
-        cmd = JointCommand(position=q_t, velocity=qd, stiffness=stiff.copy(), damping=damp.copy(),
-                           torque_ff=np.zeros((6, 3)), answers_stamp_s=t)
+            qd = np.clip((q_target - self._q_prev_target) / dt, -JOINT_SPEED_LIMIT_RAD_S, JOINT_SPEED_LIMIT_RAD_S)
+        self._q_prev_target = q_target
+        stiff, damp = self.leg_loss.gains(lost_mask)
+        cmd = JointCommand(position=q_target.copy(), velocity=qd, stiffness=stiff.copy(), damping=damp.copy(),
+                           torque_ff=np.zeros((6, 3)), answers_stamp_s=self.t)
         self._last_cmd = cmd
-        self._reachable = reach
-        self._contact_state = cs
-        self._rx = rx
         return cmd
 
     def _body_raise(self, requested, dt):
@@ -485,34 +548,23 @@ class WalkingController:
         return float(self.coord_params.height_m)
 
     # ------------------------------------------------------------------ outputs
-    def support_feet_xy(self) -> np.ndarray:
-        if self.out is None:
-            return np.zeros((0, 2))
-        ph = np.asarray(self.out.phase)
-        feet = np.asarray(self.out.foot_targets_body, float)
-        return feet[ph == STANCE, :2]
-
-    def com_xy(self) -> np.ndarray:
-        """Projected COM in base_link (massless-leg approximation: the body's centre)."""
-        return np.zeros(2)
-
     def gait_state(self) -> GaitState:
         gs = GaitState()
         out = self.out
-        rx = getattr(self, '_rx', None)
-        cs = getattr(self, '_contact_state', None)
+        reflex = self.reflex_output
+        contacts = self.contact_state
         for i, leg in enumerate(LEGS):
             d = gs.legs[leg]
             if out is not None:
                 d['phase'] = float(int(out.phase[i]))
                 d['pep_radius_m'] = float(out.pep_radius_m[i])
                 d['swing_progress'] = float(out.swing_progress[i])
-            d['contact'] = float(bool(cs.support[i])) if cs is not None else 0.0
-            if rx is not None:
-                d['stretch'] = float(rx.stretch_active[i] or self.reflexes.ext[i] > 1e-4)
-                d['search'] = float(rx.search_active[i])
-                d['elevator'] = float(rx.elevator_active[i] or self.reflexes.elev_z[i] > 1e-4)
-            d['stance_distance_m'] = float(self._stance_dist[i])
+            d['contact'] = float(bool(contacts.support[i])) if contacts is not None else 0.0
+            if reflex is not None:
+                d['stretch'] = float(reflex.stretch_active[i] or self.reflexes.ext[i] > 1e-4)
+                d['search'] = float(reflex.search_active[i])
+                d['elevator'] = float(reflex.elevator_active[i] or self.reflexes.elev_z[i] > 1e-4)
+            d['stance_distance_m'] = float(self.history.stance_distance[i])
         g = gs.globals
         g['stamp_s'] = float(self.t or 0.0)
         g['central_stop'] = float(bool(out.central_stop)) if out is not None else 0.0
@@ -521,7 +573,7 @@ class WalkingController:
             self.margin = float(m)
         g['stability_margin_m'] = self.margin
         g['safety_value'] = float(self.safety_value)
-        g['needs_higher_level'] = float(bool(rx.needs_higher_level)) if rx is not None else 0.0
+        g['needs_higher_level'] = float(bool(reflex.needs_higher_level)) if reflex is not None else 0.0
         g['body_height_m'] = self.coord_params_body_height() + self._body_raise_applied
         g['cmd_vx'], g['cmd_vy'], g['cmd_wz'] = self.applied
         return gs
@@ -536,13 +588,13 @@ class WalkingController:
                                 'mode': self.command_params.envelope_mode,
                                 'rejected': c['rejected_commands'], 'scaled': c['scaled_commands'],
                                 'envelope': 'loaded' if self._envelope is not None else self._envelope_error}))
-        rx = getattr(self, '_rx', None)
+        reflex = self.reflex_output
         active = []
-        if rx is not None:
-            for name, arr in (('stretch', rx.stretch_active), ('search', rx.search_active),
-                              ('elevator', rx.elevator_active)):
+        if reflex is not None:
+            for name, arr in (('stretch', reflex.stretch_active), ('search', reflex.search_active),
+                              ('elevator', reflex.elevator_active)):
                 active += [f'{name} {LEGS[i]}' for i in np.flatnonzero(arr)]
-        needs = bool(rx.needs_higher_level) if rx is not None else False
+        needs = bool(reflex.needs_higher_level) if reflex is not None else False
         p = self.reflexes.p
         out.append(('walking_layer/reflexes', 1 if needs else 0,
                     'search failed: needs higher level' if needs else (', '.join(active) or 'idle'),
@@ -558,7 +610,7 @@ class WalkingController:
                     {'safety_value': int(self.safety_value), 'stability_margin_m': float(self.margin),
                      'central_stops': c['central_stop'], 'neighbour_overlap_steps': self.overlap_steps,
                      'unreachable_legs': ','.join(LEGS[i] for i in range(6)
-                                                  if not getattr(self, '_reachable', np.ones(6, bool))[i])}))
+                                                  if not self.reachable[i])}))
         return out
 
     def drain_events(self):

@@ -26,7 +26,7 @@ import numpy as np
 
 from .params_section import from_section
 
-STANCE, SWING, LOST = 0, 1, 2
+from crawler_msgs_py.layout import LOST, STANCE, SWING
 
 # search sub-states
 _S_IDLE, _S_MOVE, _S_LOWER, _S_RETURN, _S_FAILED = 0, 1, 2, 3, 4
@@ -64,9 +64,6 @@ class ReflexParams:
         if not 0.0 < p.elevator_window <= 1.0:
             raise ValueError('reflexes.elevator_window: expected 0 < value <= 1')
         return p
-
-    def set_all(self, enabled: bool):
-        self.stretch_enabled = self.search_enabled = self.elevator_enabled = bool(enabled)
 
 
 @dataclass
@@ -110,6 +107,21 @@ class Reflexes:
         self.body_raise_m = 0.0
         self._failed = np.zeros(6, bool)
         self._prev_phase = np.zeros(6, int)
+
+    def set_enabled(self, stretch: bool, search: bool, elevator: bool):
+        """Switch the reflexes on or off (the leg-loss response may disable them, sec. 5.3)."""
+        p = self.p
+        p.stretch_enabled, p.search_enabled, p.elevator_enabled = bool(stretch), bool(search), bool(elevator)
+
+    @property
+    def needs_higher_level(self) -> bool:
+        """A search failed (its foot returning or back at the last foothold): the higher level must react."""
+        return bool(self._failed.any()) or bool(np.any(self.search_state == _S_FAILED))
+
+    def drain_events(self) -> List[tuple]:
+        """(name, leg index) of the activations since the last call."""
+        events, self.events = self.events, []
+        return events
 
     def clear_higher_level(self):
         """The higher level has reacted (new command, safety value change): leave the failed-search state."""

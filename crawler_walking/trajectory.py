@@ -1,4 +1,4 @@
-"""Leg reference trajectories (thesis sec. 4.2 return stroke, sec. 4.3 swing height profile). Vectorised.
+"""Leg reference trajectories (thesis sec. 4.2 return stroke, sec. 4.3 swing height profile).
 
 Stance: a stance foot moves opposite to the body twist, -(v + w x p), so that it stays fixed in the world.
 Swing (return stroke): the projection of the foot onto the common plane moves along a straight line from its
@@ -7,8 +7,49 @@ target is fixed at lift-off: the intersection of the AEP circle with the ray fro
 stance velocity a foot at the centre would have (i.e. along the walking direction at that leg).
 Height: two second-order polynomials in the horizontal progress s (0..1), lift-off height -> apex at s = 0.5
 with zero slope -> touch-down height; apex = the higher end + step height.
+
+The per-leg functions (``*_at``) are the one implementation, compiled with numba and called by the gait kernel
+(``gait_kernel.py``); the array functions below apply them elementwise for plots, tests and tools.
 """
+import math
+
 import numpy as np
+
+from crawler_description.jit import njit
+
+
+@njit
+def stance_velocity_at(px, py, vx, vy, wz):
+    """Stance foot velocity (x, y) in the body frame at foot position (px, py) for the body twist (vx, vy, wz)."""
+    return -(vx - wz * py), -(vy + wz * px)
+
+
+@njit
+def aep_target_at(cx, cy, vx, vy, wz, r_aep):
+    """AEP target relative to the circle centre (cx, cy) in base_link: r_aep along the walking direction at the
+    centre (minus the stance velocity there); the centre itself when the command gives no motion there."""
+    sx, sy = stance_velocity_at(cx, cy, vx, vy, wz)
+    wx, wy = -sx, -sy
+    norm = math.sqrt(wx * wx + wy * wy)
+    if norm > 1e-9:
+        return r_aep * wx / norm, r_aep * wy / norm
+    return 0.0, 0.0
+
+
+@njit
+def swing_height_at(s, z0, z1, step_height):
+    """Foot z along a swing at progress s: two parabolas joined at the apex (s = 0.5, zero slope)."""
+    sc = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
+    top = (z0 if z0 > z1 else z1) + step_height
+    u = 2.0 * sc - 1.0
+    z_end = z0 if sc <= 0.5 else z1
+    return z_end + (top - z_end) * (1.0 - u * u)
+
+
+@njit
+def _swing_height_flat(s, z0, z1, step_height, out):
+    for k in range(s.size):
+        out[k] = swing_height_at(s[k], z0[k], z1[k], step_height)
 
 
 def stance_velocity(p_xy: np.ndarray, cmd: np.ndarray) -> np.ndarray:
@@ -20,41 +61,22 @@ def stance_velocity(p_xy: np.ndarray, cmd: np.ndarray) -> np.ndarray:
     return out
 
 
-def aep_targets(centres_xy: np.ndarray, cmd: np.ndarray, r_aep: float, eps: float = 1e-9) -> np.ndarray:
-    """AEP targets (..., 6, 2) relative to the circle centres (the centres given in base_link for the twist).
-
-    Zero stance velocity at a centre (no command there) gives the centre itself.
-    """
-    v = -stance_velocity(centres_xy, cmd)           # walking direction at the centre
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.where(n > eps, r_aep * v / np.maximum(n, eps), 0.0)
+def aep_targets(centres_xy: np.ndarray, cmd: np.ndarray, r_aep: float) -> np.ndarray:
+    """AEP targets (..., 6, 2) relative to the circle centres (..., 6, 2) (given in base_link) for the body
+    twists cmd (..., 3): ``aep_target_at`` per leg."""
+    c = np.asarray(centres_xy, float)
+    v = np.asarray(cmd, float)[..., None, :]
+    shape = np.broadcast_shapes(c.shape[:-1], v.shape[:-1])
+    cb = np.broadcast_to(c, shape + (2,)).reshape(-1, 2).tolist()
+    vb = np.broadcast_to(v, shape + (3,)).reshape(-1, 3).tolist()
+    out = [aep_target_at(x, y, vx, vy, wz, float(r_aep)) for (x, y), (vx, vy, wz) in zip(cb, vb)]
+    return np.array(out, float).reshape(shape + (2,))
 
 
 def swing_height(s: np.ndarray, z0: np.ndarray, z1: np.ndarray, step_height: float) -> np.ndarray:
-    """Foot z along a swing: two parabolas joined at the apex (s = 0.5, zero slope)."""
-    s = np.minimum(np.maximum(s, 0.0), 1.0)
-    top = np.maximum(z0, z1) + step_height
-    first = s <= 0.5
-    # rise: z0 + (top - z0) (1 - (1 - 2s)^2); fall: z1 + (top - z1) (1 - (2s - 1)^2); same shape factor
-    u = 2.0 * s - 1.0
-    shape = 1.0 - u * u
-    return np.where(first, z0, z1) + (top - np.where(first, z0, z1)) * shape
-
-
-def swing_duration(length_m: np.ndarray, v_swing: float, min_time_s: float) -> np.ndarray:
-    """Time of a return stroke of this length at v_swing (at least min_time_s, so short strokes still lift)."""
-    return np.maximum(np.asarray(length_m) / v_swing, min_time_s)
-
-
-def ray_circle_distance(f: np.ndarray, u: np.ndarray, r: float) -> np.ndarray:
-    """Distance from points f (..., 2) along unit directions u to the circle |x| = r around the origin.
-
-    Positive while the circle is ahead, negative once the foot has crossed it (eq. 4.1's d_pep). Without a
-    forward crossing (outside and moving away/tangent) the signed radial distance r - |f| is used.
-    """
-    b = np.sum(f * u, axis=-1)
-    ff = np.sum(f * f, axis=-1)
-    disc = b * b - ff + r * r
-    d = -b + np.sqrt(np.maximum(disc, 0.0))
-    radial = r - np.sqrt(ff)
-    return np.where(disc >= 0.0, d, radial)
+    """Foot z along a swing (``swing_height_at`` elementwise, arrays broadcast)."""
+    s, z0, z1 = np.broadcast_arrays(*(np.asarray(a, float) for a in (s, z0, z1)))
+    out = np.empty(s.shape)
+    _swing_height_flat(np.ascontiguousarray(s).ravel(), np.ascontiguousarray(z0).ravel(),
+                       np.ascontiguousarray(z1).ravel(), float(step_height), out.reshape(-1))
+    return out
