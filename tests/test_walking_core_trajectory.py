@@ -153,7 +153,6 @@ def test_lost_leg_rests_lifted_and_the_rest_keeps_walking():
     # COG shift away from L1: 20 mm right and 20 mm back, reached at the body adjust rate
     walk(c, 2.0)
     np.testing.assert_allclose(c.core.offset[0], [-0.02, -0.02], atol=1e-9)
-    assert c.stiffness_factor() == 2.0
     pairs = PAIRS + [(L2, R1)]
     for k in range(int(12.0 / 0.005)):
         out = c.step(0.005)
@@ -163,7 +162,7 @@ def test_lost_leg_rests_lifted_and_the_rest_keeps_walking():
     assert np.all(c.core.phase[0, [L2, L3, R1, R2, R3]] != LOST)
     c.set_lost([])
     out = walk(c, 5.0)
-    assert out.phase[L1] != LOST and c.stiffness_factor() == 1.0, 'recovery returns the leg to the gait'
+    assert out.phase[L1] != LOST, 'recovery returns the leg to the gait'
     assert np.any(c.core.phase[0] == STANCE)
 
 

@@ -101,7 +101,7 @@ def test_non_finite_commands_are_rejected_and_the_last_one_kept(model):
 def test_outside_the_envelope_scale_reject_or_pass(model):
     wc = make_wc({'commands': {'envelope_mode': 'scale'}})
     if wc.envelope is None:
-        pytest.skip(f'no velocity envelope files yet ({wc._envelope_error})')
+        pytest.skip(f'no velocity envelope files yet ({wc.envelope_error})')
     wc.reset(SyntheticRobot(model).sample())
     far = (0.09, 0.09, 0.0)
     v = wc.set_command(*far)
@@ -145,8 +145,8 @@ def test_safety_value_1_waits_stretches_searches_then_stops_and_reports(model):
     def cond(w):
         seen['waiting'] |= bool(w.out.waiting_for_support[i])
         seen['stretch'] |= bool(w.reflexes.ext[i] > 0.01)
-        seen['search'] |= bool(w._rx.search_active[i])
-        return bool(w._rx.needs_higher_level)
+        seen['search'] |= bool(w.reflex_output.search_active[i])
+        return bool(w.reflex_output.needs_higher_level)
     _, done = walk(wc, robot, 15.0, until=cond)
     assert seen['waiting'] and seen['stretch'] and seen['search'], f'reflex sequence incomplete: {seen}'
     assert done, 'the failed search must hand over to the higher level'
@@ -158,7 +158,7 @@ def test_safety_value_1_waits_stretches_searches_then_stops_and_reports(model):
     # the higher level reacts: risky mode -> the leg enters stance where it is and the robot walks on
     wc.set_safety_value(False)
     walk(wc, robot, 0.5)
-    assert not wc.out.central_stop and not wc._rx.needs_higher_level
+    assert not wc.out.central_stop and not wc.reflex_output.needs_higher_level
     assert any(e['kind'] == 'higher_level_cleared' for e in wc.events)
 
 
@@ -178,7 +178,7 @@ def test_safety_value_0_enters_stance_without_support_and_stretches(model):
     assert done, 'risky mode: stance at the end of the nominal swing, then the stretch reflex'
     assert not wc.out.waiting_for_support.any()
     walk(wc, robot, 4.0)
-    assert not wc._rx.needs_higher_level
+    assert not wc.reflex_output.needs_higher_level
     assert wc.reflexes.activations['search'] == 0, 'no search in risky mode'
 
 
