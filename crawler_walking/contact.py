@@ -23,6 +23,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from crawler_description.fast import foot_force_at
+from crawler_description.jit import njit
 from crawler_msgs_py.layout import LOST, STANCE, SWING
 
 from .params_section import from_section
@@ -51,118 +53,113 @@ class ContactParams:
 
 class ContactState:
     """Result of one ``ContactDetector.update``: support, collision, high_load (6,) bool arrays and the
-    estimated ground reaction force on each foot, ``force`` (6, 3) in base_link (N), built on first access
-    (the walking layer's step does not read it; issue 7)."""
-    __slots__ = ('support', 'collision', 'high_load', '_force', '_force_rows')
+    estimated ground reaction force on each foot, ``force`` (6, 3) in base_link (N)."""
+    __slots__ = ('support', 'collision', 'high_load', 'force')
 
-    def __init__(self, support, collision, high_load, force=None, force_rows=None):
+    def __init__(self, support, collision, high_load, force):
         self.support = support
         self.collision = collision
         self.high_load = high_load
-        self._force = force
-        self._force_rows = force_rows
-
-    @property
-    def force(self) -> np.ndarray:
-        if self._force is None:
-            self._force = np.array(self._force_rows, float).reshape(6, 3)
-        return self._force
+        self.force = force
 
     def __repr__(self):
         return (f'ContactState(support={self.support}, collision={self.collision}, high_load={self.high_load}, '
                 f'force={self.force})')
 
 
+@njit
+def contact_step(frame0_to_body, hips, lengths, q, tau, phase, dt, thresholds, joint_thresholds, filtered,
+                 first, prev_support, prev_phase, quiet_t, armed, support, collision, high_load, force):
+    """One detection step of the six legs (see the module docstring). ``thresholds`` = (support_enter_n,
+    support_stay_n, high_load_n, collision_force_n, filter_time_s, arm_time_s), ``joint_thresholds`` (3,) the
+    collision torques. State arrays: ``filtered`` torques (6, 3), ``prev_support``, ``prev_phase``,
+    ``quiet_t``, ``armed`` (6,), updated in place; results into ``support``, ``collision``, ``high_load`` (6,)
+    and ``force`` (6, 3) (foot forces, 0 where singular or not finite)."""
+    enter, stay, high_n, collision_force, filter_time, arm_time = (thresholds[0], thresholds[1], thresholds[2],
+                                                                   thresholds[3], thresholds[4], thresholds[5])
+    a = 1.0 if (first or filter_time <= 0) else min(1.0, dt / filter_time)
+    for i in range(6):
+        finite = True
+        for k in range(3):
+            if not math.isfinite(tau[i, k] + q[i, k]):
+                finite = False
+        for k in range(3):
+            t = tau[i, k] if finite else 0.0
+            filtered[i, k] = t if first else filtered[i, k] + a * (t - filtered[i, k])
+        if finite:
+            fx, fy, fz = foot_force_at(frame0_to_body, hips, lengths, i, q[i, 0], q[i, 1], q[i, 2],
+                                       filtered[i, 0], filtered[i, 1], filtered[i, 2])
+        else:
+            fx, fy, fz = foot_force_at(frame0_to_body, hips, lengths, i, 0.0, 0.0, 0.0,
+                                       filtered[i, 0], filtered[i, 1], filtered[i, 2])
+        # singular (fully extended) legs: torque test only
+        fx = fx if math.isfinite(fx) else 0.0
+        fy = fy if math.isfinite(fy) else 0.0
+        fz = fz if math.isfinite(fz) else 0.0
+        force[i, 0], force[i, 1], force[i, 2] = fx, fy, fz
+        # Hysteresis: a leg already supported keeps support down to the lower threshold.
+        supported = fz > (stay if prev_support[i] else enter) and finite
+        swing = phase[i] == SWING
+        loaded = False
+        if swing:        # the load test matters only in swing (collision, quiet time)
+            loaded = (abs(filtered[i, 0]) > joint_thresholds[0] or abs(filtered[i, 1]) > joint_thresholds[1]
+                      or abs(filtered[i, 2]) > joint_thresholds[2] or math.hypot(fx, fy) > collision_force)
+        # A leg that has just lifted off still unloads: collisions count only after it was quiet once.
+        if swing and prev_phase[i] != SWING:
+            quiet_t[i] = 0.0
+            armed[i] = False
+        elif not swing:
+            armed[i] = False
+        if swing and not loaded and fz < stay:
+            quiet_t[i] += dt
+        elif not armed[i]:
+            quiet_t[i] = 0.0
+        if swing and quiet_t[i] >= arm_time:
+            armed[i] = True
+        collision[i] = swing and armed[i] and finite and loaded
+        high_load[i] = phase[i] == STANCE and fz > high_n
+        support[i] = supported and phase[i] != LOST
+        prev_support[i] = support[i]
+        prev_phase[i] = phase[i]
+
+
 class ContactDetector:
+    """Contact and collision detection of the six legs (``contact_step``), with its filter and arming state."""
+
     def __init__(self, model, params: ContactParams = None):
         self.model = model
         self.p = params or ContactParams()
-        self._thr = np.asarray(self.p.collision_threshold_nm, float)
-        self._thr_f = tuple(float(v) for v in self._thr)
+        p = self.p
+        self._thresholds = np.array([p.support_enter_n, p.support_stay_n, p.high_load_n, p.collision_force_n,
+                                     p.filter_time_s, p.arm_time_s], float)
+        self._joint_thresholds = np.asarray(p.collision_threshold_nm, float)
         self.reset()
 
     def reset(self):
-        self._tau = None                       # filtered torques, 6 lists of 3 floats
+        self._filtered = np.zeros((6, 3))
+        self._first = True
+        self._prev_support = np.zeros(6, bool)
+        self._prev_phase = np.full(6, STANCE, np.int64)
+        self._quiet_t = np.zeros(6)
+        self._armed = np.zeros(6, bool)
         self.support = np.zeros(6, bool)
-        self._support = [False] * 6
-        self._prev_phase = [STANCE] * 6
-        self._quiet_t = [0.0] * 6
-        self._armed = [False] * 6
         self.state = ContactState(np.zeros(6, bool), np.zeros(6, bool), np.zeros(6, bool), np.zeros((6, 3)))
 
     def update(self, q: np.ndarray, tau: np.ndarray, phase: np.ndarray, dt_s: float) -> ContactState:
         """q, tau (6, 3) measured; phase (6,) 0 stance / 1 swing / 2 lost (the walking layer's own state)."""
-        # One scalar pass over the legs (issue 7: numpy calls on (6, 3) arrays cost more than the arithmetic).
-        p = self.p
-        isfin = math.isfinite
-        ql = np.asarray(q, float).tolist()
-        tl = np.asarray(tau, float).tolist()
-        ph = np.asarray(phase).tolist()
-        finite = [True] * 6
-        for i in range(6):
-            qi, ti = ql[i], tl[i]
-            # NaN/inf in either propagates into the sum
-            if not (isfin(ti[0] + qi[0]) and isfin(ti[1] + qi[1]) and isfin(ti[2] + qi[2])):
-                finite[i] = False
-                tl[i] = [0.0, 0.0, 0.0]
-                ql[i] = [0.0, 0.0, 0.0]
-        if self._tau is None:
-            ft = self._tau = [list(r) for r in tl]
-        else:
-            a = 1.0 if p.filter_time_s <= 0 else min(1.0, dt_s / p.filter_time_s)
-            ft = self._tau
-            for fi, ti in zip(ft, tl):
-                fi[0] += a * (ti[0] - fi[0])
-                fi[1] += a * (ti[1] - fi[1])
-                fi[2] += a * (ti[2] - fi[2])
-        f = self.model.foot_forces(np.array(ql), np.array(ft)).tolist()
-        thr0, thr1, thr2 = self._thr_f
-        stay, enter, cforce, high_n, arm_t = (p.support_stay_n, p.support_enter_n, p.collision_force_n,
-                                              p.high_load_n, p.arm_time_s)
-        support, collision, high = [False] * 6, [False] * 6, [False] * 6
-        forces = []
-        prev_support, quiet_t, armed, prev_phase = self._support, self._quiet_t, self._armed, self._prev_phase
-        for i in range(6):
-            fx, fy, fz = f[i]
-            # singular (fully extended) legs: torque test only
-            if not isfin(fx):
-                fx = 0.0
-            if not isfin(fy):
-                fy = 0.0
-            if not isfin(fz):
-                fz = 0.0
-            forces.append((fx, fy, fz))
-            # Hysteresis: a leg already supported keeps support down to the lower threshold.
-            sup = fz > (stay if prev_support[i] else enter) and finite[i]
-            # A leg that has just lifted off still unloads: collisions count only after it was quiet once.
-            phi = ph[i]
-            swing = phi == SWING
-            if swing:       # the load test matters only in swing (collision, quiet time)
-                t0, t1, t2 = ft[i]
-                loaded = abs(t0) > thr0 or abs(t1) > thr1 or abs(t2) > thr2 or math.hypot(fx, fy) > cforce
-            else:
-                loaded = False
-            if swing and prev_phase[i] != SWING:
-                quiet_t[i] = 0.0
-                armed[i] = False
-            elif not swing:
-                armed[i] = False
-            if swing and not loaded and fz < stay:
-                quiet_t[i] = quiet_t[i] + dt_s
-            elif not armed[i]:
-                quiet_t[i] = 0.0
-            if swing and quiet_t[i] >= arm_t:
-                armed[i] = True
-            collision[i] = swing and armed[i] and finite[i] and loaded
-            high[i] = phi == STANCE and fz > high_n
-            support[i] = sup and phi != LOST
-        self._prev_phase = ph
-        self._support = support
-        self.support = np.array(support)
-        self.state = ContactState(self.support, np.array(collision), np.array(high), force_rows=forces)
+        g = self.model.geometry
+        support, collision, high = np.empty(6, bool), np.empty(6, bool), np.empty(6, bool)
+        force = np.empty((6, 3))
+        contact_step(g.frame0_to_body, g.hips, g.lengths, np.asarray(q, float), np.asarray(tau, float),
+                     np.asarray(phase, np.int64), float(dt_s), self._thresholds, self._joint_thresholds,
+                     self._filtered, self._first, self._prev_support, self._prev_phase, self._quiet_t, self._armed,
+                     support, collision, high, force)
+        self._first = False
+        self.support = support
+        self.state = ContactState(support, collision, high, force)
         return self.state
 
     @property
     def armed(self) -> np.ndarray:
         """(6,) bool: collision detection armed (swinging legs unloaded for arm_time_s)."""
-        return np.array(self._armed)
+        return self._armed.copy()

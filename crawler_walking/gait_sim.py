@@ -15,12 +15,53 @@ from typing import Optional, Sequence
 import numpy as np
 
 from crawler_description import default_model
+from crawler_description.jit import njit
+from crawler_msgs_py.layout import LEGS, STANCE, SWING
 
-from .coordination import STANCE, SWING, CoordinationParams, GaitBatch
-from .network import IDX, LEGS, NEIGHBOURS
+from . import gait_kernel as K
+from .coordination import CoordinationParams, GaitBatch
+from .network import IDX
 from .stability import stability_margin
 
-NEIGHBOUR_PAIRS = tuple(sorted({tuple(sorted((IDX[a], IDX[b]))) for a, ns in NEIGHBOURS.items() for b in ns}))
+
+@njit
+def statistics_step(flags, stops, rows, after_transient, speed, dt, prev_stop, pairs, overlap, stop_steps,
+                    stops_count, stops_total, stance_steps, onsets, swing_hist, steps_after, distance):
+    """Accumulate one step of the live robots (``rows``: their index into the full-size accumulators)."""
+    recovering = np.zeros(6, np.bool_)
+    for r in range(flags.shape[0]):
+        a = rows[r]
+        stop = stops[r, K.CENTRAL_STOP] != 0
+        new_stop = stop and not prev_stop[r]
+        prev_stop[r] = stop
+        stops_total[a] += new_stop
+        if not stop:
+            distance[a] += speed[a] * dt
+        if after_transient:
+            for i in range(6):
+                recovering[i] = flags[r, i, K.RECOVERING] != 0
+            overlap[a] += K.neighbour_overlap(flags[r, :, K.PHASE], recovering, pairs)
+            stop_steps[a] += stop
+            stops_count[a] += new_stop
+            n_swing = 0
+            for i in range(6):
+                stance_steps[a, i] += flags[r, i, K.PHASE] == STANCE
+                onsets[a, i] += flags[r, i, K.SWING_STARTED]
+                n_swing += flags[r, i, K.PHASE] == SWING
+            swing_hist[a, n_swing] += 1
+            steps_after[a] += 1
+
+
+@njit
+def simulate_steps(k_begin, k_end, k_transient, dt, prm, weights, adjacency, lost_mask, centres, legs, flags,
+                   body, stop_flags, feet, no_contact, no_stop, rows, speed, prev_stop, pairs, overlap, stop_steps,
+                   stops_count, stops_total, stance_steps, onsets, swing_hist, steps_after, distance):
+    """Steps k_begin..k_end-1 of the gait kernel with ideal touch-down, each followed by ``statistics_step``."""
+    for k in range(k_begin, k_end):
+        K.gait_step(dt, prm, weights, adjacency, lost_mask, centres, legs, flags, body, stop_flags, feet, no_contact,
+                    no_contact, no_stop, no_contact, False, False)
+        statistics_step(flags, stop_flags, rows, k >= k_transient, speed, dt, prev_stop, pairs, overlap, stop_steps,
+                        stops_count, stops_total, stance_steps, onsets, swing_hist, steps_after, distance)
 
 
 @dataclass
@@ -220,7 +261,7 @@ def simulate(commands, params: CoordinationParams = None, model=None, lost: Sequ
     steps = int(round(duration_s / dt_s))
     k0 = int(round(transient_s / dt_s))
     k_loss = int(round(lost_at_s / dt_s)) if (lost and lost_at_s > 0) else -1
-    pairs = np.array(NEIGHBOUR_PAIRS)
+    pairs = K.NEIGHBOUR_PAIR_INDICES
     overlap = np.zeros(n, np.int64)
     stop_steps = np.zeros(n, np.int64)
     stops = np.zeros(n, np.int64)
@@ -234,7 +275,6 @@ def simulate(commands, params: CoordinationParams = None, model=None, lost: Sequ
     dist = np.zeros(n)
     speed = np.hypot(cmds[:, 0], cmds[:, 1])
     prev_stop = np.zeros(n, bool)
-    rows = np.arange(n)
     if record:
         tr_phase = np.zeros((steps, n, 6), np.int8)
         tr_margin = np.full((steps, n), np.nan)
@@ -243,59 +283,54 @@ def simulate(commands, params: CoordinationParams = None, model=None, lost: Sequ
         tr_rpep = np.zeros((steps, n, 6), np.float32)
     every = max(1, steps // 200)
     alive = np.arange(n)
-    sub = slice(None)                # index of the live commands into the full-size accumulators
     n_after = np.zeros(n, np.int64)
     check_every = max(1, int(round(10.0 / dt_s)))
-    for k in range(steps):
+    per_step = record or margin       # margins and traces are taken between kernel steps
+    accumulators = (pairs, overlap, stop_steps, stops, stops_total, stance_steps, onsets, hist, n_after, dist)
+    k = 0
+    while k < steps:
         if k == k_loss:
             b.set_lost(lost)
             b.offset_target[:] = offset
-        b.step(dt_s)
-        ph = b.phase
-        sw = ph == SWING
-        stop = b.central_stop
-        new_stop = stop & ~prev_stop
-        prev_stop = stop
-        stops_total[sub] += new_stop
-        if not stop.all():
-            dist[sub] += np.where(stop, 0.0, speed[sub] * dt_s)
-        m = None
-        if margin and (k % margin_every == 0 or record):
-            feet = b.c + b.f - b.offset[:, None, :]
-            m, edge = stability_margin(feet, ph == STANCE)
-        if k >= k0:
-            ov = sw[:, pairs[:, 0]] & sw[:, pairs[:, 1]]
-            overlap[sub] += ov.any(axis=1)
-            stop_steps[sub] += stop
-            stops[sub] += new_stop
-            stance_steps[sub] += ph == STANCE
-            onsets[sub] += b.swing_started
-            hist[alive, sw.sum(axis=1)] += 1
-            n_after[sub] += 1
-            if m is not None:
-                mmin[sub] = np.minimum(mmin[sub], m)
-                msum[sub] += m
-                mcount[sub] += 1
-            if drop_unstable and (k - k0) % check_every == check_every - 1:
-                keep = (overlap[alive] == 0) & (stop_steps[alive] == 0)
-                if not keep.all():
-                    # commands already unstable need no further simulation
-                    idx = np.flatnonzero(keep)
-                    b.take(idx)
-                    alive = alive[idx]
-                    sub = alive
-                    prev_stop = prev_stop[idx]
-                    if len(alive) == 0:
-                        break
-        if record:
-            tr_phase[k] = ph
-            tr_stop[k] = stop
-            tr_rpep[k] = b.r_pep
-            if m is not None:
-                tr_margin[k] = m
-                tr_edge[k] = edge
-        if progress is not None and (k % every == 0 or k == steps - 1):
-            progress((k + 1) / steps)
+        # the next step at which Python has something to do: leg loss, unstable check, progress, the end
+        k_next = min(steps, (k // every + 1) * every)
+        if k < k_loss:
+            k_next = min(k_next, k_loss)
+        if drop_unstable and k_next > k0:
+            k_next = min(k_next, k0 + ((max(k, k0) - k0) // check_every + 1) * check_every)
+        if per_step:
+            k_next = k + 1
+        simulate_steps(k, k_next, k0, dt_s, b._prm, b._weights, b._adjacency, b.lost_mask, b.c, b.legs, b.flags,
+                       b.body, b.stops, b.feet, b._no_contact, b._no_stop, alive, speed, prev_stop, *accumulators)
+        k = k_next
+        if per_step:
+            ph = b.phase
+            m = None
+            if margin and ((k - 1) % margin_every == 0 or record):
+                m, edge = stability_margin(b.feet[..., :2], ph == STANCE)
+                if k - 1 >= k0:
+                    mmin[alive] = np.minimum(mmin[alive], m)
+                    msum[alive] += m
+                    mcount[alive] += 1
+            if record:
+                tr_phase[k - 1] = ph
+                tr_stop[k - 1] = b.central_stop
+                tr_rpep[k - 1] = b.r_pep
+                if m is not None:
+                    tr_margin[k - 1] = m
+                    tr_edge[k - 1] = edge
+        if drop_unstable and k > k0 and (k - k0) % check_every == 0:
+            keep = (overlap[alive] == 0) & (stop_steps[alive] == 0)
+            if not keep.all():
+                # commands already unstable need no further simulation
+                idx = np.flatnonzero(keep)
+                b.take(idx)
+                alive = alive[idx]
+                prev_stop = prev_stop[idx]
+                if len(alive) == 0:
+                    break
+        if progress is not None and (k % every == 0 or k == steps):
+            progress(k / steps)
     if progress is not None:
         progress(1.0)
     n_after = np.maximum(n_after, 1)[:, None]

@@ -188,34 +188,25 @@ def test_single_robot_gait_step_equals_the_batch_step():
     assert one.any_recovering == two.any_recovering
 
 
-def test_scalar_leg_kinematics_equal_the_robot_model():
-    """The walking layer's scalar IK / foot forces equal RobotModel.ik / foot_forces: in reach, clamped onto
-    the reachable shell, saturated, behind the protraction axis, and singular legs (the model's own rows)."""
+def test_kinematics_kernel_keeps_the_model_semantics_at_the_edges():
+    """The one IK / foot-force kernel behind RobotModel: non-finite targets give NaN angles flagged unreachable,
+    targets behind the protraction axis and out of reach are clamped and flagged, singular legs give NaN forces."""
     from crawler_description import default_model
-    from crawler_walking.kinematics import LegKinematics
     m = default_model()
-    k = LegKinematics(m)
-    rng = np.random.default_rng(3)
     nom = m.nominal_foot_positions()
-    for n in range(1500):
-        p = nom + rng.normal(0.0, (0.004, 0.02, 0.06)[n % 3], (6, 3))
-        ref = m.ik(p)
-        q, reach = k.ik(p)
-        assert np.allclose(q, ref.q, rtol=0, atol=1e-12), f'IK differs for targets {p.tolist()}'
-        assert np.array_equal(reach, ref.reachable), f'reachable differs for targets {p.tolist()}'
-        rows = k.ik_rows_where(p, np.arange(6) % 2 == n % 2)
-        for i, qi, ri in rows:
-            assert np.allclose(qi, ref.q[i], rtol=0, atol=1e-12) and ri == ref.reachable[i]
-        qq = rng.uniform(m.q_min, m.q_max, (6, 3))
-        if n % 50 == 0:
-            qq[n % 6] = 0.0                     # fully extended: singular
-        tau = rng.normal(0.0, 0.5, (6, 3))
-        a, b = m.foot_forces(qq, tau), k.foot_forces(qq, tau)
-        assert np.array_equal(np.isnan(a), np.isnan(b)), 'singular legs must give the rows of the model'
-        assert np.allclose(a, b, rtol=1e-9, atol=1e-9, equal_nan=True), f'foot forces differ for q {qq.tolist()}'
-    q, reach = k.ik(np.full((6, 3), np.nan))
-    ref = m.ik(np.full((6, 3), np.nan))
-    assert np.array_equal(reach, ref.reachable), 'non-finite targets keep the model semantics'
+    bad = nom.copy()
+    bad[1] = (np.nan, 0.0, 0.0)
+    bad[4] = (np.inf, 0.0, 0.0)
+    res = m.ik(bad)
+    assert np.isnan(res.q[[1, 4]]).all() and not res.reachable[[1, 4]].any(), 'non-finite targets: NaN, unreachable'
+    assert res.reachable[[0, 2, 3, 5]].all() and np.isfinite(res.q[[0, 2, 3, 5]]).all(), 'other legs unaffected'
+    far = nom.copy()
+    far[0, 2] -= 0.5
+    res = m.ik(far)
+    assert not res.reachable[0] and np.all((res.q[0] >= m.q_min - 1e-12) & (res.q[0] <= m.q_max + 1e-12)), \
+        'an unreachable target is clamped into the joint ranges'
+    f = m.foot_forces(np.zeros((6, 3)), np.full((6, 3), 0.1))
+    assert np.isnan(f).all(), 'a fully extended leg is singular: NaN force rows'
 
 
 class _ReferenceFailureDetector:
