@@ -20,6 +20,7 @@ import numpy as np
 from crawler_msgs_py.layout import LEGS, LOST, STANCE, SWING
 
 from . import gait_kernel as K
+from .columns import Column
 from . import network as net
 
 # Which fields belong to which walking.yaml section (names in the file = field names minus the prefix given).
@@ -177,30 +178,6 @@ class CoordinationParams:
         return off
 
 
-def _column_view(array, column, width=None):
-    return array[..., column] if width is None else array[..., column:column + width]
-
-
-class _Column:
-    """A named view into one of GaitBatch's state arrays (``GaitBatch.f`` is ``legs[..., FX:FY + 1]``); assigning
-    to it writes into the state array."""
-
-    def __init__(self, array, column, width=None, dtype=None):
-        self.array, self.column, self.width, self.dtype = array, column, width, dtype
-
-    def __set_name__(self, owner, name):
-        self.name = name
-
-    def __get__(self, obj, owner=None):
-        if obj is None:
-            return self
-        v = _column_view(getattr(obj, self.array), self.column, self.width)
-        return v.view(self.dtype) if self.dtype is not None else v
-
-    def __set__(self, obj, value):
-        self.__get__(obj)[...] = value
-
-
 class GaitBatch:
     """Coordination state of n robots with the same parameters and lost legs, stepped together by the one
     gait kernel (``gait_kernel.gait_step``).
@@ -209,32 +186,32 @@ class GaitBatch:
     in base_link a foot is at ``centre + f - offset`` (offset = body / COG shift), z = ``z`` (n, 6). The named
     attributes (``phase``, ``f``, ``z``, ``s``, ``r_pep``, ``waiting``, ...) are views of the state arrays.
     """
-    phase = _Column('flags', K.PHASE)
-    waiting = _Column('flags', K.WAITING, dtype=bool)
-    recovering = _Column('flags', K.RECOVERING, dtype=bool)
-    held = _Column('flags', K.HELD, dtype=bool)
-    swing_started = _Column('flags', K.SWING_STARTED, dtype=bool)
-    touchdown = _Column('flags', K.TOUCHDOWN, dtype=bool)
-    f = _Column('legs', K.FX, 2)
-    z = _Column('legs', K.Z)
-    s = _Column('legs', K.S)
-    rate = _Column('legs', K.RATE)
-    start = _Column('legs', K.START_X, 2)
-    target = _Column('legs', K.TARGET_X, 2)
-    z0 = _Column('legs', K.Z_LIFTOFF)
-    t_td = _Column('legs', K.T_TOUCHDOWN)
-    r_pep = _Column('legs', K.R_PEP)
-    stance_vel = _Column('legs', K.STANCE_VX, 2)
-    aep = _Column('legs', K.AEP_X, 2)
-    lost_from = _Column('legs', K.LOST_FROM_X, 3)
-    lost_t = _Column('legs', K.LOST_T)
-    height = _Column('body', K.HEIGHT)
-    height_target = _Column('body', K.HEIGHT_TARGET)
-    offset = _Column('body', K.OFFSET_X, 2)
-    offset_target = _Column('body', K.OFFSET_TARGET_X, 2)
-    cmd = _Column('body', K.CMD_VX, 3)
-    central_stop = _Column('stops', K.CENTRAL_STOP, dtype=bool)
-    internal_stop = _Column('stops', K.INTERNAL_STOP, dtype=bool)
+    phase = Column('flags', K.PHASE)
+    waiting = Column('flags', K.WAITING, dtype=bool)
+    recovering = Column('flags', K.RECOVERING, dtype=bool)
+    held = Column('flags', K.HELD, dtype=bool)
+    swing_started = Column('flags', K.SWING_STARTED, dtype=bool)
+    touchdown = Column('flags', K.TOUCHDOWN, dtype=bool)
+    f = Column('legs', K.FX, 2)
+    z = Column('legs', K.Z)
+    s = Column('legs', K.S)
+    rate = Column('legs', K.RATE)
+    start = Column('legs', K.START_X, 2)
+    target = Column('legs', K.TARGET_X, 2)
+    z0 = Column('legs', K.Z_LIFTOFF)
+    t_td = Column('legs', K.T_TOUCHDOWN)
+    r_pep = Column('legs', K.R_PEP)
+    stance_vel = Column('legs', K.STANCE_VX, 2)
+    aep = Column('legs', K.AEP_X, 2)
+    lost_from = Column('legs', K.LOST_FROM_X, 3)
+    lost_t = Column('legs', K.LOST_T)
+    height = Column('body', K.HEIGHT)
+    height_target = Column('body', K.HEIGHT_TARGET)
+    offset = Column('body', K.OFFSET_X, 2)
+    offset_target = Column('body', K.OFFSET_TARGET_X, 2)
+    cmd = Column('body', K.CMD_VX, 3)
+    central_stop = Column('stops', K.CENTRAL_STOP, dtype=bool)
+    internal_stop = Column('stops', K.INTERNAL_STOP, dtype=bool)
 
     def __init__(self, centres_xy: np.ndarray, params: CoordinationParams, n: int = 1, lost: Sequence[str] = ()):
         self.p = params

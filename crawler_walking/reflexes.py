@@ -19,11 +19,15 @@ the timing (it is told to pause a swing while the elevator reflex retracts and r
 
 All three have an enable flag. Activation counts (rising edges) are kept for the summaries.
 """
+import math
 from dataclasses import dataclass, fields
 from typing import List, Optional
 
 import numpy as np
 
+from crawler_description.jit import njit
+
+from .columns import Column
 from .params_section import from_section
 
 from crawler_msgs_py.layout import LOST, STANCE, SWING
@@ -78,40 +82,280 @@ class ReflexOutput:
     body_raise_m: float             # requested extra body height (higher-level elevator response)
 
 
+# float state columns (per leg)
+(EXT, NO_SUPPORT_T, ELEV_HEIGHT, ELEV_RETRACT, ELEV_Z, ELEV_T, ELEV_REFRACTORY, ELEV_DIR_X, ELEV_DIR_Y,
+ ELEV_PROGRESS0, SEARCH_X, SEARCH_Y, SEARCH_GOAL_X, SEARCH_GOAL_Y, SEARCH_LIFT, SEARCH_RETURN_X,
+ SEARCH_RETURN_Y) = range(17)
+FLOAT_COLUMNS = 17
+# int state columns (per leg)
+STRETCH_ACTIVE, STRETCH_PREV, ELEVATOR_ACTIVE, SEARCH_STATE, SEARCH_IDX, SEARCH_FAILED, PREV_PHASE = range(7)
+INT_COLUMNS = 7
+# event codes of reflex_step (names in EVENT_NAMES)
+EVENT_NAMES = ('stretch', 'search', 'elevator', 'body_raise', 'search_failed')
+_EV_STRETCH, _EV_SEARCH, _EV_ELEVATOR, _EV_BODY_RAISE, _EV_SEARCH_FAILED = range(5)
+_PARAM_NAMES = ('stretch_enabled', 'search_enabled', 'elevator_enabled', 'stretch_speed_mps', 'stretch_max_m',
+                'stretch_release_speed_mps', 'stretch_reduce_speed_mps', 'stretch_delay_s', 'search_step_m',
+                'search_lift_m', 'search_speed_mps', 'elevator_window', 'elevator_raise_m', 'elevator_retract_m',
+                'elevator_time_s', 'elevator_max_height_m', 'elevator_refractory_s', 'body_raise_step_m',
+                'body_raise_max_m')
+(P_STRETCH_ON, P_SEARCH_ON, P_ELEVATOR_ON, P_STRETCH_SPEED, P_STRETCH_MAX, P_STRETCH_RELEASE, P_STRETCH_REDUCE,
+ P_STRETCH_DELAY, P_SEARCH_STEP, P_SEARCH_LIFT, P_SEARCH_SPEED, P_ELEV_WINDOW, P_ELEV_RAISE, P_ELEV_RETRACT,
+ P_ELEV_TIME, P_ELEV_MAX_HEIGHT, P_ELEV_REFRACTORY, P_BODY_RAISE_STEP, P_BODY_RAISE_MAX) = range(19)
+
+
+@njit
+def _event(events, n_events, kind, leg):
+    events[n_events, 0], events[n_events, 1] = kind, leg
+    return n_events + 1
+
+
+@njit
+def _start_search_step(x, k, i, walk_dir, prm):
+    """Next exploratory step: along the walking direction, then to both orthogonal sides."""
+    dx, dy = walk_dir[0], walk_dir[1]
+    n = math.hypot(dx, dy)
+    if n > 1e-9:
+        dx, dy = dx / n, dy / n
+    else:
+        dx, dy = 1.0, 0.0
+    which = k[i, SEARCH_IDX]
+    gx, gy = (dx, dy) if which == 0 else ((-dy, dx) if which == 1 else (dy, -dx))
+    x[i, SEARCH_GOAL_X], x[i, SEARCH_GOAL_Y] = gx * prm[P_SEARCH_STEP], gy * prm[P_SEARCH_STEP]
+    k[i, SEARCH_STATE] = _S_MOVE
+
+
+@njit
+def _approach(x, i, gx, gy, dt, prm):
+    """Move the search offset towards (gx, gy) at the search speed; True once there (within 1e-6 m)."""
+    ddx, ddy = gx - x[i, SEARCH_X], gy - x[i, SEARCH_Y]
+    n = math.hypot(ddx, ddy)
+    step = prm[P_SEARCH_SPEED] * dt
+    if n <= step:
+        x[i, SEARCH_X], x[i, SEARCH_Y] = gx, gy
+    else:
+        x[i, SEARCH_X] += ddx * (step / n)
+        x[i, SEARCH_Y] += ddy * (step / n)
+    return (abs(x[i, SEARCH_X] - gx) <= 1e-6 + 1e-5 * abs(gx)) and (abs(x[i, SEARCH_Y] - gy) <= 1e-6 + 1e-5 * abs(gy))
+
+
+@njit
+def _reset_leg(x, k, i):
+    for c in (EXT, ELEV_Z, ELEV_HEIGHT, ELEV_RETRACT, ELEV_T, SEARCH_X, SEARCH_Y, SEARCH_LIFT):
+        x[i, c] = 0.0
+    k[i, SEARCH_STATE] = _S_IDLE
+    k[i, STRETCH_ACTIVE] = k[i, STRETCH_PREV] = k[i, ELEVATOR_ACTIVE] = k[i, SEARCH_FAILED] = 0
+    k[i, PREV_PHASE] = LOST
+
+
+@njit
+def elevator_step(x, k, i, dt, prm, phase, collision, progress, waiting, swing_dir, pause, body_raise, events,
+                  n_events):
+    """Elevator reflex (early swing): a collision pauses the swing, retracts and raises the foot; repeated up to
+    the height limit, then the higher level is asked to raise the body."""
+    k[i, ELEVATOR_ACTIVE] = 0
+    x[i, ELEV_REFRACTORY] = max(0.0, x[i, ELEV_REFRACTORY] - dt)
+    if phase == SWING and not waiting:
+        if x[i, ELEV_T] > 0.0:
+            x[i, ELEV_T] = max(0.0, x[i, ELEV_T] - dt)
+            rate = dt / max(prm[P_ELEV_TIME], 1e-6)
+            x[i, ELEV_Z] = min(x[i, ELEV_HEIGHT], x[i, ELEV_Z] + prm[P_ELEV_RAISE] * rate)
+            x[i, ELEV_RETRACT] = min(x[i, ELEV_RETRACT] + prm[P_ELEV_RETRACT] * rate, prm[P_ELEV_RETRACT])
+            pause[i] = x[i, ELEV_T] > 0.0
+            k[i, ELEVATOR_ACTIVE] = 1
+            if x[i, ELEV_T] == 0.0:
+                x[i, ELEV_REFRACTORY] = prm[P_ELEV_REFRACTORY]
+        elif (prm[P_ELEVATOR_ON] != 0.0 and collision and progress < prm[P_ELEV_WINDOW]
+              and x[i, ELEV_REFRACTORY] == 0.0):
+            if x[i, ELEV_HEIGHT] + prm[P_ELEV_RAISE] <= prm[P_ELEV_MAX_HEIGHT] + 1e-9:
+                x[i, ELEV_HEIGHT] += prm[P_ELEV_RAISE]
+                x[i, ELEV_T] = prm[P_ELEV_TIME]
+                x[i, ELEV_PROGRESS0] = progress
+                n = math.hypot(swing_dir[i, 0], swing_dir[i, 1])
+                if n > 1e-9:
+                    x[i, ELEV_DIR_X], x[i, ELEV_DIR_Y] = swing_dir[i, 0] / n, swing_dir[i, 1] / n
+                x[i, ELEV_RETRACT] = 0.0
+                pause[i] = True
+                k[i, ELEVATOR_ACTIVE] = 1
+                n_events = _event(events, n_events, _EV_ELEVATOR, i)
+            elif body_raise[0] + prm[P_BODY_RAISE_STEP] <= prm[P_BODY_RAISE_MAX] + 1e-9:
+                # Elevator exhausted: the higher-level response raises the body (all stance legs).
+                body_raise[0] += prm[P_BODY_RAISE_STEP]
+                x[i, ELEV_REFRACTORY] = prm[P_ELEV_TIME]
+                n_events = _event(events, n_events, _EV_BODY_RAISE, i)
+        if not pause[i] and x[i, ELEV_T] == 0.0 and progress > x[i, ELEV_PROGRESS0]:
+            # The raise is kept over the obstacle and blended out towards the swing end; the
+            # retraction is taken back over the next part of the swing.
+            s0 = max(x[i, ELEV_PROGRESS0], 0.5)
+            fade = 1.0 if progress <= s0 else max(0.0, (1.0 - progress) / max(1.0 - s0, 1e-6))
+            x[i, ELEV_Z] = min(x[i, ELEV_Z], x[i, ELEV_HEIGHT] * fade)
+            x[i, ELEV_RETRACT] = max(0.0, x[i, ELEV_RETRACT] - prm[P_ELEV_RETRACT] * dt / 0.15)
+    elif phase == STANCE:
+        x[i, ELEV_Z] = max(0.0, x[i, ELEV_Z] - prm[P_STRETCH_RELEASE] * dt)
+        x[i, ELEV_RETRACT] = 0.0
+        x[i, ELEV_HEIGHT] = 0.0
+    return n_events
+
+
+@njit
+def stretch_step(x, k, i, dt, prm, phase, support, high_load, waiting, events, n_events):
+    """Stretch reflex: a leg without support at its swing end or in stance extends along -z until it finds
+    ground or reaches its maximum; kept for the stance, reduced while overloaded, released with the swing."""
+    wants = False
+    if prm[P_STRETCH_ON] != 0.0 and not support and (phase == STANCE or (phase == SWING and waiting)):
+        if k[i, SEARCH_STATE] == _S_IDLE or k[i, SEARCH_STATE] == _S_LOWER:
+            x[i, NO_SUPPORT_T] += dt
+            wants = x[i, NO_SUPPORT_T] >= prm[P_STRETCH_DELAY]
+    else:
+        x[i, NO_SUPPORT_T] = 0.0
+    if wants and x[i, EXT] < prm[P_STRETCH_MAX]:
+        x[i, EXT] = min(prm[P_STRETCH_MAX], x[i, EXT] + prm[P_STRETCH_SPEED] * dt)
+    elif phase == SWING and not waiting:
+        x[i, EXT] = max(0.0, x[i, EXT] - prm[P_STRETCH_RELEASE] * dt)
+    elif phase == STANCE and high_load:
+        x[i, EXT] = max(0.0, x[i, EXT] - prm[P_STRETCH_REDUCE] * dt)
+    k[i, STRETCH_ACTIVE] = 1 if wants else 0
+    if wants and k[i, STRETCH_PREV] == 0:
+        n_events = _event(events, n_events, _EV_STRETCH, i)
+    k[i, STRETCH_PREV] = 1 if wants else 0
+    return n_events
+
+
+@njit
+def search_step(x, k, i, dt, prm, phase, support, waiting, walk_dir, foothold_offset, search_active, events,
+                n_events):
+    """Search reflex (safe mode only, a leg waiting at its swing end with the stretch exhausted): exploratory
+    steps ahead and to both sides, each lowered again; when all fail the foot returns to its last foothold and
+    the leg needs the higher level."""
+    st = k[i, SEARCH_STATE]
+    if phase == SWING and waiting and prm[P_SEARCH_ON] != 0.0:
+        at_max = x[i, EXT] >= prm[P_STRETCH_MAX] - 1e-9
+        if st == _S_IDLE and at_max and not support:
+            n_events = _event(events, n_events, _EV_SEARCH, i)
+            k[i, SEARCH_IDX] = 0
+            _start_search_step(x, k, i, walk_dir, prm)
+        elif st == _S_MOVE:
+            x[i, SEARCH_LIFT] = min(prm[P_SEARCH_LIFT], x[i, SEARCH_LIFT] + prm[P_SEARCH_SPEED] * dt)
+            x[i, EXT] = max(0.0, x[i, EXT] - prm[P_STRETCH_RELEASE] * dt)
+            if x[i, SEARCH_LIFT] >= prm[P_SEARCH_LIFT] - 1e-9:
+                if _approach(x, i, x[i, SEARCH_GOAL_X], x[i, SEARCH_GOAL_Y], dt, prm):
+                    k[i, SEARCH_STATE] = _S_LOWER
+        elif st == _S_LOWER:
+            x[i, SEARCH_LIFT] = max(0.0, x[i, SEARCH_LIFT] - prm[P_SEARCH_SPEED] * dt)
+            if support:
+                pass        # found: the coordinator enters stance with the offset kept
+            elif x[i, SEARCH_LIFT] == 0.0 and at_max:
+                k[i, SEARCH_IDX] += 1
+                if k[i, SEARCH_IDX] < 3:
+                    _start_search_step(x, k, i, walk_dir, prm)
+                else:
+                    k[i, SEARCH_STATE] = _S_RETURN
+                    x[i, SEARCH_RETURN_X], x[i, SEARCH_RETURN_Y] = foothold_offset[i, 0], foothold_offset[i, 1]
+                    k[i, SEARCH_FAILED] = 1
+                    n_events = _event(events, n_events, _EV_SEARCH_FAILED, i)
+        elif st == _S_RETURN:
+            x[i, EXT] = max(0.0, x[i, EXT] - prm[P_STRETCH_RELEASE] * dt)
+            if _approach(x, i, x[i, SEARCH_RETURN_X], x[i, SEARCH_RETURN_Y], dt, prm):
+                k[i, SEARCH_STATE] = _S_FAILED
+        st = k[i, SEARCH_STATE]
+        search_active[i] = st == _S_MOVE or st == _S_LOWER or st == _S_RETURN
+    elif phase == STANCE and (st == _S_MOVE or st == _S_LOWER):
+        k[i, SEARCH_STATE] = _S_IDLE   # support found: keep the offset for this stance
+    elif phase == SWING and not waiting and st == _S_IDLE:
+        decay = max(0.0, 1.0 - dt / 0.1)
+        x[i, SEARCH_X] *= decay
+        x[i, SEARCH_Y] *= decay
+    return n_events
+
+
+@njit
+def reflex_step(x, k, body_raise, prm, dt, phase, support, collision, high_load, progress, waiting, swing_dir,
+                walk_dir, foothold_offset, offset, pause, search_active, events):
+    """One step of the three reflexes of the six legs; state ``x`` (6, FLOAT_COLUMNS), ``k`` (6, INT_COLUMNS),
+    ``body_raise`` (1,). Writes the foot-target offsets (6, 3), paused swings and active searches (6,) and the
+    events (code, leg) in their order; returns the number of events."""
+    n_events = 0
+    for i in range(6):
+        pause[i] = False
+        search_active[i] = False
+        ph = phase[i]
+        # a leg in steady, supported stance with no reflex state needs no work (the common case)
+        if (ph == STANCE and k[i, PREV_PHASE] == STANCE and support[i] and not high_load[i] and x[i, ELEV_Z] == 0.0
+                and x[i, ELEV_REFRACTORY] == 0.0 and k[i, SEARCH_STATE] == _S_IDLE and k[i, STRETCH_PREV] == 0):
+            x[i, NO_SUPPORT_T] = 0.0
+            k[i, ELEVATOR_ACTIVE] = 0
+            x[i, ELEV_RETRACT] = 0.0
+            x[i, ELEV_HEIGHT] = 0.0
+        elif ph == LOST:
+            _reset_leg(x, k, i)
+        else:
+            if ph == SWING and k[i, PREV_PHASE] != SWING:
+                x[i, ELEV_HEIGHT] = x[i, ELEV_RETRACT] = x[i, ELEV_Z] = x[i, ELEV_T] = 0.0
+                k[i, SEARCH_STATE] = _S_IDLE
+                x[i, SEARCH_X] = x[i, SEARCH_Y] = 0.0
+                x[i, SEARCH_LIFT] = 0.0
+            n_events = elevator_step(x, k, i, dt, prm, ph, collision[i], progress[i], waiting[i], swing_dir, pause,
+                                     body_raise, events, n_events)
+            n_events = stretch_step(x, k, i, dt, prm, ph, support[i], high_load[i], waiting[i], events, n_events)
+            n_events = search_step(x, k, i, dt, prm, ph, support[i], waiting[i], walk_dir, foothold_offset,
+                                   search_active, events, n_events)
+            k[i, PREV_PHASE] = ph
+        if ph == LOST:
+            offset[i, 0] = offset[i, 1] = offset[i, 2] = 0.0
+        else:
+            r = x[i, ELEV_RETRACT]
+            offset[i, 0] = -x[i, ELEV_DIR_X] * r + x[i, SEARCH_X]
+            offset[i, 1] = -x[i, ELEV_DIR_Y] * r + x[i, SEARCH_Y]
+            offset[i, 2] = -x[i, EXT] + x[i, ELEV_Z] + x[i, SEARCH_LIFT]
+    return n_events
+
+
 class Reflexes:
+    """The reflexes of the six legs (``reflex_step``) with their state; the named attributes (``ext``,
+    ``elev_z``, ``search_state``, ...) are views of the state arrays."""
+    ext = Column('_x', EXT)                       # stretch extension (m, along -z)
+    elev_height = Column('_x', ELEV_HEIGHT)       # accumulated raise this swing
+    elev_retract = Column('_x', ELEV_RETRACT)
+    elev_z = Column('_x', ELEV_Z)                 # current raise offset (ramps to elev_height)
+    elev_t = Column('_x', ELEV_T)                 # time left in the current retract-and-raise
+    elev_progress0 = Column('_x', ELEV_PROGRESS0)  # swing progress when the last raise began
+    search_xy = Column('_x', SEARCH_X, 2)         # current search offset
+    search_lift = Column('_x', SEARCH_LIFT)
+    search_state = Column('_k', SEARCH_STATE)
+    stretch_active = Column('_k', STRETCH_ACTIVE, dtype=bool)
+    elevator_active = Column('_k', ELEVATOR_ACTIVE, dtype=bool)
+    _failed = Column('_k', SEARCH_FAILED, dtype=bool)
+
     def __init__(self, params: ReflexParams = None):
         self.p = params or ReflexParams()
         self.activations = {'stretch': 0, 'search': 0, 'elevator': 0}
         self.events: List[tuple] = []      # (name, leg index) since the last drain
+        self._events = np.zeros((18, 2), np.int64)
         self.reset()
 
+    def _param_vector(self):
+        self._prm = np.array([float(getattr(self.p, n)) for n in _PARAM_NAMES])
+
     def reset(self):
-        self.ext = np.zeros(6)                  # stretch extension (m, along -z)
-        self._no_support_t = np.zeros(6)
-        self.stretch_active = np.zeros(6, bool)
-        self._stretch_prev = np.zeros(6, bool)
-        self.elev_height = np.zeros(6)          # accumulated raise this swing
-        self.elev_retract = np.zeros(6)
-        self.elev_z = np.zeros(6)               # current raise offset (ramps to elev_height)
-        self.elev_t = np.zeros(6)               # time left in the current retract-and-raise
-        self.elev_refr = np.zeros(6)
-        self._elev_dir = np.tile([1.0, 0.0], (6, 1))
-        self.elev_progress0 = np.zeros(6)       # swing progress when the last raise began
-        self.elevator_active = np.zeros(6, bool)
-        self.search_state = np.zeros(6, int)
-        self.search_idx = np.zeros(6, int)
-        self.search_xy = np.zeros((6, 2))       # current search offset
-        self.search_goal = np.zeros((6, 2))
-        self.search_lift = np.zeros(6)
-        self.search_return = np.zeros((6, 2))
-        self.body_raise_m = 0.0
-        self._failed = np.zeros(6, bool)
-        self._prev_phase = np.zeros(6, int)
+        self._x = np.zeros((6, FLOAT_COLUMNS))
+        self._x[:, ELEV_DIR_X] = 1.0
+        self._k = np.zeros((6, INT_COLUMNS), np.int8)
+        self._body_raise = np.zeros(1)
+        self._param_vector()
+
+    @property
+    def body_raise_m(self) -> float:
+        """Extra body height requested from the higher level (elevator exhausted)."""
+        return float(self._body_raise[0])
+
+    @body_raise_m.setter
+    def body_raise_m(self, value):
+        self._body_raise[0] = value
 
     def set_enabled(self, stretch: bool, search: bool, elevator: bool):
         """Switch the reflexes on or off (the leg-loss response may disable them, sec. 5.3)."""
         p = self.p
         p.stretch_enabled, p.search_enabled, p.elevator_enabled = bool(stretch), bool(search), bool(elevator)
+        self._param_vector()
 
     @property
     def needs_higher_level(self) -> bool:
@@ -129,188 +373,37 @@ class Reflexes:
             self.search_state[i] = _S_IDLE     # the foot stays at its last foothold until the next swing
         self._failed[:] = False
 
-    def _event(self, name, i):
-        self.activations[name] += 1
-        self.events.append((name, int(i)))
-
     def step(self, dt: float, phase, support, collision, high_load, swing_progress, waiting,
              swing_dir_xy, walk_dir_xy, foothold_offset_xy) -> ReflexOutput:
-        """One control step. ``swing_dir_xy`` (6, 2) unit direction of each swing (for the retraction),
-        ``walk_dir_xy`` (2,) unit walking direction of the body (search steps), ``foothold_offset_xy`` (6, 2)
+        """One control step. ``swing_dir_xy`` (6, 2) direction of each swing (for the retraction),
+        ``walk_dir_xy`` (2,) walking direction of the body (search steps), ``foothold_offset_xy`` (6, 2)
         offset from the swing-end target to the last foothold (the search's return)."""
-        p = self.p
-        phase = np.asarray(phase)
-        pause = np.zeros(6, bool)
-        search_active = np.zeros(6, bool)
-        # Fast path: a leg in steady, supported stance with no reflex state needs no work (the common case).
-        # (scalar test per leg: numpy calls on (6,) arrays cost more than the logic, issue 7)
-        ph_l = phase.tolist()
-        pp_l = self._prev_phase.tolist()
-        sup_l = np.asarray(support, bool).tolist()
-        hl_l = np.asarray(high_load, bool).tolist()
-        ez_l = self.elev_z.tolist()
-        er_l = self.elev_refr.tolist()
-        ss_l = self.search_state.tolist()
-        sp_l = self._stretch_prev.tolist()
-        work = []
-        for i in range(6):
-            if (ph_l[i] == STANCE and pp_l[i] == STANCE and sup_l[i] and not hl_l[i] and ez_l[i] == 0.0
-                    and er_l[i] == 0.0 and ss_l[i] == _S_IDLE and not sp_l[i]):
-                self._no_support_t[i] = 0.0
-                self.elevator_active[i] = False
-                self.elev_retract[i] = 0.0
-                self.elev_height[i] = 0.0
-            else:
-                work.append(i)
-        for i in work:
-            ph = phase[i]
-            if ph == LOST:
-                self._reset_leg(i)
-                continue
-            new_swing = ph == SWING and self._prev_phase[i] != SWING
-            if new_swing:
-                self.elev_height[i] = self.elev_retract[i] = self.elev_z[i] = self.elev_t[i] = 0.0
-                self.search_state[i] = _S_IDLE
-                self.search_xy[i] = 0.0
-                self.search_lift[i] = 0.0
-            # ---------------------------------------------------------------- elevator (early swing)
-            self.elevator_active[i] = False
-            self.elev_refr[i] = max(0.0, self.elev_refr[i] - dt)
-            if ph == SWING and not waiting[i]:
-                if self.elev_t[i] > 0.0:
-                    self.elev_t[i] = max(0.0, self.elev_t[i] - dt)
-                    rate = dt / max(p.elevator_time_s, 1e-6)
-                    self.elev_z[i] = min(self.elev_height[i], self.elev_z[i] + p.elevator_raise_m * rate)
-                    self.elev_retract[i] = min(self.elev_retract[i] + p.elevator_retract_m * rate,
-                                               p.elevator_retract_m)
-                    pause[i] = self.elev_t[i] > 0.0
-                    self.elevator_active[i] = True
-                    if self.elev_t[i] == 0.0:
-                        self.elev_refr[i] = p.elevator_refractory_s
-                elif (p.elevator_enabled and collision[i] and swing_progress[i] < p.elevator_window
-                      and self.elev_refr[i] == 0.0):
-                    if self.elev_height[i] + p.elevator_raise_m <= p.elevator_max_height_m + 1e-9:
-                        self.elev_height[i] += p.elevator_raise_m
-                        self.elev_t[i] = p.elevator_time_s
-                        self.elev_progress0[i] = swing_progress[i]
-                        d = np.asarray(swing_dir_xy[i], float)
-                        n = np.hypot(*d)
-                        self._elev_dir[i] = d / n if n > 1e-9 else self._elev_dir[i]
-                        self.elev_retract[i] = 0.0
-                        pause[i] = True
-                        self.elevator_active[i] = True
-                        self._event('elevator', i)
-                    elif self.body_raise_m + p.body_raise_step_m <= p.body_raise_max_m + 1e-9:
-                        # Elevator exhausted: the higher-level response raises the body (all stance legs).
-                        self.body_raise_m += p.body_raise_step_m
-                        self.elev_refr[i] = p.elevator_time_s
-                        self.events.append(('body_raise', int(i)))
-                if not pause[i] and self.elev_t[i] == 0.0 and swing_progress[i] > self.elev_progress0[i]:
-                    # The raise is kept over the obstacle and blended out towards the swing end; the
-                    # retraction is taken back over the next part of the swing.
-                    s0 = max(self.elev_progress0[i], 0.5)
-                    s = swing_progress[i]
-                    fade = 1.0 if s <= s0 else max(0.0, (1.0 - s) / max(1.0 - s0, 1e-6))
-                    self.elev_z[i] = min(self.elev_z[i], self.elev_height[i] * fade)
-                    self.elev_retract[i] = max(0.0, self.elev_retract[i] - p.elevator_retract_m * dt / 0.15)
-            elif ph == STANCE:
-                self.elev_z[i] = max(0.0, self.elev_z[i] - p.stretch_release_speed_mps * dt)
-                self.elev_retract[i] = 0.0
-                self.elev_height[i] = 0.0
-            # ---------------------------------------------------------------- stretch
-            wants = False
-            if p.stretch_enabled and not support[i] and (ph == STANCE or (ph == SWING and waiting[i])):
-                if self.search_state[i] in (_S_IDLE, _S_LOWER):
-                    self._no_support_t[i] += dt
-                    wants = self._no_support_t[i] >= p.stretch_delay_s
-            else:
-                self._no_support_t[i] = 0.0
-            if wants and self.ext[i] < p.stretch_max_m:
-                self.ext[i] = min(p.stretch_max_m, self.ext[i] + p.stretch_speed_mps * dt)
-            elif ph == SWING and not waiting[i]:
-                self.ext[i] = max(0.0, self.ext[i] - p.stretch_release_speed_mps * dt)
-            elif ph == STANCE and high_load[i]:
-                self.ext[i] = max(0.0, self.ext[i] - p.stretch_reduce_speed_mps * dt)
-            self.stretch_active[i] = wants
-            if wants and not self._stretch_prev[i]:
-                self._event('stretch', i)
-            self._stretch_prev[i] = wants
-            # ---------------------------------------------------------------- search (safe mode only)
-            st = self.search_state[i]
-            if ph == SWING and waiting[i] and p.search_enabled:
-                if st == _S_IDLE and self.ext[i] >= p.stretch_max_m - 1e-9 and not support[i]:
-                    self._event('search', i)
-                    self.search_idx[i] = 0
-                    self._start_search_step(i, walk_dir_xy)
-                elif st == _S_MOVE:
-                    self.search_lift[i] = min(p.search_lift_m, self.search_lift[i] + p.search_speed_mps * dt)
-                    self.ext[i] = max(0.0, self.ext[i] - p.stretch_release_speed_mps * dt)
-                    if self.search_lift[i] >= p.search_lift_m - 1e-9:
-                        self._approach(i, self.search_goal[i], dt)
-                        if np.allclose(self.search_xy[i], self.search_goal[i], atol=1e-6):
-                            self.search_state[i] = _S_LOWER
-                elif st == _S_LOWER:
-                    self.search_lift[i] = max(0.0, self.search_lift[i] - p.search_speed_mps * dt)
-                    if support[i]:
-                        pass        # found: the coordinator enters stance with the offset kept
-                    elif self.search_lift[i] == 0.0 and self.ext[i] >= p.stretch_max_m - 1e-9:
-                        self.search_idx[i] += 1
-                        if self.search_idx[i] < 3:
-                            self._start_search_step(i, walk_dir_xy)
-                        else:
-                            self.search_state[i] = _S_RETURN
-                            self.search_return[i] = np.asarray(foothold_offset_xy[i], float)
-                            self._failed[i] = True
-                            self.events.append(('search_failed', int(i)))
-                elif st == _S_RETURN:
-                    self.ext[i] = max(0.0, self.ext[i] - p.stretch_release_speed_mps * dt)
-                    self._approach(i, self.search_return[i], dt)
-                    if np.allclose(self.search_xy[i], self.search_return[i], atol=1e-6):
-                        self.search_state[i] = _S_FAILED
-                search_active[i] = self.search_state[i] in (_S_MOVE, _S_LOWER, _S_RETURN)
-            elif ph == STANCE and st in (_S_MOVE, _S_LOWER):
-                self.search_state[i] = _S_IDLE   # support found: keep the offset for this stance
-            elif ph == SWING and not waiting[i] and st == _S_IDLE:
-                self.search_xy[i] *= max(0.0, 1.0 - dt / 0.1)
-            self._prev_phase[i] = ph
-        # offsets (one row per leg from the state lists; a lost leg has none)
-        ext, ez, lift, rt = (self.ext.tolist(), self.elev_z.tolist(), self.search_lift.tolist(),
-                             self.elev_retract.tolist())
-        ed, sxy = self._elev_dir.tolist(), self.search_xy.tolist()
-        rows = []
-        for i in range(6):
-            if ph_l[i] == LOST:
-                rows.append((0.0, 0.0, 0.0))
-            else:
-                r, d, x = rt[i], ed[i], sxy[i]
-                rows.append((-d[0] * r + x[0], -d[1] * r + x[1], -ext[i] + ez[i] + lift[i]))
+        offset = np.empty((6, 3))
+        pause = np.empty(6, bool)
+        search_active = np.empty(6, bool)
+        n = reflex_step(self._x, self._k, self._body_raise, self._prm, float(dt), _ints(phase), _bools(support),
+                        _bools(collision), _bools(high_load), _floats(swing_progress), _bools(waiting),
+                        _floats(swing_dir_xy), _floats(walk_dir_xy), _floats(foothold_offset_xy), offset, pause,
+                        search_active, self._events)
+        for code, leg in self._events[:n].tolist():
+            name = EVENT_NAMES[code]
+            if name in self.activations:
+                self.activations[name] += 1
+            self.events.append((name, leg))
         failed_any = bool(self._failed.any())
-        return ReflexOutput(offset=np.array(rows), pause=pause, stretch_active=self.stretch_active.copy(),
+        return ReflexOutput(offset=offset, pause=pause, stretch_active=self.stretch_active.copy(),
                             search_active=search_active, elevator_active=self.elevator_active.copy(),
-                            central_stop=failed_any,
-                            needs_higher_level=bool(failed_any or _S_FAILED in self.search_state.tolist()),
+                            central_stop=failed_any, needs_higher_level=self.needs_higher_level,
                             body_raise_m=self.body_raise_m)
 
-    def _start_search_step(self, i, walk_dir_xy):
-        d = np.asarray(walk_dir_xy, float)
-        n = np.hypot(*d)
-        d = d / n if n > 1e-9 else np.array([1.0, 0.0])
-        ortho = np.array([-d[1], d[0]])
-        goals = (d, ortho, -ortho)
-        self.search_goal[i] = goals[int(self.search_idx[i])] * self.p.search_step_m
-        self.search_state[i] = _S_MOVE
 
-    def _approach(self, i, goal, dt):
-        delta = goal - self.search_xy[i]
-        n = np.hypot(*delta)
-        step = self.p.search_speed_mps * dt
-        self.search_xy[i] = goal if n <= step else self.search_xy[i] + delta * (step / n)
+def _ints(a):
+    return np.asarray(a, np.int64)
 
-    def _reset_leg(self, i):
-        self.ext[i] = self.elev_z[i] = self.elev_height[i] = self.elev_retract[i] = self.elev_t[i] = 0.0
-        self.search_state[i] = _S_IDLE
-        self.search_xy[i] = 0.0
-        self.search_lift[i] = 0.0
-        self.stretch_active[i] = self._stretch_prev[i] = self.elevator_active[i] = False
-        self._failed[i] = False
-        self._prev_phase[i] = LOST
+
+def _bools(a):
+    return np.asarray(a, bool)
+
+
+def _floats(a):
+    return np.asarray(a, float)
