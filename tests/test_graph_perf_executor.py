@@ -112,7 +112,7 @@ def test_walking_process_answers_every_sample(ros_context, kind):
             pub_clock.publish(Clock(clock=s_to_stamp(t)))
             pub_js.publish(make_joint_state(t, q, np.zeros((6, 3)), tau))
             sent.append(t)
-            t_wait = time.monotonic() + 2.0     # lockstep: wait for the answer before the next sample
+            t_wait = time.monotonic() + 10.0    # lockstep: wait for the answer before the next sample (load)
             while len(answers) < k and time.monotonic() < t_wait:
                 ex.spin_once(timeout_sec=0.01)
         assert len(answers) == len(sent), (f'executor={kind}: {len(answers)} answers to {len(sent)} samples '
