@@ -1,6 +1,7 @@
 """bringup: start the whole graph (hw_sim, walking_layer, leg_odometry) as separate processes.
 
-    crawler-bringup [--scenario NAME|FILE] [--terrain type=step,height_m=0.04] [--mode realtime|fast|lockstep]
+    crawler-bringup [--scenario NAME|FILE] [--terrain type=step,height_m=0.04]
+                    [--mode paced|realtime|lockstep|fast]
                     [--only hw_sim,walking_layer] [--record BAG] [--commands FILE] [--ros-args ...]
 
 - Each node runs as ``python -c 'from <module> import main; main()'`` with robot.yaml and its own parameter file
@@ -18,8 +19,9 @@
 - Arguments after ``--ros-args`` are passed to every node (e.g. ``--ros-args -r __ns:=/crawler``).
 - Scheduling: in realtime mode walking_layer runs with ``realtime_priority: fifo`` (SCHED_FIFO below the
   emulator's loop: it must answer each 1 ms sample before other processes run) and leg_odometry with ``nice``
-  (REALTIME_PRIORITIES; a node-section params file, e.g. via --scenario, changes them); in lockstep and fast
-  mode all keep the normal priority. Every node spins rclpy's EventsExecutor (parameter ``executor``).
+  (MODE_PRIORITIES; a node-section params file, e.g. via --scenario, changes them); in paced mode (the default)
+  every node runs at nice -10, nothing SCHED_FIFO (hw_sim itself lowers ``fifo`` to nice in paced mode); in
+  lockstep and fast mode all keep the normal priority. Every node spins rclpy's EventsExecutor (parameter ``executor``).
 """
 import argparse
 import os
@@ -33,6 +35,7 @@ from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from crawler_description.paths import param_file, params_dir
+from crawler_hw_sim.loop import MODES
 
 NODES = ('hw_sim', 'walking_layer', 'leg_odometry')
 MODULES = {'hw_sim': 'crawler_hw_sim.node', 'walking_layer': 'crawler_walking.node',
@@ -45,19 +48,25 @@ STOP_GRACE_S = 5.0
 # Scheduling of the consumers when the emulator runs in realtime mode (node_utils.run_node's realtime_priority):
 # the walking layer answers every 1 ms sample, so it preempts normal processes (SCHED_FIFO, below the emulator's
 # loop); the odometry takes every sample through a deep queue and may lag, so it only gets nice -10. In lockstep
-# and fast mode they keep the normal priority (fast mode would hand whole cores to SCHED_FIFO).
-REALTIME_PRIORITIES = {'walking_layer': 'fifo', 'leg_odometry': 'nice'}
+# and fast mode they keep the normal priority (fast mode would hand whole cores to SCHED_FIFO). In paced mode
+# (the default) every node gets nice -10 and nothing SCHED_FIFO: the graph sleeps or waits between steps and owns
+# no core, but on a loaded machine it gets the larger share (measured with load 14 on 2 cores: 0.07x real time
+# at normal priority).
+MODE_PRIORITIES = {'realtime': {'walking_layer': 'fifo', 'leg_odometry': 'nice'},
+                   'paced': {'walking_layer': 'nice', 'leg_odometry': 'nice'}}
+REALTIME_PRIORITIES = MODE_PRIORITIES['realtime']
 
 
 def effective_mode(mode: Optional[str]) -> str:
-    """The emulator's mode: the override, else hw_sim.yaml's, else the built-in realtime."""
+    """The emulator's mode: the override, else hw_sim.yaml's, else the node's built-in default (paced)."""
+    from crawler_hw_sim.config import DEFAULTS
     if mode:
         return mode
     try:
         from crawler_description.paths import load_ros_params
-        return str(load_ros_params(param_file('hw_sim.yaml'), 'hw_sim').get('mode', 'realtime'))
+        return str(load_ros_params(param_file('hw_sim.yaml'), 'hw_sim').get('mode', DEFAULTS['mode']))
     except Exception:   # no or unreadable file: the node's default
-        return 'realtime'
+        return DEFAULTS['mode']
 
 
 @dataclass
@@ -65,6 +74,11 @@ class ProcessSpec:
     name: str
     argv: List[str]
     env: Dict[str, str] = field(default_factory=dict)
+    # (process name, text): start when that process prints a line containing the text
+    start_after: Optional[Tuple[str, str]] = None
+
+
+HW_SIM_READY = ('hw_sim', 'hw_sim ready')   # the emulator's log line once its publishers (/clock) exist
 
 
 def node_param_files(name: str) -> List[Path]:
@@ -167,7 +181,7 @@ def build_specs(mode: Optional[str] = None, scenario=None, terrain=None, only: S
     for n in NODES:
         if USES_SIM_TIME[n]:
             overrides[n]['use_sim_time'] = True
-    realtime = effective_mode(overrides['hw_sim'].get('mode')) == 'realtime'
+    priorities = MODE_PRIORITIES.get(effective_mode(overrides['hw_sim'].get('mode')), {})
     odir = Path(overrides_dir) if overrides_dir else Path(tempfile.mkdtemp(prefix='crawler_bringup_'))
     specs = []
     for name in NODES:
@@ -177,10 +191,9 @@ def build_specs(mode: Optional[str] = None, scenario=None, terrain=None, only: S
                 f'sys.exit(main() or 0)')
         argv = [python, '-c', code, '--ros-args', '-r', f'__node:={name}']
         files = node_param_files(name)
-        if realtime and name in REALTIME_PRIORITIES:
+        if name in priorities:
             # a defaults file of its own, before the scenario's files and the overrides: those may change it
-            files.append(write_overrides(name, {'realtime_priority': REALTIME_PRIORITIES[name]}, odir,
-                                         suffix='realtime'))
+            files.append(write_overrides(name, {'realtime_priority': priorities[name]}, odir, suffix='priority'))
         for pf in [*files, *extra_files]:
             argv += ['--params-file', str(pf)]
         if overrides[name]:
@@ -200,6 +213,8 @@ class ProcessGroup:
         self.procs: Dict[str, subprocess.Popen] = {}
         self._threads: List[threading.Thread] = []
         self._print_lock = threading.Lock()
+        self._start_lock = threading.Lock()
+        self.stopping = False
         self.width = max([len('bringup')] + [len(s.name) for s in self.specs])
 
     def say(self, name: str, line: str):
@@ -209,21 +224,31 @@ class ProcessGroup:
 
     def start(self):
         for s in self.specs:
-            env = dict(os.environ)
-            env.update(s.env)
-            # Own session: a terminal Ctrl-C reaches bringup only, which stops the nodes in order.
-            p = subprocess.Popen(s.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=self.cwd,
-                                 start_new_session=True, bufsize=1, text=True, errors='replace',
-                                 preexec_fn=_die_with_parent)
-            self.procs[s.name] = p
-            t = threading.Thread(target=self._pump, args=(s.name, p), daemon=True)
-            t.start()
-            self._threads.append(t)
-            self.say('bringup', f'started {s.name} (pid {p.pid})')
+            if s.start_after is None:
+                self._start(s)
+
+    def _start(self, s: ProcessSpec):
+        env = dict(os.environ)
+        env.update(s.env)
+        # Own session: a terminal Ctrl-C reaches bringup only, which stops the nodes in order.
+        p = subprocess.Popen(s.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=self.cwd,
+                             start_new_session=True, bufsize=1, text=True, errors='replace',
+                             preexec_fn=_die_with_parent)
+        self.procs[s.name] = p
+        t = threading.Thread(target=self._pump, args=(s.name, p), daemon=True)
+        t.start()
+        self._threads.append(t)
+        self.say('bringup', f'started {s.name} (pid {p.pid})')
 
     def _pump(self, name, p):
+        waiting = [s for s in self.specs if s.start_after and s.start_after[0] == name]
         for line in p.stdout:
             self.say(name, line.rstrip('\n'))
+            for s in [s for s in waiting if s.start_after[1] in line]:
+                waiting.remove(s)
+                with self._start_lock:
+                    if not self.stopping:
+                        self._start(s)
 
     def first_exited(self) -> Optional[str]:
         for name, p in self.procs.items():
@@ -233,6 +258,8 @@ class ProcessGroup:
 
     def stop(self, grace_s: float = STOP_GRACE_S) -> Dict[str, int]:
         """SIGINT to every live process, SIGTERM after ``grace_s``, SIGKILL after 2 x ``grace_s``."""
+        with self._start_lock:
+            self.stopping = True
         live = {n: p for n, p in self.procs.items() if p.poll() is None}
         for p in live.values():
             _signal(p, signal.SIGINT)
@@ -320,7 +347,8 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     p.add_argument('--scenario', help='scenario file or name in params/scenarios/')
     p.add_argument('--terrain', help='hw_sim terrain, e.g. "step" or "type=step,height_m=0.04,distance_m=0.3"')
-    p.add_argument('--mode', choices=('realtime', 'fast', 'lockstep'), help='emulator mode (default: hw_sim.yaml)')
+    p.add_argument('--mode', choices=MODES, help='emulator mode (default: hw_sim.yaml, paced: lockstep capped at '
+                   'the wall clock; realtime for latency work)')
     p.add_argument('--only', default=','.join(NODES), help=f'comma-separated subset of {",".join(NODES)}')
     p.add_argument('--record', metavar='BAG', help='also run bag_record into BAG (all contract topics)')
     p.add_argument('--commands', metavar='FILE', help='also run command_script FILE (a timeline on sim time)')
@@ -334,33 +362,49 @@ def main(argv=None) -> int:
     import shutil
     import tempfile
     odir = Path(tempfile.mkdtemp(prefix='crawler_bringup_'))
+    try:     # the overrides directory goes in every case (dry run, errors, stop)
+        return _main(args, only, ros_args, odir)
+    finally:
+        shutil.rmtree(odir, ignore_errors=True)
+
+
+def graph_specs(mode=None, scenario=None, terrain=None, only: Sequence[str] = NODES, ros_args: Sequence[str] = (),
+                record: Optional[str] = None, commands: Optional[str] = None, python: str = sys.executable,
+                overrides_dir: Optional[Path] = None) -> List[ProcessSpec]:
+    """Every process of a run (the nodes, and the recorder / command player when asked), as crawler-bringup and
+    launch/crawler.launch.py start them. The recorder starts once hw_sim is ready (its /clock publisher exists),
+    so its sim-time stamps never fall back to wall time."""
+    specs = build_specs(mode, scenario, terrain, only, ros_args, python, overrides_dir)
+    tail = ['--ros-args', *ros_args] if ros_args else []
+    env = {'PYTHONUNBUFFERED': '1'}
+    if record:
+        after = HW_SIM_READY if 'hw_sim' in only else None
+        specs.append(ProcessSpec('bag_record', [python, '-m', 'crawler_bringup.bag_record', '-o', record, *tail],
+                                 env, start_after=after))
+    if not commands and scenario and scenario_has_commands(scenario):
+        commands = str(scenario_path(scenario))    # a batch-runner scenario: play its commands too
+    if commands:
+        specs.append(ProcessSpec('command_script', [python, '-m', 'crawler_bringup.command_script', commands,
+                                                    '--hold', *tail], env))
+    return specs
+
+
+def _main(args, only, ros_args, odir: Path) -> int:
     try:
-        specs = build_specs(args.mode, args.scenario, args.terrain, only, ros_args, overrides_dir=odir)
+        specs = graph_specs(args.mode, args.scenario, args.terrain, only, ros_args, args.record, args.commands,
+                            overrides_dir=odir)
     except (FileNotFoundError, ValueError) as e:
         print(f'[bringup] ERROR: {e}', file=sys.stderr)
-        shutil.rmtree(odir, ignore_errors=True)
         return 2
-    tail = ['--ros-args', *ros_args] if ros_args else []
-    if args.record:
-        specs.append(ProcessSpec('bag_record', [sys.executable, '-m', 'crawler_bringup.bag_record', '-o',
-                                                args.record, *tail], {'PYTHONUNBUFFERED': '1'}))
-    commands = args.commands
-    if not commands and args.scenario and scenario_has_commands(args.scenario):
-        commands = str(scenario_path(args.scenario))    # a batch-runner scenario: play its commands too
-    if commands:
-        specs.append(ProcessSpec('command_script', [sys.executable, '-m', 'crawler_bringup.command_script',
-                                                    commands, '--hold', *tail], {'PYTHONUNBUFFERED': '1'}))
     if args.dry_run:
         for s in specs:
-            print(f'{s.name}: {" ".join(s.argv)}')
+            print(f'{s.name}: {" ".join(s.argv)}' + (f'   (after {s.start_after[0]}: {s.start_after[1]!r})'
+                                                      if s.start_after else ''))
         return 0
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    try:
-        return run(specs, stop_event=stop)
-    finally:
-        shutil.rmtree(odir, ignore_errors=True)
+    return run(specs, stop_event=stop)
 
 
 if __name__ == '__main__':

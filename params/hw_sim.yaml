@@ -4,14 +4,17 @@
 # the clock. Terrain keys are nested (terrain.type etc. as ROS parameters).
 hw_sim:
   ros__parameters:
-    # realtime: paced to the wall clock at 1 kHz; fast: as fast as possible; lockstep: wait for the command
-    # answering each joint_states sample (deterministic) (read-only)
-    mode: realtime
+    # paced: lockstep capped at the wall clock (never ahead of real time, never steps without the answer; an
+    # overloaded machine slows the simulation down, diagnostics report the real-time factor); realtime: strict
+    # 1 kHz wall clock (latency work); lockstep: wait for the command answering each joint_states sample
+    # (deterministic); fast: as fast as possible (crawler_hw_sim.loop) (paced | realtime | lockstep | fast)
+    # (read-only)
+    mode: paced
     # open the PyBullet GUI instead of DIRECT mode (read-only)
     gui: false
     # sim time after which the node exits (0 = run forever) [0.0, 10000000.0]
     duration_s: 0.0
-    # lockstep: wall time to wait for the answering command before stepping anyway (counted as a late command)
+    # lockstep and paced: wall time to wait for the answering command before stepping anyway (counted as a late command)
     # [0.001, 60.0] (read-only)
     lockstep_timeout_s: 0.2
     # publish ground_truth/odom every N physics steps [1, 1000]
@@ -79,7 +82,8 @@ hw_sim:
     drive_stiffness_nm_per_rad: 500.0
     terrain:
       # flat | step (height_m, distance_m, face_angle_deg; height < 0 = step down) | slope (angle_deg, distance_m)
-      # | gravel (amplitude_m, seed, cell_size_m) (read-only)
+      # | gravel (amplitude_m, seed, cell_size_m) | fig6_12_course (the thesis' mixed course of Fig. 6.12:
+      # distance_m, angle_deg, height_m = the edge; see crawler_hw_sim.terrain) (read-only)
       type: flat
       # step height (negative: step down) [-0.2, 0.2] (read-only)
       height_m: 0.04
