@@ -116,3 +116,42 @@ def test_state_subscription_drops_only_the_copies():
     assert [sub.receive(0, a), sub.receive(0, b), sub.receive(1, a), sub.receive(1, b)] == [True, True, False, False]
     assert sub.receive(1, c) and got == [a, b, c], f'expected L1, L2, R1 once each, got {[m.data for m in got]}'
     assert sub.receive(1, a) and got[-1] == a, 'the same value again from a volatile publisher is a new message'
+
+
+def test_samples_handled_late_are_marked_for_the_failure_detector(ros_context):
+    """A joint_states sample the node handles when /clock is already far past its stamp (a backlog) is no
+    evidence for the failure detector; timely ones are."""
+    from rosgraph_msgs.msg import Clock
+
+    from crawler_hw_sim.emulator import Emulator
+    from crawler_msgs_py.ros import QOS_CLOCK_PUB, QOS_CONTROLLER, make_joint_state, s_to_stamp
+    from sensor_msgs.msg import JointState
+    wl = WalkingLayerNode(context=ros_context)
+    drv = rclpy.create_node('driver', context=ros_context)
+    pub_js = drv.create_publisher(JointState, Topics.JOINT_STATES, QOS_CONTROLLER)
+    pub_clock = drv.create_publisher(Clock, Topics.CLOCK, QOS_CLOCK_PUB)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(wl)
+    ex.add_node(drv)
+    emu = Emulator(terrain={'type': 'flat'})
+    try:
+        assert spin_until(ex, lambda: pub_js.get_subscription_count() >= 1 and pub_clock.get_subscription_count() >= 1)
+        s, msg, seen = emu.reset(), None, {}
+        for k in range(300):
+            late = k >= 150
+            pub_clock.publish(Clock(clock=s_to_stamp(s.stamp_s + (0.05 if late else 0.0))))
+            ex.spin_once(timeout_sec=0.05)
+            msg = make_joint_state(s.stamp_s, s.position, s.velocity, s.effort, msg)
+            n0 = wl.counters['joint_states']
+            pub_js.publish(msg)
+            spin_until(ex, lambda n0=n0: wl.counters['joint_states'] > n0, max_spins=50)
+            seen[late] = wl.wc.detector.discontinuities
+            s = emu.step()
+        assert seen[False] <= 2, f'timely samples counted as discontinuities: {seen[False]}'
+        assert seen[True] - seen[False] >= 140, f'late samples not marked: {seen[True] - seen[False]} of 150'
+        assert wl.wc.detected_lost == (), f'false detection: {wl.wc.detected_lost}'
+    finally:
+        emu.close()
+        ex.shutdown()
+        wl.destroy_node()
+        drv.destroy_node()
