@@ -128,7 +128,9 @@ def test_walking_controller_reproduces_the_recorded_reference():
     assert bad.size == 0, f'leg phases differ from the reference from step {bad[:1]} on ({bad.size} steps)'
     err = np.abs(pos[::d] - ref['positions'])
     k = int(np.argmax(err.max(axis=(1, 2))))
-    assert err.max() <= 1e-9, (f'joint commands differ from the reference by {err.max():.3g} rad '
+    # 1e-8: the original scaled the out-of-envelope command of steps 2000-2700 by a bisection (to ~3e-8 relative),
+    # the envelope now by the exact ray/edge crossing (1.7e-9 rad difference in the joint commands)
+    assert err.max() <= 1e-8, (f'joint commands differ from the reference by {err.max():.3g} rad '
                                f'(at step {k * d})')
 
 
@@ -273,7 +275,8 @@ def test_failure_detector_fast_path_equals_the_numpy_reference():
     m = default_model()
     rng = np.random.default_rng(11)
     for run in range(6):
-        p = FailureDetectionParams(persist_time_s=0.05 + 0.05 * run, check_every_n=1 + run % 3)
+        # settle_time_s=0: the reference predates the timing rule (gaps/late samples); this stream is continuous
+        p = FailureDetectionParams(persist_time_s=0.05 + 0.05 * run, check_every_n=1 + run % 3, settle_time_s=0.0)
         fast, ref = FailureDetector(m, p), _ReferenceFailureDetector(m, p)
         cmd = None
         q = m.nominal_joint_angles() if hasattr(m, 'nominal_joint_angles') else np.zeros((6, 3))

@@ -122,10 +122,15 @@ def test_samples_handled_late_are_marked_for_the_failure_detector(ros_context):
     """A joint_states sample the node handles when /clock is already far past its stamp (a backlog) is no
     evidence for the failure detector; timely ones are."""
     from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
 
     from crawler_hw_sim.emulator import Emulator
-    from crawler_msgs_py.ros import QOS_CLOCK_PUB, QOS_CONTROLLER, make_joint_state, s_to_stamp
-    from sensor_msgs.msg import JointState
+    from crawler_msgs_py.ros import (
+        QOS_CLOCK_PUB,
+        QOS_CONTROLLER,
+        make_joint_state,
+        s_to_stamp,
+    )
     wl = WalkingLayerNode(context=ros_context)
     drv = rclpy.create_node('driver', context=ros_context)
     pub_js = drv.create_publisher(JointState, Topics.JOINT_STATES, QOS_CONTROLLER)
