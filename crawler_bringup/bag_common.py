@@ -214,87 +214,98 @@ def read_messages(path, topics: Optional[Sequence[str]] = None, deserialize: boo
         reader.close()
 
 
+# --------------------------------------------------------------------------- what a SIGKILL can lose
+# The recorder closes the MCAP chunk it is filling and flushes the file (commits, for sqlite3) at least every
+# FLUSH_PERIOD_S of wall time: a SIGKILL loses at most the messages received in that last period (plus the ones
+# still queued for the writer thread, reported as backlog), whatever the message rate. Before, a chunk was only
+# written when it held 1 MiB, which a slowed-down graph needs seconds to fill.
+FLUSH_PERIOD_S = 0.1
+
+
+def make_durable(writer) -> None:
+    """Write everything the rosbags ``writer`` holds to the operating system, so a reader gets it after a SIGKILL
+    of this process: MCAP closes the chunk being filled (rosbags writes a chunk only at 1 MiB or on close)
+    and flushes the file; sqlite3 commits. rosbags has no public call for this: the storage object's
+    ``close_chunk``/``bio``/``conn`` are used here and only here (tests/test_bag_durability.py fails loudly if
+    rosbags changes them)."""
+    storage = writer.storage
+    if storage is None:
+        return
+    if hasattr(storage, 'close_chunk'):
+        if storage.chunk.msgs:        # a chunk with only schemas/channels waits for its first message
+            storage.close_chunk()
+        storage.bio.flush()
+    else:
+        storage.conn.commit()
+
+
 # --------------------------------------------------------------------------- recovery after SIGKILL
+RECOVERED_FROM_KEY = 'crawler.recovered_from'
+
+
 @dataclass
 class RecoveredChannel:
     topic: str
     msgtype: str
-    msgdef: str
     encoding: str
     qos: list
     messages: List[Tuple[int, bytes]] = field(default_factory=list)
 
 
-def _u16(b, o): return struct.unpack_from('<H', b, o)[0]
-def _u32(b, o): return struct.unpack_from('<I', b, o)[0]
-def _u64(b, o): return struct.unpack_from('<Q', b, o)[0]
+def _mcap_complete_records(storage: Path) -> Tuple[int, int, int, int]:
+    """(data_start, data_end, chunks, truncated_bytes) of an MCAP file that may end in the middle of a record:
+    data_end is the end of the last complete record of the data section (the summary, if any, is not needed)."""
+    size = storage.stat().st_size
+    data_start, chunks = None, 0
+    with storage.open('rb') as f:
+        if f.read(8) != MCAP_MAGIC:
+            raise BagError(f'{storage}: not an MCAP file (bad magic)')
+        pos = 8
+        while pos + 9 <= size:
+            f.seek(pos)
+            op, length = struct.unpack('<BQ', f.read(9))
+            end = pos + 9 + length
+            if end > size:
+                break               # the record the kill cut off
+            if op in (0x02, 0x0F):  # footer / data end: the file was in fact closed
+                return data_start or end, pos, chunks, 0
+            if op == 0x01:
+                data_start = end
+            elif op == 0x06:
+                chunks += 1
+            pos = end
+    if data_start is None:
+        raise BagError(f'{storage}: the MCAP header is incomplete: the recorder wrote nothing recoverable')
+    return data_start, pos, chunks, size - pos
 
 
-def _string(b, o):
-    n = _u32(b, o)
-    return b[o + 4:o + 4 + n].decode(), o + 4 + n
-
-
-def _scan_mcap(data: bytes, schemas: dict, channels: Dict[int, RecoveredChannel], stats: dict, top: bool):
-    """Walk MCAP records; stops silently at the first incomplete record (the part the kill cut off)."""
-    from rosbags.rosbag2.storage_mcap import get_qos
-    pos = 8 if top else 0
-    while pos + 9 <= len(data):
-        op = data[pos]
-        length = _u64(data, pos + 1)
-        body_start, body_end = pos + 9, pos + 9 + length
-        if body_end > len(data):
-            stats['truncated_bytes'] = len(data) - pos
-            return
-        body = data[body_start:body_end]
-        if op == 0x02:      # footer: the bag was in fact closed
-            return
-        if op == 0x03:
-            sid = _u16(body, 0)
-            name, o = _string(body, 2)
-            _enc, o = _string(body, o)
-            sdata, o = _string(body, o)
-            schemas[sid] = (name, sdata)
-        elif op == 0x04:
-            cid, sid = _u16(body, 0), _u16(body, 2)
-            topic, o = _string(body, 4)
-            enc, o = _string(body, o)
-            mlen = _u32(body, o)
-            try:
-                qos = get_qos(body[o + 4:o + 4 + mlen])
-            except Exception:       # metadata unreadable: the messages are still worth keeping
-                qos = []
-            name, sdata = schemas.get(sid, ('', ''))
-            channels.setdefault(cid, RecoveredChannel(topic, name, sdata, enc, qos))
-        elif op == 0x05:
-            cid = _u16(body, 0)
-            t = _u64(body, 6)
-            if cid in channels:
-                channels[cid].messages.append((t, bytes(body[22:])))
-                stats['messages'] += 1
-        elif op == 0x06 and top:
-            usize = _u64(body, 16)
-            comp, o = _string(body, 28)
-            csize = _u64(body, o)
-            payload = body[o + 8:o + 8 + csize]
-            if comp:
-                from rosbags.rosbag2.storage_mcap import decompress
-                payload = decompress(payload, comp, usize, 0)
-            _scan_mcap(payload, schemas, channels, stats, top=False)
-            stats['chunks'] += 1
-        pos = body_end
+def _scan_mcap(storage: Path, stats: dict) -> Dict[int, RecoveredChannel]:
+    """Every message of every complete chunk, read with rosbags' own MCAP scanner (the one it uses for files
+    without an index) restricted to the complete records. rosbags opens only files with a footer, so its reader's
+    file, data_start and data_end are set here (tests/test_bag_durability.py covers a rosbags change)."""
+    from rosbags.rosbag2.storage_mcap import McapReader
+    data_start, data_end, stats['chunks'], stats['truncated_bytes'] = _mcap_complete_records(storage)
+    reader = McapReader(storage)
+    reader.bio = storage.open('rb')
+    try:
+        reader.data_start, reader.data_end = data_start, data_end
+        reader.meta_scan()
+        channels = {c.id: RecoveredChannel(c.topic, c.msgtype, c.ext.serialization_format,
+                                           list(c.ext.offered_qos_profiles)) for c in reader.connections}
+        for conn, t, data in reader.messages_scan(reader.connections):
+            channels[conn.id].messages.append((t, bytes(data)))
+            stats['messages'] += 1
+        return channels
+    except Exception as e:
+        raise BagError(f'{storage}: damaged MCAP data before the cut ({type(e).__name__}: {e})') from None
+    finally:
+        reader.close()
 
 
 def _scan_sqlite(db: Path) -> Dict[int, RecoveredChannel]:
     from rosbags.rosbag2.metadata import parse_qos
     con = sqlite3.connect(f'file:{db}?mode=ro', uri=True)
     try:
-        defs = {}
-        try:
-            defs = {r[0]: r[1] for r in con.execute(
-                'SELECT topic_type, encoded_message_definition FROM message_definitions')}
-        except sqlite3.DatabaseError:
-            pass
         channels = {}
         for tid, name, typ, fmt, qos in con.execute(
                 'SELECT id, name, type, serialization_format, offered_qos_profiles FROM topics'):
@@ -302,7 +313,7 @@ def _scan_sqlite(db: Path) -> Dict[int, RecoveredChannel]:
                 q = parse_qos(qos) if qos else []
             except Exception:
                 q = []
-            channels[tid] = RecoveredChannel(name, typ, defs.get(typ, ''), fmt, q)
+            channels[tid] = RecoveredChannel(name, typ, fmt, q)
         for tid, t, data in con.execute('SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp'):
             if tid in channels:
                 channels[tid].messages.append((t, bytes(data)))
@@ -314,55 +325,93 @@ def _scan_sqlite(db: Path) -> Dict[int, RecoveredChannel]:
 @dataclass
 class RecoveryResult:
     source: Path
-    output: Path
+    output: Optional[Path]          # None: the bag was complete, nothing written
     counts: Dict[str, int]
     skipped: Dict[str, str]      # topic -> why it could not be written
     truncated_bytes: int = 0
+    replaced: bool = False          # an earlier recovery of the same bag was replaced
+
+
+def _is_complete(path: Path) -> bool:
+    try:
+        open_reader(path).close()
+        return True
+    except BagError:
+        return False
+
+
+def _recovered_from(out: Path) -> Optional[str]:
+    """The source recorded in an earlier recovery's metadata.yaml (None: not a recovery written here)."""
+    import yaml
+    try:
+        info = yaml.safe_load((out / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        return (info.get('custom_data') or {}).get(RECOVERED_FROM_KEY)
+    except Exception:
+        return None
 
 
 def recover_bag(path, out=None) -> RecoveryResult:
     """Rewrite what an unclosed bag holds into a complete bag (default ``<path>_recovered``).
 
-    MCAP: every complete chunk is kept; the chunk being filled when the recorder died (< 1 MiB, the recorder
-    flushes the file every 0.5 s) is lost. sqlite3: every committed transaction is kept (the recorder commits
-    every 0.5 s).
+    MCAP: every complete chunk is kept (the recorder writes one at least every FLUSH_PERIOD_S = 0.1 s);
+    sqlite3: every committed transaction (committed as often). Idempotent: a bag that is complete is left alone,
+    and an earlier recovery of the same bag is replaced (written next to it first, so a failure leaves it intact);
+    any other existing output is refused.
     """
+    import shutil
     from rosbags.rosbag2 import StoragePlugin, Writer
     path = Path(path)
+    if path.is_file():
+        path = path.parent
+    if not path.exists():
+        raise BagError(f'bag {path} does not exist')
     storage, kind = find_storage_file(path)
     if storage is None:
         raise BagError(f'{path}: no .mcap or .db3 file to recover')
+    if _is_complete(path):
+        return RecoveryResult(path, None, read_summary(path).counts, {})
+    out = Path(out) if out else path.with_name(path.name + '_recovered')
+    if out.resolve() == path.resolve():
+        raise BagError(f'the recovered bag cannot replace its source {path}: choose another -o')
+    replaced = out.exists()
+    if replaced and _recovered_from(out) != str(path.resolve()):
+        raise BagError(f'{out} exists and is not a recovery of {path}: remove it or choose another -o')
     stats = {'messages': 0, 'chunks': 0, 'truncated_bytes': 0}
     if kind == 'mcap':
-        data = storage.read_bytes()
-        if data[:8] != MCAP_MAGIC:
-            raise BagError(f'{storage}: not an MCAP file (bad magic)')
-        channels: Dict[int, RecoveredChannel] = {}
-        _scan_mcap(data, {}, channels, stats, top=True)
+        channels = _scan_mcap(storage, stats)
     else:
         try:
             channels = _scan_sqlite(storage)
         except sqlite3.DatabaseError as e:
             raise BagError(f'{storage}: sqlite3 database unreadable ({e})') from None
-    out = Path(out) if out else path.with_name(path.name + '_recovered')
-    writer = Writer(out, version=8, storage_plugin=StoragePlugin.MCAP if kind == 'mcap' else StoragePlugin.SQLITE3)
+    # written in a hidden sibling directory under its final name (rosbags names the storage file after it),
+    # then moved into place: a failed recovery never destroys an earlier one
+    staging = out.with_name(f'.{out.name}.partial')
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    writer = Writer(staging / out.name, version=8,
+                    storage_plugin=StoragePlugin.MCAP if kind == 'mcap' else StoragePlugin.SQLITE3)
+    writer.set_custom_data(RECOVERED_FROM_KEY, str(path.resolve()))
     writer.open()
     counts, skipped = {}, {}
     try:
         merged = []
         for ch in channels.values():
-            if has_definition(ch.msgtype):
-                conn = writer.add_connection(ch.topic, ch.msgtype, typestore=typestore(),
-                                             serialization_format=ch.encoding or 'cdr',
-                                             offered_qos_profiles=ch.qos)
-            else:
+            if not has_definition(ch.msgtype):
                 skipped[ch.topic] = f'type {ch.msgtype!r} has no definition in the ROS 2 Jazzy type store'
                 continue
+            conn = writer.add_connection(ch.topic, ch.msgtype, typestore=typestore(),
+                                         serialization_format=ch.encoding or 'cdr', offered_qos_profiles=ch.qos)
             counts[ch.topic] = counts.get(ch.topic, 0) + len(ch.messages)
-            merged.extend((t, conn, d) for t, d in ch.messages)
-        merged.sort(key=lambda x: x[0])
-        for t, conn, d in merged:
+            merged.extend((t, conn.id, conn, d) for t, d in ch.messages)
+        merged.sort(key=lambda x: (x[0], x[1]))
+        for t, _, conn, d in merged:
             writer.write(conn, t, d)
     finally:
         writer.close()
-    return RecoveryResult(path, out, counts, skipped, stats['truncated_bytes'])
+    if replaced:
+        shutil.rmtree(out)
+    (staging / out.name).rename(out)
+    staging.rmdir()
+    return RecoveryResult(path, out, counts, skipped, stats['truncated_bytes'], replaced)
+

@@ -15,8 +15,10 @@
 - Timestamps: ``--time sim`` (default) stamps each message with the latest /clock received (the emulator is the
   clock, so a bag replays on sim-time pacing; without any /clock publisher for 1 s it falls back to wall time);
   ``--time wall`` uses the receive wall time, like ros2 bag.
-- SIGINT/SIGTERM close the bag cleanly and print the message counts. The file is flushed (MCAP) or committed
-  (sqlite3) every 0.5 s, so after a SIGKILL ``--recover`` gets back everything up to the last complete chunk.
+- SIGINT/SIGTERM close the bag cleanly and print the message counts. Every 0.1 s of wall time the MCAP chunk
+  being filled is closed and the file flushed (sqlite3: committed), so a SIGKILL loses at most the messages
+  received in the last 0.1 s (plus any writer backlog); ``--recover`` gets back everything before that.
+  ``--recover`` is idempotent: a complete bag is left alone, an earlier recovery of the same bag is replaced.
 """
 import argparse
 import collections
@@ -33,10 +35,10 @@ from rclpy.node import Node
 
 from crawler_msgs_py.layout import Topics
 
-from .bag_common import (CONTRACT_LATCHED, CONTRACT_TYPES, BagError, UnknownTypeError, clock_ns_from_cdr, has_definition, import_msg_type,
-                         make_executor, qos_to_rosbags, recover_bag, subscription_qos_for, typestore)
+from .bag_common import (CONTRACT_LATCHED, CONTRACT_TYPES, FLUSH_PERIOD_S, BagError, UnknownTypeError,
+                         clock_ns_from_cdr, has_definition, import_msg_type, make_durable, make_executor,
+                         qos_to_rosbags, recover_bag, subscription_qos_for, typestore)
 
-_FLUSH_PERIOD_S = 0.5
 _WRITER_PERIOD_S = 0.01
 _ADD = object()
 _CLOCK_WAIT_NS = 1_000_000_000
@@ -236,8 +238,12 @@ class BagRecorder(Node):
 
     def _drain_queue(self):
         q = self._queue
+        n = 0
         while q:
             self._handle(q.popleft())
+            n += 1
+            if n % 512 == 0:     # a long backlog (machine under load) must not hold back the flush
+                self._housekeeping()
         self._housekeeping()
 
     def _handle(self, item):
@@ -270,10 +276,10 @@ class BagRecorder(Node):
             for p in pending:
                 self._write(p[0], p[2], p[3])
             pending.clear()
-        if time.monotonic() - self._last_flush > _FLUSH_PERIOD_S:
+        if time.monotonic() - self._last_flush >= FLUSH_PERIOD_S:
             self._last_flush = time.monotonic()
             try:
-                self._flush()
+                make_durable(self._writer)
             except Exception as e:
                 self._log(f'[bag_record] flush failed: {e}')
 
@@ -291,14 +297,6 @@ class BagRecorder(Node):
     def _write(self, name, t, data):
         self._writer.write(self._conns[name], int(t), data)
         self.written[name] += 1
-
-    def _flush(self):
-        """Make what is written durable for a reader after a SIGKILL (see --recover)."""
-        storage = getattr(self._writer, 'storage', None)
-        if hasattr(storage, 'bio'):
-            storage.bio.flush()
-        elif hasattr(storage, 'conn'):
-            storage.conn.commit()
 
     # ------------------------------------------------------------------ status / close
     @property
@@ -365,7 +363,11 @@ def main(argv=None) -> int:
         except BagError as e:
             print(f'[bag_record] ERROR: {e}', file=sys.stderr)
             return 1
+        if res.output is None:
+            print(f'[bag_record] {res.source} is complete (closed by its recorder): nothing to recover')
+            return 0
         print(f'[bag_record] recovered {res.source} -> {res.output}'
+              f'{" (replacing an earlier recovery)" if res.replaced else ""}'
               f' ({res.truncated_bytes} trailing bytes of an unfinished chunk dropped)')
         for t, n in sorted(res.counts.items()):
             print(f'[bag_record]   {t:32s} {n:8d} messages')

@@ -260,43 +260,6 @@ def _env(ctx):
     return env
 
 
-@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
-def test_sigkilled_recorder_leaves_a_recoverable_bag(ros_context, tmp_path, storage):
-    """SIGKILL: no metadata, no MCAP summary. --recover keeps every complete chunk (MCAP) / commit (sqlite3)."""
-    from rclpy.executors import SingleThreadedExecutor
-    from crawler_bringup.bag_common import BagError, open_reader, read_messages, read_summary
-    bag = tmp_path / 'bag'
-    proc = subprocess.Popen([sys.executable, '-m', 'crawler_bringup.bag_record', '-o', str(bag), '-s', storage,
-                             'joint_states'], cwd=ROOT, env=_env(ros_context), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    n = 5000
-    try:
-        th, pub = _publish_stream(ros_context, n, with_clock=False)
-        ex = SingleThreadedExecutor(context=ros_context)
-        ex.add_node(pub)
-        assert _spin_until(ex, lambda: pub.count_subscribers('joint_states') > 0, timeout_s=30), \
-            'recorder process never subscribed'
-        time.sleep(0.5)
-        pub.ready.set()
-        th.join()
-        time.sleep(1.0)   # > one flush period: what was received is on disk
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(10)
-    with pytest.raises(BagError, match='recover'):
-        open_reader(bag)
-    r = subprocess.run([sys.executable, '-m', 'crawler_bringup.bag_record', '--recover', str(bag)],
-                       capture_output=True, text=True, timeout=60, cwd=ROOT, env=_env(ros_context))
-    assert r.returncode == 0, r.stderr
-    out = tmp_path / 'bag_recovered'
-    got = read_summary(out).counts.get('/joint_states', 0)
-    # MCAP loses at most the unfinished chunk (1 MiB, ~1500 JointState samples); sqlite3 only the last 0.5 s
-    assert got >= n - 1600, f'recovered {got} of {n} samples'
-    pos = [m.position[0] for _, _, m in read_messages(out)]
-    assert pos == [float(i) for i in range(1, len(pos) + 1)], 'recovered bag is not the recorded prefix'
-    pub.destroy_node()
-
-
 def test_sigterm_closes_the_bag_cleanly_and_prints_counts(ros_context, tmp_path):
     from rclpy.executors import SingleThreadedExecutor
     from crawler_bringup.bag_common import read_summary
