@@ -51,10 +51,11 @@ CONTRACT_TYPES = {
     'velocity_envelope/vx_wz': 'geometry_msgs/msg/PolygonStamped',
     'velocity_envelope/vy_wz': 'geometry_msgs/msg/PolygonStamped', 'odom': 'nav_msgs/msg/Odometry',
     'odom/stage1': 'nav_msgs/msg/Odometry', 'ground_truth/odom': 'nav_msgs/msg/Odometry',
-    'diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    'diagnostics': 'diagnostic_msgs/msg/DiagnosticArray', 'robot_description': 'std_msgs/msg/String',
 }
 CONTRACT_LATCHED = frozenset({'safety_value', 'leg_loss', 'leg_loss/detected', 'velocity_envelope/vx_vy',
-                              'velocity_envelope/vx_wz', 'velocity_envelope/vy_wz'})
+                              'velocity_envelope/vx_wz', 'velocity_envelope/vy_wz',
+                              'robot_description'})
 
 
 def has_definition(type_name: str) -> bool:

@@ -41,6 +41,8 @@ from .bag_common import (CONTRACT_LATCHED, CONTRACT_TYPES, FLUSH_PERIOD_S, BagEr
 
 _WRITER_PERIOD_S = 0.01
 _ADD = object()
+ROBOT_DESCRIPTION = 'robot_description'
+TF_TOPIC, TF_STATIC_TOPIC = '/tf', '/tf_static'
 _CLOCK_WAIT_NS = 1_000_000_000
 
 
@@ -50,7 +52,7 @@ class BagRecorder(Node):
     def __init__(self, out, topics: Optional[Iterable[str]] = None, record_all: bool = False,
                  storage: str = 'mcap', time_source: str = 'sim', node_name: str = 'bag_record',
                  context=None, discovery_period_s: float = 0.25, log=print, threaded: bool = True,
-                 presubscribe: bool = True, **node_kwargs):
+                 presubscribe: bool = True, derive_tf: bool = False, tf_period_s: float = 0.02, **node_kwargs):
         super().__init__(node_name, context=context, **node_kwargs)
         from rosbags.rosbag2 import StoragePlugin, Writer
         if storage not in ('mcap', 'sqlite3'):
@@ -60,8 +62,9 @@ class BagRecorder(Node):
         self._log = log
         self.out = Path(out)
         self.record_all = record_all
-        wanted = list(Topics.contract() if topics is None else topics)
-        self.wanted = [self._resolve(t) for t in wanted]
+        # the contract, and the robot model hw_sim publishes latched (viewers need it next to /tf)
+        wanted = list((*Topics.contract(), ROBOT_DESCRIPTION) if topics is None else topics)
+        self.wanted = list(dict.fromkeys(self._resolve(t) for t in wanted))
         self.time_source = time_source
         # With threaded=True every writer call happens in the writer thread (sqlite3 objects are bound to the
         # thread that created them).
@@ -79,6 +82,7 @@ class BagRecorder(Node):
         self._closed = False
         self._added = set()       # topics whose bag connection is queued
         self._mismatch = set()
+        self._tf = _TfDeriver(self, tf_period_s) if derive_tf else None
         # deque.append is atomic and wakes nobody: the writer thread drains it every few ms (no GIL ping-pong
         # per message). In-process use next to other nodes (threaded=False) writes in the callback instead.
         self._queue: 'collections.deque' = collections.deque()
@@ -261,6 +265,8 @@ class BagRecorder(Node):
                 self._write(p[0], t, p[3])
             self._pending.clear()
             self._write(name, t, data)
+            if self._tf is not None:
+                self._tf.after(name, t, data)
         except Exception as e:     # report, keep the recording alive
             self.error = f'{type(e).__name__}: {e}'
             self._log(f'[bag_record] write failed: {self.error}')
@@ -335,6 +341,84 @@ class BagRecorder(Node):
         return dict(self.written)
 
 
+class _TfDeriver:
+    """Writes /tf (body pose + revolute joints, every ``period_s`` of bag time) and, once, /tf_static (fixed
+    joints) into the recorder's bag from the messages it records (crawler_bringup.bag_tf). The body pose is
+    odom -> base_link from the odometry when it is recorded (what the odometry node puts on /tf where tf2_msgs
+    imports), else world -> base_link from ground_truth/odom. The URDF is the recorded robot_description; if none
+    arrived before the first transform, crawler_description's URDF is written as robot_description too."""
+
+    def __init__(self, rec: 'BagRecorder', period_s: float):
+        self.rec = rec
+        self.period_ns = int(period_s * 1e9)
+        self.js_topic = rec._resolve(Topics.JOINT_STATES)
+        self.odom_topic = rec._resolve(Topics.ODOM)
+        self.gt_topic = rec._resolve(Topics.GROUND_TRUTH)
+        self.rd_topic = rec._resolve(ROBOT_DESCRIPTION)
+        self.latest: Dict[str, bytes] = {}
+        self.next_ns = None
+        self.tree = None
+        self.conn = None
+
+    def after(self, name, t, data):
+        if name in (self.js_topic, self.odom_topic, self.gt_topic, self.rd_topic):
+            self.latest[name] = data
+        elif name in (TF_TOPIC, TF_STATIC_TOPIC):
+            return
+        rec = self.rec
+        if TF_TOPIC in rec._subs:      # the graph publishes /tf itself: record that, derive nothing
+            return
+        pose = self.odom_topic if self.odom_topic in rec._added else self.gt_topic
+        if self.js_topic not in self.latest or pose not in self.latest or (self.next_ns is not None
+                                                                          and t < self.next_ns):
+            return
+        self.next_ns = t + self.period_ns
+        from .bag_tf import UrdfTree, body_transform, tf_message
+        ts = typestore()
+        if self.tree is None:
+            self._start(ts, t, UrdfTree, tf_message)
+        js = ts.deserialize_cdr(self.latest[self.js_topic], 'sensor_msgs/msg/JointState')
+        od = ts.deserialize_cdr(self.latest[pose], 'nav_msgs/msg/Odometry')
+        msg = tf_message(ts, t, [body_transform(od), *self.tree.moving(dict(zip(js.name, js.position)))])
+        rec._writer.write(self.conn, t, ts.serialize_cdr(msg, 'tf2_msgs/msg/TFMessage'))
+        rec.written[TF_TOPIC] = rec.written.get(TF_TOPIC, 0) + 1
+
+    def _start(self, ts, t, UrdfTree, tf_message):
+        rec = self.rec
+        urdf = None
+        if self.rd_topic in self.latest:
+            urdf = ts.deserialize_cdr(self.latest[self.rd_topic], 'std_msgs/msg/String').data
+        else:
+            from crawler_description.model import RobotModel
+            from crawler_description.urdf import urdf_string
+            urdf = urdf_string(RobotModel.from_yaml())
+            rec._log('[bag_record] no robot_description recorded yet: writing crawler_description\'s URDF')
+            if self.rd_topic not in rec._conns:
+                rec._conns[self.rd_topic] = rec._writer.add_connection(
+                    self.rd_topic, 'std_msgs/msg/String', typestore=ts, offered_qos_profiles=[_latched_qos()])
+                rec.types[self.rd_topic] = 'std_msgs/msg/String'
+                rec._added.add(self.rd_topic)
+            rec._writer.write(rec._conns[self.rd_topic], t,
+                              ts.serialize_cdr(ts.types['std_msgs/msg/String'](data=urdf), 'std_msgs/msg/String'))
+            rec.written[self.rd_topic] = rec.written.get(self.rd_topic, 0) + 1
+        self.tree = UrdfTree(urdf)
+        static = rec._writer.add_connection(TF_STATIC_TOPIC, 'tf2_msgs/msg/TFMessage', typestore=ts,
+                                            offered_qos_profiles=[_latched_qos()])
+        rec._writer.write(static, t, ts.serialize_cdr(tf_message(ts, t, self.tree.static()),
+                                                      'tf2_msgs/msg/TFMessage'))
+        rec.written[TF_STATIC_TOPIC] = 1
+        rec.types[TF_STATIC_TOPIC] = rec.types[TF_TOPIC] = 'tf2_msgs/msg/TFMessage'
+        rec._added |= {TF_STATIC_TOPIC, TF_TOPIC}
+        self.conn = rec._writer.add_connection(TF_TOPIC, 'tf2_msgs/msg/TFMessage', typestore=ts)
+
+
+def _latched_qos():
+    """Offered QoS of a latched publisher (reliable, transient local), so a player republishes it latched."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+    return Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, QosTime(0, 0),
+               QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False)
+
+
 def default_bag_name() -> str:
     return datetime.datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
 
@@ -349,6 +433,9 @@ def build_parser():
     p.add_argument('--time', choices=('sim', 'wall'), default='sim',
                    help='message timestamps: latest /clock (default) or receive wall time')
     p.add_argument('--duration', type=float, default=0.0, help='stop after this many wall seconds (0 = never)')
+    p.add_argument('--tf', action='store_true',
+                   help='also write /tf and /tf_static computed from odom (else ground_truth/odom), joint_states '
+                        'and robot_description, where no node can publish tf2_msgs (PyPI wheels)')
     p.add_argument('--recover', metavar='BAG', help='rewrite a bag whose recorder was killed, then exit')
     return p
 
@@ -381,7 +468,7 @@ def main(argv=None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     rec = None
     try:
-        rec = BagRecorder(args.output or default_bag_name(), topics=args.topics or None, record_all=args.all,
+        rec = BagRecorder(args.output or default_bag_name(), topics=args.topics or None, record_all=args.all, derive_tf=args.tf,
                           storage=args.storage, time_source=args.time)
         ex = make_executor()
         ex.add_node(rec)

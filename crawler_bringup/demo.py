@@ -79,7 +79,8 @@ class InProcessGraph:
         if bag_dir is not None:
             from .bag_record import BagRecorder
             # synchronous writes: in one process with the other nodes a writer thread only adds GIL hand-offs
-            self.rec = self._add(BagRecorder(bag_dir, context=ctx, log=log, threaded=False))
+            # /tf and /tf_static derived from odom and joint_states: Foxglove shows the robot walking in the bag
+            self.rec = self._add(BagRecorder(bag_dir, context=ctx, log=log, threaded=False, derive_tf=True))
         self.cmds = None
         if timeline is not None:
             from .command_script import make_node
