@@ -1,6 +1,6 @@
 """bag_record: record topics of the graph into a rosbag2 bag (MCAP default, sqlite3 by option) with rosbags.
 
-    crawler-bag-record [-o BAG] [--storage mcap|sqlite3] [--all | TOPIC ...] [--time sim|wall] [--duration S]
+    crawler-bag-record [-o BAG] [--storage mcap|sqlite3] [--all | TOPIC ...] [--time sim|wall] [--duration S] [--tf]
     crawler-bag-record --recover BAG [-o OUT]          # rewrite a bag whose recorder was killed
 
 - Default topics: every topic of the contract (``Topics.contract()``); ``--all`` records whatever the graph has.
@@ -43,6 +43,7 @@ _WRITER_PERIOD_S = 0.01
 _ADD = object()
 ROBOT_DESCRIPTION = 'robot_description'
 TF_TOPIC, TF_STATIC_TOPIC = '/tf', '/tf_static'
+READY_TEXT = '[bag_record] ready'    # printed once the recorder is subscribed (see main)
 _CLOCK_WAIT_NS = 1_000_000_000
 
 
@@ -472,6 +473,9 @@ def main(argv=None) -> int:
                           storage=args.storage, time_source=args.time)
         ex = make_executor()
         ex.add_node(rec)
+        # A supervisor (bringup) starts the publishers after this line: the subscriptions then exist before the
+        # first message, so the bag starts with the first message of every topic.
+        print(f'{READY_TEXT}: subscribed to {len(rec._subs)} topics, writing {rec.out}', flush=True)
         t_end = time.monotonic() + args.duration if args.duration > 0 else float('inf')
         while not stop.is_set() and time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.1)

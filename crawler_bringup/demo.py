@@ -7,7 +7,7 @@ The three nodes (hw_sim in lockstep mode, walking_layer, leg_odometry), the bag 
 run in ONE process and one executor (rclpy's EventsExecutor; no discovery races; lockstep makes the result
 independent of the machine's speed and load, up to the sim step at which a command of the timeline lands). The course (params/commands/demo_course.yaml): flat walk, a turn on the spot and back, over a
 3 cm step, front-left leg lost, then recovered. Progress is printed while it runs. Output in ``--out``:
-``bag/`` (MCAP, every contract topic), ``report.md``, ``gait_diagram.png``, ``trajectory.png``,
+``bag/`` (MCAP, every contract topic, robot_description, /tf_static and /tf for Foxglove), ``report.md``, ``gait_diagram.png``, ``trajectory.png``,
 ``odometry_errors.json``, ``frame_*.png`` and ``robot.gif`` (PyBullet ER_TINY_RENDERER, DIRECT mode).
 """
 import argparse

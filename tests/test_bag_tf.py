@@ -41,7 +41,9 @@ def test_tf_tree_from_the_urdf_reproduces_the_forward_kinematics():
 
 
 @pytest.mark.ros
-def test_demo_bag_carries_robot_description_and_tf(tmp_path, monkeypatch):
+def test_demo_bag_starts_with_the_first_message_and_carries_the_robot(tmp_path, monkeypatch):
+    """The recorder is subscribed before the emulator steps: the bag starts at the first /clock and joint_states
+    sample, and joint_commands answer every sample from the first one on (lockstep)."""
     pytest.importorskip('crawler_walking.node')
     from rosbags.rosbag2 import Reader
     from conftest import unique_domain_id
@@ -54,6 +56,14 @@ def test_demo_bag_carries_robot_description_and_tf(tmp_path, monkeypatch):
     bag = out / 'bag'
     with Reader(bag) as r:
         conns = {c.topic: c for c in r.connections}
+    clock = [m.clock.sec * 10**9 + m.clock.nanosec for _, _, m in read_messages(bag, ['/clock'])]
+    js = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, _, m in read_messages(bag, ['/joint_states'])]
+    cmd_t = [t for _, t, _ in read_messages(bag, ['/joint_commands'], deserialize=False)]
+    assert clock[0] == 0 and js[0] == 0, f'recording misses the start: first /clock {clock[0]} ns, ' \
+        f'first joint_states stamp {js[0]} ns'
+    assert len(clock) == len(js) == 501, f'0.5 s at 1 kHz: {len(clock)} /clock, {len(js)} joint_states'
+    assert cmd_t and cmd_t[0] <= 1_000_000 and len(cmd_t) >= len(js) - 2, \
+        f'joint_commands start at {cmd_t[:1]} ns with {len(cmd_t)} messages for {len(js)} samples'
     for topic, msgtype in (('/robot_description', 'std_msgs/msg/String'), ('/tf', 'tf2_msgs/msg/TFMessage'),
                            ('/tf_static', 'tf2_msgs/msg/TFMessage')):
         assert topic in conns and conns[topic].msgtype == msgtype, \
