@@ -240,6 +240,17 @@ def make_durable(writer) -> None:
         storage.conn.commit()
 
 
+def prepare_for_recording(writer) -> None:
+    """Right after ``writer.open()``: sqlite3 commits without fsync (``PRAGMA synchronous=OFF``, rosbag2's own
+    default for its sqlite3 writer). A commit then costs no disk wait: with fsync it took 13-35 ms on a quiet
+    disk and up to hundreds of ms on a busy one, with the writer thread blocked and the messages of that time
+    queued in memory. A SIGKILL still loses nothing committed (the data is in the operating system); only a
+    power loss may. Uses the storage object's ``conn`` like make_durable."""
+    storage = writer.storage
+    if storage is not None and not hasattr(storage, 'close_chunk'):
+        storage.conn.execute('PRAGMA synchronous=OFF')
+
+
 # --------------------------------------------------------------------------- recovery after SIGKILL
 RECOVERED_FROM_KEY = 'crawler.recovered_from'
 
@@ -304,8 +315,20 @@ def _scan_mcap(storage: Path, stats: dict) -> Dict[int, RecoveredChannel]:
 
 
 def _scan_sqlite(db: Path) -> Dict[int, RecoveredChannel]:
+    """Every committed message. A killed writer leaves its open transaction in a hot journal that sqlite rolls
+    back on opening, which needs write access: done on a copy, the source bag stays as the kill left it."""
+    import shutil
+    import tempfile
+    with tempfile.TemporaryDirectory(prefix='crawler_recover_') as tmp:
+        copy = Path(tmp) / db.name
+        for f in db.parent.glob(db.name + '*'):     # the database and its -journal / -wal
+            shutil.copy2(f, Path(tmp) / f.name)
+        return _read_sqlite(copy)
+
+
+def _read_sqlite(db: Path) -> Dict[int, RecoveredChannel]:
     from rosbags.rosbag2.metadata import parse_qos
-    con = sqlite3.connect(f'file:{db}?mode=ro', uri=True)
+    con = sqlite3.connect(str(db))
     try:
         channels = {}
         for tid, name, typ, fmt, qos in con.execute(

@@ -37,13 +37,14 @@ from crawler_msgs_py.layout import Topics
 
 from .bag_common import (CONTRACT_LATCHED, CONTRACT_TYPES, FLUSH_PERIOD_S, BagError, UnknownTypeError,
                          clock_ns_from_cdr, has_definition, import_msg_type, make_durable, make_executor,
-                         qos_to_rosbags, recover_bag, subscription_qos_for, typestore)
+                         prepare_for_recording, qos_to_rosbags, recover_bag, subscription_qos_for, typestore)
 
 _WRITER_PERIOD_S = 0.01
 _ADD = object()
 ROBOT_DESCRIPTION = 'robot_description'
 TF_TOPIC, TF_STATIC_TOPIC = '/tf', '/tf_static'
 READY_TEXT = '[bag_record] ready'    # printed once the recorder is subscribed (see main)
+STATUS_TEXT = '[bag_record] status'  # --status-period: counts received and on disk (safe from a SIGKILL)
 _CLOCK_WAIT_NS = 1_000_000_000
 
 
@@ -53,7 +54,8 @@ class BagRecorder(Node):
     def __init__(self, out, topics: Optional[Iterable[str]] = None, record_all: bool = False,
                  storage: str = 'mcap', time_source: str = 'sim', node_name: str = 'bag_record',
                  context=None, discovery_period_s: float = 0.25, log=print, threaded: bool = True,
-                 presubscribe: bool = True, derive_tf: bool = False, tf_period_s: float = 0.02, **node_kwargs):
+                 presubscribe: bool = True, derive_tf: bool = False, tf_period_s: float = 0.02,
+                 status_period_s: float = 0.0, **node_kwargs):
         super().__init__(node_name, context=context, **node_kwargs)
         from rosbags.rosbag2 import StoragePlugin, Writer
         if storage not in ('mcap', 'sqlite3'):
@@ -61,6 +63,10 @@ class BagRecorder(Node):
         if time_source not in ('sim', 'wall'):
             raise BagError(f'unknown time source {time_source!r}: expected sim or wall')
         self._log = log
+        # The Jazzy type store takes seconds to load (3.3 s measured on a loaded machine). Loaded by the first
+        # bag connection in the writer thread, it held every message of those seconds in memory, where a SIGKILL
+        # lost them all: load it before subscribing.
+        typestore()
         self.out = Path(out)
         self.record_all = record_all
         # the contract, and the robot model hw_sim publishes latched (viewers need it next to /tf)
@@ -84,6 +90,9 @@ class BagRecorder(Node):
         self._added = set()       # topics whose bag connection is queued
         self._mismatch = set()
         self._tf = _TfDeriver(self, tf_period_s) if derive_tf else None
+        self.durable = 0                   # messages a SIGKILL can no longer lose
+        self._status_period_s = status_period_s
+        self._last_status = 0.0
         # deque.append is atomic and wakes nobody: the writer thread drains it every few ms (no GIL ping-pong
         # per message). In-process use next to other nodes (threaded=False) writes in the callback instead.
         self._queue: 'collections.deque' = collections.deque()
@@ -226,6 +235,7 @@ class BagRecorder(Node):
     def _open(self):
         try:
             self._writer.open()
+            prepare_for_recording(self._writer)
         except Exception as e:   # e.g. the output directory exists: rosbags refuses to overwrite
             self.error = f'cannot create bag {self.out}: {e}'
         self._last_flush = time.monotonic()
@@ -287,8 +297,12 @@ class BagRecorder(Node):
             self._last_flush = time.monotonic()
             try:
                 make_durable(self._writer)
+                self.durable = sum(self.written.values())
             except Exception as e:
                 self._log(f'[bag_record] flush failed: {e}')
+            if self._status_period_s > 0 and self._last_flush - self._last_status >= self._status_period_s:
+                self._last_status = self._last_flush
+                self._log(f'{STATUS_TEXT}: {sum(self.received.values())} received, {self.durable} durable')
 
     def _finish(self):
         try:
@@ -360,6 +374,10 @@ class _TfDeriver:
         self.next_ns = None
         self.tree = None
         self.conn = None
+        # rosbags generates each type's (de)serializer on first use (~1 s here): now, not in the middle of the run
+        for name in ('sensor_msgs/msg/JointState', 'nav_msgs/msg/Odometry', 'std_msgs/msg/String',
+                     'tf2_msgs/msg/TFMessage'):
+            typestore().get_msgdef(name)
 
     def after(self, name, t, data):
         if name in (self.js_topic, self.odom_topic, self.gt_topic, self.rd_topic):
@@ -437,6 +455,8 @@ def build_parser():
     p.add_argument('--tf', action='store_true',
                    help='also write /tf and /tf_static computed from odom (else ground_truth/odom), joint_states '
                         'and robot_description, where no node can publish tf2_msgs (PyPI wheels)')
+    p.add_argument('--status-period', type=float, default=0.0, metavar='S',
+                   help='print the messages received and durable (safe from a SIGKILL) every S wall seconds')
     p.add_argument('--recover', metavar='BAG', help='rewrite a bag whose recorder was killed, then exit')
     return p
 
@@ -469,8 +489,9 @@ def main(argv=None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     rec = None
     try:
-        rec = BagRecorder(args.output or default_bag_name(), topics=args.topics or None, record_all=args.all, derive_tf=args.tf,
-                          storage=args.storage, time_source=args.time)
+        rec = BagRecorder(args.output or default_bag_name(), topics=args.topics or None, record_all=args.all,
+                          derive_tf=args.tf, status_period_s=args.status_period, storage=args.storage,
+                          time_source=args.time, log=lambda line: print(line, flush=True))
         ex = make_executor()
         ex.add_node(rec)
         # A supervisor (bringup) starts the publishers after this line: the subscriptions then exist before the
