@@ -6,6 +6,12 @@ Per storage (mcap, sqlite3) and run: ``crawler-bag-record joint_states /clock`` 
 1 kHz JointState + /clock stream, is SIGKILLed after ~1.5 s, then ``--recover``; the loss is the last published
 sample index minus the last recovered one, in ms at 1 kHz. It includes the DDS delivery lag (messages in flight),
 so it bounds from above what the recorder itself lost. ``--hogs N`` runs N busy-loop processes meanwhile.
+
+Measured on the shared 2-core machine (load average ~12 from other work), loss in ms per run:
+  --hogs 0: mcap [8, 1, 32, 209], sqlite3 [29, 8, 20, 6]
+  --hogs 2: mcap [159, 0, 110],   sqlite3 [0, 29, 147]
+Before (type store loaded by the first write, fsync per sqlite3 commit): mcap [235, 44, 1500], sqlite3
+[1476, 360, 1389] with 2 hogs; mcap [60, 67, 596], sqlite3 [777, 728, 954] without.
 """
 import argparse
 import os

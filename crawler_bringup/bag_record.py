@@ -13,8 +13,12 @@
   transient-local when the publishers are latched. The publishers' QoS goes into the bag (offered_qos_profiles).
 - Writing happens in a separate thread; the executor thread only queues bytes.
 - Timestamps: ``--time sim`` (default) stamps each message with the latest /clock received (the emulator is the
-  clock, so a bag replays on sim-time pacing; without any /clock publisher for 1 s it falls back to wall time);
-  ``--time wall`` uses the receive wall time, like ros2 bag.
+  clock, so a bag replays on sim-time pacing; without any /clock publisher for ``--clock-wait`` s, default 1, it
+  falls back to wall time); ``--time wall`` uses the receive wall time, like ros2 bag.
+- Start: the type store is loaded and the contract topics subscribed, then ``[bag_record] ready`` is printed. A
+  bag starts with the first message of every topic when the publishers start after that line and wait for
+  their subscriptions to match before publishing (a publisher that sends at once loses its first ~40 ms to DDS
+  matching, bench/bag_record_start.py). Until the first /clock, messages are held and get its stamp.
 - SIGINT/SIGTERM close the bag cleanly and print the message counts. Every 0.1 s of wall time the MCAP chunk
   being filled is closed and the file flushed (sqlite3: committed), so a SIGKILL loses at most the messages
   received in the last 0.1 s (plus any writer backlog); ``--recover`` gets back everything before that.
@@ -45,7 +49,6 @@ ROBOT_DESCRIPTION = 'robot_description'
 TF_TOPIC, TF_STATIC_TOPIC = '/tf', '/tf_static'
 READY_TEXT = '[bag_record] ready'    # printed once the recorder is subscribed (see main)
 STATUS_TEXT = '[bag_record] status'  # --status-period: counts received and on disk (safe from a SIGKILL)
-_CLOCK_WAIT_NS = 1_000_000_000
 
 
 class BagRecorder(Node):
@@ -55,7 +58,7 @@ class BagRecorder(Node):
                  storage: str = 'mcap', time_source: str = 'sim', node_name: str = 'bag_record',
                  context=None, discovery_period_s: float = 0.25, log=print, threaded: bool = True,
                  presubscribe: bool = True, derive_tf: bool = False, tf_period_s: float = 0.02,
-                 status_period_s: float = 0.0, **node_kwargs):
+                 status_period_s: float = 0.0, clock_wait_s: float = 1.0, **node_kwargs):
         super().__init__(node_name, context=context, **node_kwargs)
         from rosbags.rosbag2 import StoragePlugin, Writer
         if storage not in ('mcap', 'sqlite3'):
@@ -91,6 +94,7 @@ class BagRecorder(Node):
         self._mismatch = set()
         self._tf = _TfDeriver(self, tf_period_s) if derive_tf else None
         self.durable = 0                   # messages a SIGKILL can no longer lose
+        self._clock_wait_ns = int(clock_wait_s * 1e9)
         self._status_period_s = status_period_s
         self._last_status = 0.0
         # deque.append is atomic and wakes nobody: the writer thread drains it every few ms (no GIL ping-pong
@@ -286,10 +290,10 @@ class BagRecorder(Node):
 
     def _housekeeping(self):
         pending = self._pending
-        if pending and not self._clock_in_graph and time.time_ns() - pending[0][2] > _CLOCK_WAIT_NS:
+        if pending and not self._clock_in_graph and time.time_ns() - pending[0][2] > self._clock_wait_ns:
             # No /clock in the graph: sim time cannot be had, fall back to receive wall time.
             self.time_source = 'wall'
-            self._log('[bag_record] no /clock publisher for 1 s: stamping with wall time')
+            self._log(f'[bag_record] no /clock publisher for {self._clock_wait_ns / 1e9:g} s: stamping with wall time')
             for p in pending:
                 self._write(p[0], p[2], p[3])
             pending.clear()
@@ -455,6 +459,9 @@ def build_parser():
     p.add_argument('--tf', action='store_true',
                    help='also write /tf and /tf_static computed from odom (else ground_truth/odom), joint_states '
                         'and robot_description, where no node can publish tf2_msgs (PyPI wheels)')
+    p.add_argument('--clock-wait', type=float, default=1.0, metavar='S',
+                   help='--time sim: wall seconds to hold messages for a /clock publisher before stamping with wall '
+                        'time (default 1; a supervisor starting the emulator after the recorder passes more)')
     p.add_argument('--status-period', type=float, default=0.0, metavar='S',
                    help='print the messages received and durable (safe from a SIGKILL) every S wall seconds')
     p.add_argument('--recover', metavar='BAG', help='rewrite a bag whose recorder was killed, then exit')
@@ -490,7 +497,8 @@ def main(argv=None) -> int:
     rec = None
     try:
         rec = BagRecorder(args.output or default_bag_name(), topics=args.topics or None, record_all=args.all,
-                          derive_tf=args.tf, status_period_s=args.status_period, storage=args.storage,
+                          derive_tf=args.tf, status_period_s=args.status_period, clock_wait_s=args.clock_wait,
+                          storage=args.storage,
                           time_source=args.time, log=lambda line: print(line, flush=True))
         ex = make_executor()
         ex.add_node(rec)

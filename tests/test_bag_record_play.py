@@ -55,12 +55,14 @@ def _publish_stream(ctx, n, rate_hz=1000.0, with_clock=True, topic='joint_states
 
 
 def _record(ctx, out, n, storage='mcap', extra=None):
-    from rclpy.executors import SingleThreadedExecutor
+    from crawler_bringup.bag_common import make_executor
     from crawler_bringup.bag_record import BagRecorder
     th, pub = _publish_stream(ctx, n)
     rec = BagRecorder(out, topics=['joint_states', '/clock'] + list(extra or []), storage=storage, context=ctx,
                       log=lambda *_: None)
-    ex = SingleThreadedExecutor(context=ctx)
+    # the recorder CLI's executor: a SingleThreadedExecutor serves one callback per spin_once and, on a loaded
+    # machine, fell behind 2000 messages/s until the subscription queue overflowed (the test, not the recorder)
+    ex = make_executor(ctx)
     ex.add_node(rec)
     assert _spin_until(ex, lambda: len(rec.recording) == 2), f'recorder never subscribed: {rec.recording}'
     time.sleep(0.3)   # let the reliable reader match the writer before the stream starts
