@@ -15,7 +15,8 @@
 - Timestamps: ``--time sim`` (default) stamps each message with the latest /clock received (the emulator is the
   clock, so a bag replays on sim-time pacing; without any /clock publisher for ``--clock-wait`` s, default 1, it
   falls back to wall time); ``--time wall`` uses the receive wall time, like ros2 bag.
-- Start: the type store is loaded and the contract topics subscribed, then ``[bag_record] ready`` is printed. A
+- Start: the contract topics are subscribed and the type store loaded (seconds; messages received meanwhile wait
+  in memory), then ``[bag_record] ready`` is printed. A
   bag starts with the first message of every topic when the publishers start after that line and wait for
   their subscriptions to match before publishing (a publisher that sends at once loses its first ~40 ms to DDS
   matching, bench/bag_record_start.py). Until the first /clock, messages are held and get its stamp.
@@ -66,10 +67,6 @@ class BagRecorder(Node):
         if time_source not in ('sim', 'wall'):
             raise BagError(f'unknown time source {time_source!r}: expected sim or wall')
         self._log = log
-        # The Jazzy type store takes seconds to load (3.3 s measured on a loaded machine). Loaded by the first
-        # bag connection in the writer thread, it held every message of those seconds in memory, where a SIGKILL
-        # lost them all: load it before subscribing.
-        typestore()
         self.out = Path(out)
         self.record_all = record_all
         # the contract, and the robot model hw_sim publishes latched (viewers need it next to /tf)
@@ -93,6 +90,7 @@ class BagRecorder(Node):
         self._added = set()       # topics whose bag connection is queued
         self._mismatch = set()
         self._tf = _TfDeriver(self, tf_period_s) if derive_tf else None
+        self._tf_types = derive_tf
         self.durable = 0                   # messages a SIGKILL can no longer lose
         self._clock_wait_ns = int(clock_wait_s * 1e9)
         self._status_period_s = status_period_s
@@ -104,6 +102,10 @@ class BagRecorder(Node):
         self._threaded = threaded
         self._stop_writer = threading.Event()
         self._opened = threading.Event()
+        # Set once the type store (and, for derive_tf, the serializers) is loaded: seconds (3.3 s measured on a
+        # loaded machine). Until then received messages wait in memory, where a SIGKILL loses them; the ready
+        # line of main() is printed after it.
+        self.writer_ready = threading.Event()
         if threaded:
             self._thread = threading.Thread(target=self._write_loop, name='bag_writer', daemon=True)
             self._thread.start()
@@ -111,6 +113,7 @@ class BagRecorder(Node):
         else:
             self._thread = None
             self._open()
+            self._load_types()
         if self.error:
             raise BagError(self.error)
         self._timer = self.create_timer(discovery_period_s, self.discover)
@@ -245,10 +248,20 @@ class BagRecorder(Node):
         self._last_flush = time.monotonic()
         self._opened.set()
 
+    def _load_types(self):
+        ts = typestore()
+        if self._tf_types:
+            # rosbags generates a type's (de)serializer on first use (~1 s here): now, not in the middle of the run
+            for name in ('sensor_msgs/msg/JointState', 'nav_msgs/msg/Odometry', 'std_msgs/msg/String',
+                         'tf2_msgs/msg/TFMessage'):
+                ts.get_msgdef(name)
+        self.writer_ready.set()
+
     def _write_loop(self):
         self._open()
         if self.error:
             return
+        self._load_types()     # subscriptions exist meanwhile: their messages queue up, none is lost
         while not self._stop_writer.is_set():
             self._stop_writer.wait(_WRITER_PERIOD_S)
             self._drain_queue()
@@ -378,10 +391,6 @@ class _TfDeriver:
         self.next_ns = None
         self.tree = None
         self.conn = None
-        # rosbags generates each type's (de)serializer on first use (~1 s here): now, not in the middle of the run
-        for name in ('sensor_msgs/msg/JointState', 'nav_msgs/msg/Odometry', 'std_msgs/msg/String',
-                     'tf2_msgs/msg/TFMessage'):
-            typestore().get_msgdef(name)
 
     def after(self, name, t, data):
         if name in (self.js_topic, self.odom_topic, self.gt_topic, self.rd_topic):
@@ -503,7 +512,9 @@ def main(argv=None) -> int:
         ex = make_executor()
         ex.add_node(rec)
         # A supervisor (bringup) starts the publishers after this line: the subscriptions then exist before the
-        # first message, so the bag starts with the first message of every topic.
+        # first message, and the recorder can make what it gets durable at once.
+        while not rec.writer_ready.is_set() and not stop.is_set() and rec.error is None:
+            ex.spin_once(timeout_sec=0.05)
         print(f'{READY_TEXT}: subscribed to {len(rec._subs)} topics, writing {rec.out}', flush=True)
         t_end = time.monotonic() + args.duration if args.duration > 0 else float('inf')
         while not stop.is_set() and time.monotonic() < t_end:
