@@ -79,6 +79,9 @@ class ProcessSpec:
 
 
 HW_SIM_READY = ('hw_sim', 'hw_sim ready')   # the emulator's log line once its publishers (/clock) exist
+# crawler_bringup.bag_record.READY_TEXT (not imported: bag_record imports rclpy), checked by a test
+BAG_RECORD_READY = ('bag_record', '[bag_record] ready')
+RECORD_CLOCK_WAIT_S = 120    # wall seconds the recorder holds messages for hw_sim's /clock (slow start under load)
 
 
 def node_param_files(name: str) -> List[Path]:
@@ -257,10 +260,19 @@ class ProcessGroup:
         return None
 
     def stop(self, grace_s: float = STOP_GRACE_S) -> Dict[str, int]:
-        """SIGINT to every live process, SIGTERM after ``grace_s``, SIGKILL after 2 x ``grace_s``."""
+        """SIGINT to every live process, SIGTERM after ``grace_s``, SIGKILL after 2 x ``grace_s``. The recorder
+        last, once the others are gone: stopped together, it lost the last ~80 ms of some topics."""
         with self._start_lock:
             self.stopping = True
-        live = {n: p for n, p in self.procs.items() if p.poll() is None}
+        last = [n for n in self.procs if n == BAG_RECORD_READY[0]]
+        self._stop_live([n for n in self.procs if n not in last], grace_s)
+        self._stop_live(last, grace_s)
+        for t in self._threads:
+            t.join(timeout=1.0)
+        return {n: p.returncode for n, p in self.procs.items()}
+
+    def _stop_live(self, names, grace_s):
+        live = {n: self.procs[n] for n in names if self.procs[n].poll() is None}
         for p in live.values():
             _signal(p, signal.SIGINT)
         t0 = time.monotonic()
@@ -280,9 +292,6 @@ class ProcessGroup:
             if dt > 2 * grace_s:
                 escalated.add('kill')
             time.sleep(0.05)
-        for t in self._threads:
-            t.join(timeout=1.0)
-        return {n: p.returncode for n, p in self.procs.items()}
 
 
 def _die_with_parent():
@@ -372,15 +381,18 @@ def graph_specs(mode=None, scenario=None, terrain=None, only: Sequence[str] = NO
                 record: Optional[str] = None, commands: Optional[str] = None, python: str = sys.executable,
                 overrides_dir: Optional[Path] = None) -> List[ProcessSpec]:
     """Every process of a run (the nodes, and the recorder / command player when asked), as crawler-bringup and
-    launch/crawler.launch.py start them. The recorder starts once hw_sim is ready (its /clock publisher exists),
-    so its sim-time stamps never fall back to wall time."""
+    launch/crawler.launch.py start them. With a recorder, it starts first and the nodes once it is ready
+    (subscribed, type store loaded: seconds), so the bag starts with the first message of every topic; it holds
+    messages for their /clock stamp until hw_sim is up (--clock-wait), never falling back to wall time. Started
+    after hw_sim instead, it missed the first 2.7 s of the run (measured, paced mode)."""
     specs = build_specs(mode, scenario, terrain, only, ros_args, python, overrides_dir)
     tail = ['--ros-args', *ros_args] if ros_args else []
     env = {'PYTHONUNBUFFERED': '1'}
     if record:
-        after = HW_SIM_READY if 'hw_sim' in only else None
-        specs.append(ProcessSpec('bag_record', [python, '-m', 'crawler_bringup.bag_record', '-o', record, *tail],
-                                 env, start_after=after))
+        for s in specs:
+            s.start_after = BAG_RECORD_READY
+        specs.insert(0, ProcessSpec('bag_record', [python, '-m', 'crawler_bringup.bag_record', '-o', record,
+                                                   '--clock-wait', str(RECORD_CLOCK_WAIT_S), *tail], env))
     if not commands and scenario and scenario_has_commands(scenario):
         commands = str(scenario_path(scenario))    # a batch-runner scenario: play its commands too
     if commands:

@@ -111,12 +111,12 @@ def test_stop_request_stops_every_node_cleanly():
 
 def test_launch_file_is_bringup_without_launch_ros(tmp_path):
     """launch/crawler.launch.py (`launch` is not importable here) starts crawler-bringup's processes
-    (graph_specs: same nodes, files, mode default, priorities, recorder after hw_sim is ready), imports nothing of
+    (graph_specs: same nodes, files, mode default, priorities, recorder first and the nodes once it is ready), imports nothing of
     launch_ros (its composition_interfaces is missing from the PyPI wheels), shuts the graph down when a node
     exits and removes its generated files at shutdown."""
     import ast
     from pathlib import Path
-    from crawler_bringup.bringup import HW_SIM_READY, graph_specs
+    from crawler_bringup.bringup import graph_specs
     src = (Path(__file__).resolve().parent.parent / 'launch' / 'crawler.launch.py').read_text()
     tree = ast.parse(src)
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
@@ -127,7 +127,14 @@ def test_launch_file_is_bringup_without_launch_ros(tmp_path):
         assert needed in src, f'launch file lacks {needed}'
     specs = {s.name: s for s in graph_specs('realtime', record=str(tmp_path / 'bag'), overrides_dir=tmp_path)}
     assert set(specs) == {'hw_sim', 'walking_layer', 'leg_odometry', 'bag_record'}
-    assert specs['bag_record'].start_after == HW_SIM_READY, 'the recorder must start once hw_sim is ready'
+    from crawler_bringup.bag_record import READY_TEXT
+    from crawler_bringup.bringup import BAG_RECORD_READY
+    assert BAG_RECORD_READY == ('bag_record', READY_TEXT), 'bringup waits for a line bag_record does not print'
+    order = [s.name for s in graph_specs('realtime', record=str(tmp_path / 'bag'), overrides_dir=tmp_path)]
+    assert order[0] == 'bag_record' and specs['bag_record'].start_after is None, \
+        f'the recorder must start first (it needs seconds to subscribe), got {order}'
+    for name in ('hw_sim', 'walking_layer', 'leg_odometry'):
+        assert specs[name].start_after == BAG_RECORD_READY, f'{name} must start once the recorder is ready'
     assert any('walking_layer_priority' in a for a in specs['walking_layer'].argv), 'realtime priorities missing'
 
 
