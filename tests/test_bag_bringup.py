@@ -1,0 +1,68 @@
+"""crawler-bringup --record: the bag starts with the first message of every topic and loses none in between or at
+the end (the recorder starts first and stops last). Before: started after hw_sim, it missed the first 2.7 s;
+stopped together with the nodes, the last ~80 ms of some topics."""
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _stamps_ms(bag, topic):
+    from crawler_bringup.bag_common import read_messages
+    out = []
+    for _, _, m in read_messages(bag, [topic]):
+        s = m.clock if topic == '/clock' else m.header.stamp
+        out.append(round((s.sec + s.nanosec * 1e-9) * 1000))
+    return np.array(out)
+
+
+def test_bringup_record_has_every_message_from_the_first_sample(ros_context, tmp_path):
+    pytest.importorskip('crawler_walking.node')
+    from crawler_bringup.bag_common import read_summary
+    bag = tmp_path / 'bag'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_context.get_domain_id()),
+               PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    proc = subprocess.Popen([sys.executable, '-m', 'crawler_bringup.bringup', '--record', str(bag)], cwd=ROOT,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines, ready = [], threading.Event()
+
+    def pump():
+        for line in proc.stdout:
+            lines.append(line)
+            if 'hw_sim ready' in line:
+                ready.set()
+    th = threading.Thread(target=pump, daemon=True)
+    th.start()
+    try:
+        assert ready.wait(120), 'hw_sim never came up:\n' + ''.join(lines[-20:])
+        time.sleep(3.0)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    th.join(timeout=10)
+    assert proc.returncode == 0, ''.join(lines[-20:])
+    counts = read_summary(bag).counts
+    streams = {t: _stamps_ms(bag, t) for t in ('/clock', '/joint_states', '/ground_truth/odom')}
+    for topic, st in streams.items():
+        assert len(st) > 100, f'{topic}: only {len(st)} messages recorded'
+        assert st[0] == 0, f'{topic}: the bag starts at {st[0]} ms, not with the first sample'
+        gaps = np.flatnonzero(np.diff(st) != 1)
+        assert not len(gaps), f'{topic}: samples missing after {st[gaps[:5]]} ms'
+    n = {t: len(st) for t, st in streams.items()}
+    assert len(set(n.values())) == 1, f'hw_sim streams recorded unevenly (lost at the end?): {n}'
+    assert counts.get('/joint_commands', 0) >= n['/joint_states'] - 2, \
+        f'joint_commands {counts.get("/joint_commands")} for {n["/joint_states"]} samples'
+    assert counts.get('/robot_description') == 1, f'robot_description not recorded: {counts}'
