@@ -1,6 +1,7 @@
 """Launch the Crawler graph with ``ros2 launch crawler_bringup crawler.launch.py``: the processes of
 ``crawler-bringup`` (crawler_bringup.bringup.graph_specs: the same nodes, parameter files, mode default (paced),
-scheduling priorities in realtime mode, recorder started once hw_sim is ready so its stamps are sim time).
+scheduling priorities in realtime mode, recorder started first and the nodes once it is ready, so the bag
+starts with the first message of every topic).
 
     ros2 launch crawler_bringup crawler.launch.py mode:=lockstep terrain:=step scenario:=/path/to/scenario.yaml
 

@@ -1,7 +1,7 @@
 """launch/crawler.launch.py under the real ROS 2 `launch` package (skipped where it cannot be imported, e.g. the
 PyPI-only venv; run with the jazzy `launch` sources on PYTHONPATH): the graph comes up in paced mode, the recorder
-starts after hw_sim is ready, Ctrl-C (SIGINT to the process group, as a terminal sends it) stops every process
-cleanly, and no generated file is left in TMPDIR."""
+starts first and the nodes once it is ready, Ctrl-C (SIGINT to the process group, as a terminal sends it) stops
+every process cleanly, and no generated file is left in TMPDIR."""
 import os
 import subprocess
 import sys
@@ -36,8 +36,8 @@ def test_launch_file_runs_the_graph_and_stops_cleanly(ros_context, tmp_path):
     text = out.stdout + out.stderr
     assert out.returncode == 0, text[-3000:]
     assert 'mode paced' in text, f'paced must be the default:\n{text[-3000:]}'
-    ready, rec = text.find('hw_sim ready'), text.find('[bag_record-4]: process started')
-    assert 0 <= ready < rec, f'the recorder must start after hw_sim is ready:\n{text[-3000:]}'
+    ready, hw = text.find('[bag_record] ready'), text.find('[hw_sim-')
+    assert 0 <= ready < hw, f'hw_sim must start once the recorder is ready:\n{text[-3000:]}'
     for name in ('hw_sim', 'walking_layer', 'leg_odometry', 'bag_record'):
         assert f'[{name}-' in text and 'process has finished cleanly' in text.split(f'[INFO] [{name}-')[-1], \
             f'{name} did not finish cleanly:\n{text[-3000:]}'

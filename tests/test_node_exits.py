@@ -104,6 +104,6 @@ def test_dry_run_leaves_no_temp_files(tmp_path):
                           '--terrain', 'step', '--record', str(tmp_path / 'bag')], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert 'bag_record' in out.stdout and "after hw_sim: 'hw_sim ready'" in out.stdout, \
-        f'the recorder must wait for hw_sim to be ready:\n{out.stdout}'
+    assert out.stdout.startswith('bag_record') and "after bag_record: '[bag_record] ready'" in out.stdout, \
+        f'the recorder must start first and the nodes once it is ready:\n{out.stdout}'
     assert _leftovers(tmp_path) == [], f'--dry-run left {_leftovers(tmp_path)}'

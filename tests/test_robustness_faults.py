@@ -2,7 +2,7 @@
 sensor dropout of one joint / one leg / all legs, all legs declared lost, the odometry killed and restarted, the
 emulator restarted (the others see the clock jump back and reset). The walking layer killed and restarted is
 tests/test_graph_lockstep.py::test_walking_layer_killed_and_restarted; the SIGKILLed bag recorder is
-tests/test_bag_record_play.py::test_sigkilled_recorder_leaves_a_recoverable_bag.
+tests/test_bag_durability.py::test_sigkill_under_load_loses_nothing_the_recorder_made_durable.
 
 Outcomes: held (the robot stays up and keeps its state), recovered (back to normal after the fault clears),
 refused (the input is rejected with a clear message).
