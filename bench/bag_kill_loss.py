@@ -8,9 +8,9 @@ sample index minus the last recovered one, in ms at 1 kHz. It includes the DDS d
 so it bounds from above what the recorder itself lost. ``--hogs N`` runs N busy-loop processes meanwhile.
 
 Measured on the shared 2-core machine (load average ~12 from other work), loss in ms per run:
-  --hogs 0: mcap [8, 1, 32, 209], sqlite3 [29, 8, 20, 6]
+  --hogs 0: mcap [8, 1, 32, 209], sqlite3 [29, 8, 20, 6]; again: mcap [15, 630, 80], sqlite3 [0, 13, 3]
   --hogs 2: mcap [159, 0, 110],   sqlite3 [0, 29, 147]
-Before (type store loaded by the first write, fsync per sqlite3 commit): mcap [235, 44, 1500], sqlite3
+With 0.1 s chunks but the type store still loaded by the first write and fsync per sqlite3 commit: mcap [235, 44, 1500], sqlite3
 [1476, 360, 1389] with 2 hogs; mcap [60, 67, 596], sqlite3 [777, 728, 954] without.
 """
 import argparse
