@@ -95,3 +95,40 @@ def test_evo_agrees_with_the_own_figures():
     assert ev['ape_final_m'] == pytest.approx(own['endpoint_error_m'], rel=1e-6), (ev, own['endpoint_error_m'])
     assert ev['ape_rmse_m'] == pytest.approx(ev['own_ape_rmse_m'], rel=1e-6)
     assert ev['rpe_median_pct'] == pytest.approx(own['rpe_median_pct'], abs=0.5), (ev, own['rpe_median_pct'])
+
+
+def test_the_suite_has_both_halves_of_every_family_and_covers_the_issue():
+    from crawler_bringup import odometry_suite as su
+    cs = su.courses()
+    assert len(cs) >= 24, f'{len(cs)} courses'
+    for fam in su.FAMILIES:
+        halves = sorted(c['course']['half'] for c in cs if c['course']['family'] == fam)
+        assert halves == ['held-out', 'tuning'], f'{fam}: {halves}'
+    assert su.courses() == cs, 'the courses must be reproducible from the seed'
+    speeds = [c['commands'][-1].get('vx_mps', 0) for c in cs if c['course']['family'].startswith('flat')]
+    assert min(speeds) < 0.025 and max(speeds) > 0.06, speeds
+    assert {c.get('safety_value') for c in cs if c['terrain']['type'] == 'step'} == {0, 1}
+    assert any(c.get('joint_stiffness_factor', 1.0) == 2.0 for c in cs)
+    assert {c['course']['drawn'].get('lost_leg') for c in cs} - {None}, 'leg-loss courses'
+
+
+@pytest.mark.parametrize('family,duration_s', [('flat_fast', 8.0), ('turn_spot', 7.0)])
+def test_a_short_course_of_the_suite_meets_its_bounds(tmp_path, family, duration_s):
+    """Two short courses through the closed loop (emulator + walking layer), the odometry as in the node."""
+    from crawler_bringup import odometry_suite as su
+    sc = su.make_course(family, 1)                       # held-out instances
+    sc['duration_s'] = duration_s
+    sc['course']['half'] = 'held-out'
+    r = su.evaluate_course(sc, su.simulate_course(sc, tmp_path))
+    f, s1 = r['fused'], r['stage1']
+    assert max(f['pitch_rms_deg'], f['roll_rms_deg']) <= 2.0, f
+    if family == 'flat_fast':
+        assert f['path_m'] > 0.3, f'the robot should have walked: {f["path_m"]:.2f} m'
+        assert f['endpoint_pct'] <= 4.0, f'flat floor: {f["endpoint_pct"]:.2f} % of the path'
+        assert f['pitch_rms_deg'] <= s1['pitch_rms_deg'] + 0.1, \
+            f'the fusion must not tilt worse than stage 1: {f["pitch_rms_deg"]:.2f} vs {s1["pitch_rms_deg"]:.2f} deg'
+        assert f['endpoint_pct'] <= s1['endpoint_pct'] + 1.5, \
+            f'fused {f["endpoint_pct"]:.2f} % vs stage 1 {s1["endpoint_pct"]:.2f} % of the path'
+    else:
+        assert f['turned_deg'] > 60.0, f
+        assert f['yaw_per_90_deg'] <= 4.0, f'turning: {f["yaw_per_90_deg"]:.2f} deg per 90 deg'
