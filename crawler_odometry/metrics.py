@@ -119,7 +119,7 @@ def segment_errors(t, p_est, R_est: Rotation, p_gt, R_gt: Rotation, t0=None, t1=
     yaw_gt = _yaw(R_gt) if yaw_gt is None else yaw_gt
     yaw_est = _yaw(R_est) if yaw_est is None else yaw_est
     turned = turned_angle(t, yaw_gt) if turned is None else turned
-    i0 = int(np.searchsorted(t, t[0] if t0 is None else t0))
+    i0 = min(int(np.searchsorted(t, t[0] if t0 is None else t0)), len(t) - 1)
     i1 = int(np.searchsorted(t, t[-1] if t1 is None else t1, side='right')) - 1
     i1 = max(min(i1, len(t) - 1), i0)
     path = float(s_path[i1] - s_path[i0])

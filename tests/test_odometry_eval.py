@@ -104,4 +104,4 @@ def test_cli_on_a_rosbag2_with_joint_states_and_ground_truth(tmp_path):
     assert eval_main([str(bag), '--out', str(out), '--params', str(params)]) == 0
     m = json.loads((out / 'odometry_metrics.json').read_text())
     assert m['n_samples'] == len(log['t'])
-    assert m['fused']['position_error_m'] < 1e-4, 'bag path must give the same result as the direct path'
+    assert m['fused']['endpoint_error_m'] < 1e-4, 'bag path must give the same result as the direct path'
