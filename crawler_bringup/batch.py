@@ -328,7 +328,8 @@ def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=T
                                        ('effort', (n, 18)), ('gt_position', (n, 3)),
                                        ('gt_quaternion_xyzw', (n, 4)), ('phase', (n, 6)), ('cmd', (n, 3)),
                                        ('contact_gt', (n, 6)), ('contact_est', (n, 6)),
-                                       ('reflex', (n, 6, 3)), ('cmd_requested', (n, 3)))}
+                                       ('reflex', (n, 6, 3)), ('cmd_requested', (n, 3)),
+                                       ('foot_position', (n, 6, 3)), ('foot_velocity', (n, 6, 3)))}
     odo_proc = None
     evaluate = odometry and importlib.util.find_spec('crawler_odometry.evaluation') is not None
     if odometry_mode == 'auto':
@@ -436,6 +437,7 @@ def _loop(emu, wc, queues, log, n, name, duration, progress, odo_proc):
                                       log['cmd_requested'])
     L_cgt, L_cest, L_rx = log['contact_gt'], log['contact_est'], log['reflex']
     foot_contacts = emu.foot_contacts
+    foot_states, L_fp, L_fv = emu.foot_states_world, log['foot_position'], log['foot_velocity']
     reflexes = wc.reflexes
     heads = [0] * len(queues)        # next entry of each queue
 
@@ -465,6 +467,7 @@ def _loop(emu, wc, queues, log, n, name, duration, progress, odo_proc):
         L_cmd[k] = wc.applied
         L_req[k] = requested
         L_cgt[k] = foot_contacts()
+        L_fp[k], L_fv[k] = foot_states()
         L_cest[k] = wc.contact.support
         rx = wc._rx
         r = L_rx[k]
@@ -594,6 +597,8 @@ def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
         'wall_time_s': wall,
         'real_time_factor': duration / max(wall, 1e-9),
     }
+    from .foot_slip import scenario_slip
+    summary['foot_slip'] = scenario_slip(sc, log)
     terr = sc.get('terrain') or {}
     if terr.get('type') in ('step', 'slope'):
         edge = float(terr.get('distance_m', 0.3))

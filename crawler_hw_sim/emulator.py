@@ -445,9 +445,20 @@ class Emulator:
                 out[name] = True
         return out
 
+    @property
+    def client_id(self) -> int:
+        """The PyBullet physics client of this emulator (for ground-truth probes such as ray casts)."""
+        return self._cid
+
     def foot_positions_world(self) -> np.ndarray:
         st = p.getLinkStates(self.body, self._foot_links, physicsClientId=self._cid)
         return np.array([s[4] for s in st])
+
+    def foot_states_world(self):
+        """((6, 3) positions, (6, 3) linear velocities) of the foot sphere centres in the world frame (ground
+        truth for the foot-slip evaluation)."""
+        st = p.getLinkStates(self.body, self._foot_links, computeLinkVelocity=1, physicsClientId=self._cid)
+        return np.array([s[4] for s in st]), np.array([s[6] for s in st])
 
     def coupling_error(self) -> np.ndarray:
         """(6,) distal minus medial joint angle (should stay ~0: the 1:1 coupling)."""

@@ -1,0 +1,84 @@
+"""Walking fidelity: the Fig. 6.12 course terrain and scenario, foot slip and the real stability margin."""
+import math
+
+import numpy as np
+import pytest
+
+from crawler_bringup.batch import load_scenario, run_scenario
+from crawler_bringup.foot_slip import summarize_slip
+from crawler_hw_sim.terrain import course_completed, course_layout, resolve_terrain
+
+COURSE = {'type': 'fig6_12_course', 'distance_m': 0.25, 'angle_deg': 15.0, 'height_m': -0.05}
+
+
+def test_course_terrain_matches_its_height_function_and_the_thesis_description():
+    """Ray casts onto the built course agree with Terrain.height_at; the levels are the thesis' sequence:
+    15 deg slope up, plateau, 5 cm drop, 15 deg slope up, second plateau."""
+    import pybullet as p
+
+    from crawler_hw_sim.emulator import Emulator
+    with Emulator(terrain=COURSE) as emu:
+        emu.reset()
+        c = course_layout(emu.terrain_spec)
+        assert math.isclose(c['h1'] - c['h_lower'], 0.05) and c['h2'] > c['h1'], c
+        worst = 0.0
+        for x in np.arange(-0.2, c['x_end'] - 0.05, 0.07):
+            for y in np.arange(-1.0, c['y_max'] - 0.05, 0.07):
+                if abs(x - c['x_top1']) < 0.03 or abs(y - c['y_edge']) < 0.01:
+                    continue       # the slope's end face and the edge itself
+                hit = p.rayTest((x, y, 1.0), (x, y, -1.0), physicsClientId=emu.client_id)[0]
+                if hit[0] == emu.body:
+                    continue
+                worst = max(worst, abs(hit[3][2] - emu.terrain.height_at(x, y)))
+        assert worst < 2e-3, f'built course and height_at differ by {worst * 1e3:.1f} mm'
+        assert emu.terrain.height_at(c['x_top1'] + 0.3, 0.0) == pytest.approx(0.08)
+        assert emu.terrain.height_at(c['x_top1'] + 0.3, c['y_edge'] + 0.1) == pytest.approx(0.03)
+        assert emu.terrain.height_at(c['x_top1'] + 0.3, c['y_top2'] + 0.1) == pytest.approx(0.11)
+    spec = resolve_terrain(COURSE)
+    assert course_completed(spec, (c['x_top1'] + 0.3, c['y_top2'] + 0.3, 0.2))
+    assert not course_completed(spec, (c['x_top1'] + 0.3, c['y_edge'], 0.2))
+
+
+def _hexagon_log(n=400, slide_leg=None, slide_mps=0.1):
+    ang = np.radians([30, 90, 150, -30, -90, -150])
+    feet = np.stack([0.2 * np.cos(ang), 0.2 * np.sin(ang), np.full(6, 0.008)], -1)
+    t = np.arange(n) * 1e-3
+    log = {'t': t, 'foot_position': np.tile(feet, (n, 1, 1)), 'foot_velocity': np.zeros((n, 6, 3)),
+           'contact_gt': np.ones((n, 6)), 'phase': np.zeros((n, 6)), 'gt_position': np.zeros((n, 3))}
+    log['phase'][:50] = 1      # every leg: one stance phase from 50 to 350 ms
+    log['phase'][350:] = 1
+    if slide_leg is not None:
+        log['foot_velocity'][100:300, slide_leg, 0] = slide_mps
+    return log
+
+
+def test_slip_metric_zero_for_standing_feet_and_measures_a_sliding_stance_foot():
+    s = summarize_slip(_hexagon_log())
+    assert s['max_stance_slip_mm_s'] == 0.0 and s['real_margin_min_m'] > 0.15, s
+    s = summarize_slip(_hexagon_log(slide_leg=1))
+    leg = s['legs']['L2']
+    assert leg['stance']['max_mm_s'] == pytest.approx(100.0) and leg['stance']['slid_mm'] == pytest.approx(20.0)
+    assert leg['touch_down']['max_mm_s'] == 0.0 and leg['lift_off']['max_mm_s'] == 0.0
+    # five feet that really stand still enclose the origin; the sliding one is not counted
+    assert s['real_margin_min_m'] > 0.0 and s['real_margin_negative_s'] == 0.0
+
+
+def test_slip_metric_in_a_scenario_summary(tmp_path):
+    s = run_scenario(load_scenario('flat_forward'), tmp_path, overrides={'duration_s': 4.0}, progress=False,
+                     plots=False, save_log=False, odometry=False)
+    fs = s['foot_slip']
+    assert set(fs['legs']) == {'L1', 'L2', 'L3', 'R1', 'R2', 'R3'}
+    assert set(fs['legs']['L1']) == {'touch_down', 'stance', 'lift_off'}
+    assert fs['phase_margin_min_m'] > 0.0, 'the walking layer keeps its stance feet around the body'
+    assert fs['real_margin_min_m'] is not None
+
+
+@pytest.mark.slow
+def test_fig6_12_course_completed_without_a_fall(tmp_path):
+    """Thesis Fig. 6.12: slope up, sideways, 90 deg left turn on the plateau, the 5 cm edge, slope up onto the
+    second plateau (the full 86 s timeline, about 1.5 min wall time)."""
+    s = run_scenario(load_scenario('fig6_12_course'), tmp_path, progress=False, plots=False, save_log=False,
+                     odometry=False)
+    assert not s['fell'], f'fell at {s["fell_at_s"]} s'
+    assert s['crossed'], f'not on the second plateau: final pose {s["final_pose"]}'
+    assert 75.0 <= s['yaw_change_deg'] <= 105.0, s['yaw_change_deg']
