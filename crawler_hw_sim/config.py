@@ -70,6 +70,13 @@ SPECS = (
        'the link (harmonic drive + torque-sensor flexure): position = q_link + tau / k and the '
        'compliance law acts on it, so k is in series with the commanded stiffness; 0 = rigid (exact link '
        'angles)', 0.0, 1e6, read_only=True),
+    # contact model
+    _s('contact_model', 'full', 'full: PyBullet contacts of every link with Coulomb friction; thesis: the '
+       'simplified model of sec. 3.5, only the feet touch the terrain and a stance foot outside the friction cone '
+       'slides with the first-order velocity of eq. 3.23 (crawler_hw_sim.thesis_contact)', read_only=True,
+       choices=('full', 'thesis')),
+    _s('slip_velocity_nominal_mps', 1.0, 'contact_model thesis: v_slip,nom of eq. 3.23 (Appendix A: 1 m/s)',
+       0.01, 100.0, read_only=True),
     # terrain
     _s('terrain.type', 'flat', 'flat | step (height_m, distance_m, face_angle_deg; height < 0 = step down) | '
        'slope (angle_deg, distance_m) | gravel (amplitude_m, seed, cell_size_m) | fig6_12_course (the thesis\' '

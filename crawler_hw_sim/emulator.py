@@ -19,6 +19,10 @@ Command stream: the latest valid command is applied until it is older than ``com
 the emulator holds the posture of that moment with the high stiffness of Appendix A ('hold'), and resumes with the
 next valid command. Before any command it holds the nominal stance ('waiting').
 
+Contact model (``contact_model``): 'full' = PyBullet contacts of every link with Coulomb friction (mu = 0.8);
+'thesis' = the simplified model of sec. 3.5 as far as PyBullet allows: feet-only collision and the eq. 3.23 slip
+law for stance feet (``crawler_hw_sim.thesis_contact``).
+
 The same object runs in the ROS node (``crawler_hw_sim.node``), the tests and the ROS-free batch runner.
 """
 import os
@@ -221,6 +225,11 @@ class Emulator:
                                    physicsClientId=cid)
             p.changeConstraint(c, gearRatio=-1, maxForce=1000, erp=0.2, physicsClientId=cid)
             self._gears.append(c)
+        self.thesis_contact = None
+        if self.params['contact_model'] == 'thesis':
+            from .thesis_contact import SlipLawContacts
+            self.thesis_contact = SlipLawContacts(cid, self.body, self._foot_links, self.terrain.bodies, friction,
+                                                  self.params['slip_velocity_nominal_mps'], DT_S)
         q0 = self._q_nominal.reshape(6, 3)
         for leg in range(6):
             for j in range(3):
@@ -354,6 +363,8 @@ class Emulator:
         p.setJointMotorControlArray(self.body, self._idx, p.TORQUE_CONTROL, forces=tau.tolist(),
                                     physicsClientId=self._cid)
         p.stepSimulation(physicsClientId=self._cid)
+        if self.thesis_contact is not None:
+            self.thesis_contact.step()
         self._read_state()
         if f.any and f.lock.any():
             tau[f.lock] = np.array(self._applied[:18])[f.lock]

@@ -77,6 +77,12 @@ hw_sim:
     # gives ~5e2: 0.2-0.4 Nm of stance torque deflect 0.02-0.05 deg. Lower values (e.g. 40) exaggerate it, for
     # studies of unmeasured compliance (bench/odometry_emulator.py --hw-set drive_stiffness_nm_per_rad=40).
     drive_stiffness_nm_per_rad: 500.0
+    # full: PyBullet contacts of every link with Coulomb friction; thesis: the simplified model of sec. 3.5, only
+    # the feet touch the terrain and a stance foot outside the friction cone slides with the first-order velocity
+    # of eq. 3.23 (crawler_hw_sim.thesis_contact) (full | thesis) (read-only)
+    contact_model: full
+    # contact_model thesis: v_slip,nom of eq. 3.23 (Appendix A: 1 m/s) [0.01, 100.0] (read-only)
+    slip_velocity_nominal_mps: 1.0
     terrain:
       # flat | step (height_m, distance_m, face_angle_deg; height < 0 = step down) | slope (angle_deg, distance_m)
       # | gravel (amplitude_m, seed, cell_size_m) | fig6_12_course (the thesis' mixed course of Fig. 6.12:

@@ -82,3 +82,59 @@ def test_fig6_12_course_completed_without_a_fall(tmp_path):
     assert not s['fell'], f'fell at {s["fell_at_s"]} s'
     assert s['crossed'], f'not on the second plateau: final pose {s["final_pose"]}'
     assert 75.0 <= s['yaw_change_deg'] <= 105.0, s['yaw_change_deg']
+
+
+def _settled(contact_model, steps=300):
+    from crawler_hw_sim.emulator import Emulator
+    emu = Emulator(params={'contact_model': contact_model})
+    emu.reset()
+    for _ in range(steps):
+        emu.step()
+    return emu
+
+
+def test_contact_model_thesis_feet_only_collision_and_stored_contact_points():
+    """Sec. 3.5: only the feet touch the ground; each stance foot is held at its stored contact point."""
+    import pybullet as p
+    full, thesis = _settled('full'), _settled('thesis')
+    try:
+        assert thesis.thesis_contact.anchored.all(), 'all six standing feet must hold a stored contact point'
+        z_full, z_thesis = full.ground_truth()['position'][2], thesis.ground_truth()['position'][2]
+        assert abs(z_full - z_thesis) < 0.005, f'standing height full {z_full:.4f} vs thesis {z_thesis:.4f} m'
+        # sink the body into the ground: with the full model the body touches it, with the thesis' model only feet
+        for emu in (full, thesis):
+            pos, orn = p.getBasePositionAndOrientation(emu.body, physicsClientId=emu.client_id)
+            p.resetBasePositionAndOrientation(emu.body, (pos[0], pos[1], 0.01), orn, physicsClientId=emu.client_id)
+            p.performCollisionDetection(physicsClientId=emu.client_id)
+        assert 'base_link' in full.link_contacts()
+        touching = set(thesis.link_contacts())
+        assert touching <= {f'{leg}_foot' for leg in ('L1', 'L2', 'L3', 'R1', 'R2', 'R3')}, touching
+    finally:
+        full.close()
+        thesis.close()
+
+
+def test_contact_model_thesis_slides_only_outside_the_friction_cone():
+    """Eq. 3.23: a horizontal push inside the friction cone (0.4 mu m g) moves no contact point; one outside it
+    (1.5 mu m g) makes the feet slide, at a speed bounded by v_slip_nom."""
+    import pybullet as p
+    for factor, slides in ((0.4, False), (1.5, True)):
+        emu = _settled('thesis')
+        try:
+            tc = emu.thesis_contact
+            m_g = 3.5 * 9.81
+            start = tc.anchor.copy()
+            speeds = []
+            for _ in range(200):
+                p.applyExternalForce(emu.body, -1, (factor * 0.8 * m_g, 0, 0), (0, 0, 0), p.LINK_FRAME,
+                                     physicsClientId=emu.client_id)
+                emu.step()
+                speeds.append(tc.slip_speed_mps.max())
+            moved = float(np.abs(tc.anchor - start)[:, 0].max())
+            if slides:
+                assert moved > 0.005, f'push of {factor} mu m g: contact points moved only {moved * 1e3:.1f} mm'
+                assert max(speeds) <= 1.0 + 1e-9, 'eq. 3.23 slip speed is below v_slip_nom = 1 m/s'
+            else:
+                assert moved < 1e-4 and tc.slip_events == 0, f'push inside the cone slid {moved * 1e3:.2f} mm'
+        finally:
+            emu.close()

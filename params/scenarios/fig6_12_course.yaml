@@ -12,7 +12,7 @@ commands:
   - {t_s: 0.0, vx_mps: 0.04, vy_mps: 0.0, wz_dps: 0.0}     # up slope 1 until the hind feet are on plateau 1
   - {t_s: 24.0, vx_mps: 0.0, vy_mps: 0.03, wz_dps: 0.0}    # sideways (left) on plateau 1
   - {t_s: 32.0, vx_mps: 0.0, vy_mps: 0.0, wz_dps: 10.0}    # 90 deg left turn on the spot
-  - {t_s: 41.5, vx_mps: 0.04, vy_mps: 0.0, wz_dps: 0.0}    # across the edge, up slope 2 onto plateau 2
+  - {t_s: 42.5, vx_mps: 0.04, vy_mps: 0.0, wz_dps: 0.0}    # across the edge, up slope 2 onto plateau 2
 expect:
   crossed: true
   fell: false
