@@ -1,0 +1,19 @@
+# step_up_8cm on the emulator's thesis contact model (hw_sim contact_model: thesis, sec. 3.5: only the feet touch
+# the ground, eq. 3.23 slip law instead of Coulomb sliding): the model of the thesis' own simulations of
+# Fig. 4.16-4.19. Same step (8 cm, 30 deg face), speed, safety value and gait parameters as step_up_8cm.
+description: 8 cm step up at 40 mm/s on the thesis contact model (variants --set reflexes=off)
+duration_s: 40.0
+terrain: {type: step, height_m: 0.08, distance_m: 0.389, face_angle_deg: 30.0}
+hw_sim: {contact_model: thesis}
+safety_value: 0
+reflexes: true
+walking:
+  coordination: {r_pep_nom_m: 0.030, r_aep_nom_m: 0.030, r_pep_max_m: 0.045, v_swing_m_s: 0.080}
+commands:
+  - {t_s: 0.0, vx_mps: 0.04, vy_mps: 0.0, wz_dps: 0.0}
+expect:
+  crossed: true
+  fell: false
+variants:
+  reflexes_off: {set: [reflexes=off], expect: {crossed: false}}
+thesis: crossed with all reflexes (elevator at the edge, stretch on top); not without (Fig. 4.16-4.19)
