@@ -28,6 +28,7 @@ from .reflexes import ReflexParams, Reflexes
 from .stability import stability_margin
 from .trajectory import stance_velocity
 from .params_section import from_section
+from .posture import PostureControl, PostureParams
 
 STANCE, SWING, LOST = 0, 1, 2
 ENVELOPE_MODES = ('scale', 'reject', 'pass')
@@ -115,6 +116,7 @@ class WalkingController:
                             self.reflex_params.elevator_enabled)
         self.reflexes = Reflexes(self.reflex_params)
         self.detector = FailureDetector(self.model, self.fd_params)
+        self.posture = PostureControl(PostureParams.from_dict(P.get('posture')))
         self.events = collections.deque(maxlen=500)
         self.detection_log = []        # every failure-detector decision (events is a bounded ring)
         self.safety_value = bool(self.safety_params.safety_value)
@@ -154,6 +156,7 @@ class WalkingController:
         self._central_stop_sources = set()
         self.contact.reset()
         self.reflexes.reset()
+        self.posture.reset()
         self.overlap_steps = 0
         self.margin = 0.0
         self._cstop_prev = False
@@ -433,7 +436,7 @@ class WalkingController:
         # ---------------------------------------------------------------- targets -> joints
         q_t = out.joint_targets.copy()
         reach = out.reachable.copy()
-        off = rx.offset
+        off = self.posture.offsets(rx.offset, feet_now, cs, dt)     # body posture (posture.py)
         moved = np.any(off != 0.0, axis=1) if off.any() else None
         if moved is not None:     # IK again only where a reflex moves the foot target
             p_rx = feet_now + off

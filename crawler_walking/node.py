@@ -36,6 +36,7 @@ from crawler_msgs_py.ros import (QOS_COMMAND, QOS_CONTROLLER, QOS_DEFAULT, QOS_L
 from .controller import (CommandParams, SafetyParams, WalkingController, load_walking_params)
 from .contact import ContactParams
 from .failure_detection import FailureDetectionParams
+from .posture import PostureParams
 from .reflexes import ReflexParams
 
 _LOG_PERIOD_S = 2.0
@@ -61,6 +62,7 @@ def default_walking_params() -> dict:
     d['commands'] = _dataclass_defaults(CommandParams)
     d['failure_detection'] = _dataclass_defaults(FailureDetectionParams)
     d['safety'] = _dataclass_defaults(SafetyParams)
+    d['posture'] = _dataclass_defaults(PostureParams)
     return d
 
 

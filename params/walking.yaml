@@ -94,6 +94,16 @@ walking_layer:
       persist_time_s: 0.6
       recovery_rate: 0.5
       check_every_n: 5              # persistence test every n samples
+    # Body posture from the torque-based gravity vector (beyond the thesis, crawler_walking.posture): rotate the
+    # foot targets about the body y axis so that the body pitch returns into the dead band
+    posture:
+      enabled: false                # the step_up_8cm scenario switches it on
+      dead_band_deg: 4.0
+      gain_per_s: 1.0               # rad/s of target rotation per rad of pitch error
+      max_rate_dps: 4.0
+      max_angle_deg: 10.0
+      filter_time_s: 0.5            # low-pass of the gravity direction
+      min_support_force_n: 10.0
     # Safety value (sec. 4.4); the leg-loss responses are in section leg_loss
     safety:
       safety_value: true            # start value; 1 = careful mode (a leg needs support to enter stance)

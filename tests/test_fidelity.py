@@ -138,3 +138,45 @@ def test_contact_model_thesis_slides_only_outside_the_friction_cone():
                 assert moved < 1e-4 and tc.slip_events == 0, f'push inside the cone slid {moved * 1e3:.2f} mm'
         finally:
             emu.close()
+
+
+def test_posture_control_levels_a_nose_up_body_within_its_limits():
+    """The summed support force leaning forward in base_link (body pitched nose up, as on the 8 cm step) makes the
+    posture control rotate the foot targets: front feet up (legs shorter), hind feet down, at most max_angle_deg."""
+    from crawler_walking.posture import PostureControl, PostureParams
+
+    class Contact:
+        support = np.ones(6, bool)
+        pitch = math.radians(-17.0)        # nose up: the world's up leans towards the body's front
+        force = np.tile([-math.sin(pitch) * 35.0 / 6, 0.0, math.cos(pitch) * 35.0 / 6], (6, 1))
+
+    feet = np.array([[0.15, 0.15, -0.085], [0.0, 0.2, -0.085], [-0.15, 0.15, -0.085],
+                     [0.15, -0.15, -0.085], [0.0, -0.2, -0.085], [-0.15, -0.15, -0.085]])
+    off0 = np.zeros((6, 3))
+    assert PostureControl(PostureParams()).offsets(off0, feet, Contact(), 0.001) is off0, 'disabled: no change'
+    pc = PostureControl(PostureParams(enabled=True))
+    for _ in range(10000):
+        off = pc.offsets(off0, feet, Contact(), 0.001)
+    assert pc.pitch_deg == pytest.approx(-17.0, abs=0.1)
+    assert pc.angle_deg == pytest.approx(-10.0), 'the rotation stops at max_angle_deg'
+    assert off[0, 2] > 0.02 and off[2, 2] < -0.02 and abs(off[1, 2]) < 0.01, off[:, 2]
+    flat = Contact()
+    flat.force = np.tile([0.0, 0.0, 35.0 / 6], (6, 1))
+    pc = PostureControl(PostureParams(enabled=True))
+    assert pc.offsets(off0, feet, flat, 0.001) is off0 and pc.angle_deg == 0.0, 'level body: nothing to do'
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('reflexes', [True, False])
+def test_step_up_8cm_on_the_thesis_contact_model_climbs_only_with_reflexes(tmp_path, reflexes):
+    """Fig. 4.16-4.19 on contact_model thesis (short version, 20 s; the full 40 s run crosses with reflexes:
+    x 1.19 m): with reflexes the body is well up the 30 deg face (the full contact model stalls at 0.30 m),
+    without them the robot stays at the foot of the step."""
+    s = run_scenario(load_scenario('step_up_8cm_thesis_model'), tmp_path,
+                     overrides={'duration_s': 20.0, 'reflexes': reflexes}, progress=False, plots=False,
+                     save_log=False, odometry=False)
+    assert not s['fell']
+    if reflexes:
+        assert s['distance_m'] > 0.42, f'with reflexes the climb must go on: {s["distance_m"]:.3f} m in 20 s'
+    else:
+        assert s['distance_m'] < 0.2, f'without reflexes the robot stays at the step: {s["distance_m"]:.3f} m'

@@ -1,0 +1,97 @@
+"""Body posture control from the torque-based gravity vector (beyond the thesis): level the body's pitch.
+
+Why: the walking layer holds every stance foot at the body height below the hip plane, so with the front feet on
+an upper level and the hind feet below it the body pitches with the feet (17 deg on the 8 cm step). The legs then
+push along the tilted body axis and the ground reaction on the robot leans back by that angle: the stance legs must
+add a propulsive force of about m g sin(pitch) to move the body along its own tilted x axis, and the feet on the
+step face (30 deg) are loaded beyond the friction cone (mu = 0.8 holds 38.7 deg) - the climb stalls (README).
+Levelling the body turns the reaction back towards the vertical.
+
+How: the sum of the ground reaction forces of the supporting legs, f = -(J^T)^-1 tau per leg (sec. 4.4, eq. 6.12 /
+6.13; ``ContactState.force``), is quasi-statically the robot's weight, so its direction in base_link is the world's
+up direction (the odometry's stage-2 gravity vector, sec. 6.2, from the same forces). Low-pass filtered, it gives
+the body pitch; outside a dead band an integral law rotates every foot target about the body's y axis through the
+body origin (the stance feet stay put in the world, so the body turns the other way), rate- and angle-limited:
+
+    d(delta)/dt = clip(gain * e, -rate, rate),  e = pitch - clip(pitch, -dead_band, dead_band),  |delta| <= max
+
+Parameters: section ``posture`` of params/walking.yaml (``enabled`` false by default; the step_up_8cm scenario
+switches it on).
+"""
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params_section import from_section
+
+
+@dataclass
+class PostureParams:
+    enabled: bool = False
+    dead_band_deg: float = 4.0          # body pitch left alone (walking on the flat rocks by 1-3 deg)
+    gain_per_s: float = 1.0             # integral gain: rad/s of target rotation per rad of pitch error
+    max_rate_dps: float = 4.0           # rate limit of the target rotation (slow: stance feet must not slide)
+    max_angle_deg: float = 10.0         # largest target rotation (leg workspace: front legs shorten, hind extend)
+    filter_time_s: float = 0.5          # low-pass of the gravity direction (averages the gait's load shifts)
+    min_support_force_n: float = 10.0   # summed support force below which the estimate is not updated
+
+    @classmethod
+    def from_dict(cls, d):
+        p = from_section(cls, d, 'posture')
+        p.enabled = bool(p.enabled)
+        for n in ('dead_band_deg', 'gain_per_s', 'max_rate_dps', 'max_angle_deg', 'filter_time_s',
+                  'min_support_force_n'):
+            v = getattr(p, n)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f'posture.{n} = {v!r}: must be finite and >= 0')
+        return p
+
+
+class PostureControl:
+    """``offsets(offset, feet_body, contact_state, dt)`` -> the reflex offsets plus the posture rotation of the
+    foot targets (``offset`` itself while disabled or levelled). ``pitch_deg``: the filtered body pitch
+    (positive nose down, the rotation about base_link y), ``angle_deg`` the applied target rotation."""
+
+    def __init__(self, params: PostureParams):
+        self.p = params
+        self.reset()
+
+    def reset(self):
+        self.up = np.array([0.0, 0.0, 1.0])
+        self.delta = 0.0
+
+    @property
+    def pitch_deg(self) -> float:
+        return math.degrees(math.atan2(-self.up[0], self.up[2]))
+
+    @property
+    def angle_deg(self) -> float:
+        return math.degrees(self.delta)
+
+    def offsets(self, offset: np.ndarray, feet_body: np.ndarray, contact_state, dt: float) -> np.ndarray:
+        p = self.p
+        if not p.enabled:
+            return offset
+        sup = contact_state.support
+        if sup.any():
+            f = contact_state.force[sup].sum(axis=0)
+            n = float(np.linalg.norm(f))
+            if n > p.min_support_force_n and f[2] > 0.0:
+                a = min(1.0, dt / max(p.filter_time_s, dt))
+                self.up += a * (f / n - self.up)
+        pitch = math.atan2(-self.up[0], self.up[2])     # rotation about y: > 0 nose down
+        db = math.radians(p.dead_band_deg)
+        err = pitch - min(max(pitch, -db), db)
+        rate = math.radians(p.max_rate_dps)
+        lim = math.radians(p.max_angle_deg)
+        # feet fixed in the world: rotating the targets by delta turns the body by -delta
+        self.delta = min(max(self.delta + min(max(p.gain_per_s * err, -rate), rate) * dt, -lim), lim)
+        if self.delta == 0.0:
+            return offset
+        c, s = math.cos(self.delta), math.sin(self.delta)
+        x, z = feet_body[:, 0], feet_body[:, 2]
+        rot = np.zeros_like(feet_body)
+        rot[:, 0] = c * x + s * z - x
+        rot[:, 2] = -s * x + c * z - z
+        return offset + rot
