@@ -73,8 +73,8 @@ SPECS = (
     # contact model
     _s('contact_model', 'full', 'full: PyBullet contacts of every link with Coulomb friction; thesis: the '
        'simplified model of sec. 3.5, only the feet touch the terrain and a stance foot outside the friction cone '
-       'slides with the first-order velocity of eq. 3.23 (crawler_hw_sim.thesis_contact)', read_only=True,
-       choices=('full', 'thesis')),
+       'slides with the first-order velocity of eq. 3.23 (crawler_hw_sim.thesis_contact); feet_only: only the '
+       'feet touch the terrain, Coulomb friction kept', read_only=True, choices=('full', 'thesis', 'feet_only')),
     _s('slip_velocity_nominal_mps', 1.0, 'contact_model thesis: v_slip,nom of eq. 3.23 (Appendix A: 1 m/s)',
        0.01, 100.0, read_only=True),
     # terrain

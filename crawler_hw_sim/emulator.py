@@ -230,6 +230,9 @@ class Emulator:
             from .thesis_contact import SlipLawContacts
             self.thesis_contact = SlipLawContacts(cid, self.body, self._foot_links, self.terrain.bodies, friction,
                                                   self.params['slip_velocity_nominal_mps'], DT_S)
+        elif self.params['contact_model'] == 'feet_only':
+            from .thesis_contact import feet_only_collision
+            feet_only_collision(cid, self.body, self._foot_links, self.terrain.bodies)
         q0 = self._q_nominal.reshape(6, 3)
         for leg in range(6):
             for j in range(3):

@@ -21,12 +21,25 @@ Here (``contact_model: thesis``):
 * the contact point is released (lift-off) when the total normal force pulls (f_n < 0) or the foot sphere no
   longer touches the terrain (it slid off an edge); a new one is stored at the next touch-down.
 
+``contact_model: feet_only`` applies the first point alone (Coulomb friction kept), to tell the effects of the
+two assumptions apart.
+
 What PyBullet does not allow: the legs keep their link masses (a massless link is a fixed base in Bullet), and
 during the slip the excess tangential force is not cut to mu f_n within the step: the leg springs relax it as the
 contact point moves (at v_slip_nom = 1 m/s within a few ms).
 """
 import numpy as np
 import pybullet as p
+
+
+def feet_only_collision(cid, body, foot_links, terrain_bodies):
+    """Collision filter off between every robot link but the feet and each terrain body (sec. 3.5: only the feet
+    touch the ground)."""
+    n_links = p.getNumJoints(body, physicsClientId=cid)
+    for tb in terrain_bodies:
+        for link in range(-1, n_links):
+            if link not in foot_links:
+                p.setCollisionFilterPair(tb, body, -1, link, 0, physicsClientId=cid)
 
 
 class SlipLawContacts:
@@ -40,11 +53,7 @@ class SlipLawContacts:
         self.cid, self.body, self.feet = cid, body, list(foot_links)
         self.terrain = set(terrain_bodies)
         self.mu, self.v_nom, self.dt = float(mu), float(v_slip_nom_mps), float(dt_s)
-        n_links = p.getNumJoints(body, physicsClientId=cid)
-        for tb in self.terrain:
-            for link in range(-1, n_links):
-                if link not in self.feet:
-                    p.setCollisionFilterPair(tb, body, -1, link, 0, physicsClientId=cid)
+        feet_only_collision(cid, body, self.feet, self.terrain)
         for f in self.feet:     # the contact carries the normal load only; the constraint the tangential
             p.changeDynamics(body, f, lateralFriction=0.0, physicsClientId=cid)
         self._link_to_leg = {f: i for i, f in enumerate(self.feet)}

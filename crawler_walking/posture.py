@@ -15,8 +15,10 @@ body origin (the stance feet stay put in the world, so the body turns the other 
 
     d(delta)/dt = clip(gain * e, -rate, rate),  e = pitch - clip(pitch, -dead_band, dead_band),  |delta| <= max
 
-Parameters: section ``posture`` of params/walking.yaml (``enabled`` false by default; the step_up_8cm scenario
-switches it on).
+Parameters: section ``posture`` of params/walking.yaml, ``enabled`` false by default. Measured on step_up_8cm
+(full contact model, 40 s, ``--set walking.posture.enabled=true``): the body pitch stays below 9.6 deg (16-19 deg
+without), but the climb still stalls at 0.31 m (0.30 m without), so levelling alone is not what the climb lacks
+(docs/fidelity.md).
 """
 import math
 from dataclasses import dataclass

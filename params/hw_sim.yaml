@@ -79,7 +79,8 @@ hw_sim:
     drive_stiffness_nm_per_rad: 500.0
     # full: PyBullet contacts of every link with Coulomb friction; thesis: the simplified model of sec. 3.5, only
     # the feet touch the terrain and a stance foot outside the friction cone slides with the first-order velocity
-    # of eq. 3.23 (crawler_hw_sim.thesis_contact) (full | thesis) (read-only)
+    # of eq. 3.23 (crawler_hw_sim.thesis_contact); feet_only: only the feet touch the terrain, Coulomb friction
+    # kept (full | thesis | feet_only) (read-only)
     contact_model: full
     # contact_model thesis: v_slip,nom of eq. 3.23 (Appendix A: 1 m/s) [0.01, 100.0] (read-only)
     slip_velocity_nominal_mps: 1.0

@@ -97,7 +97,7 @@ walking_layer:
     # Body posture from the torque-based gravity vector (beyond the thesis, crawler_walking.posture): rotate the
     # foot targets about the body y axis so that the body pitch returns into the dead band
     posture:
-      enabled: false                # the step_up_8cm scenario switches it on
+      enabled: false                # off: on step_up_8cm it levels the body (9.6 vs 16-19 deg) but the climb still stalls
       dead_band_deg: 4.0
       gain_per_s: 1.0               # rad/s of target rotation per rad of pitch error
       max_rate_dps: 4.0
