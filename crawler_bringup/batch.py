@@ -469,7 +469,7 @@ def _loop(emu, wc, queues, log, n, name, duration, progress, odo_proc):
         L_cgt[k] = foot_contacts()
         L_fp[k], L_fv[k] = foot_states()
         L_cest[k] = wc.contact.support
-        rx = wc._rx
+        rx = wc.reflex_output
         r = L_rx[k]
         r[:, 0] = rx.stretch_active | (reflexes.ext > 1e-4)
         r[:, 1] = rx.search_active
@@ -581,7 +581,7 @@ def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
         'neighbour_overlap_steps': count_neighbour_overlaps(phase),
         'reflex_activations': dict(wc.reflexes.activations),
         'mean_speed_mps': dist / duration if duration > 0 else 0.0,
-        'needs_higher_level': bool(wc._rx.needs_higher_level),
+        'needs_higher_level': bool(wc.reflex_output.needs_higher_level),
         'stance_duration_mean_s': float(np.mean(stance_durations)) if stance_durations else None,
         'stance_duration_cv': (float(np.std(stance_durations) / np.mean(stance_durations))
                                if len(stance_durations) > 2 else None),
