@@ -8,9 +8,10 @@ friction cone). This module measures that from the PyBullet ground truth the bat
 * ``contact_gt`` (N, 6): the foot sphere touches the terrain (foot height 0 within PyBullet's contact margin);
 * ``phase`` (N, 6): the walking layer's leg phase (0 stance, 1 swing, 2 lost).
 
-Per leg and per part of each stance phase (touch-down = its first ``window_s``, lift-off = its last ``window_s``,
-stance = the rest), while the foot touches the ground: the largest and mean horizontal foot speed (mm/s) and the
-slid distance (mm, summed over all stance phases).
+Per leg and per part of each stance phase, while the foot touches the ground: touch-down = ``window_s`` either side
+of the swing-to-stance switch (a foot that lands before its swing ends skids in), lift-off = ``window_s`` either
+side of the stance-to-swing switch (a foot dragged before it lifts), stance = the rest of the stance phase; the
+largest and mean horizontal foot speed (mm/s) and the slid distance (mm, summed over all stance phases).
 
 A foot "really stands" when it touches the ground and its horizontal speed is below ``stand_speed_mps``. The real
 margin is ``crawler_walking.stability.stability_margin`` (sec. 4.2, Fig. 4.7; COM = body origin, massless legs of
@@ -69,9 +70,10 @@ def summarize_slip(log, exclude=(), window_s=WINDOW_S, stand_speed_mps=STAND_SPE
         for a, b in _runs(phase[:, i] == STANCE):
             if a == 0 or b == len(t):      # cut off by the start or the end of the log
                 continue
-            idx = np.arange(a, b)
-            td, lo = idx[:w], idx[max(w, len(idx) - w):]
-            mid = idx[w:max(w, len(idx) - w)]
+            mid_a, mid_b = min(a + w, b), max(b - w, a + w)
+            td = np.arange(max(a - w, 0), mid_a)
+            lo = np.arange(mid_b, min(b + w, len(t)))
+            mid = np.arange(mid_a, mid_b)
             for key, sel in (('touch_down', td), ('stance', mid), ('lift_off', lo)):
                 parts[key].append(hspeed[sel[touching[sel, i]], i])
         legs[leg] = {k: _stats(np.concatenate(v) if v else np.zeros(0), dt) for k, v in parts.items()}

@@ -61,6 +61,11 @@ def test_slip_metric_zero_for_standing_feet_and_measures_a_sliding_stance_foot()
     assert leg['touch_down']['max_mm_s'] == 0.0 and leg['lift_off']['max_mm_s'] == 0.0
     # five feet that really stand still enclose the origin; the sliding one is not counted
     assert s['real_margin_min_m'] > 0.0 and s['real_margin_negative_s'] == 0.0
+    log = _hexagon_log()
+    log['foot_velocity'][350:380, 0, 0] = 0.15      # swing begun, the foot still on the ground: dragged
+    s = summarize_slip(log)
+    assert s['legs']['L1']['lift_off']['max_mm_s'] == pytest.approx(150.0), s['legs']['L1']
+    assert s['legs']['L1']['stance']['max_mm_s'] == 0.0
 
 
 def test_slip_metric_in_a_scenario_summary(tmp_path):
