@@ -408,8 +408,9 @@ class Emulator:
     def _offset_factor(self) -> np.ndarray:
         """Base-joint sensor 2.8 cm distal of the j1/j2 axes (sec. 3.2), force assumed at the foot: the sensor
         reads tau (r - s) / r with r the foot's lever arm about the axis (j1: radial X, j2: planar distance)."""
-        q = self._q.reshape(6, 3)
-        X, Z = self.model._planar(q[:, 1], q[:, 2])
+        # the planar chain of eq. 3.6 in leg frame 0: X = distance from the j1 axis, Z along it
+        p0 = self.model.fk_B(self._q.reshape(6, 3)) @ self.model.R_B0
+        X, Z = np.hypot(p0[:, 0], p0[:, 1]), p0[:, 2]
         s = self._sensor_offset
         fac = np.ones((6, 3))
         r1 = np.maximum(np.abs(X), 1e-3)
