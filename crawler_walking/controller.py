@@ -24,7 +24,7 @@ from crawler_description.jit import njit
 from crawler_msgs_py.layout import LEGS, LOST, STANCE, SWING, GaitState, JointCommand, JointSample
 
 from .contact import ContactDetector, ContactParams
-from .failure_detection import FailureDetectionParams, FailureDetector
+from .failure_detection import MIN_FUNCTIONAL_LEGS, FailureDetectionParams, FailureDetector, leg_set_with_minimum
 from .gait_kernel import NEIGHBOUR_PAIR_INDICES, neighbour_overlap
 from .reflexes import ReflexParams, Reflexes
 from .stability import stability_margin
@@ -35,9 +35,6 @@ from .posture import PostureControl, PostureParams
 ENVELOPE_MODES = ('scale', 'reject', 'pass')
 JOINT_SPEED_LIMIT_RAD_S = 6.0          # feed-forward joint velocity of the command, clipped
 
-
-# fewest functional legs a leg-loss report may leave (issue 7: "all legs lost" is refused, the robot stands)
-MIN_FUNCTIONAL_LEGS = 4
 
 @dataclass
 class CommandParams:
@@ -233,6 +230,7 @@ class WalkingController:
         self.safety_value = bool(self.safety_params.safety_value)
         self.operator_lost = ()
         self.detected_lost = ()
+        self.below_minimum_legs = False
         self._envelope = None
         self._envelope_error = ''
         self._envelope_cache = {}
@@ -328,13 +326,15 @@ class WalkingController:
         lim = np.array([cp.max_vx_mps, cp.max_vy_mps, math.radians(cp.max_wz_dps)])
         v = np.clip(v, -lim, lim)
         out = tuple(float(x) for x in v)
-        if self._envelope is not None and cp.envelope_mode != 'pass' and not self._envelope.contains(*out):
+        # scale_into returns an inside command unchanged (one envelope test for inside and outside alike)
+        scaled = out if self._envelope is None or cp.envelope_mode == 'pass' else self._envelope.scale_into(*out)
+        if scaled != out:
             if cp.envelope_mode == 'reject':
                 self.counters['rejected_commands'] += 1
                 self._event('command_rejected', reason='outside envelope', value=str(out))
                 self._cmd_stamp = self.t
                 return self.applied
-            out = tuple(float(x) for x in self._envelope.scale_into(*out))
+            out = scaled
             self.counters['scaled_commands'] += 1
         self._requested = out
         self._cmd_stamp = self.t
@@ -345,7 +345,7 @@ class WalkingController:
         if tuple(v) != tuple(self.applied) and self.reflexes.needs_higher_level:
             self._clear_higher_level('new command')
         self.applied = tuple(v)
-        self.coord.set_command(*v)
+        self.coord.set_command(*((0.0, 0.0, 0.0) if self.below_minimum_legs else v))
 
     def set_safety_value(self, value: bool):
         value = bool(value)
@@ -354,8 +354,15 @@ class WalkingController:
             if not value:
                 self._clear_higher_level('safety value 0')
         self.safety_value = value
-        # The coordinator applies it at each leg's next swing-to-stance transition.
-        self.coord.require_support = np.full(6, value, bool)
+        self._apply_support_requirement()
+
+    def _apply_support_requirement(self):
+        # The coordinator applies it at each leg's next swing-to-stance transition. A detected leg still walked
+        # (too few legs to drop it) cannot sense support: it steps down at its swing end like safety value 0.
+        req = np.full(6, self.safety_value, bool)
+        if self.below_minimum_legs:
+            req[[LEGS.index(l) for l in self.detected_lost]] = False
+        self.coord.require_support = req
 
     def set_leg_loss(self, legs):
         """Operator/navigation report (the ``leg_loss`` topic): these legs are lost, the others functional."""
@@ -369,15 +376,21 @@ class WalkingController:
                              f'at least {MIN_FUNCTIONAL_LEGS} are needed to stand and walk; keeping lost legs '
                              f'{",".join(self.lost) or "none"}')
         recovered = [l for l in self.detected_lost if l not in legs]
-        if recovered and set(self.operator_lost) - set(legs):
-            # the operator clears a leg the detector had found: trust the operator
+        if recovered and (not legs or set(self.operator_lost) - set(legs)):
+            # "" (all functional) or clearing a leg: trust the operator, also over the detector's findings
             self.detector.clear(recovered)
             self.detected_lost = tuple(l for l in self.detected_lost if l in legs)
         self.operator_lost = legs
         self._update_lost()
 
     def _update_lost(self):
-        lost = tuple(l for l in LEGS if l in set(self.operator_lost) | set(self.detected_lost))
+        lost, below = leg_set_with_minimum(self.operator_lost, self.detected_lost, self.lost)
+        if below != self.below_minimum_legs:    # too few legs left: stop and stand, never walk on
+            self.below_minimum_legs = below
+            (self.coord.request_central_stop if below else self.coord.release_central_stop)('too_few_legs')
+            self._event('too_few_legs' if below else 'too_few_legs_cleared', detected=','.join(self.detected_lost))
+            self._apply_command(self.applied)      # stand still while below the minimum
+        self._apply_support_requirement()
         if lost == self.lost:
             return
         old = set(self.lost)
@@ -408,6 +421,7 @@ class WalkingController:
         self._reset_state()
         self.detector.reset()
         self.detected_lost = ()
+        self.below_minimum_legs = False
         feet = None
         if sample is not None:
             q = np.asarray(sample.position, float)
@@ -432,6 +446,11 @@ class WalkingController:
         self._detect_failed_legs(dt, sample)
         self._command_timeout()
         contacts = self.contact.update(q_measured, tau_measured, self.history.phase, dt)
+        position = np.asarray(sample.position, float)
+        if not math.isfinite(float(position.sum())):
+            # a leg without readings: support as commanded (no reflex acting on a missing sensor)
+            good = np.all(np.isfinite(position), axis=1)
+            contacts.support = np.where(good, contacts.support, self.history.phase == STANCE)
         reflex = self._reflex_stage(dt, contacts, q_measured)
         gait = self._coordination_stage(dt, contacts, reflex)
         self.history.update(gait.phase, gait.foot_targets_body, self.applied, dt, gait.central_stop)
@@ -606,7 +625,11 @@ class WalkingController:
                      'elevator_enabled': p.elevator_enabled, **{f'{k}_activations': v for k, v in
                                                                self.reflexes.activations.items()}}))
         lost_lvl = 2 if self.detected_lost else (1 if self.lost else 0)
-        out.append(('walking_layer/leg_loss', lost_lvl, ', '.join(self.lost) or 'all legs functional',
+        msg = ', '.join(self.lost) or 'all legs functional'
+        if self.below_minimum_legs:
+            msg = (f'central stop: detected {",".join(self.detected_lost)} failed, fewer than '
+                   f'{MIN_FUNCTIONAL_LEGS} functional legs would be left (lost {msg})')
+        out.append(('walking_layer/leg_loss', lost_lvl, msg,
                     {'operator': ','.join(self.operator_lost), 'detected': ','.join(self.detected_lost),
                      **{f'reason_{LEGS[i]}': self.detector.reason[i] for i in range(6) if self.detector.reason[i]}}))
         cstop = bool(self.out.central_stop) if self.out is not None else False
