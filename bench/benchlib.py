@@ -15,3 +15,23 @@ def write_json(path, res):
     if path:
         with open(path, 'w') as fh:
             json.dump(res, fh, indent=2)
+
+
+def compile_cost(code, runs=(('cold (empty numba cache)', True), ('warm (cache filled)', False))):
+    """Wall seconds of a fresh interpreter running ``code`` (after the imports), first with an empty numba cache
+    (NUMBA_CACHE_DIR = a new temporary directory: every kernel compiles), then again with that cache filled.
+    Returns [(label, seconds)]; the import and interpreter start are in both."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+    import time
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=root + os.pathsep + os.environ.get('PYTHONPATH', ''))
+        for label, _ in runs:
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, '-c', code], env=env, check=True, capture_output=True)
+            out.append((label, time.perf_counter() - t0))
+    return out

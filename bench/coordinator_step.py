@@ -1,4 +1,6 @@
-"""Time per 6-leg coordination step (Coordinator.step incl. IK) and per command-step of the batch simulator.
+"""Time per 6-leg coordination step (Coordinator.step, the n = 1 call of the gait kernel) and per command-step of
+the batch simulator (the same kernel, n robots), beside the raw PyBullet step of the Crawler model measured in the
+same run (the machine is shared: compare the ratio).
 
 Run: .venv/bin/python bench/coordinator_step.py [--steps N]
 The walking layer runs one Coordinator.step per 1 kHz joint sample, so it must stay well under 1 ms.
@@ -11,9 +13,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from crawler_description import default_model  # noqa: E402
 from crawler_walking.coordination import Coordinator, CoordinationParams, GaitBatch  # noqa: E402
+from graph_modes import raw_steps  # noqa: E402
 
 
 def bench_coordinator(steps, dt=0.001):
@@ -51,28 +55,18 @@ def bench_ik(steps):
     return (time.perf_counter() - t0) / steps
 
 
-def bench_leg_ik(steps):
-    from crawler_walking.kinematics import LegKinematics
-    m = default_model()
-    k = LegKinematics(m)
-    p = m.nominal_foot_positions()
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        k.ik(p)
-    return (time.perf_counter() - t0) / steps
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument('--steps', type=int, default=20000)
     a = ap.parse_args()
+    raw_us = raw_steps()[0] * 1e6
     t = bench_coordinator(a.steps) * 1e6
-    print(f'Coordinator.step (6 legs, incl. IK + output): median {np.median(t):.1f} us, '
-          f'mean {t.mean():.1f} us, p99 {np.percentile(t, 99):.1f} us, max {t.max():.1f} us '
-          f'({a.steps} steps at 1 kHz, walking 50 mm/s + 3 deg/s)')
-    print(f'  of which GaitBatch.step (n=1): {bench_core(a.steps // 4, 1) * 1e6:.1f} us, '
-          f'IK of the 6 legs: walking-local LegKinematics.ik (used) {bench_leg_ik(a.steps // 4) * 1e6:.1f} us, '
-          f'RobotModel.ik {bench_ik(a.steps // 4) * 1e6:.1f} us')
+    print(f'raw PyBullet step of the Crawler model: {raw_us:.0f} us (same run, reference)')
+    print(f'Coordinator.step (6 legs, gait kernel n=1 + output): median {np.median(t):.1f} us '
+          f'({np.median(t) / raw_us:.2f} x raw step), mean {t.mean():.1f} us, p99 {np.percentile(t, 99):.1f} us, '
+          f'max {t.max():.1f} us ({a.steps} steps at 1 kHz, walking 50 mm/s + 3 deg/s)')
+    print(f'  of which GaitBatch.step (n=1): {bench_core(a.steps // 4, 1) * 1e6:.1f} us; '
+          f'RobotModel.ik of the 6 legs (kinematics kernel): {bench_ik(a.steps // 4) * 1e6:.1f} us')
     for n in (100, 1000):
         print(f'GaitBatch.step n={n}: {bench_core(2000, n) * 1e6 / n:.2f} us per command-step')
 

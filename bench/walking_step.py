@@ -1,11 +1,14 @@
-"""Time per walking-layer step (WalkingController.step), the budget being the 1 ms control period.
+"""Time per walking-layer step (WalkingController.step), the budget being the 1 ms control period; target
+<= 30 us median, printed beside the raw PyBullet step of the Crawler model measured in the same run (the machine
+is shared: compare the ratio). Also the compile cost of the numba kernels: a fresh process with an empty cache
+(cold) and with the cache filled (warm), each constructing a WalkingController and stepping it once.
 
 Records joint_states samples of a short emulator run (flat ground, 40 mm/s, the robot walking), then replays
 them through a fresh WalkingController and prints mean / median / p99 / max per step, for the default
 parameters and with all reflexes + failure detection off (the coordination share). Besides the wall-clock
 figures it prints the CPU time of this thread per step (``time.thread_time``): on a machine shared with other
 jobs the wall figures carry their load, the CPU figure much less. Speed is printed, never asserted.
-Usage: .venv/bin/python bench/walking_step.py [--seconds 4] [--repeat 3] [--node]
+Usage: .venv/bin/python bench/walking_step.py [--seconds 4] [--repeat 3] [--node] [--no-compile]
 """
 import argparse
 import os
@@ -17,8 +20,17 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from benchlib import compile_cost  # noqa: E402
 from crawler_walking.controller import WalkingController, load_walking_params, _deep_update  # noqa: E402
+from graph_modes import raw_steps  # noqa: E402
+
+TARGET_US = 30.0
+COMPILE_PROBE = ('from crawler_hw_sim.emulator import Emulator\n'
+                 'from crawler_walking.controller import WalkingController\n'
+                 'emu = Emulator(terrain={"type": "flat"}); s = emu.reset(); wc = WalkingController(); wc.reset(s)\n'
+                 'wc.set_command(0.04, 0.0, 0.0); wc.step(s); emu.close()\n')
 
 
 def record(seconds):
@@ -99,10 +111,13 @@ def main(argv=None):
     ap.add_argument('--seconds', type=float, default=4.0)
     ap.add_argument('--repeat', type=int, default=3)
     ap.add_argument('--node', action='store_true', help='also time the node callback (rclpy, no subscribers)')
+    ap.add_argument('--no-compile', action='store_true', help='skip the compile-cost runs (two fresh processes)')
     a = ap.parse_args(argv)
     samples, emu_us = record(a.seconds)
+    raw_s, _ = raw_steps()
     print(f'machine load (1/5/15 min): {" ".join(f"{x:.2f}" for x in os.getloadavg())} on {os.cpu_count()} cores')
-    print(f'recorded {len(samples)} samples; emulator step {emu_us * 1e6:.0f} us (for reference)')
+    print(f'recorded {len(samples)} samples; emulator step {emu_us * 1e6:.0f} us; raw PyBullet step '
+          f'{raw_s * 1e6:.0f} us (same run, reference)')
     configs = (('default (reflexes + contact + failure detection)', None),
                ('reflexes and failure detection off', {'reflexes': {'stretch_enabled': False,
                                                                     'search_enabled': False,
@@ -115,7 +130,11 @@ def main(argv=None):
         print(f'{label}: mean {np.mean(best):.0f} us, median {statistics.median(best):.0f} us, '
               f'p99 {np.percentile(best, 99):.0f} us, max {best.max():.0f} us, '
               f'steps over 1 ms {int((best > 1000).sum())}/{len(best)}; CPU {cpu:.0f} us/step  '
-              f'(best of {a.repeat})')
+              f'(best of {a.repeat}); median = {statistics.median(best) / (raw_s * 1e6):.2f} x raw PyBullet step; '
+              f'target <= {TARGET_US:.0f} us')
+    if not a.no_compile:
+        for label, sec in compile_cost(COMPILE_PROBE):
+            print(f'first WalkingController step in a fresh process, {label}: {sec:.1f} s (incl. imports + emulator)')
     if a.node:
         d = node_callback(samples)
         print(f'node joint_states callback: mean {np.mean(d):.0f} us, median {statistics.median(d):.0f} us, '

@@ -385,25 +385,29 @@ class Reflexes:
                         _bools(collision), _bools(high_load), _floats(swing_progress), _bools(waiting),
                         _floats(swing_dir_xy), _floats(walk_dir_xy), _floats(foothold_offset_xy), offset, pause,
                         search_active, self._events)
-        for code, leg in self._events[:n].tolist():
-            name = EVENT_NAMES[code]
-            if name in self.activations:
-                self.activations[name] += 1
-            self.events.append((name, leg))
-        failed_any = bool(self._failed.any())
-        return ReflexOutput(offset=offset, pause=pause, stretch_active=self.stretch_active.copy(),
-                            search_active=search_active, elevator_active=self.elevator_active.copy(),
-                            central_stop=failed_any, needs_higher_level=self.needs_higher_level,
-                            body_raise_m=self.body_raise_m)
+        if n:
+            for code, leg in self._events[:n].tolist():
+                name = EVENT_NAMES[code]
+                if name in self.activations:
+                    self.activations[name] += 1
+                self.events.append((name, leg))
+        k = self._k
+        failed_any = bool(k[:, SEARCH_FAILED].any())
+        return ReflexOutput(offset=offset, pause=pause, stretch_active=k[:, STRETCH_ACTIVE] != 0,
+                            search_active=search_active, elevator_active=k[:, ELEVATOR_ACTIVE] != 0,
+                            central_stop=failed_any,
+                            needs_higher_level=failed_any or bool((k[:, SEARCH_STATE] == _S_FAILED).any()),
+                            body_raise_m=float(self._body_raise[0]))
 
 
+# inputs in the kernel's dtypes (no copy when they already are)
 def _ints(a):
-    return np.asarray(a, np.int64)
+    return a if type(a) is np.ndarray and a.dtype == np.int64 else np.asarray(a, np.int64)
 
 
 def _bools(a):
-    return np.asarray(a, bool)
+    return a if type(a) is np.ndarray and a.dtype == np.bool_ else np.asarray(a, bool)
 
 
 def _floats(a):
-    return np.asarray(a, float)
+    return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, float)
