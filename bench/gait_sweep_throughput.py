@@ -5,8 +5,10 @@ wall time of the envelope sweep (crawler-gait-sim sweep) that follows from it.
 
 The full sweep (7 leg-loss configurations x 3 velocity planes, 180 s per command) is too long for a bench run;
 its wall time is extrapolated from the measured throughput over its exact command count (an upper bound:
-unstable commands are dropped early). ``--run-quick`` also runs the quick sweep for real and prints its wall
-time (tens of minutes on 2 cores).
+unstable commands are dropped early), both from the wall time and from the CPU time of the one-process run
+(the machine is shared: the CPU figure carries less of the others' load); target <= 8 min on 2 cores. The raw
+PyBullet step of the Crawler model is measured in the same run as a load reference. ``--run-quick`` also runs
+the quick sweep for real and prints its wall time.
 
 Usage: bench/gait_sweep_throughput.py [--commands 400] [--sim-s 20] [--processes 2] [--json FILE] [--run-quick]
 """
@@ -22,6 +24,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 from benchlib import write_json  # noqa: E402  (bench/ is sys.path[0])
+from graph_modes import raw_steps  # noqa: E402
+
+TARGET_FULL_SWEEP_MIN = 8.0
 
 
 def sweep_command_seconds(quick):
@@ -40,14 +45,18 @@ def throughput(n_cmd, sim_s, dt_s, processes):
     rng = np.random.default_rng(0)
     cmds = np.c_[rng.uniform(-0.08, 0.08, n_cmd), rng.uniform(-0.05, 0.05, n_cmd),
                  np.deg2rad(rng.uniform(-20, 20, n_cmd))]
-    t0 = time.perf_counter()
+    simulate(cmds[:2], duration_s=1.0, dt_s=dt_s, transient_s=0.5)       # kernels loaded / compiled
+    t0, c0 = time.perf_counter(), time.process_time()
     if processes > 1:
         simulate_parallel(cmds, processes=processes, quiet=True, duration_s=sim_s, dt_s=dt_s, transient_s=5.0)
     else:
         simulate(cmds, duration_s=sim_s, dt_s=dt_s, transient_s=5.0)
-    wall = time.perf_counter() - t0
-    return {'commands': n_cmd, 'sim_s': sim_s, 'dt_s': dt_s, 'processes': processes, 'wall_s': wall,
-            'command_sim_s_per_wall_s': n_cmd * sim_s / wall}
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    out = {'commands': n_cmd, 'sim_s': sim_s, 'dt_s': dt_s, 'processes': processes, 'wall_s': wall,
+           'command_sim_s_per_wall_s': n_cmd * sim_s / wall}
+    if processes == 1:
+        out['command_sim_s_per_cpu_s'] = n_cmd * sim_s / cpu
+    return out
 
 
 def main(argv=None):
@@ -58,23 +67,27 @@ def main(argv=None):
     ap.add_argument('--run-quick', action='store_true', help='also run the quick envelope sweep (long)')
     ap.add_argument('--json')
     a = ap.parse_args(argv)
-    res = {'cpu_count': os.cpu_count(), 'load_avg_1min': os.getloadavg()[0], 'runs': []}
+    res = {'cpu_count': os.cpu_count(), 'load_avg_1min': os.getloadavg()[0], 'runs': [],
+           'raw_pybullet_step_us': raw_steps()[0] * 1e6}
     for dt in (0.01, 0.02):
         for procs in sorted({1, a.processes}):
             res['runs'].append(throughput(a.commands, a.sim_s, dt, procs))
     best = {dt: max(r['command_sim_s_per_wall_s'] for r in res['runs'] if r['dt_s'] == dt) for dt in (0.01, 0.02)}
+    per_cpu = {r['dt_s']: r['command_sim_s_per_cpu_s'] for r in res['runs'] if 'command_sim_s_per_cpu_s' in r}
     for quick, dt in ((False, 0.01), (True, 0.02)):
         n, cs = sweep_command_seconds(quick)
         res['quick_sweep' if quick else 'full_sweep'] = {
             'commands': n, 'command_sim_s': cs, 'dt_s': dt,
-            'extrapolated_wall_s': cs / best[dt]}
+            'extrapolated_wall_s': cs / best[dt],
+            'extrapolated_2_core_cpu_s': cs / (2 * per_cpu[dt])}
     if a.run_quick:
         from crawler_walking.sweep import run_sweep
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
             run_sweep(d, quick=True, processes=a.processes, envelope_dir=os.path.join(d, 'env'))
             res['quick_sweep']['measured_wall_s'] = time.perf_counter() - t0
-    print(f'gait simulator throughput ({a.commands} random commands x {a.sim_s:.0f} s, transient 5 s)')
+    print(f'gait simulator throughput ({a.commands} random commands x {a.sim_s:.0f} s, transient 5 s); '
+          f'raw PyBullet step {res["raw_pybullet_step_us"]:.0f} us in the same run (load reference)')
     for r in res['runs']:
         print(f'  dt {r["dt_s"] * 1000:.0f} ms, {r["processes"]} process(es): {r["command_sim_s_per_wall_s"]:8.0f} '
               f'command x sim-s per wall s  ({r["wall_s"]:.1f} s wall, '
@@ -83,7 +96,9 @@ def main(argv=None):
         s = res[key]
         line = (f'  {label}: {s["commands"]} commands x {s["command_sim_s"] / s["commands"]:.0f} s at '
                 f'{s["dt_s"] * 1000:.0f} ms -> {s["extrapolated_wall_s"] / 60:.1f} min wall (extrapolated, '
-                f'upper bound: unstable commands stop early)')
+                f'upper bound: unstable commands stop early); from the CPU time of one process on 2 cores: '
+                f'{s["extrapolated_2_core_cpu_s"] / 60:.1f} min'
+                + (f' (target <= {TARGET_FULL_SWEEP_MIN:.0f} min)' if key == 'full_sweep' else ''))
         if 'measured_wall_s' in s:
             line += f'; measured {s["measured_wall_s"] / 60:.1f} min'
         print(line)

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from crawler_msgs_py.layout import LEGS
+from crawler_walking.gait_kernel import count_neighbour_overlaps
 
 SHORTHANDS = ('reflexes', 'safety_value', 'cog_shift', 'stiffness_factor', 'duration_s')
 
@@ -466,7 +466,7 @@ def _loop(emu, wc, queues, log, n, name, duration, progress, odo_proc):
         L_req[k] = requested
         L_cgt[k] = foot_contacts()
         L_cest[k] = wc.contact.support
-        rx = wc._rx
+        rx = wc.reflex_output
         r = L_rx[k]
         r[:, 0] = rx.stretch_active | (reflexes.ext > 1e-4)
         r[:, 1] = rx.search_active
@@ -523,25 +523,6 @@ def _interval_stats(t, rpy, yaw_unwrapped, t_a, t_b):
             'roll_amplitude_deg': float(np.percentile(roll, 98) - np.percentile(roll, 2))}
 
 
-def count_neighbour_overlaps(phase: np.ndarray) -> int:
-    """Time steps in which two neighbouring legs (NEIGHBOUR_PAIRS) are both in swing. A leg that comes back
-    from leg loss is in swing (lifted) until its first touch-down; it carries nothing before or after the
-    recovery message, so it is not counted until it has stood once."""
-    from crawler_msgs_py.layout import NEIGHBOUR_PAIRS
-    ph = np.asarray(phase)
-    swing = ph == 1
-    recovering = np.zeros_like(swing)
-    state = ph[0] == 2
-    for k in range(len(ph)):
-        state = np.where(ph[k] == 2, True, np.where(ph[k] == 0, False, state))
-        recovering[k] = state & (ph[k] == 1)
-    active = swing & ~recovering
-    n = np.zeros(len(ph), bool)
-    for a, b in NEIGHBOUR_PAIRS:
-        n |= active[:, LEGS.index(a)] & active[:, LEGS.index(b)]
-    return int(n.sum())
-
-
 def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
     t = log['t']
     pos = log['gt_position']
@@ -578,13 +559,13 @@ def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
         'neighbour_overlap_steps': count_neighbour_overlaps(phase),
         'reflex_activations': dict(wc.reflexes.activations),
         'mean_speed_mps': dist / duration if duration > 0 else 0.0,
-        'needs_higher_level': bool(wc._rx.needs_higher_level),
+        'needs_higher_level': bool(wc.reflex_output.needs_higher_level),
         'stance_duration_mean_s': float(np.mean(stance_durations)) if stance_durations else None,
         'stance_duration_cv': (float(np.std(stance_durations) / np.mean(stance_durations))
                                if len(stance_durations) > 2 else None),
         'swing_count': int(np.sum(np.diff((phase == 1).astype(int), axis=0) == 1)),
         'safety_value': bool(wc.safety_value),
-        'reflexes': {'stretch': wc._reflex_cfg[0], 'search': wc._reflex_cfg[1], 'elevator': wc._reflex_cfg[2]},
+        'reflexes': dict(zip(('stretch', 'search', 'elevator'), wc.reflexes_configured)),
         'detected_lost': list(wc.detected_lost),
         'leg_loss_detections': list(wc.detection_log),
         # largest persistence score of the failure detector (s; it declares a leg failed above persist_time_s)
@@ -624,27 +605,12 @@ def plot_run(log, out, name, sc=None):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+    from crawler_walking.plots import draw_gait
     t = log['t']
     rpy = _rpy_deg(log['gt_quaternion_xyzw'])
     fig, ax = plt.subplots(2, 1, figsize=(11, 6), sharex=True, gridspec_kw={'height_ratios': [2, 1]})
-    order = ('L1', 'L2', 'L3', 'R1', 'R2', 'R3')
-    for row, leg in enumerate(order):
-        i = LEGS.index(leg)
-        ph = log['phase'][:, i]
-        for val, color in ((1, 'k'), (2, 'r')):
-            m = ph == val
-            if m.any():
-                edges = np.flatnonzero(np.diff(np.r_[0, m.astype(int), 0]))
-                segs = [(t[a], t[min(b, len(t) - 1)] - t[a]) for a, b in zip(edges[::2], edges[1::2])]
-                ax[0].broken_barh(segs, (row - 0.4, 0.8), facecolors=color)
-        for j, (c, lab) in enumerate((('tab:red', 'stretch'), ('tab:green', 'search'), ('tab:brown', 'elevator'))):
-            m = log['reflex'][:, i, j] > 0
-            if m.any():
-                ax[0].plot(t[m], np.full(m.sum(), row + 0.45 - 0.12 * j), '.', ms=1, color=c)
-    ax[0].set_yticks(range(6))
-    ax[0].set_yticklabels(order)
-    ax[0].invert_yaxis()
-    ax[0].set_title(f'{name}: gait (black = swing, red = lost; dots: stretch red, search green, elevator brown)')
+    draw_gait(ax[0], t, log['phase'], reflex=log['reflex'],
+              title=f'{name}: gait (grey = swing, red hatch = lost; dots: stretch red, search green, elevator brown)')
     ax[1].plot(t, rpy[:, 0], label='roll')
     ax[1].plot(t, rpy[:, 1], label='pitch')
     ax[1].plot(t, rpy[:, 2] - rpy[0, 2], label='yaw - yaw0')

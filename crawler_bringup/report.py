@@ -167,26 +167,15 @@ def table_markdown(rows: List[dict]) -> str:
 
 # --------------------------------------------------------------------------- plots
 def plot_gait(d: RunData, path, segments: Sequence[Segment] = ()):
-    """Thesis-style gait diagram: a black bar while a leg is in swing (return stroke), grey while lost."""
+    """Thesis-style gait diagram (crawler_walking.plots.draw_gait) over the stability margin."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+    from crawler_walking.plots import draw_gait
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(10, 4.2), sharex=True, gridspec_kw={'height_ratios': [3, 1]})
     if len(d.phase_t):
-        t = d.phase_t
-        for row, leg in enumerate(LEGS):
-            for code, colour in ((1, 'black'), (2, '0.7')):
-                on = d.phase[:, row] == code
-                edges = np.flatnonzero(np.diff(np.r_[0, on.astype(int), 0]))
-                spans = [(t[a], t[min(b, len(t) - 1)] - t[a]) for a, b in zip(edges[::2], edges[1::2])]
-                ax.broken_barh(spans, (row - 0.35, 0.7), facecolors=colour)
-    ax.set_yticks(range(6))
-    ax.set_yticklabels(LEGS)
-    ax.invert_yaxis()
-    ax.set_title('gait diagram (black: swing / return stroke, grey: leg lost)')
-    for s in segments:
-        ax.axvline(s.t0, color='tab:blue', lw=0.6, ls=':')
-        ax.text(s.t0, -0.6, s.name, fontsize=7, color='tab:blue')
+        draw_gait(ax, d.phase_t, d.phase, title='gait diagram (grey: swing / return stroke, red hatch: leg lost)',
+                  marks=[(s.t0, s.name) for s in segments])
     if len(d.stability_margin_m):
         ax2.plot(d.phase_t, 1000 * d.stability_margin_m, lw=0.6)
         ax2.set_ylabel('stability\nmargin [mm]')

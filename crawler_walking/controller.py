@@ -25,7 +25,7 @@ from crawler_msgs_py.layout import LEGS, LOST, STANCE, SWING, GaitState, JointCo
 
 from .contact import ContactDetector, ContactParams
 from .failure_detection import FailureDetectionParams, FailureDetector
-from .gait_kernel import NEIGHBOUR_PAIR_INDICES, neighbour_overlap
+from .gait_kernel import NEIGHBOUR_PAIR_INDICES, neighbour_overlap, update_recovering
 from .reflexes import ReflexParams, Reflexes
 from .stability import stability_margin
 from .trajectory import stance_velocity_at
@@ -112,9 +112,7 @@ def leg_history_step(phase, prev_phase, feet, prev_feet, have_prev_feet, liftoff
             if have_prev_feet:
                 dx, dy, dz = feet[i, 0] - prev_feet[i, 0], feet[i, 1] - prev_feet[i, 1], feet[i, 2] - prev_feet[i, 2]
                 stance_distance[i] += math.sqrt(dx * dx + dy * dy + dz * dz)
-            recovering[i] = False
-        elif phase[i] == LOST:
-            recovering[i] = True
+    update_recovering(phase, recovering)
     return neighbour_overlap(phase, recovering, pairs)
 
 
@@ -210,13 +208,13 @@ class WalkingController:
         from .coordination import CoordinationParams, Coordinator
         self.model = model or default_model()
         self.params = load_walking_params() if params is None else copy.deepcopy(params)
-        P = self.params
-        self.contact_params = ContactParams.from_dict(P.get('contact'))
-        self.reflex_params = ReflexParams.from_dict(P.get('reflexes'))
-        self.command_params = CommandParams.from_dict(P.get('commands'))
-        self.fd_params = FailureDetectionParams.from_dict(P.get('failure_detection'))
-        self.safety_params = SafetyParams.from_dict(P.get('safety'))
-        self.coord_params = CoordinationParams.from_dict(P)    # reads only its own sections
+        sections = self.params
+        self.contact_params = ContactParams.from_dict(sections.get('contact'))
+        self.reflex_params = ReflexParams.from_dict(sections.get('reflexes'))
+        self.command_params = CommandParams.from_dict(sections.get('commands'))
+        self.fd_params = FailureDetectionParams.from_dict(sections.get('failure_detection'))
+        self.safety_params = SafetyParams.from_dict(sections.get('safety'))
+        self.coord_params = CoordinationParams.from_dict(sections)    # reads only its own sections
         self.coord = Coordinator(self.model, self.coord_params)
         self.contact = ContactDetector(self.model, self.contact_params)
         self.reflexes_configured = (self.reflex_params.stretch_enabled, self.reflex_params.search_enabled,

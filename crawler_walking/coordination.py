@@ -12,12 +12,11 @@ hundreds of commands at once. ``Coordinator`` is one robot (n = 1) with the walk
 value, external central stops, paused swings).
 """
 from dataclasses import dataclass, field
-import math
 from typing import Dict, Iterable, Optional, Sequence
 
 import numpy as np
 
-from crawler_msgs_py.layout import LEGS, LOST, STANCE, SWING
+from crawler_msgs_py.layout import LEGS, LOST, SWING
 
 from . import gait_kernel as K
 from .columns import Column

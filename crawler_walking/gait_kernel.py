@@ -365,22 +365,32 @@ def neighbour_overlap(phase, recovering, pairs):
 
 
 @njit
-def _count_overlaps(phase, recovering, pairs, out):
-    for r in range(phase.shape[0]):
-        out[r] = neighbour_overlap(phase[r], recovering[r], pairs)
+def update_recovering(phase, recovering):
+    """A leg is back from leg loss from its LOST phase until it first stands again (it swings lifted, carrying
+    nothing: not a neighbour overlap)."""
+    for i in range(6):
+        if phase[i] == STANCE:
+            recovering[i] = False
+        elif phase[i] == LOST:
+            recovering[i] = True
 
 
-def count_neighbour_overlaps(phase, recovering=None) -> np.ndarray:
-    """Per robot / sample: 1 if two neighbouring legs swing together (``neighbour_overlap``); phase (..., 6),
-    recovering (..., 6) bool or None -> (...) int. The one overlap counter of the walking layer, the gait
-    simulator and the batch runner's summaries."""
-    phase = np.asarray(phase)
-    rows = np.ascontiguousarray(phase.reshape(-1, 6), dtype=np.int64)
-    rec = (np.zeros(rows.shape, bool) if recovering is None
-           else np.ascontiguousarray(np.asarray(recovering, bool).reshape(-1, 6)))
+@njit
+def _overlap_steps(phase, out):
+    recovering = np.zeros(6, np.bool_)
+    for k in range(phase.shape[0]):
+        update_recovering(phase[k], recovering)
+        out[k] = neighbour_overlap(phase[k], recovering, NEIGHBOUR_PAIR_INDICES)
+
+
+def count_neighbour_overlaps(phase) -> int:
+    """Steps of a phase log (T, 6) in which two neighbouring legs swing together (``neighbour_overlap``, legs
+    back from leg loss not counted until they stood, ``update_recovering``). The one overlap counter of the
+    walking layer, the gait simulator and the batch runner's summaries."""
+    rows = np.ascontiguousarray(np.asarray(phase).reshape(-1, 6), dtype=np.int64)
     out = np.zeros(len(rows), np.int64)
-    _count_overlaps(rows, rec, NEIGHBOUR_PAIR_INDICES, out)
-    return out.reshape(phase.shape[:-1])
+    _overlap_steps(rows, out)
+    return int(out.sum())
 
 
 __all__ = ['gait_step', 'count_neighbour_overlaps', 'neighbour_overlap', 'param_vector', 'STANCE', 'SWING', 'LOST']

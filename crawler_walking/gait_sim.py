@@ -25,10 +25,9 @@ from .stability import stability_margin
 
 
 @njit
-def statistics_step(flags, stops, rows, after_transient, speed, dt, prev_stop, pairs, overlap, stop_steps,
-                    stops_count, stops_total, stance_steps, onsets, swing_hist, steps_after, distance):
+def statistics_step(flags, stops, rows, after_transient, speed, dt, prev_stop, recovering, pairs, overlap,
+                    stop_steps, stops_count, stops_total, stance_steps, onsets, swing_hist, steps_after, distance):
     """Accumulate one step of the live robots (``rows``: their index into the full-size accumulators)."""
-    recovering = np.zeros(6, np.bool_)
     for r in range(flags.shape[0]):
         a = rows[r]
         stop = stops[r, K.CENTRAL_STOP] != 0
@@ -37,10 +36,9 @@ def statistics_step(flags, stops, rows, after_transient, speed, dt, prev_stop, p
         stops_total[a] += new_stop
         if not stop:
             distance[a] += speed[a] * dt
+        K.update_recovering(flags[r, :, K.PHASE], recovering[a])
         if after_transient:
-            for i in range(6):
-                recovering[i] = flags[r, i, K.RECOVERING] != 0
-            overlap[a] += K.neighbour_overlap(flags[r, :, K.PHASE], recovering, pairs)
+            overlap[a] += K.neighbour_overlap(flags[r, :, K.PHASE], recovering[a], pairs)
             stop_steps[a] += stop
             stops_count[a] += new_stop
             n_swing = 0
@@ -54,14 +52,14 @@ def statistics_step(flags, stops, rows, after_transient, speed, dt, prev_stop, p
 
 @njit
 def simulate_steps(k_begin, k_end, k_transient, dt, prm, weights, adjacency, lost_mask, centres, legs, flags,
-                   body, stop_flags, feet, no_contact, no_stop, rows, speed, prev_stop, pairs, overlap, stop_steps,
-                   stops_count, stops_total, stance_steps, onsets, swing_hist, steps_after, distance):
+                   body, stop_flags, feet, no_contact, no_stop, rows, speed, prev_stop, recovering, pairs, overlap,
+                   stop_steps, stops_count, stops_total, stance_steps, onsets, swing_hist, steps_after, distance):
     """Steps k_begin..k_end-1 of the gait kernel with ideal touch-down, each followed by ``statistics_step``."""
     for k in range(k_begin, k_end):
         K.gait_step(dt, prm, weights, adjacency, lost_mask, centres, legs, flags, body, stop_flags, feet, no_contact,
                     no_contact, no_stop, no_contact, False, False)
-        statistics_step(flags, stop_flags, rows, k >= k_transient, speed, dt, prev_stop, pairs, overlap, stop_steps,
-                        stops_count, stops_total, stance_steps, onsets, swing_hist, steps_after, distance)
+        statistics_step(flags, stop_flags, rows, k >= k_transient, speed, dt, prev_stop, recovering, pairs, overlap,
+                        stop_steps, stops_count, stops_total, stance_steps, onsets, swing_hist, steps_after, distance)
 
 
 @dataclass
@@ -286,7 +284,9 @@ def simulate(commands, params: CoordinationParams = None, model=None, lost: Sequ
     n_after = np.zeros(n, np.int64)
     check_every = max(1, int(round(10.0 / dt_s)))
     per_step = record or margin       # margins and traces are taken between kernel steps
-    accumulators = (pairs, overlap, stop_steps, stops, stops_total, stance_steps, onsets, hist, n_after, dist)
+    recovering = np.zeros((n, 6), bool)        # back from leg loss, not stood yet (update_recovering)
+    accumulators = (recovering, pairs, overlap, stop_steps, stops, stops_total, stance_steps, onsets, hist, n_after,
+                    dist)
     k = 0
     while k < steps:
         if k == k_loss:

@@ -8,16 +8,13 @@ adjacency (1 = the two legs inhibit each other's swing onset).
 Leg loss (Table 5.1): a lost leg is removed (its rows and columns are zeroed) and the extra couplings between
 two legs that were both neighbours of the lost leg are activated, for mechanisms 0, 1 and 2 (no mechanism 3).
 """
-from typing import Dict, Iterable, Mapping, Sequence, Tuple
+from typing import Iterable, Mapping, Sequence, Tuple
 
 import numpy as np
 
-LEGS: Tuple[str, ...] = ('L1', 'L2', 'L3', 'R1', 'R2', 'R3')
+from crawler_msgs_py.layout import LEGS, NEIGHBOURS
+
 IDX = {leg: i for i, leg in enumerate(LEGS)}
-NEIGHBOURS: Dict[str, Tuple[str, ...]] = {
-    'L1': ('L2', 'R1'), 'L2': ('L1', 'L3', 'R2'), 'L3': ('L2', 'R3'),
-    'R1': ('R2', 'L1'), 'R2': ('R1', 'R3', 'L2'), 'R3': ('R2', 'L3'),
-}
 
 # Table 4.1 (mm, sender->receiver)
 DEFAULT_K1_MM = {'L3L2': 10.0, 'L2L1': 10.0, 'R3R2': 10.0, 'R2R1': 10.0}
@@ -120,8 +117,3 @@ def build_weights(k1: Mapping, k2: Mapping, k3: Mapping, lost: Sequence[str] = (
         if not on and n > 0:
             W[n] = 0.0
     return W, A
-
-
-def mirror_leg(leg: str) -> str:
-    """Left/right mirror: L1 <-> R1, ..."""
-    return ('R' if leg[0] == 'L' else 'L') + leg[1]

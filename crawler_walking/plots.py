@@ -6,8 +6,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .coordination import LOST, SWING  # noqa: E402
-from .network import LEGS  # noqa: E402
+from crawler_msgs_py.layout import LEGS, LOST, SWING  # noqa: E402
 
 ROW_ORDER = ('R1', 'R2', 'R3', 'L1', 'L2', 'L3')     # bottom to top as in the thesis' gait diagrams
 DPI = 100
@@ -20,8 +19,16 @@ def _runs(mask):
     return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
 
 
-def draw_gait(ax, t, phase, title=None, t_range=None, edge=None, stop=None):
-    """Gait diagram: white stance, dark grey swing (left legs), light grey swing (right legs), red hatch lost."""
+REFLEX_MARKS = (('tab:red', 'stretch'), ('tab:green', 'search'), ('tab:brown', 'elevator'))
+
+
+def draw_gait(ax, t, phase, title=None, t_range=None, edge=None, stop=None, reflex=None, marks=()):
+    """The gait diagram of the project (thesis style): white stance, dark grey swing (left legs), light grey
+    swing (right legs), red hatch lost. Optional: ``edge`` (T, 2) support-polygon edge legs (red bars, Fig. 4.7),
+    ``stop`` (T,) central stop (orange), ``reflex`` (T, 6, 3) stretch/search/elevator activity (dots),
+    ``marks`` [(t, label)] vertical markers (scenario segments)."""
+    t = np.asarray(t, float)
+    phase = np.asarray(phase)
     dt = t[1] - t[0] if len(t) > 1 else 0.01
     for row, leg in enumerate(ROW_ORDER):
         k = LEGS.index(leg)
@@ -38,10 +45,18 @@ def draw_gait(ax, t, phase, title=None, t_range=None, edge=None, stop=None):
             if len(a):
                 ax.broken_barh([(t[i] - dt, (j - i) * dt) for i, j in zip(a, b)], (row - 0.12, 0.24),
                                color='tab:red', alpha=0.6)
+        if reflex is not None:
+            for j, (c, _) in enumerate(REFLEX_MARKS):
+                on = np.asarray(reflex)[:, k, j] > 0
+                if on.any():
+                    ax.plot(t[on], np.full(on.sum(), row - 0.45 + 0.12 * j), '.', ms=1, color=c)
     if stop is not None and np.any(stop):
         a, b = _runs(stop)
         for i, j in zip(a, b):
             ax.axvspan(t[i] - dt, t[j - 1], color='tab:orange', alpha=0.3, lw=0)
+    for t_mark, label in marks:
+        ax.axvline(t_mark, color='tab:blue', lw=0.6, ls=':')
+        ax.text(t_mark, 5.65, label, fontsize=7, color='tab:blue')
     ax.set_yticks(range(6))
     ax.set_yticklabels(ROW_ORDER)
     ax.set_ylim(-0.6, 5.6)
@@ -92,8 +107,8 @@ def stability_map(ax, a_vals, b_vals, stable, polygon=None, a_scale=1e3, b_scale
     ax.scatter(A[s], B[s], s=7, c='tab:green', marker='o', lw=0)
     ax.scatter(A[~s], B[~s], s=7, c='tab:red', marker='s', lw=0)
     if polygon is not None:
-        P = np.vstack([polygon, polygon[:1]])
-        ax.plot(P[:, 0] * a_scale, P[:, 1] * b_scale, 'k-', lw=0.8)
+        outline = np.vstack([polygon, polygon[:1]])
+        ax.plot(outline[:, 0] * a_scale, outline[:, 1] * b_scale, 'k-', lw=0.8)
     if radii:
         # curves of equal radius r = v / w (Fig. 4.6 b)
         a = np.linspace(0, A.max(), 50)

@@ -4,7 +4,7 @@ import pytest
 
 from crawler_walking.reflexes import ReflexParams, Reflexes
 
-STANCE, SWING, LOST = 0, 1, 2
+from crawler_msgs_py.layout import LOST, STANCE, SWING  # noqa: E402
 DT = 0.001
 
 

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from crawler_description import default_model
-from crawler_walking.coordination import LOST, STANCE, SWING, Coordinator, CoordinationParams
+from crawler_msgs_py.layout import LOST, STANCE, SWING
+from crawler_walking.coordination import Coordinator, CoordinationParams
 from crawler_walking.network import IDX, LEGS, NEIGHBOURS
 from crawler_walking.stability import stability_margin
 from crawler_walking.trajectory import swing_height
