@@ -10,7 +10,11 @@ unstable commands are dropped early), both from the wall time and from the CPU t
 PyBullet step of the Crawler model is measured in the same run as a load reference. ``--run-quick`` also runs
 the quick sweep for real and prints its wall time.
 
+``--partial N`` runs every k-th command of the real full sweep (all seven configurations, 180 s, unstable commands
+dropped as in the sweep) in one process and extrapolates the full sweep on 2 cores from its CPU time.
+
 Usage: bench/gait_sweep_throughput.py [--commands 400] [--sim-s 20] [--processes 2] [--json FILE] [--run-quick]
+       [--partial 350]
 """
 import argparse
 import os
@@ -59,12 +63,32 @@ def throughput(n_cmd, sim_s, dt_s, processes):
     return out
 
 
+def partial_sweep(n_sample):
+    """CPU seconds of every k-th command of the full sweep (7 configurations, 180 s at 10 ms, drop_unstable),
+    and the full sweep's CPU seconds extrapolated from it."""
+    from crawler_walking.gait_sim import simulate
+    from crawler_walking.sweep import CONFIGS, grid, sweep_commands
+    cmds, _ = sweep_commands(grid(False))
+    stride = max(1, len(cmds) * len(CONFIGS) // max(1, n_sample))
+    cpu = 0.0
+    sampled = 0
+    for c, (lost, cog) in enumerate(CONFIGS):
+        part = cmds[c % stride::stride]
+        c0 = time.process_time()
+        simulate(part, lost=lost, cog_shift=cog, duration_s=180.0, dt_s=0.01, drop_unstable=True)
+        cpu += time.process_time() - c0
+        sampled += len(part)
+    return {'sampled_commands': sampled, 'cpu_s': cpu, 'full_commands': len(cmds) * len(CONFIGS),
+            'extrapolated_cpu_s': cpu * len(cmds) * len(CONFIGS) / sampled}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--commands", type=int, default=400)
     ap.add_argument('--sim-s', type=float, default=20.0)
     ap.add_argument('--processes', type=int, default=2)
     ap.add_argument('--run-quick', action='store_true', help='also run the quick envelope sweep (long)')
+    ap.add_argument('--partial', type=int, default=0, help='run about N commands of the real full sweep')
     ap.add_argument('--json')
     a = ap.parse_args(argv)
     res = {'cpu_count': os.cpu_count(), 'load_avg_1min': os.getloadavg()[0], 'runs': [],
@@ -102,6 +126,12 @@ def main(argv=None):
         if 'measured_wall_s' in s:
             line += f'; measured {s["measured_wall_s"] / 60:.1f} min'
         print(line)
+    if a.partial:
+        ps = res['partial_sweep'] = partial_sweep(a.partial)
+        print(f'  partial full sweep: {ps["sampled_commands"]} of {ps["full_commands"]} commands (7 configurations, '
+              f'180 s, unstable dropped): {ps["cpu_s"]:.1f} CPU s -> full sweep {ps["extrapolated_cpu_s"] / 60:.1f} '
+              f'CPU min = {ps["extrapolated_cpu_s"] / 120:.1f} min on 2 cores (target <= {TARGET_FULL_SWEEP_MIN:.0f} '
+              f'min; without the margin studies)')
     print(f'  load average (1 min) {res["load_avg_1min"]:.2f}, {res["cpu_count"]} cores')
     write_json(a.json, res)
     return 0

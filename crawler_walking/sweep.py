@@ -20,6 +20,23 @@ from .gait_sim import simulate, simulate_parallel
 WZ_UNIT = np.deg2rad(1.0)
 
 
+# leg configurations of the sweep: (lost legs, COG shift)
+CONFIGS = (((), False), (('L1',), False), (('L2',), False), (('L3',), False),
+           (('L1',), True), (('L2',), True), (('L3',), True))
+
+
+def sweep_commands(axes):
+    """All commands of one configuration, plane after plane: (commands (n, 3), {plane: (start, end)})."""
+    cmds, slices = [], {}
+    k = 0
+    for plane in PLANES:
+        c = plane_commands(plane, *axes[plane])
+        slices[plane] = (k, k + len(c))
+        k += len(c)
+        cmds.append(c)
+    return np.vstack(cmds), slices
+
+
 def grid(quick: bool = False, v_max: float = 0.1, wz_max_deg: float = 30.0):
     """Axis values per plane: (a_vals, b_vals). Full planes (the thesis' vx >= 0 half has 861 points)."""
     dv = 0.01 if quick else 0.005
@@ -60,14 +77,8 @@ def axis_max(a_vals, b_vals, stable, direction):
 
 
 def run_config(lost, cog_shift, axes, params, duration_s, dt_s, processes, label):
-    cmds, slices = [], {}
-    k = 0
-    for plane in PLANES:
-        c = plane_commands(plane, *axes[plane])
-        slices[plane] = (k, k + len(c))
-        k += len(c)
-        cmds.append(c)
-    res = simulate_parallel(np.vstack(cmds), processes=processes, label=label, params=params, lost=lost,
+    cmds, slices = sweep_commands(axes)
+    res = simulate_parallel(cmds, processes=processes, label=label, params=params, lost=lost,
                             cog_shift=cog_shift, duration_s=duration_s, dt_s=dt_s, drop_unstable=True)
     out = {}
     for plane in PLANES:
@@ -94,10 +105,8 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
     duration_s = duration_s or (60.0 if quick else 180.0)
     dt_s = dt_s or (0.02 if quick else 0.01)
     axes = grid(quick)
-    configs = [((), False), (('L1',), False), (('L2',), False), (('L3',), False),
-               (('L1',), True), (('L2',), True), (('L3',), True)]
     maps, walls = {}, {}
-    for lost, cog in configs:
+    for lost, cog in CONFIGS:
         name = config_name(lost) + ('_cog' if cog else '')
         log.write(f'[sweep] {name}: {sum(len(a) * len(b) for a, b in axes.values())} commands, '
                   f'{duration_s:.0f} s at dt {dt_s * 1e3:.0f} ms\n')
@@ -112,7 +121,7 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
                          round(float(axes[p][1][1] - axes[p][1][0]), 6)]}
                for p in PLANES}
     envs = {}
-    for lost, cog in configs:
+    for lost, cog in CONFIGS:
         if cog:
             continue
         name = config_name(lost)
@@ -136,7 +145,7 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
             e.save(Path(d) / f'{name}.yaml')
     # ---------------------------------------------------------------- maps
     deg = np.rad2deg(1.0)
-    for lost, cog in configs:
+    for lost, cog in CONFIGS:
         name = config_name(lost) + ('_cog' if cog else '')
         fig, axs = plots.plt.subplots(1, 3, figsize=(12, 3.8))
         env = envs[config_name(lost)]
@@ -175,7 +184,7 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
     summary = {'duration_s': duration_s, 'dt_s': dt_s, 'quick': bool(quick), 'processes': processes,
                'grid_points': {p: int(len(a) * len(b)) for p, (a, b) in axes.items()},
                'wall_time_s': {}, 'configurations': {}}
-    for lost, cog in configs:
+    for lost, cog in CONFIGS:
         name = config_name(lost) + ('_cog' if cog else '')
         m = maps[name]
         vv, vw = axes['vx_vy'], axes['vx_wz']
