@@ -37,18 +37,31 @@ def nan_sin(x):
 
 # --------------------------------------------------------------------------- per leg (numba device functions)
 @njit
-def foot_and_planar_at(frame0_to_body, hips, lengths, i, t1, t2, t3):
-    """Leg ``i`` at joint angles (t1, t2, t3) -> (px, py, pz, c1, s1, cA, sA, cB, sB, cC, sC, X, Z): foot in
-    base_link, cos/sin of t1, t2, t2 + t3, t2 + 2 t3, and the planar foot coordinates X (radial), Z (frame 0)."""
+def planar_at(lengths, t2, t3):
+    """The planar chain of eq. 3.6: (X, Z, cos/sin of th2, th2 + th3, th2 + 2 th3), X radial, Z in frame 0."""
     l1, l2, l3 = lengths[0], lengths[1], lengths[2]
-    c1, s1 = np.cos(t1), np.sin(t1)
     a23 = t2 + t3
     a223 = t2 + 2 * t3
     cA, sA = np.cos(t2), np.sin(t2)
     cB, sB = np.cos(a23), np.sin(a23)
     cC, sC = np.cos(a223), np.sin(a223)
-    X = l1 * cA + l2 * cB + l3 * cC
-    Z = l1 * sA + l2 * sB + l3 * sC
+    return l1 * cA + l2 * cB + l3 * cC, l1 * sA + l2 * sB + l3 * sC, cA, sA, cB, sB, cC, sC
+
+
+@njit
+def planar_points(lengths, t2, t3, X, Z):
+    """``planar_at`` over arrays (m,) -> X, Z (m,)."""
+    for k in range(t2.shape[0]):
+        r = planar_at(lengths, t2[k], t3[k])
+        X[k], Z[k] = r[0], r[1]
+
+
+@njit
+def foot_and_planar_at(frame0_to_body, hips, lengths, i, t1, t2, t3):
+    """Leg ``i`` at joint angles (t1, t2, t3) -> (px, py, pz, c1, s1, cA, sA, cB, sB, cC, sC, X, Z): foot in
+    base_link, cos/sin of t1, t2, t2 + t3, t2 + 2 t3, and the planar foot coordinates X (radial), Z (frame 0)."""
+    c1, s1 = np.cos(t1), np.sin(t1)
+    X, Z, cA, sA, cB, sB, cC, sC = planar_at(lengths, t2, t3)
     px, py = c1 * X, s1 * X
     M = frame0_to_body[i]
     return (hips[i, 0] + (M[0, 0] * px + M[0, 1] * py + M[0, 2] * Z),
@@ -125,12 +138,10 @@ def ik_frame0(lengths, limits, x0, y0, z1):
 @njit
 def jacobian_frame0(lengths, t1, t2, t3, J0):
     """Leg Jacobian d(p_0)/dq (eq. 3.7) in frame 0 into J0 (3, 3)."""
-    l1, l2, l3 = lengths[0], lengths[1], lengths[2]
-    a23, a223 = t2 + t3, t2 + 2 * t3
-    X = l1 * np.cos(t2) + l2 * np.cos(a23) + l3 * np.cos(a223)
-    Z = l1 * np.sin(t2) + l2 * np.sin(a23) + l3 * np.sin(a223)
-    dX3 = -(l2 * np.sin(a23) + 2 * l3 * np.sin(a223))
-    dZ3 = l2 * np.cos(a23) + 2 * l3 * np.cos(a223)
+    l2, l3 = lengths[1], lengths[2]
+    X, Z, _, _, cB, sB, cC, sC = planar_at(lengths, t2, t3)
+    dX3 = -(l2 * sB + 2 * l3 * sC)
+    dZ3 = l2 * cB + 2 * l3 * cC
     c1, s1 = np.cos(t1), np.sin(t1)
     J0[0, 0], J0[1, 0], J0[2, 0] = -s1 * X, c1 * X, 0.0
     J0[0, 1], J0[1, 1], J0[2, 1] = c1 * -Z, s1 * -Z, X

@@ -110,11 +110,20 @@ class RobotModel:
         return np.matmul(self._R_B_body, (p_body - self.hip_positions)[..., None])[..., 0]
 
     # ------------------------------------------------------------------ kinematics in B
+    def planar(self, t2, t3):
+        """The planar chain of eq. 3.6: (X radial, Z) of the foot in frame 0 for th2, th3 (arrays, same shape)."""
+        t2, t3 = np.broadcast_arrays(np.asarray(t2, float), np.asarray(t3, float))
+        X, Z = np.empty(t2.shape), np.empty(t2.shape)
+        kernel.planar_points(np.array([self.l1, self.l2, self.l3]), np.ascontiguousarray(t2).reshape(-1),
+                             np.ascontiguousarray(t3).reshape(-1), X.reshape(-1), Z.reshape(-1))
+        return X, Z
+
+    _planar = planar      # old name, read by the emulator's sensor-offset model
+
     def _planar_reach(self, t3):
-        """Distance hip -> foot with th2 = 0 and this th3 (the planar chain of eq. 3.6)."""
-        planar = kernel.foot_and_planar_at(np.eye(3)[None], np.zeros((1, 3)), np.array([self.l1, self.l2, self.l3]),
-                                           0, 0.0, 0.0, float(t3))
-        return float(np.hypot(planar[11], planar[12]))
+        """Distance hip -> foot with th2 = 0 and this th3."""
+        X, Z = self.planar(0.0, t3)
+        return float(np.hypot(X, Z))
 
     def fk_B(self, q: np.ndarray) -> np.ndarray:
         """Foot position in the leg base frame B (eq. 3.6), q (..., 3) -> (..., 3)."""

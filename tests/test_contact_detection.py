@@ -5,7 +5,7 @@ import pytest
 from crawler_description.model import default_model
 from crawler_walking.contact import ContactDetector, ContactParams
 
-from crawler_msgs_py.layout import STANCE, SWING  # noqa: E402
+from crawler_msgs_py.layout import SWING  # noqa: E402
 
 
 @pytest.fixture(scope='module')
