@@ -35,7 +35,7 @@ ENVELOPE_MODES = ('scale', 'reject', 'pass')
 JOINT_SPEED_LIMIT_RAD_S = 6.0          # feed-forward joint velocity of the command, clipped
 
 
-# fewest functional legs a leg-loss report may leave (issue 7: "all legs lost" is refused, the robot stands)
+# fewest functional legs a leg-loss report may leave ("all legs lost" is refused, the robot stands)
 MIN_FUNCTIONAL_LEGS = 4
 
 @dataclass

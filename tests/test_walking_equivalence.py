@@ -1,11 +1,11 @@
-"""The fast walking-layer step reproduces the recorded outputs of the original implementation (issue 7).
+"""The walking layer (compiled kernels) reproduces the recorded outputs of the original implementation.
 
 ``tests/data/walking_reference.npz`` was recorded with the implementation before the speed-up: the joint
 samples of a 3 s closed-loop emulator run (flat ground; forward, sideways, turning; an operator leg loss of
 L2 and its recovery; safety value 0 and back to 1), stored as float32, then replayed open-loop through the
 ORIGINAL WalkingController with the same command timeline; its joint commands (every 5th step, float64), the
 phase of every step and the event list are the reference. The test replays the same float32 samples through
-the current controller: positions must agree to 1e-9 rad, phases and events exactly.
+the current controller: joint command positions must agree to 1e-9 rad, phases and events exactly.
 
 Re-record (only with the original code on the path, e.g. a frozen copy of crawler_walking/):
     PYTHONPATH=/tmp/orig_pkg .venv/bin/python tests/test_walking_equivalence.py --record
@@ -151,7 +151,7 @@ if __name__ == '__main__':
 
 
 def test_single_robot_gait_step_equals_the_batch_step():
-    """GaitBatch.step for n = 1 (scalar pass) equals the vectorised step used for n > 1, state by state,
+    """The gait kernel gives robot 0 of a batch of two exactly what it gives a batch of one, state by state,
     through commands, contact loss, support waits, paused swings, external stops, leg loss and recovery."""
     from crawler_description import default_model
     from crawler_walking.coordination import CoordinationParams, GaitBatch
@@ -210,7 +210,7 @@ def test_kinematics_kernel_keeps_the_model_semantics_at_the_edges():
 
 
 class _ReferenceFailureDetector:
-    """The numpy implementation of FailureDetector.update before the scalar fast path (issue 7), verbatim."""
+    """The numpy implementation of FailureDetector.update before its scalar fast path, verbatim."""
 
     def __init__(self, model, p):
         self.model, self.p = model, p
