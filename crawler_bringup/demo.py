@@ -7,7 +7,7 @@ The three nodes (hw_sim in lockstep mode, walking_layer, leg_odometry), the bag 
 run in ONE process and one executor (rclpy's EventsExecutor; no discovery races; lockstep makes the result
 independent of the machine's speed and load, up to the sim step at which a command of the timeline lands). The course (params/commands/demo_course.yaml): flat walk, a turn on the spot and back, over a
 3 cm step, front-left leg lost, then recovered. Progress is printed while it runs. Output in ``--out``:
-``bag/`` (MCAP, every contract topic), ``report.md``, ``gait_diagram.png``, ``trajectory.png``,
+``bag/`` (MCAP, every contract topic, robot_description, /tf_static and /tf for Foxglove), ``report.md``, ``gait_diagram.png``, ``trajectory.png``,
 ``odometry_errors.json``, ``frame_*.png`` and ``robot.gif`` (PyBullet ER_TINY_RENDERER, DIRECT mode).
 """
 import argparse
@@ -79,7 +79,8 @@ class InProcessGraph:
         if bag_dir is not None:
             from .bag_record import BagRecorder
             # synchronous writes: in one process with the other nodes a writer thread only adds GIL hand-offs
-            self.rec = self._add(BagRecorder(bag_dir, context=ctx, log=log, threaded=False))
+            # /tf and /tf_static derived from odom and joint_states: Foxglove shows the robot walking in the bag
+            self.rec = self._add(BagRecorder(bag_dir, context=ctx, log=log, threaded=False, derive_tf=True))
         self.cmds = None
         if timeline is not None:
             from .command_script import make_node
