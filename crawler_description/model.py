@@ -9,11 +9,9 @@ lowers it, th3 > 0 flexes it; the distal joint follows th3 1:1).
 All functions are vectorised: ``q`` has shape (..., 3) per leg or (6, 3) for the robot, positions (..., 3).
 """
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from .paths import load_ros_params, param_file
 
 LEGS = ('L1', 'L2', 'L3', 'R1', 'R2', 'R3')
 
@@ -79,12 +77,13 @@ class RobotModel:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_yaml(cls, path=None, overrides: dict = None) -> 'RobotModel':
-        """Load ``robot.*`` from a ROS 2 parameter file (default: params/robot.yaml)."""
-        path = Path(path) if path else param_file('robot.yaml')
-        params = dict(load_ros_params(path).get('robot', {}))
-        params.update(overrides or {})
-        return cls(params)
+    def from_yaml(cls, path=None, overrides: dict = None, layers=()) -> 'RobotModel':
+        """Load ``robot.*`` from a ROS 2 parameter file (default: params/robot.yaml), then the (values, source)
+        ``layers`` and ``overrides`` (``{'l1_m': 0.08}``) on top; every value checked against
+        ``robot_params.ROBOT_SCHEMA`` (ParameterError naming the key and the file)."""
+        from .robot_params import robot_params
+        extra = [({'robot': dict(overrides)}, 'robot overrides')] if overrides else []
+        return cls(robot_params(list(layers) + extra, path=path))
 
     # ------------------------------------------------------------------ leg base frames
     def leg_index(self, leg: str) -> int:

@@ -1,16 +1,34 @@
 """Where the parameter files live, in a source checkout and in an installed prefix."""
 import os
-import sys
 from pathlib import Path
 
-_PKG_WITH_PARAMS = 'crawler_bringup'  # params/ is installed to share/crawler_bringup/params
+from crawler_msgs_py.params import flatten, load_params_file  # noqa: F401  (the one loader, re-exported)
+
+_DISTRIBUTION = 'crawler-stack'     # the pip distribution whose data files include params/
+
+
+def _installed_params_dir():
+    """params/ of the installed distribution: the directory of the ``params/robot.yaml`` its file list names
+    (wherever pyproject's data-files put it), or None."""
+    from importlib import metadata
+    try:
+        files = metadata.files(_DISTRIBUTION) or ()
+    except metadata.PackageNotFoundError:
+        return None
+    for f in files:
+        parts = Path(str(f)).parts
+        if parts[-2:] == ('params', 'robot.yaml'):
+            p = Path(f.locate()).resolve()
+            if p.is_file():
+                return p.parent
+    return None
 
 
 def params_dir() -> Path:
     """Directory holding robot.yaml, hw_sim.yaml, ..., scenarios/ and envelopes/.
 
-    Order: $CRAWLER_PARAMS_DIR, the checkout's params/ (source or editable install), the ament share
-    directory of crawler_bringup (non-editable install, also found on a full ROS 2 machine).
+    Order: $CRAWLER_PARAMS_DIR, the checkout's params/ (source or editable install), the params/ installed with
+    the distribution (non-editable install).
     """
     env = os.environ.get('CRAWLER_PARAMS_DIR')
     if env:
@@ -18,15 +36,9 @@ def params_dir() -> Path:
     here = Path(__file__).resolve().parent.parent / 'params'
     if (here / 'robot.yaml').is_file():
         return here
-    candidates = [Path(sys.prefix) / 'share' / _PKG_WITH_PARAMS / 'params']
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        candidates.insert(0, Path(get_package_share_directory(_PKG_WITH_PARAMS)) / 'params')
-    except Exception:  # not indexed (source run) or ament_index missing: fall through
-        pass
-    for c in candidates:
-        if (c / 'robot.yaml').is_file():
-            return c
+    installed = _installed_params_dir()
+    if installed is not None:
+        return installed
     raise FileNotFoundError('params/robot.yaml not found: set CRAWLER_PARAMS_DIR or install the project')
 
 
@@ -39,35 +51,6 @@ def param_file(name: str) -> Path:
 
 
 def load_ros_params(path, node_name: str = None) -> dict:
-    """Read a ROS 2 parameter file and return the flat-or-nested ``ros__parameters`` dict.
-
-    Merges the ``/**`` wildcard section with the section of ``node_name`` (node section wins), like rcl does.
-    """
-    import yaml
-    with open(path) as f:
-        doc = yaml.safe_load(f) or {}
-    out = {}
-    for key in ('/**', node_name, f'/{node_name}' if node_name else None):
-        if key and key in doc:
-            _deep_update(out, doc[key].get('ros__parameters', {}))
-    return out
-
-
-def _deep_update(dst: dict, src: dict):
-    for k, v in src.items():
-        if isinstance(v, dict) and isinstance(dst.get(k), dict):
-            _deep_update(dst[k], v)
-        else:
-            dst[k] = v
-
-
-def flatten(d: dict, prefix: str = '') -> dict:
-    """Nested dict -> {'a.b.c': value}, the names ROS 2 parameters take."""
-    out = {}
-    for k, v in d.items():
-        name = f'{prefix}{k}'
-        if isinstance(v, dict):
-            out.update(flatten(v, name + '.'))
-        else:
-            out[name] = v
-    return out
+    """The nested ``ros__parameters`` of a ROS 2 parameter file for ``node_name`` (``/**`` merged with the node's
+    section, like rcl); see crawler_msgs_py.params.load_params_file."""
+    return load_params_file(path, node_name)

@@ -8,7 +8,7 @@ thesis figure and defaults to ideal sensors (scenarios switch it on).
 """
 from pathlib import Path
 
-from crawler_msgs_py.params import Param
+from crawler_msgs_py.params import Param, Schema, load_params_file
 
 MODES = ('realtime', 'fast', 'lockstep')
 TERRAIN_TYPES = ('flat', 'step', 'slope', 'gravel')
@@ -89,54 +89,30 @@ SPECS = (
        0.5, 50.0, read_only=True),
 )
 
-SPEC_BY_NAME = {s.name: s for s in SPECS}
-DEFAULTS = {s.name: s.default for s in SPECS}
+SCHEMA = Schema(SPECS, name='hw_sim')
+SPEC_BY_NAME = SCHEMA.params
+DEFAULTS = SCHEMA.defaults()
 TERRAIN_KEYS = tuple(s.name.split('.', 1)[1] for s in SPECS if s.name.startswith('terrain.'))
+NODE_NAME = 'hw_sim'
 
 
 def file_defaults(path=None) -> dict:
-    """Flat defaults: the table, overridden by params/hw_sim.yaml when present (node section ``hw_sim``)."""
-    out = dict(DEFAULTS)
-    try:
-        from crawler_description.paths import flatten, load_ros_params, param_file
-        p = Path(path) if path else param_file('hw_sim.yaml')
-        if p.is_file():
-            for k, v in flatten(load_ros_params(p, 'hw_sim')).items():
-                if k in out:
-                    out[k] = v
-    except FileNotFoundError:
-        pass
-    return out
+    """Flat defaults: the table, overridden by params/hw_sim.yaml (node section ``hw_sim``) when present; every
+    value of the file checked (ParameterError naming the key and the file)."""
+    from crawler_description.paths import param_file
+    p = Path(path) if path else param_file('hw_sim.yaml')
+    if not path and not p.is_file():
+        return dict(DEFAULTS)
+    return SCHEMA.resolve([(load_params_file(p, NODE_NAME), str(p))])
 
 
-def check_value(name: str, value):
+def check_value(name: str, value, source=None):
     """Type/range/choice check of one parameter; returns the value (ints accepted for floats)."""
-    spec = SPEC_BY_NAME.get(name)
-    if spec is None:
-        raise ValueError(f'unknown hw_sim parameter {name!r}; known: {", ".join(sorted(SPEC_BY_NAME))}')
-    d = spec.default
-    if isinstance(d, bool):
-        if not isinstance(value, bool):
-            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected a bool')
-    elif isinstance(d, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected a number')
-        value = float(value)
-    elif isinstance(d, int):
-        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float)
-                                                                      and value.is_integer())):
-            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected an integer')
-        value = int(value)
-    elif isinstance(d, str) and not isinstance(value, str):
-        raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected a string')
-    return spec.validate(value)   # choices, finite, range (ParameterError is a ValueError)
+    return SCHEMA.check(name, value, source)
 
 
-def resolve(params: dict = None, defaults: dict = None) -> dict:
-    """Complete, checked flat parameter dict; unknown keys raise ValueError naming the key."""
-    out = dict(defaults if defaults is not None else file_defaults())
-    for k, v in (params or {}).items():
-        out[k] = check_value(k, v)
-    for k in list(out):
-        out[k] = check_value(k, out[k])
+def resolve(params: dict = None, defaults: dict = None, source: str = 'hw_sim params') -> dict:
+    """Complete, checked flat parameter dict; unknown keys raise ParameterError naming the key."""
+    out = SCHEMA.check_all(defaults, 'defaults') if defaults is not None else file_defaults()
+    out.update(SCHEMA.check_all(params or {}, source))
     return out

@@ -21,7 +21,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from crawler_msgs_py.layout import JOINT_NAMES, Topics
-from crawler_msgs_py.node_utils import ParameterError, declare_and_validate, raise_priority, run_node
+from crawler_description.robot_params import ROBOT_SCHEMA, declare_robot_model
+from crawler_msgs_py.node_utils import (ParameterError, checked_arguments, declare_and_validate, raise_priority,
+                                        run_node)
 from crawler_msgs_py.ros import (QOS_CLOCK_PUB, QOS_CONTROLLER, QOS_DEFAULT, QOS_SENSOR_PUB, make_diagnostics,
                                  s_to_stamp)
 
@@ -60,6 +62,8 @@ class HwSimNode(Node):
         po = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
         super().__init__(node_name, context=context, parameter_overrides=po or None, **node_kw)
         self.p = declare_and_validate(self, config.SPECS)
+        if model is None:
+            model = declare_robot_model(self)
         self._throttle = _Throttle(self.get_logger())
         if self.get_parameter('use_sim_time').value:
             # The emulator produces /clock; listening to it would deadlock its own time.
@@ -133,12 +137,9 @@ class HwSimNode(Node):
             spec = self._specs.get(prm.name)
             if spec is None:
                 continue           # use_sim_time and friends
-            value = prm.value
-            if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)
             try:
-                updates[prm.name] = config.check_value(prm.name, spec.validate(value))
-            except (ParameterError, ValueError) as e:
+                updates[prm.name] = config.check_value(prm.name, prm.value)
+            except ParameterError as e:
                 return SetParametersResult(successful=False, reason=str(e))
         self.p.update(updates)
         self.emu.params.update({k: v for k, v in updates.items() if k in self.emu.params})
@@ -494,8 +495,13 @@ class HwSimNode(Node):
         self.emu.close()
 
 
+def parameter_schema():
+    """Every parameter of the node: config.SPECS and robot.*; the command line is checked against it."""
+    return config.SCHEMA + ROBOT_SCHEMA
+
+
 def main(args=None):
-    return run_node(HwSimNode, args)
+    return run_node(HwSimNode, args, check_args=checked_arguments(parameter_schema(), 'hw_sim'))
 
 
 if __name__ == '__main__':

@@ -9,7 +9,7 @@ from typing import Any, Callable, Iterable, Optional
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-from .params import Param, ParameterError  # noqa: F401  (re-exported: nodes import them from here)
+from .params import Param, ParameterError, Schema, check_ros_arguments  # noqa: F401  (re-exported for the nodes)
 
 EXECUTORS = ('events', 'single')
 PRIORITIES = ('none', 'nice', 'fifo')
@@ -20,24 +20,26 @@ NODE_FIFO_PRIORITY = 5
 
 
 def declare_and_validate(node, specs: Iterable[Param]) -> dict:
-    """Declare every parameter with its descriptor and return {name: validated value}.
-
-    Values given as ints for float parameters are accepted (YAML ``1`` vs ``1.0``). Raises ParameterError
-    naming the first bad parameter.
-    """
+    """Declare every parameter with its descriptor and return {name: checked value} (type, range, choices of
+    the spec). Raises ParameterError naming the first bad parameter; the parameter files and ``-p`` of the
+    command line were checked before, naming the file (``check_ros_arguments`` in ``run_node``)."""
     out = {}
     for spec in specs:
-        default = spec.default
         try:
-            node.declare_parameter(spec.name, default, spec.descriptor())
-        except Exception as e:  # type mismatch between the file and the default, e.g. '1' for a float
-            # rclpy raises InvalidParameterTypeException naming only the type; make it name the parameter
-            raise ParameterError(f'parameter {spec.name!r}: {e}') from None
+            node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        except Exception as e:  # a type mismatch rclpy found, e.g. 1 for a float: name the parameter
+            raise ParameterError(f'{type(e).__name__}: {e}', spec.name, source='parameter override') from None
         value = node.get_parameter(spec.name).value
-        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        out[spec.name] = spec.validate(value)
+        try:
+            out[spec.name] = spec.parse(value)
+        except ParameterError as e:
+            raise e.with_source('parameter override') from None
     return out
+
+
+def checked_arguments(schema: Schema, node_name: str):
+    """The ``check_args`` of ``run_node``: the node's schema applied to its command line."""
+    return lambda argv: check_ros_arguments(argv, schema, node_name)
 
 
 # --------------------------------------------------------------------------- executor
@@ -160,14 +162,26 @@ def spin_executor(ex, context):
 
 
 def run_node(make_node: Callable[..., Any], args=None, executor_factory=None, executor: str = 'events',
-             realtime_priority: str = 'none') -> int:
+             realtime_priority: str = 'none', check_args: Optional[Callable[[list], Any]] = None) -> int:
     """init, build the node, spin until Ctrl-C / SIGTERM / node request, shut down cleanly; exit code.
 
     Nodes without their own ``spin()`` get the process parameters of ``process_specs`` (``executor``,
     ``realtime_priority``; the arguments are their defaults) unless they declare them themselves.
-    A ParameterError at construction prints one line naming the parameter and returns 2.
+    ``check_args(argv)`` (see ``checked_arguments``) checks the parameter files and ``-p`` of the command line
+    before rclpy reads them. A ParameterError there or at construction, and an argument rcl cannot parse,
+    print one line naming the parameter (and its file) and return 2.
     """
-    rclpy.init(args=args)
+    if check_args is not None:
+        try:
+            check_args(sys.argv if args is None else args)
+        except ParameterError as e:
+            print(f'[ERROR] {e}', file=sys.stderr)
+            return 2
+    try:
+        rclpy.init(args=args)
+    except Exception as e:      # rcl's own argument errors (RCLError): one line, not a traceback
+        print(f'[ERROR] command line: {" ".join(str(e).split())}', file=sys.stderr)
+        return 2
     # SIGTERM is treated like Ctrl-C so `kill` and process managers stop the node cleanly.
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     node = None
