@@ -18,7 +18,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from crawler_walking.controller import WalkingController, load_walking_params, _deep_update  # noqa: E402
+from crawler_msgs_py.params import deep_update
+from crawler_walking.controller import WalkingController, load_walking_params  # noqa: E402
 
 
 def record(seconds):
@@ -45,7 +46,7 @@ def record(seconds):
 def replay(samples, overrides=None):
     P = load_walking_params()
     P.setdefault('commands', {})['timeout_s'] = 0.0
-    _deep_update(P, overrides or {})
+    deep_update(P, overrides or {})
     wc = WalkingController(params=P)
     wc.reset(samples[0])
     wc.set_command(0.04, 0.0, 0.0)

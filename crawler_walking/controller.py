@@ -15,6 +15,7 @@ disabled, all in the step that receives the message; recovery restores the six-l
 import collections
 import copy
 import math
+import os
 from dataclasses import dataclass
 from typing import Optional
 
@@ -78,22 +79,15 @@ class SafetyParams:
 
 
 def load_walking_params(path=None) -> dict:
-    """Nested walking-layer parameters from params/walking.yaml (node ``walking_layer``); {} when the file is
-    missing (every core then uses its code defaults = the thesis values)."""
-    from crawler_description.paths import load_ros_params, param_file
-    try:
-        return load_ros_params(path or param_file('walking.yaml'), 'walking_layer')
-    except FileNotFoundError:
-        return {}
-
-
-def _deep_update(dst, src):
-    for k, v in src.items():
-        if isinstance(v, dict) and isinstance(dst.get(k), dict):
-            _deep_update(dst[k], v)
-        else:
-            dst[k] = copy.deepcopy(v)
-    return dst
+    """Nested walking-layer parameters from params/walking.yaml (node ``walking_layer``), checked; {} when the
+    package file is missing (every core then uses its code defaults = the thesis values)."""
+    from crawler_description.paths import param_file
+    from .params_section import load_walking_file
+    if path is None:
+        path = param_file('walking.yaml')
+        if not os.path.isfile(path):
+            return {}
+    return load_walking_file(path)
 
 
 class WalkingController:

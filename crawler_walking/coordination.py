@@ -16,14 +16,17 @@ from typing import Dict, Iterable, Optional, Sequence
 
 import numpy as np
 
+from crawler_msgs_py.params import ParameterError
+
 from . import network as net
 from .kinematics import LegKinematics
+from .params_section import check_section, section_specs
 from .trajectory import aep_targets, swing_height
 
 STANCE, SWING, LOST = 0, 1, 2
 LEGS = net.LEGS
 
-# Which fields belong to which walking.yaml section (names in the file = field names minus the prefix given).
+# Which fields belong to which walking.yaml section (names in the file = field names, except _FILE_NAME).
 _SECTIONS = {
     'coordination': ('r_pep_nom_m', 'r_pep_max_m', 'r_aep_nom_m', 'v_swing_m_s', 't_m1_s', 'min_swing_time_s',
                      'mechanisms_enabled', 'waves'),
@@ -71,43 +74,45 @@ class CoordinationParams:
     reach_m: float = 0.072             # workspace centre: foot reach along -y of B (robot.yaml nominal)
     adjust_rate_m_s: float = 0.02      # rate limit of body height / offset changes
 
+    # ranges of the specs (crawler_walking.params_section; others: [0, inf))
+    PARAM_RANGES = {'r_pep_nom_m': (1e-4, 0.5), 'r_pep_max_m': (1e-4, 0.5), 'r_aep_nom_m': (1e-4, 0.5),
+                    'v_swing_m_s': (1e-4, 10.0), 't_m1_s': (0.0, 10.0), 'min_swing_time_s': (1e-3, 10.0),
+                    'stiffness_factor': (0.1, 10.0), 'rest_transition_s': (1e-3, 10.0),
+                    'height_m': (1e-3, 1.0), 'reach_m': (1e-3, 1.0), 'adjust_rate_m_s': (1e-4, 1.0),
+                    'cog_shift_lateral_m': (0.0, 0.2), 'cog_shift_longitudinal_m': (0.0, 0.2),
+                    'step_height_m': (0.0, 0.2), 'rest_lift_m': (0.0, 0.2), 'k1_mm': (0.0, 100.0),
+                    'k2_mm': (0.0, 100.0), 'k3_mm': (0.0, 100.0), 'rearward_k2_mm': (0.0, 100.0),
+                    'loss_k1_mm': (0.0, 100.0), 'loss_k2_mm': (0.0, 100.0)}
+    PARAM_CHOICES = {'waves': ('forward', 'rearward')}
+
     # ------------------------------------------------------------------ io
     @classmethod
-    def from_dict(cls, d: Optional[dict] = None) -> 'CoordinationParams':
-        """From the nested walking.yaml dict (``ros__parameters`` content, or the whole file); missing keys keep
-        the defaults, unknown keys in the owned sections raise ValueError naming them, other sections are
-        ignored (contact, reflexes, ... belong to other parts of the walking layer)."""
-        d = dict(d or {})
-        for wrap in ('walking_layer', '/walking_layer', '/**'):
-            if wrap in d and isinstance(d[wrap], dict):
-                d = d[wrap]
-        if 'ros__parameters' in d:
-            d = d['ros__parameters']
-        kw = {}
+    def specs(cls, defaults: Optional[dict] = None) -> list:
+        """[Param] of the five sections (``defaults``: nested walking.yaml values replacing the code's)."""
+        out = []
         for section, names in _SECTIONS.items():
-            sec = d.get(section) or {}
-            if not isinstance(sec, dict):
-                raise ValueError(f'{section}: expected a mapping, got {type(sec).__name__}')
-            known = {_FILE_NAME.get(n, n): n for n in names}
-            for key, value in sec.items():
-                if key not in known:
-                    raise ValueError(f'{section}.{key}: unknown parameter (known: {sorted(known)})')
-                kw[known[key]] = value
-        p = cls(**kw)
-        p.validate()
-        return p
+            out += section_specs(cls, section, _FILE_NAME, names, (defaults or {}).get(section))
+        return out
 
     @classmethod
-    def from_flat(cls, flat: dict) -> 'CoordinationParams':
-        """From ROS-style flat names {'coordination.r_pep_nom_m': 0.04, 'weights.k1_mm.L3L2': 10.0, ...}."""
-        nested: dict = {}
-        for name, v in flat.items():
-            parts = name.split('.')
-            cur = nested
-            for p_ in parts[:-1]:
-                cur = cur.setdefault(p_, {})
-            cur[parts[-1]] = v
-        return cls.from_dict(nested)
+    def from_checked(cls, d: Optional[dict], source: Optional[str] = None) -> dict:
+        """{field: typed value} of the owned sections of the nested dict ``d``, checked against the specs."""
+        kw = {}
+        for section, names in _SECTIONS.items():
+            values = check_section(section_specs(cls, section, _FILE_NAME, names), (d or {}).get(section),
+                                   section, source)
+            field_of = {_FILE_NAME.get(n, n): n for n in names}
+            kw.update({field_of[k]: v for k, v in values.items()})
+        return kw
+
+    @classmethod
+    def from_dict(cls, d: Optional[dict] = None, source: Optional[str] = None) -> 'CoordinationParams':
+        """From the nested walking.yaml dict (``ros__parameters`` content); missing keys keep the defaults,
+        unknown keys and bad values in the owned sections raise ParameterError naming ``section.key``, other
+        sections are ignored (contact, reflexes, ... belong to other parts of the walking layer)."""
+        p = cls(**cls.from_checked(d, source))
+        p.validate()
+        return p
 
     def to_dict(self) -> dict:
         out = {}
@@ -124,31 +129,18 @@ class CoordinationParams:
         return out
 
     def validate(self):
-        def pos(name):
-            v = float(getattr(self, name))
-            if not np.isfinite(v) or v <= 0:
-                raise ValueError(f'{name}: must be a positive number, got {getattr(self, name)!r}')
-            setattr(self, name, v)
-        for n in ('r_pep_nom_m', 'r_pep_max_m', 'r_aep_nom_m', 'v_swing_m_s', 'min_swing_time_s', 'height_m',
-                  'reach_m', 'adjust_rate_m_s', 'rest_transition_s', 'stiffness_factor'):
-            pos(n)
-        for n in ('t_m1_s', 'step_height_m', 'rest_lift_m', 'cog_shift_lateral_m', 'cog_shift_longitudinal_m'):
-            v = float(getattr(self, n))
-            if not np.isfinite(v) or v < 0:
-                raise ValueError(f'{n}: must be >= 0, got {getattr(self, n)!r}')
-            setattr(self, n, v)
+        """Every field against its spec (type, range, choices), then the rules between fields."""
+        typed = CoordinationParams.from_checked(self.to_dict())
+        for name, value in typed.items():
+            setattr(self, name, tuple(value) if name == 'mechanisms_enabled' else value)
         if self.r_pep_max_m < self.r_pep_nom_m:
-            raise ValueError('r_pep_max_m must be >= r_pep_nom_m')
-        me = tuple(bool(x) for x in self.mechanisms_enabled)
-        if len(me) != 4:
-            raise ValueError('mechanisms_enabled: expected 4 booleans (mechanisms 0..3)')
-        self.mechanisms_enabled = me
-        if self.waves not in ('forward', 'rearward'):
-            raise ValueError(f"waves: expected 'forward' or 'rearward', got {self.waves!r}")
+            raise ParameterError(f'must be >= coordination.r_pep_nom_m = {self.r_pep_nom_m}',
+                                 'coordination.r_pep_max_m', self.r_pep_max_m)
+        if len(self.mechanisms_enabled) != 4:
+            raise ParameterError('expected 4 booleans (mechanisms 0..3)', 'coordination.mechanisms_enabled',
+                                 list(self.mechanisms_enabled))
         for n in ('k1_mm', 'k2_mm', 'k3_mm', 'rearward_k2_mm', 'loss_k1_mm', 'loss_k2_mm'):
             net.table_to_matrix(getattr(self, n))   # raises on bad keys / values
-        self.apply_cog_shift = bool(self.apply_cog_shift)
-        self.disable_reflexes = bool(self.disable_reflexes)
 
     # ------------------------------------------------------------------ derived
     def k2_effective(self) -> dict:

@@ -25,54 +25,22 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray, String
 from visualization_msgs.msg import Marker, MarkerArray
 
-from crawler_description.paths import flatten
+from crawler_description.robot_params import ROBOT_SCHEMA, declare_robot_model
 from crawler_msgs_py.layout import (LEGS, N_JOINTS, JointCommand, JointSample, MessageError, Topics, decode_leg_loss,
                                     encode_leg_loss, joint_permutation)
-from crawler_msgs_py.node_utils import Param, ParameterError, declare_and_validate, run_node
+from crawler_msgs_py.node_utils import (Param, ParameterError, checked_arguments, declare_and_validate, process_specs,
+                                        run_node)
+from crawler_msgs_py.params import Schema, unflatten
 from crawler_msgs_py.ros import (QOS_COMMAND, QOS_CONTROLLER, QOS_DEFAULT, QOS_LATCHED, decode_twist,
                                  encode_envelope, encode_gait_state, encode_joint_command, make_diagnostics,
                                  s_to_stamp, stamp_to_s)
 
-from .controller import (CommandParams, SafetyParams, WalkingController, load_walking_params)
-from .contact import ContactParams
-from .failure_detection import FailureDetectionParams
-from .reflexes import ReflexParams
+from .controller import WalkingController, load_walking_params
+from .params_section import walking_specs
 
 _LOG_PERIOD_S = 2.0
 _LOGGED_EVENTS = frozenset(('leg_loss_detected', 'leg_lost', 'leg_recovered', 'clock_jump', 'command_timeout',
                             'search_failed', 'body_raise'))
-
-
-def _dataclass_defaults(cls) -> dict:
-    from dataclasses import fields
-    out = {}
-    for f in fields(cls):
-        v = getattr(cls(), f.name)
-        out[f.name] = list(v) if isinstance(v, tuple) else v
-    return out
-
-
-def default_walking_params() -> dict:
-    """Every walking-layer parameter with its code default (nested), for the declarations."""
-    from .coordination import CoordinationParams
-    d = CoordinationParams().to_dict()
-    d['contact'] = _dataclass_defaults(ContactParams)
-    d['reflexes'] = _dataclass_defaults(ReflexParams)
-    d['commands'] = _dataclass_defaults(CommandParams)
-    d['failure_detection'] = _dataclass_defaults(FailureDetectionParams)
-    d['safety'] = _dataclass_defaults(SafetyParams)
-    return d
-
-
-def _unflatten(flat: dict) -> dict:
-    out = {}
-    for k, v in flat.items():
-        parts = k.split('.')
-        d = out
-        for p in parts[:-1]:
-            d = d.setdefault(p, {})
-        d[parts[-1]] = v
-    return out
 
 
 def node_specs():
@@ -82,19 +50,6 @@ def node_specs():
         Param('markers_period_s', 0.25, 'publish walking/markers every this much sim time (0 = off)', 0.0, 60.0),
         Param('diagnostics_period_s', 1.0, 'publish diagnostics every this much sim time', 0.05, 60.0),
     ]
-
-
-def walking_specs(defaults: dict):
-    """One Param per flattened walking-layer parameter; the value ranges are checked by the cores
-    (from_dict raises naming section.key) and re-raised as ParameterError."""
-    specs = []
-    for name, v in flatten(defaults).items():
-        if isinstance(v, int) and not isinstance(v, bool):
-            v = float(v) if not name.endswith('check_every_n') else v
-        if isinstance(v, list):
-            v = [float(x) if not isinstance(x, bool) else x for x in v]
-        specs.append(Param(name, v, f'walking layer parameter {name} (params/walking.yaml)'))
-    return specs
 
 
 def _listened(pub) -> bool:
@@ -123,17 +78,15 @@ class WalkingLayerNode(Node):
         super().__init__('walking_layer', context=context, parameter_overrides=overrides,
                          automatically_declare_parameters_from_overrides=False, **kw)
         self._throttle = _Throttle(self.get_logger())
-        defaults = default_walking_params()
-        file_params = load_walking_params()
-        merged = _unflatten({**flatten(defaults), **{k: v for k, v in flatten(file_params).items()
-                                                     if k in flatten(defaults)}})
         self.cfg = declare_and_validate(self, node_specs())
-        values = declare_and_validate(self, walking_specs(merged))
-        params = _unflatten(values)
+        params = unflatten(declare_and_validate(self, walking_specs(load_walking_params())))
+        model = declare_robot_model(self)
         try:
-            self.wc = WalkingController(params=params)
-        except (ValueError, TypeError) as e:
-            raise ParameterError(f'walking_layer parameters: {e}') from None
+            self.wc = WalkingController(model=model, params=params)
+        except ValueError as e:     # the rules between parameters (e.g. contact.support_stay_n <= enter)
+            if isinstance(e, ParameterError):
+                raise e.with_source('walking_layer parameters') from None
+            raise ParameterError(str(e), source='walking_layer parameters') from None
         self.counters = {'joint_states': 0, 'rejected_joint_states': 0, 'rejected_cmd_vel': 0,
                          'rejected_leg_loss': 0, 'commands': 0}
         self._perm = None
@@ -344,11 +297,19 @@ class WalkingLayerNode(Node):
         return arr
 
 
+def parameter_schema() -> Schema:
+    """Every parameter of the node (its own, walking.yaml's sections, robot.*, the process's); the command line
+    is checked against it."""
+    return Schema(node_specs() + walking_specs(load_walking_params()) + list(ROBOT_SCHEMA) + process_specs(),
+                  name='walking_layer')
+
+
 def main(args=None):
     # Process parameters executor (default events) and realtime_priority (default none; crawler-bringup sets
     # fifo in realtime mode: the walking layer closes the 1 kHz loop with the emulator, its process sleeps until a
     # sample arrives and must then run before the machine's other processes).
-    return run_node(WalkingLayerNode, args, executor='events', realtime_priority='none')
+    return run_node(WalkingLayerNode, args, executor='events', realtime_priority='none',
+                    check_args=checked_arguments(parameter_schema(), 'walking_layer'))
 
 
 if __name__ == '__main__':

@@ -6,7 +6,8 @@ import pytest
 
 from crawler_description.model import default_model
 from crawler_msgs_py.layout import LEGS, JointSample
-from crawler_walking.controller import WalkingController, load_walking_params, _deep_update
+from crawler_msgs_py.params import deep_update
+from crawler_walking.controller import WalkingController, load_walking_params
 
 DT = 0.001
 
@@ -19,7 +20,7 @@ def model():
 def make_wc(overrides=None):
     P = load_walking_params()
     P.setdefault('commands', {})['timeout_s'] = 0.0
-    _deep_update(P, overrides or {})
+    deep_update(P, overrides or {})
     return WalkingController(params=P)
 
 
