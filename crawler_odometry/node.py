@@ -13,12 +13,15 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from crawler_description.paths import flatten
+from crawler_description.robot_params import ROBOT_SCHEMA, declare_robot_model
 from crawler_msgs_py.layout import LEGS, MessageError, Topics
-from crawler_msgs_py.node_utils import Param, ParameterError, declare_and_validate, run_node
+from crawler_msgs_py.node_utils import (Param, ParameterError, checked_arguments, declare_and_validate, process_specs,
+                                        run_node)
+from crawler_msgs_py.params import Schema, flatten, unflatten
 from crawler_msgs_py.ros import QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state, make_diagnostics, set_stamp
 
 from . import config as cfgmod
+from .config import NODE_NAME
 from .estimator import LegOdometry
 
 try:  # not on the PyPI wheels; the same transform always travels as Odometry
@@ -30,24 +33,40 @@ except ImportError:  # pragma: no cover - depends on the installation
 DIAG_NAME = 'leg_odometry: state'
 
 
-def _nested(flat: dict, prefix: str) -> dict:
-    out = {}
-    for name, value in flat.items():
-        if not name.startswith(prefix):
-            continue
-        node = out
-        parts = name[len(prefix):].split('.')
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-        node[parts[-1]] = value
-    return out
-
-
 def _yaml_value(v):
     # ROS parameters cannot hold mixed/empty lists; odometry values are numbers, lists of numbers or bools.
     if isinstance(v, list):
         return [float(x) for x in v]
     return v
+
+
+def node_specs(file_params: dict = None) -> list:
+    """[Param] of the node: its own, ``odometry.*`` (base values) and ``profiles.*`` of params/odometry.yaml."""
+    file_params = cfgmod.load_file() if file_params is None else file_params
+    profile_names = tuple(sorted((file_params.get('profiles') or {}).keys()))
+    specs = [
+        Param('profile', file_params.get('profile', profile_names[0] if profile_names else ''),
+              'parameter set per dominating gait / terrain / stiffness (thesis sec. 6.3.2)',
+              choices=profile_names + ('',)),
+        Param('publish_tf', bool(file_params.get('publish_tf', True)),
+              'publish odom -> base_link on /tf (only where tf2_msgs can be imported)'),
+        Param('diagnostics_period_s', float(file_params.get('diagnostics_period_s', 0.5)),
+              'sim time between diagnostics messages', min=0.01, max=60.0),
+        Param('reject_log_period_s', float(file_params.get('reject_log_period_s', 2.0)),
+              'rate limit of the log line for rejected joint_states', min=0.0, max=600.0),
+    ]
+    base = cfgmod.base_config(file_params)
+    for name, value in flatten(base, 'odometry.').items():
+        specs.append(Param(name, _yaml_value(value), f'leg odometry {name[9:]} (params/odometry.yaml)',
+                           check=_finite_check))
+    for name, value in flatten(file_params.get('profiles') or {}, 'profiles.').items():
+        specs.append(Param(name, _yaml_value(value), f'profile override {name[9:]}', check=_finite_check))
+    return specs
+
+
+def parameter_schema() -> Schema:
+    """Every parameter of the node (its own, robot.*, the process's); the command line is checked against it."""
+    return Schema(node_specs() + list(ROBOT_SCHEMA) + process_specs(), name=NODE_NAME)
 
 
 class LegOdometryNode(Node):
@@ -56,28 +75,10 @@ class LegOdometryNode(Node):
         overrides = getattr(self, '_parameter_overrides', {})
         if 'use_sim_time' not in overrides:   # the emulator is the clock (DESIGN.md)
             self.set_parameters([Parameter('use_sim_time', value=True)])
-        file_params = cfgmod.load_file()
-        profile_names = tuple(sorted((file_params.get('profiles') or {}).keys()))
-        specs = [
-            Param('profile', file_params.get('profile', profile_names[0] if profile_names else ''),
-                  'parameter set per dominating gait / terrain / stiffness (thesis sec. 6.3.2)',
-                  choices=profile_names + ('',)),
-            Param('publish_tf', bool(file_params.get('publish_tf', True)),
-                  'publish odom -> base_link on /tf (only where tf2_msgs can be imported)'),
-            Param('diagnostics_period_s', float(file_params.get('diagnostics_period_s', 0.5)),
-                  'sim time between diagnostics messages', min=0.01, max=60.0),
-            Param('reject_log_period_s', float(file_params.get('reject_log_period_s', 2.0)),
-                  'rate limit of the log line for rejected joint_states', min=0.0, max=600.0),
-        ]
-        base = cfgmod.base_config(file_params)
-        for name, value in flatten(base, 'odometry.').items():
-            specs.append(Param(name, _yaml_value(value), f'leg odometry {name[9:]} (params/odometry.yaml)',
-                               check=_finite_check))
-        for name, value in flatten(file_params.get('profiles') or {}, 'profiles.').items():
-            specs.append(Param(name, _yaml_value(value), f'profile override {name[9:]}', check=_finite_check))
-        self.p = declare_and_validate(self, specs)
+        self.p = declare_and_validate(self, node_specs())
+        model = declare_robot_model(self)
         try:
-            self.odo = LegOdometry(params=self._estimator_params(self.p))
+            self.odo = LegOdometry(model=model, params=self._estimator_params(self.p))
         except cfgmod.ConfigError as e:
             raise ParameterError(str(e)) from None
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -108,7 +109,8 @@ class LegOdometryNode(Node):
     # ------------------------------------------------------------------ parameters
     @staticmethod
     def _estimator_params(p: dict) -> dict:
-        return {'odometry': _nested(p, 'odometry.'), 'profiles': _nested(p, 'profiles.'),
+        nested = unflatten({k: v for k, v in p.items() if k.startswith(('odometry.', 'profiles.'))})
+        return {'odometry': nested.get('odometry', {}), 'profiles': nested.get('profiles', {}),
                 'profile': p.get('profile') or None}
 
     def _on_set_parameters(self, params):
@@ -246,7 +248,8 @@ def _joint_state_msg():
 def main(args=None):
     # Process parameters executor (default events) and realtime_priority (default none; crawler-bringup sets
     # nice in realtime mode: not in the control loop, it takes every sample with a deep queue and may lag).
-    return run_node(LegOdometryNode, args, executor='events', realtime_priority='none')
+    return run_node(LegOdometryNode, args, executor='events', realtime_priority='none',
+                    check_args=checked_arguments(parameter_schema(), NODE_NAME))
 
 
 if __name__ == '__main__':
