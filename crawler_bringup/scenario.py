@@ -9,7 +9,10 @@ import json
 import sys
 from pathlib import Path
 
-from .batch import list_scenarios, load_scenario, parse_overrides, run_scenario
+from crawler_msgs_py.params import ParameterError
+
+from .batch import run_scenario
+from .scenario_file import apply_overrides, list_scenarios, load_scenario, parse_overrides
 
 
 def check_expect(summary: dict, expect: dict):
@@ -34,7 +37,8 @@ def runs_of(name: str, with_variants=True):
             exp = dict(sc.get('expect') or {})
             exp.update(v.get('expect') or {})
             # ranges of the base run (e.g. distance) do not apply to a variant unless it restates them
-            exp = {k: e for k, e in exp.items() if k in (v.get('expect') or {}) or k in ('fell', 'distance_during_loss_m')}
+            exp = {k: e for k, e in exp.items()
+                   if k in (v.get('expect') or {}) or k in ('fell', 'distance_during_loss_m')}
             out.append((f'{name}[{vname}]', sc, list(v.get('set') or []), exp))
     return out
 
@@ -105,33 +109,34 @@ def main(argv=None) -> int:
     ap.add_argument('--no-variants', action='store_true', help='with --all: base scenarios only')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     args = ap.parse_args(argv)
-    try:
-        extra = parse_overrides(args.overrides)
-    except ValueError as e:
-        print(f'crawler-scenario: {e}', file=sys.stderr)
-        return 2
     if not args.all and not args.name:
         ap.error('give a scenario NAME or --all')
-    names = list_scenarios() if args.all else [args.name]
+    try:
+        extra = parse_overrides(args.overrides)
+        names = list_scenarios() if args.all else [args.name]
+        # every scenario and its overrides checked before the first run starts
+        plan = [(label, sc, sets, expect) for name in names
+                for label, sc, sets, expect in runs_of(name, with_variants=args.all and not args.no_variants)]
+        for label, sc, sets, _ in plan:
+            apply_overrides(apply_overrides(sc, sets, f'{label} variant'), extra)
+    except (ParameterError, FileNotFoundError) as e:
+        print(f'crawler-scenario: {e}', file=sys.stderr)
+        return 2
     out_root = Path(args.out)
     rows = []
     try:
-        for name in names:
-            for label, sc, sets, expect in runs_of(name, with_variants=args.all and not args.no_variants):
-                ov = parse_overrides(sets)
-                ov.update(extra)
-                run_dir = out_root / label.replace('[', '__').replace(']', '') if args.all else out_root
-                summary = run_scenario(sc, run_dir, overrides=ov, progress=not args.quiet)
-                checks = check_expect(summary, expect) if (args.all or not args.overrides) else []
-                rows.append(table_row(label, summary, checks, sc.get('thesis', '')))
-                if not args.all:
-                    print(json.dumps({k: summary[k] for k in (
-                        'distance_m', 'final_pose', 'max_abs_roll_deg', 'max_abs_pitch_deg', 'fell', 'central_stops',
-                        'neighbour_overlap_steps', 'reflex_activations', 'mean_speed_mps')}, indent=2))
-    except FileNotFoundError as e:
-        print(f'crawler-scenario: {e}', file=sys.stderr)
-        return 2
-    except ValueError as e:
+        for label, sc, sets, expect in plan:
+            ov = parse_overrides(sets)
+            ov.update(extra)
+            run_dir = out_root / label.replace('[', '__').replace(']', '') if args.all else out_root
+            summary = run_scenario(sc, run_dir, overrides=ov, progress=not args.quiet)
+            checks = check_expect(summary, expect) if (args.all or not args.overrides) else []
+            rows.append(table_row(label, summary, checks, sc.get('thesis', '')))
+            if not args.all:
+                print(json.dumps({k: summary[k] for k in (
+                    'distance_m', 'final_pose', 'max_abs_roll_deg', 'max_abs_pitch_deg', 'fell', 'central_stops',
+                    'neighbour_overlap_steps', 'reflex_activations', 'mean_speed_mps')}, indent=2))
+    except (ParameterError, OSError) as e:
         print(f'crawler-scenario: {e}', file=sys.stderr)
         return 2
     rows += leg_loss_comparisons(rows)

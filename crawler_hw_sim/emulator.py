@@ -419,6 +419,9 @@ class Emulator:
     def time_s(self) -> float:
         return self._n * DT_S
 
+    def base_pose(self):  # (position, quaternion_xyzw) tuples straight from PyBullet: the loggers' 3 us read
+        return p.getBasePositionAndOrientation(self.body, physicsClientId=self._cid)
+
     # ------------------------------------------------------------------ ground truth (evaluation only)
     def ground_truth(self) -> dict:
         cid = self._cid

@@ -304,9 +304,15 @@ def parse_value(text: str):
     if t.lower() in _WORDS:
         return _WORDS[t.lower()]
     try:
-        return yaml.safe_load(t)
+        value = yaml.safe_load(t)
     except yaml.YAMLError:
         return t
+    if isinstance(value, str):
+        try:
+            return float(value)     # 1e9, which YAML 1.1 reads as a string
+        except ValueError:
+            pass
+    return value
 
 
 def parse_assignment(text: str, sep: str = '=', source: str = 'override') -> Tuple[str, Any]:

@@ -69,16 +69,16 @@ def test_log_is_complete_in_both_modes(runs):
 
 def test_estimator_fed_in_blocks_equals_one_pass(runs):
     """The block protocol itself: uneven blocks through one LegOdometry, joined, equal one run_estimator pass."""
-    from crawler_bringup.batch import _STREAMED, _concat_runs
+    from crawler_bringup.odometry_process import STREAMED, concat_runs
     from crawler_odometry.estimator import LegOdometry
     from crawler_odometry.evaluation import run_estimator
     d, _ = runs['inline']
-    log = {k: v[:1200] for k, v in np.load(d / 'log.npz').items() if k in _STREAMED}
+    log = {k: v[:1200] for k, v in np.load(d / 'log.npz').items() if k in STREAMED}
     whole = run_estimator(log)
     odo = LegOdometry()
     edges = [0, 1, 250, 251, 700, 1200]
     parts = [run_estimator({k: v[a:b] for k, v in log.items()}, odometry=odo) for a, b in zip(edges, edges[1:])]
-    joined = _concat_runs(parts)
+    joined = concat_runs(parts)
     assert set(joined) == set(whole), f'keys differ: {set(joined) ^ set(whole)}'
     for k, v in whole.items():
         if k == 'update_time_us':
