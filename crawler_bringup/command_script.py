@@ -219,7 +219,6 @@ def resolve_path(path_or_name) -> Path:
 def make_node(timeline: CommandTimeline, rate_hz: float = 20.0, hold: bool = False, context=None,
               log=print):
     """A node playing ``timeline`` on sim time (/clock). Its ``done`` attribute turns true at end_s."""
-    import rclpy
     from rclpy.node import Node
     from geometry_msgs.msg import Twist
     from rosgraph_msgs.msg import Clock
@@ -277,21 +276,24 @@ def main(argv=None) -> int:
     import signal
     import rclpy
     from rclpy.signals import SignalHandlerOptions
-    from rclpy.utilities import remove_ros_args
+    from crawler_msgs_py.node_utils import cli_arguments, init_ros
     argv = sys.argv[1:] if argv is None else list(argv)
     p = argparse.ArgumentParser(prog='crawler-command-script', description=__doc__.split('\n')[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     p.add_argument('file', help='timeline YAML file, or a name in params/commands/')
     p.add_argument('--rate', type=float, default=20.0, help='cmd_vel republish rate [Hz sim time]')
     p.add_argument('--hold', action='store_true', help='keep running (and republishing) after the end')
-    args = p.parse_args(remove_ros_args(['x'] + argv)[1:])
+    args = p.parse_args(cli_arguments('crawler-command-script', argv))
     try:
         timeline = CommandTimeline.load(args.file)
     except TimelineError as e:
         print(f'[command_script] ERROR: {e}', file=sys.stderr)
         return 2
     stop = []
-    rclpy.init(args=['crawler-command-script'] + argv, signal_handler_options=SignalHandlerOptions.NO)
+    err = init_ros(['crawler-command-script'] + argv, signal_handler_options=SignalHandlerOptions.NO)
+    if err is not None:
+        print(f'crawler-command-script: {err}', file=sys.stderr)
+        return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
     node = make_node(timeline, rate_hz=args.rate, hold=args.hold)

@@ -249,19 +249,22 @@ def main(argv=None) -> int:
     import signal
     import rclpy
     from rclpy.signals import SignalHandlerOptions
-    from rclpy.utilities import remove_ros_args
+    from crawler_msgs_py.node_utils import cli_arguments, init_ros
     argv = sys.argv[1:] if argv is None else list(argv)
     p = argparse.ArgumentParser(prog='crawler-teleop-keyboard', description=__doc__.split('\n')[0])
     p.add_argument('--speed', type=float, default=DEFAULT_SPEED_M_S, help='initial linear speed [m/s]')
     p.add_argument('--turn', type=float, default=DEFAULT_TURN_RAD_S, help='initial turn rate [rad/s]')
     p.add_argument('--rate', type=float, default=10.0, help='cmd_vel publish rate [Hz]')
     p.add_argument('--stamped', action='store_true', help='publish geometry_msgs/TwistStamped')
-    args = p.parse_args(remove_ros_args(['x'] + argv)[1:])
+    args = p.parse_args(cli_arguments('crawler-teleop-keyboard', argv))
     if not (0 < args.speed <= MAX_SPEED_M_S and 0 < args.turn <= MAX_TURN_RAD_S and args.rate > 0):
         print(f'[teleop] ERROR: need 0 < speed <= {MAX_SPEED_M_S}, 0 < turn <= {MAX_TURN_RAD_S}, rate > 0',
               file=sys.stderr)
         return 2
-    rclpy.init(args=['crawler-teleop-keyboard'] + argv, signal_handler_options=SignalHandlerOptions.NO)
+    err = init_ros(['crawler-teleop-keyboard'] + argv, signal_handler_options=SignalHandlerOptions.NO)
+    if err is not None:
+        print(f'crawler-teleop-keyboard: {err}', file=sys.stderr)
+        return 2
     stopping = []
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(1))
     logic = TeleopLogic(speed=args.speed, turn=args.turn)

@@ -38,8 +38,44 @@ def declare_and_validate(node, specs: Iterable[Param]) -> dict:
 
 
 def checked_arguments(schema: Schema, node_name: str):
-    """The ``check_args`` of ``run_node``: the node's schema applied to its command line."""
-    return lambda argv: check_ros_arguments(argv, schema, node_name)
+    """The ``check_args`` of ``run_node``: the node's schema applied to its command line, and no arguments
+    besides the ROS ones (a node takes its settings as parameters)."""
+    def check(argv):
+        extra = strip_ros_args(argv)[1:]
+        if extra:
+            raise ParameterError(f'unexpected argument(s) {" ".join(extra)}: give settings as parameters, '
+                                 '--ros-args -p NAME:=VALUE or --params-file FILE', source='command line')
+        return check_ros_arguments(argv, schema, node_name)
+    return check
+
+
+def strip_ros_args(argv) -> list:
+    """argv without its ROS arguments (rclpy.utilities.remove_ros_args); ParameterError naming an unknown one."""
+    from rclpy.utilities import remove_ros_args
+    try:
+        return remove_ros_args(list(argv))
+    except Exception as e:  # UnknownROSArgsError
+        raise ParameterError(f'unknown ROS argument(s) {" ".join(str(e).split())}', source='command line') from None
+
+
+def cli_arguments(prog: str, argv) -> list:
+    """For a tool's argparse: argv (without the program name) minus its ROS arguments; an unknown ROS argument
+    prints one line and exits 2, like argparse does for its own errors."""
+    try:
+        return strip_ros_args(['_'] + list(argv))[1:]
+    except ParameterError as e:
+        print(f'{prog}: error: {e}', file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def init_ros(args=None, **kw) -> Optional[str]:
+    """``rclpy.init``; None when it worked, else the one-line reason (an argument rcl cannot parse: unknown
+    ``--ros-args`` flag, bad ``-p``, unreadable ``--params-file``), for the caller to print and exit 2."""
+    try:
+        rclpy.init(args=args, **kw)
+    except Exception as e:  # RCLError, UnknownROSArgsError
+        return f'command line: {type(e).__name__}: {" ".join(str(e).split())}'
+    return None
 
 
 # --------------------------------------------------------------------------- executor
@@ -177,10 +213,9 @@ def run_node(make_node: Callable[..., Any], args=None, executor_factory=None, ex
         except ParameterError as e:
             print(f'[ERROR] {e}', file=sys.stderr)
             return 2
-    try:
-        rclpy.init(args=args)
-    except Exception as e:      # rcl's own argument errors (RCLError): one line, not a traceback
-        print(f'[ERROR] command line: {" ".join(str(e).split())}', file=sys.stderr)
+    err = init_ros(args)
+    if err is not None:
+        print(f'[ERROR] {err}', file=sys.stderr)
         return 2
     # SIGTERM is treated like Ctrl-C so `kill` and process managers stop the node cleanly.
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))

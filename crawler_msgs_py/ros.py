@@ -1,16 +1,15 @@
 """ROS side of the contract: QoS profiles and conversions between ROS messages and the layouts of ``layout``."""
-import math
 
 import numpy as np
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point32, PolygonStamped, Twist, TwistStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .layout import (COMMAND_FIELDS, COMMAND_LENGTH, COMMAND_STAMP_INDEX, GAIT_LEG_FIELDS, JOINT_NAMES,
-                     LEGS, N_JOINTS, GaitState, JointCommand, JointSample, MessageError, decode_leg_loss,
-                     encode_leg_loss, validate_joint_arrays, validate_polygon, validate_twist)
+                     LEGS, N_JOINTS, GaitState, JointCommand, JointSample, MessageError, validate_joint_arrays,
+                     validate_polygon, validate_twist)
 
 
 # --------------------------------------------------------------------------- QoS (REP-2003 spirit)
@@ -112,15 +111,6 @@ def decode_gait_state(msg: Float64MultiArray) -> GaitState:
     return GaitState.from_array(msg.data)
 
 
-# --------------------------------------------------------------------------- leg loss
-def encode_leg_loss_msg(lost) -> String:
-    return String(data=encode_leg_loss(lost))
-
-
-def decode_leg_loss_msg(msg: String):
-    return decode_leg_loss(msg.data)
-
-
 # --------------------------------------------------------------------------- cmd_vel
 def decode_twist(msg) -> tuple:
     """Twist or TwistStamped -> (vx, vy, wz); MessageError on NaN/inf."""
@@ -152,8 +142,9 @@ def decode_envelope(msg: PolygonStamped) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- diagnostics
-def make_diagnostics(stamp_s: float, statuses) -> 'DiagnosticArray':
-    """statuses: iterable of (name, level, message, {key: value}); level 0 OK, 1 WARN, 2 ERROR, 3 STALE."""
+def make_diagnostics(stamp_s: float, statuses):
+    """statuses: iterable of (name, level, message, {key: value}) -> diagnostic_msgs/DiagnosticArray; level 0 OK,
+    1 WARN, 2 ERROR, 3 STALE."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     arr = DiagnosticArray()
     arr.header.stamp = s_to_stamp(stamp_s)
@@ -175,16 +166,6 @@ def diagnostics_to_dict(msg) -> dict:
         d.update({kv.key: kv.value for kv in st.values})
         out[st.name] = d
     return out
-
-
-# --------------------------------------------------------------------------- odometry helpers
-def quaternion_to_yaw_pitch_roll(q) -> tuple:
-    """geometry_msgs Quaternion -> (yaw, pitch, roll) rad (ZYX)."""
-    x, y, z, w = q.x, q.y, q.z, q.w
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return yaw, pitch, roll
 
 
 __all__ = [n for n in dir() if not n.startswith('_')] + ['COMMAND_LENGTH', 'COMMAND_STAMP_INDEX', 'MessageError']

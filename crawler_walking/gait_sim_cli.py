@@ -13,17 +13,29 @@ import numpy as np
 
 
 def load_params(path=None):
-    from crawler_description.paths import load_ros_params, param_file
+    """CoordinationParams of walking.yaml (``path``, default params/walking.yaml), checked: ParameterError naming
+    the key and the file."""
+    from .controller import load_walking_params
     from .coordination import CoordinationParams
-    p = Path(path) if path else param_file('walking.yaml')
-    if not p.is_file():
-        if path:
-            raise SystemExit(f'crawler-gait-sim: parameter file {p} not found')
-        return CoordinationParams()
-    return CoordinationParams.from_dict(load_ros_params(p, 'walking_layer'))
+    return CoordinationParams.from_dict(load_walking_params(path), source=path)
+
+
+def _number(lo, hi=None, lo_open=True, what='a number'):
+    """argparse type: a finite float in (lo, hi] (or [lo, hi] with lo_open=False)."""
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
+        if not np.isfinite(v) or (v <= lo if lo_open else v < lo) or (hi is not None and v > hi):
+            bounds = f'{"(" if lo_open else "["}{lo:g}, {"inf)" if hi is None else f"{hi:g}]"}'
+            raise argparse.ArgumentTypeError(f'{text}: expected {what} in {bounds}')
+        return v
+    return parse
 
 
 def _legs(values):
+    from .controller import MIN_FUNCTIONAL_LEGS
     from .network import LEGS
     out = []
     for v in values or []:
@@ -32,24 +44,37 @@ def _legs(values):
             if not item:
                 continue
             if item not in LEGS:
-                raise SystemExit(f'crawler-gait-sim: unknown leg {item!r}, expected one of {", ".join(LEGS)}')
-            out.append(item)
+                raise UsageError(f'--lost: unknown leg {item!r}, expected one of {", ".join(LEGS)}')
+            if item not in out:
+                out.append(item)
+    if len(LEGS) - len(out) < MIN_FUNCTIONAL_LEGS:
+        # the walking layer refuses such a leg set (it stands instead): there is no gait to simulate
+        raise UsageError(f'--lost {",".join(out)}: leaves {len(LEGS) - len(out)} functional legs, below the '
+                         f'minimum of {MIN_FUNCTIONAL_LEGS} the walking layer walks with')
     return tuple(out)
+
+
+class UsageError(ValueError):
+    """A combination of arguments that cannot give a meaningful result (exit 2)."""
 
 
 def cmd_run(a):
     from .gait_sim import simulate
     from . import plots
     params = load_params(a.params)
+    lost = _legs(a.lost)
+    transient = a.transient if a.transient is not None else max(20.0, a.duration / 3.0)   # simulate()'s default
+    if transient >= a.duration:
+        raise UsageError(f'--duration {a.duration:g} s is not longer than the start-up transient {transient:g} s '
+                         'excluded from the statistics: give a longer --duration or a shorter --transient')
+    if a.lost_at >= a.duration:
+        raise UsageError(f'--lost-at {a.lost_at:g} s is not inside --duration {a.duration:g} s')
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    lost = _legs(a.lost)
     wzs = [np.deg2rad(w) for w in a.wz_deg] if a.wz_deg is not None else [a.wz]
     if len(wzs) > 1 and len(a.vx) > 1:
-        raise SystemExit('crawler-gait-sim: give several --vx values or several --wz-deg values, not both')
+        raise UsageError('give several --vx values or several --wz-deg values, not both')
     cmds = np.array([[vx, a.vy, wz] for vx in a.vx for wz in wzs], float)
-    if not np.all(np.isfinite(cmds)):
-        raise SystemExit('crawler-gait-sim: non-finite command')
     res = simulate(cmds, params=params, lost=lost, cog_shift=a.cog_shift, waves=a.waves,
                    duration_s=a.duration, dt_s=a.dt, transient_s=a.transient, margin=True, record=True,
                    lost_at_s=a.lost_at)
@@ -114,21 +139,21 @@ def build_parser():
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest='command', required=True)
     r = sub.add_parser('run', help='simulate one or more commands, write gait.png, margin.png, summary.json')
-    r.add_argument('--vx', type=float, nargs='+', required=True, help='forward speed(s) in m/s')
-    r.add_argument('--vy', type=float, default=0.0, help='lateral speed in m/s')
-    r.add_argument('--wz', type=float, default=0.0, help='yaw rate in rad/s')
-    r.add_argument('--wz-deg', type=float, nargs='+', default=None,
+    r.add_argument('--vx', type=_number(-1.0, 1.0, False, 'a speed in m/s'), nargs='+', required=True, help='forward speed(s) in m/s')
+    r.add_argument('--vy', type=_number(-1.0, 1.0, False, 'a speed in m/s'), default=0.0, help='lateral speed in m/s')
+    r.add_argument('--wz', type=_number(-10.0, 10.0, False, 'a yaw rate in rad/s'), default=0.0, help='yaw rate in rad/s')
+    r.add_argument('--wz-deg', type=_number(-500.0, 500.0, False, 'a yaw rate in deg/s'), nargs='+', default=None,
                    help='yaw rate(s) in deg/s (instead of --wz); several values give one panel each')
     r.add_argument('--lost', action='append', help='lost leg(s), e.g. --lost L1 (repeat or comma-separate)')
-    r.add_argument('--lost-at', type=float, default=0.0, help='time of the leg loss in s (0 = from the start)')
+    r.add_argument('--lost-at', type=_number(0.0, None, False), default=0.0, help='time of the leg loss in s (0 = from the start)')
     r.add_argument('--cog-shift', action='store_true', help='apply the leg-loss COG shift (sec. 5.3)')
     r.add_argument('--waves', choices=('forward', 'rearward'), default=None,
                    help='forward: Table 4.1; rearward: the k2 changes of Fig. 4.8')
-    r.add_argument('--duration', type=float, default=60.0, help='simulated time in s')
-    r.add_argument('--dt', type=float, default=0.01, help='time step in s (0.001 = the 1 kHz control rate)')
-    r.add_argument('--transient', type=float, default=None, help='start-up transient excluded from the '
+    r.add_argument('--duration', type=_number(0.0, 1e5), default=60.0, help='simulated time in s')
+    r.add_argument('--dt', type=_number(0.0, 0.1), default=0.01, help='time step in s (0.001 = the 1 kHz control rate)')
+    r.add_argument('--transient', type=_number(0.0, None, False), default=None, help='start-up transient excluded from the '
                    'statistics in s (default: a third of the duration, at least 20 s)')
-    r.add_argument('--window', type=float, default=20.0, help='time window shown in the plots in s')
+    r.add_argument('--window', type=_number(0.0), default=20.0, help='time window shown in the plots in s')
     r.add_argument('--params', default=None, help='walking.yaml (default: params/walking.yaml)')
     r.add_argument('--out', required=True, help='output directory')
     r.set_defaults(func=cmd_run)
@@ -136,9 +161,9 @@ def build_parser():
     s.add_argument('--out', required=True, help='output directory')
     s.add_argument('--quick', action='store_true', help='coarse grid (10 mm/s, 5 deg/s), 60 s, dt 20 ms; '
                    'envelopes only into OUT/envelopes unless --envelope-dir is given')
-    s.add_argument('--duration', type=float, default=None, help='simulated time per command in s (180)')
-    s.add_argument('--dt', type=float, default=None, help='time step in s (0.01)')
-    s.add_argument('--processes', type=int, default=2, help='worker processes (default 2)')
+    s.add_argument('--duration', type=_number(0.0, 1e5), default=None, help='simulated time per command in s (180)')
+    s.add_argument('--dt', type=_number(0.0, 0.1), default=None, help='time step in s (0.01)')
+    s.add_argument('--processes', type=_count, default=2, help='worker processes (default 2)')
     s.add_argument('--envelope-dir', default=None, help="where to write the envelope YAMLs (default "
                    "params/envelopes; 'none' = only OUT/envelopes)")
     s.add_argument('--docs-img', default=None, help='also copy the maps and margin plots here (docs/img)')
@@ -147,11 +172,21 @@ def build_parser():
     return ap
 
 
+def _count(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
+    if not 1 <= v <= 64:
+        raise argparse.ArgumentTypeError(f'{text}: expected 1..64')
+    return v
+
+
 def main(argv=None):
     a = build_parser().parse_args(argv)
     try:
         return a.func(a)
-    except ValueError as e:
+    except (ValueError, OSError) as e:      # bad parameters (ParameterError), refused arguments, unwritable --out
         print(f'crawler-gait-sim: {e}', file=sys.stderr)
         return 2
 
