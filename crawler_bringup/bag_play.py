@@ -198,8 +198,8 @@ def build_parser():
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     from rclpy.signals import SignalHandlerOptions
-    from rclpy.utilities import remove_ros_args
-    args = build_parser().parse_args(remove_ros_args(['x'] + argv)[1:])
+    from crawler_msgs_py.node_utils import cli_arguments
+    args = build_parser().parse_args(cli_arguments('crawler-bag-play', argv))
     stop = threading.Event()
     rclpy.init(args=['crawler-bag-play'] + argv, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -357,8 +357,8 @@ def build_parser():
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    from rclpy.utilities import remove_ros_args
-    args = build_parser().parse_args(remove_ros_args(['x'] + argv)[1:])
+    from crawler_msgs_py.node_utils import cli_arguments
+    args = build_parser().parse_args(cli_arguments('crawler-bag-record', argv))
     if args.recover:
         try:
             res = recover_bag(args.recover, args.output)

@@ -326,6 +326,12 @@ def main(argv=None) -> int:
     p.add_argument('--commands', metavar='FILE', help='also run command_script FILE (a timeline on sim time)')
     p.add_argument('--dry-run', action='store_true', help='print the commands and exit')
     args = p.parse_args(own)
+    from crawler_msgs_py.node_utils import ParameterError, strip_ros_args
+    try:        # rcl's syntax of the arguments every node gets: one line here instead of one per node
+        strip_ros_args(['crawler-bringup', '--ros-args', *ros_args] if ros_args else ['crawler-bringup'])
+    except ParameterError as e:
+        print(f'[bringup] ERROR: {e}', file=sys.stderr)
+        return 2
     only = [n.strip() for n in args.only.split(',') if n.strip()]
     bad = [n for n in only if n not in NODES]
     if bad:

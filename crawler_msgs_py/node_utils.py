@@ -41,11 +41,12 @@ def checked_arguments(schema: Schema, node_name: str):
     """The ``check_args`` of ``run_node``: the node's schema applied to its command line, and no arguments
     besides the ROS ones (a node takes its settings as parameters)."""
     def check(argv):
+        layers = check_ros_arguments(argv, schema, node_name)
         extra = strip_ros_args(argv)[1:]
         if extra:
             raise ParameterError(f'unexpected argument(s) {" ".join(extra)}: give settings as parameters, '
                                  '--ros-args -p NAME:=VALUE or --params-file FILE', source='command line')
-        return check_ros_arguments(argv, schema, node_name)
+        return layers
     return check
 
 
@@ -54,8 +55,9 @@ def strip_ros_args(argv) -> list:
     from rclpy.utilities import remove_ros_args
     try:
         return remove_ros_args(list(argv))
-    except Exception as e:  # UnknownROSArgsError
-        raise ParameterError(f'unknown ROS argument(s) {" ".join(str(e).split())}', source='command line') from None
+    except Exception as e:  # UnknownROSArgsError, RCLError (a -p rcl cannot parse)
+        what = 'unknown ROS argument(s)' if type(e).__name__ == 'UnknownROSArgsError' else 'bad ROS arguments:'
+        raise ParameterError(f'{what} {" ".join(str(e).split())}', source='command line') from None
 
 
 def cli_arguments(prog: str, argv) -> list:

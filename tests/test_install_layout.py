@@ -35,13 +35,20 @@ def prefix(tmp_path_factory):
 
 
 def test_installing_into_a_prefix_leaves_the_running_install_alone(prefix):
-    from importlib.metadata import PackageNotFoundError, version
+    from importlib.metadata import PackageNotFoundError, distribution
     try:
-        version('crawler-stack')
+        dist = distribution('crawler-stack')
     except PackageNotFoundError:
         if os.environ.get('CRAWLER_REQUIRE_INSTALLED'):
             pytest.fail('the project was uninstalled from the running venv by the prefix install')
         pytest.skip('the project is not installed in this interpreter (source checkout run)')
+    import tomllib
+    expected = tomllib.loads((ROOT / 'pyproject.toml').read_text())['project']['version']
+    assert dist.version == expected, f'the running install is version {dist.version}, pyproject says {expected}'
+    location = Path(dist.locate_file('')).resolve()
+    assert prefix.resolve() not in (location, *location.parents), \
+        f'the running interpreter now uses the prefix install ({location})'
+    assert dist.files, 'the running install lost its file list (RECORD)'
 
 
 def _ament(prefix, monkeypatch):

@@ -45,11 +45,21 @@ def test_fuzz_joint_state_decoder(names, pos, vel, eff, sec, nanosec):
 @given(st.lists(FLOATS, max_size=120))
 def test_fuzz_gait_state_decoder(values):
     from std_msgs.msg import Float64MultiArray
+    from crawler_msgs_py.layout import GAIT_LEG_FIELDS, GAIT_STATE_LENGTH, LEGS
     from crawler_msgs_py.ros import decode_gait_state
+    n = len(GAIT_LEG_FIELDS)
+    valid = (len(values) == GAIT_STATE_LENGTH
+             and all(values[i * n + GAIT_LEG_FIELDS.index('phase')] in (0.0, 1.0, 2.0) for i in range(6)))
     try:
-        decode_gait_state(Float64MultiArray(data=values))
+        state = decode_gait_state(Float64MultiArray(data=values))
     except MessageError as e:
-        assert str(e)
+        assert not valid, f'a valid gait_state was rejected: {e}'
+        assert 'gait_state' in str(e), f'the error does not name the message: {e}'
+        return
+    assert valid, f'an invalid gait_state ({len(values)} values) was accepted'
+    assert np.array_equal(state.to_array(), np.asarray(values, float), equal_nan=True), \
+        'decoding changed the values (encode(decode(x)) != x)'
+    assert {state.phase(leg) for leg in LEGS} <= {'stance', 'swing', 'lost'}, 'unknown phase name'
 
 
 @FUZZ
