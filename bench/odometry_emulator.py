@@ -90,11 +90,6 @@ def run_case(name, out: Path, reuse=False, duration=None, hw_params=None):
     return d, profile
 
 
-def _hw_value(text):
-    import yaml
-    return yaml.safe_load(text)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--out', default='/tmp/odo_runs')
@@ -105,12 +100,12 @@ def main(argv=None):
     ap.add_argument('--hw-set', action='append', default=[], metavar='KEY=VALUE',
                     help='emulator parameter override, e.g. drive_stiffness_nm_per_rad=0 (rigid drives)')
     args = ap.parse_args(argv)
-    hw_params = {}
-    for kv in args.hw_set:
-        k, sep, v = kv.partition('=')
-        if not sep:
-            ap.error(f'--hw-set {kv!r}: expected KEY=VALUE')
-        hw_params[k.strip()] = _hw_value(v)
+    from crawler_hw_sim.config import SCHEMA
+    from crawler_msgs_py.params import ParameterError, parse_assignments
+    try:
+        hw_params = SCHEMA.check_all(parse_assignments(args.hw_set, source='--hw-set'), '--hw-set')
+    except ParameterError as e:
+        ap.error(str(e))
     from crawler_odometry.evaluation import evaluate_log, format_table
     out = Path(args.out)
     rows = {}

@@ -116,20 +116,8 @@ def scenario_overrides(path_or_name) -> Tuple[Dict[str, dict], List[str]]:
 def terrain_overrides(terrain) -> Dict[str, object]:
     """{'type': 'step', 'height_m': 0.04} or 'type=step,height_m=0.04' (or just 'step') -> hw_sim parameters
     {'terrain.type': 'step', 'terrain.height_m': 0.04}."""
-    import yaml
-    if isinstance(terrain, str):
-        items = {}
-        for part in terrain.split(','):
-            if not part.strip():
-                continue
-            if '=' not in part:
-                if not items:            # a bare name is the type: --terrain step
-                    items['type'] = part.strip()
-                    continue
-                raise ValueError(f'--terrain: expected key=value, got {part!r}')
-            k, v = part.split('=', 1)
-            items[k.strip()] = yaml.safe_load(v.strip())
-        terrain = items
+    from crawler_hw_sim.config import parse_terrain
+    terrain = parse_terrain(terrain)
     return {f'terrain.{k}': v for k, v in terrain.items()}
 
 

@@ -15,17 +15,13 @@ import signal
 import sys
 import threading
 
-import yaml
 
 
 def parse_hw(items) -> dict:
-    out = {}
-    for it in items or ():
-        if '=' not in it:
-            raise ValueError(f'--hw {it!r}: expected key=value')
-        k, v = it.split('=', 1)
-        out[k.strip()] = yaml.safe_load(v)
-    return out
+    """['duration_s=0.4', ...] -> hw_sim parameters, checked (ParameterError naming the key)."""
+    from crawler_hw_sim.config import SCHEMA
+    from crawler_msgs_py.params import parse_assignments
+    return SCHEMA.check_all(parse_assignments(items, source='--hw'), '--hw')
 
 
 class ComposedGraph:

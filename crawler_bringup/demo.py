@@ -22,21 +22,8 @@ GENERATED = ('report.md', 'gait_diagram.png', 'trajectory.png', 'odometry_errors
 
 
 def parse_terrain(text: str) -> dict:
-    out = {}
-    for kv in (text or '').split(','):
-        if not kv.strip():
-            continue
-        if '=' not in kv:
-            raise ValueError(f'--terrain: expected key=value, got {kv!r}')
-        k, v = (x.strip() for x in kv.split('=', 1))
-        if k == 'type':
-            out[k] = v
-        else:
-            try:
-                out[k] = int(v) if v.lstrip('-').isdigit() and k == 'seed' else float(v)
-            except ValueError:
-                raise ValueError(f'--terrain: {k}={v!r} is not a number') from None
-    return out
+    from crawler_hw_sim.config import parse_terrain as parse
+    return parse(text)
 
 
 def _clean(out: Path):

@@ -348,13 +348,11 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     terrain = None
     if args.terrain:
-        terrain = {}
-        for kv in args.terrain.split(','):
-            k, v = kv.split('=', 1)
-            try:
-                terrain[k] = float(v) if k != 'type' else v
-            except ValueError:
-                terrain[k] = v
+        from crawler_hw_sim.config import parse_terrain
+        try:
+            terrain = parse_terrain(args.terrain)
+        except ValueError as e:
+            p.error(str(e))
     try:
         d = load(args.source)
     except Exception as e:

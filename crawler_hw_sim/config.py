@@ -116,3 +116,27 @@ def resolve(params: dict = None, defaults: dict = None, source: str = 'hw_sim pa
     out = SCHEMA.check_all(defaults, 'defaults') if defaults is not None else file_defaults()
     out.update(SCHEMA.check_all(params or {}, source))
     return out
+
+
+def parse_terrain(text, source: str = '--terrain') -> dict:
+    """'type=step,height_m=0.04' (or just 'step', or a dict) -> {'type': 'step', 'height_m': 0.04}, every key and
+    value checked against the ``terrain.*`` specs (ParameterError naming the key)."""
+    from crawler_msgs_py.params import ParameterError, parse_assignment
+    if isinstance(text, dict):
+        items = dict(text)
+    else:
+        items = {}
+        for part in str(text or '').split(','):
+            if not part.strip():
+                continue
+            if '=' not in part and not items:      # a bare name is the type: --terrain step
+                items['type'] = part.strip()
+                continue
+            key, value = parse_assignment(part, source=source)
+            items[key] = value
+    out = {}
+    for key, value in items.items():
+        if f'terrain.{key}' not in SPEC_BY_NAME:
+            raise ParameterError(f'unknown terrain key (known: {", ".join(TERRAIN_KEYS)})', key, value, source)
+        out[key] = SCHEMA.check(f'terrain.{key}', value, source)
+    return out
