@@ -92,5 +92,9 @@ def test_cli_run_several_speeds_and_leg_loss(tmp_path):
     assert len(s['runs']) == 2
     assert s['runs'][0]['duty_factor']['L2'] is None, 'the lost leg has no duty factor'
     assert s['runs'][0]['lost'] == ['L2'] and s['runs'][0]['cog_shift'] is True
-    with pytest.raises(SystemExit):
-        gait_sim_cli.main(['run', '--vx', '0.01', '--lost', 'X7', '--out', str(tmp_path)])
+    assert gait_sim_cli.main(['run', '--vx', '0.01', '--lost', 'X7', '--out', str(tmp_path)]) == 2, \
+        'an unknown leg must be refused (exit 2)'
+    assert gait_sim_cli.main(['run', '--vx', '0.01', '--lost', 'L1,L2,L3,R1', '--out', str(tmp_path)]) == 2, \
+        'two functional legs are below the minimum the walking layer walks with: no "stable" verdict'
+    assert gait_sim_cli.main(['run', '--vx', '0.01', '--duration', '5', '--out', str(tmp_path)]) == 2, \
+        'a run shorter than the transient has no data to classify'
