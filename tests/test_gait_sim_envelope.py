@@ -1,6 +1,5 @@
 """Velocity envelopes: construction from a stability grid, file round trip, contains / scale_into, fallback,
 and the delivered params/envelopes files."""
-import warnings
 
 import numpy as np
 import pytest

@@ -8,7 +8,7 @@ from crawler_description.model import default_model
 from crawler_msgs_py.layout import JointSample
 from crawler_odometry import config as cfgmod
 from crawler_odometry.estimator import LegOdometry
-from crawler_odometry.stage1 import (STATUS_DISCARDED, STATUS_DROPPED, STATUS_INSUFFICIENT, STATUS_OK, Stage1,
+from crawler_odometry.stage1 import (STATUS_DISCARDED, STATUS_DROPPED, STATUS_INSUFFICIENT, Stage1,
                                      rigid_fit)
 from crawler_odometry.stage3 import euler_zyx, rot_tilt, rot_x, rot_y, rot_z
 from crawler_odometry.synthetic import static_torques, synth_walk

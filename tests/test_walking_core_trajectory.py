@@ -59,7 +59,7 @@ def test_swing_target_geometry_straight_line_constant_speed_and_height_profile()
     np.testing.assert_allclose(out.aep_targets[k, :2], target, atol=1e-9)
     L = np.linalg.norm(target - start[:2])
     T = max(L / p.v_swing_m_s, p.min_swing_time_s)
-    pts, zs = [start], []
+    pts = [start]
     while c.phase[k] == SWING:
         o = c.step(dt)
         pts.append(o.foot_targets_body[k].copy())
