@@ -243,6 +243,10 @@ def main(argv=None) -> int:
     p.add_argument('--gif-frames', type=int, default=48, help='frames of robot.gif (0 = no GIF)')
     p.add_argument('--docs-img', default='', help='also copy the main pictures to DIR/demo_*.png')
     args = p.parse_args(argv)
+    try:
+        parse_terrain(args.terrain)
+    except ValueError as e:
+        p.error(str(e))
     from .report import Segment, load_bag, write_report
     t_start = time.monotonic()
     try:

@@ -29,6 +29,9 @@ SPECIFIC = {
                          ['run', '--vx', '0.02', '--params', '{tmp}/missing.yaml', '--out', '{tmp}/g'],
                          ['sweep', '--processes', '0', '--out', '{tmp}/s']),
     'crawler-command-script': (['{tmp}/missing.yaml'],),
+    'crawler-demo': (['--terrain', 'type=lava', '--out', '{tmp}/d'], ['--terrain', 'type=step,hieght_m=0.03',
+                                                                     '--out', '{tmp}/d']),
+    'crawler-bringup': (['--terrain', 'type=lava', '--dry-run'],),
     'crawler-odometry-eval': (['{tmp}/missing.npz', '--out', '{tmp}/e'],),
 }
 
