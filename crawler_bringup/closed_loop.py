@@ -55,18 +55,6 @@ def new_log(n: int) -> dict:
     return {k: np.zeros((n,) + shape) for k, shape in LOG_FIELDS}
 
 
-# The walking controller's reflex state of the last step and its reflex switches. Read through these two
-# functions only: WalkingController keeps them as private attributes (a public accessor replaces them).
-def reflex_output(wc):
-    """The ReflexOutput of the controller's last step (stretch/search/elevator activity, higher-level flag)."""
-    return wc._rx
-
-
-def reflexes_enabled(wc) -> dict:
-    """{'stretch': bool, 'search': bool, 'elevator': bool}: the reflexes switched on in the controller."""
-    return dict(zip(('stretch', 'search', 'elevator'), wc._reflex_cfg))
-
-
 def run_loop(emu, wc, queues, log, n, name, duration, progress, odo_proc):
     """The 1 ms lockstep loop: timeline events, walking step, log row, emulator step.
     -> (wall time s, fall time or None, start yaw rad, start position, emulator statistics)."""
@@ -114,7 +102,7 @@ def run_loop(emu, wc, queues, log, n, name, duration, progress, odo_proc):
         log_requested[k] = requested
         log_contact_true[k] = foot_contacts()
         log_contact_estimated[k] = wc.contact.support
-        reflex = reflex_output(wc)
+        reflex = wc.reflex_output
         row = log_reflex[k]
         row[:, 0] = reflex.stretch_active | (reflexes.ext > 1e-4)
         row[:, 1] = reflex.search_active

@@ -6,7 +6,7 @@ import numpy as np
 
 from crawler_msgs_py.layout import LEGS
 
-from .closed_loop import reflex_output, reflexes_enabled, rpy_deg, timeline
+from .closed_loop import rpy_deg, timeline
 
 
 def jsonable(o):
@@ -94,13 +94,13 @@ def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
         'neighbour_overlap_steps': count_neighbour_overlaps(phase),
         'reflex_activations': dict(wc.reflexes.activations),
         'mean_speed_mps': dist / duration if duration > 0 else 0.0,
-        'needs_higher_level': bool(reflex_output(wc).needs_higher_level),
+        'needs_higher_level': bool(wc.reflex_output.needs_higher_level),
         'stance_duration_mean_s': float(np.mean(stance_durations)) if stance_durations else None,
         'stance_duration_cv': (float(np.std(stance_durations) / np.mean(stance_durations))
                                if len(stance_durations) > 2 else None),
         'swing_count': int(np.sum(np.diff((phase == 1).astype(int), axis=0) == 1)),
         'safety_value': bool(wc.safety_value),
-        'reflexes': reflexes_enabled(wc),
+        'reflexes': dict(zip(('stretch', 'search', 'elevator'), wc.reflexes_configured)),
         'detected_lost': list(wc.detected_lost),
         'leg_loss_detections': list(wc.detection_log),
         # largest persistence score of the failure detector (s; it declares a leg failed above persist_time_s)
@@ -116,6 +116,9 @@ def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
         # Crossed: the whole robot (hind feet ~0.17 m behind the body centre) is past the edge.
         summary['edge_distance_m'] = edge
         summary['crossed'] = bool(pos[-1, 0] > edge + 0.2)
+    elif terr.get('type') == 'fig6_12_course':
+        from crawler_hw_sim.terrain import course_completed
+        summary['crossed'] = course_completed(terr, pos[-1])
     ll = timeline(sc.get('leg_loss'))
     if ll:
         t_loss = float(ll[0]['t_s'])

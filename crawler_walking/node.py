@@ -115,7 +115,7 @@ class WalkingLayerNode(Node):
         self._publish_detected(force=True)
         self.get_logger().info(
             f'walking_layer ready: safety value {int(self.wc.safety_value)}, reflexes '
-            f'{"on" if any(self.wc._reflex_cfg) else "off"}, envelope '
+            f'{"on" if any(self.wc.reflexes_configured) else "off"}, envelope '
             f'{"loaded" if self.wc.envelope is not None else "missing (" + self.wc._envelope_error + ")"}')
 
     # ------------------------------------------------------------------ inputs
