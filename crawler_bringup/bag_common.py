@@ -9,7 +9,10 @@ import struct
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import TYPE_CHECKING, Dict, List, Optional, Sequence, Tuple
+
+if TYPE_CHECKING:       # annotations only: no rclpy import at module level
+    from rclpy.qos import QoSProfile
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 

@@ -5,7 +5,7 @@ has its layout here; ``crawler_msgs_py.ros`` converts these to and from the ROS 
 """
 import math
 from dataclasses import dataclass, field
-from typing import Dict, List, Sequence, Tuple
+from typing import Dict, Sequence, Tuple
 
 import numpy as np
 
