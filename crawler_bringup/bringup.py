@@ -36,6 +36,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from crawler_description.paths import param_file, params_dir
 from crawler_hw_sim.loop import MODES
+from crawler_msgs_py.params import unflatten
 
 NODES = ('hw_sim', 'walking_layer', 'leg_odometry')
 MODULES = {'hw_sim': 'crawler_hw_sim.node', 'walking_layer': 'crawler_walking.node',
@@ -135,17 +136,6 @@ def terrain_overrides(terrain) -> Dict[str, object]:
     return {f'terrain.{k}': v for k, v in terrain.items()}
 
 
-def _nest(flat: dict) -> dict:
-    out: dict = {}
-    for k, v in flat.items():
-        d = out
-        parts = k.split('.')
-        for part in parts[:-1]:
-            d = d.setdefault(part, {})
-        d[parts[-1]] = v
-    return out
-
-
 def write_overrides(name: str, params: dict, directory: Path, suffix: str = 'overrides') -> Path:
     """A params file with the node's own section, given last: rcl lets a node section of a file win over
     ``-p`` wildcard overrides, so mode/terrain/use_sim_time must travel this way to beat hw_sim.yaml."""
@@ -153,7 +143,7 @@ def write_overrides(name: str, params: dict, directory: Path, suffix: str = 'ove
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f'{name}_{suffix}.yaml'
     # '/**/<name>': the node in any namespace (a `-r __ns:=...` passthrough must not lose the overrides)
-    path.write_text(yaml.safe_dump({f'/**/{name}': {'ros__parameters': _nest(params)}}, sort_keys=False))
+    path.write_text(yaml.safe_dump({f'/**/{name}': {'ros__parameters': unflatten(params)}}, sort_keys=False))
     return path
 
 

@@ -277,14 +277,16 @@ def read_yaml(path, what: str = 'params file'):
 
 def load_params_file(path, node_name: Optional[str] = None) -> dict:
     """The nested ``ros__parameters`` of a ROS 2 parameter file for ``node_name``: the ``/**`` wildcard
-    section merged with the node's own (``name`` or ``/name``; the node section wins), like rcl does."""
+    section merged with the node's own (``name``, ``/name``, ``/**/name`` or ``/*/name``; the node section wins),
+    like rcl does."""
     doc = read_yaml(path)
     if doc is None:
         return {}
     if not isinstance(doc, dict):
         raise ParameterError('expected a mapping of node names to {ros__parameters: ...}', source=str(path))
     out: dict = {}
-    for key in ('/**', node_name, f'/{node_name}' if node_name else None):
+    names = (node_name, f'/{node_name}', f'/**/{node_name}', f'/*/{node_name}') if node_name else ()
+    for key in ('/**',) + names:
         if key and key in doc:
             sec = doc[key]
             if not isinstance(sec, dict) or not isinstance(sec.get('ros__parameters', {}), dict):
