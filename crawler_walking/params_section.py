@@ -3,7 +3,8 @@ section, built from the parameter dataclass of that section (no rclpy). The same
 the cores (``from_section``), declare the node's ROS parameters and check the batch runner's ``walking`` section.
 
 Every number of the walking layer is a magnitude (radius, speed, time, force, weight, factor): the default
-range is [0, inf); a dataclass narrows it with ``PARAM_RANGES = {field: (min, max)}`` and may name choices
+range is [0, inf); all are read-only in the node (read once at start; a restart applies a change). A dataclass
+narrows the range with ``PARAM_RANGES = {field: (min, max)}`` and may name choices
 with ``PARAM_CHOICES = {field: (...)}``. Cross-field rules stay in the dataclass's ``from_dict``.
 """
 from dataclasses import MISSING, fields
@@ -53,9 +54,10 @@ def section_specs(cls, section: str, file_names: Optional[Dict[str, str]] = None
         desc = f'walking layer {section}.{key} (params/walking.yaml)'
         if isinstance(default, dict):
             for k, v in default.items():
-                out.append(Param(f'{section}.{key}.{k}', _ros_value(v, True), desc + f', entry {k}', lo, hi))
+                out.append(Param(f'{section}.{key}.{k}', _ros_value(v, True), desc + f', entry {k}', lo, hi,
+                                 read_only=True))
             continue
-        out.append(Param(f'{section}.{key}', _ros_value(default, as_float), desc, lo, hi,
+        out.append(Param(f'{section}.{key}', _ros_value(default, as_float), desc, lo, hi, read_only=True,
                          choices=choices.get(f.name)))
     return out
 
