@@ -41,9 +41,6 @@ class ParameterError(ValueError):
             return self
         return ParameterError(self.reason, self.key, self.value, source)
 
-    def __str__(self):
-        return self._text()
-
 
 def _type_name(default) -> str:
     if isinstance(default, bool):
@@ -217,7 +214,7 @@ class Schema:
 
 def _did_you_mean(key: str, known) -> str:
     import difflib
-    close = difflib.get_close_matches(key, list(known), n=1)
+    close = difflib.get_close_matches(key, list(known), n=1, cutoff=0.8)
     return f' (did you mean {close[0]!r}?)' if close else ''
 
 
