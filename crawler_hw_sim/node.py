@@ -452,7 +452,7 @@ def parameter_schema():
 
 
 def main(args=None):
-    return run_node(HwSimNode, args, check_args=checked_arguments(parameter_schema(), 'hw_sim'))
+    return run_node(HwSimNode, args, check_args=checked_arguments(parameter_schema, 'hw_sim'))
 
 
 if __name__ == '__main__':

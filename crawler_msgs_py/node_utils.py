@@ -38,11 +38,12 @@ def declare_and_validate(node, specs: Iterable[Param]) -> dict:
     return out
 
 
-def checked_arguments(schema: Schema, node_name: str):
-    """The ``check_args`` of ``run_node``: the node's schema applied to its command line, and no arguments
+def checked_arguments(schema: Callable[[], Schema], node_name: str):
+    """The ``check_args`` of ``run_node``: the node's schema (a function building it: it reads the package's
+    parameter files, whose errors then also end in one line) applied to its command line, and no arguments
     besides the ROS ones (a node takes its settings as parameters)."""
     def check(argv):
-        layers = check_ros_arguments(argv, schema, node_name)
+        layers = check_ros_arguments(argv, schema(), node_name)
         extra = strip_ros_args(argv)[1:]
         if extra:
             raise ParameterError(f'unexpected argument(s) {" ".join(extra)}: give settings as parameters, '

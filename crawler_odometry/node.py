@@ -249,7 +249,7 @@ def main(args=None):
     # Process parameters executor (default events) and realtime_priority (default none; crawler-bringup sets
     # nice in realtime mode: not in the control loop, it takes every sample with a deep queue and may lag).
     return run_node(LegOdometryNode, args, executor='events', realtime_priority='none',
-                    check_args=checked_arguments(parameter_schema(), NODE_NAME))
+                    check_args=checked_arguments(parameter_schema, NODE_NAME))
 
 
 if __name__ == '__main__':

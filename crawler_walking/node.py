@@ -309,7 +309,7 @@ def main(args=None):
     # fifo in realtime mode: the walking layer closes the 1 kHz loop with the emulator, its process sleeps until a
     # sample arrives and must then run before the machine's other processes).
     return run_node(WalkingLayerNode, args, executor='events', realtime_priority='none',
-                    check_args=checked_arguments(parameter_schema(), 'walking_layer'))
+                    check_args=checked_arguments(parameter_schema, 'walking_layer'))
 
 
 if __name__ == '__main__':

@@ -105,3 +105,19 @@ def test_error_names_key_value_and_file_on_one_line(tmp_path):
     assert check_ros_arguments(['--ros-args', '-p', 'other:mode:=z'], schema, 'n') == []
     with pytest.raises(ParameterError, match="parameter 'mode' = 'z': expected one of"):
         check_ros_arguments(['--ros-args', '-p', 'n:mode:=z'], schema, 'n')
+
+
+@pytest.mark.ros
+def test_a_bad_package_parameter_file_ends_the_node_in_one_line(tmp_path):
+    """The files of CRAWLER_PARAMS_DIR (robot.yaml, walking.yaml, ...) are checked like --params-file ones."""
+    import shutil
+    params = tmp_path / 'params'
+    shutil.copytree(PARAMS, params)
+    (params / 'walking.yaml').write_text('walking_layer:\n  ros__parameters:\n    contact: {support_enter_n: -1.0}\n')
+    (params / 'robot.yaml').write_text('/**:\n  ros__parameters:\n    robot: {l1_m: 0.0}\n')
+    env = dict(os.environ, PYTHONPATH=str(ROOT), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               CRAWLER_PARAMS_DIR=str(params))
+    for node, named in (('walking_layer', 'contact.support_enter_n'), ('hw_sim', 'robot.l1_m')):
+        r = subprocess.run([sys.executable, '-m', NODES[node]], capture_output=True, text=True, env=env,
+                           cwd=tmp_path, timeout=120)
+        _assert_one_line(r, named)
