@@ -23,7 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from benchlib import compile_cost  # noqa: E402
-from crawler_walking.controller import WalkingController, load_walking_params, _deep_update  # noqa: E402
+from crawler_msgs_py.params import deep_update  # noqa: E402
+from crawler_walking.controller import WalkingController, load_walking_params  # noqa: E402
 from graph_modes import raw_steps  # noqa: E402
 
 TARGET_US = 30.0
@@ -57,7 +58,7 @@ def record(seconds):
 def replay(samples, overrides=None):
     P = load_walking_params()
     P.setdefault('commands', {})['timeout_s'] = 0.0
-    _deep_update(P, overrides or {})
+    deep_update(P, overrides or {})
     wc = WalkingController(params=P)
     wc.reset(samples[0])
     wc.set_command(0.04, 0.0, 0.0)

@@ -10,7 +10,7 @@ from typing import Any, Callable, Iterable, Optional
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-from .params import Param, ParameterError  # noqa: F401  (re-exported: nodes import them from here)
+from .params import Param, ParameterError, Schema, check_ros_arguments  # noqa: F401  (re-exported for the nodes)
 
 EXECUTORS = ('events', 'single')
 PRIORITIES = ('none', 'nice', 'fifo')
@@ -21,24 +21,65 @@ NODE_FIFO_PRIORITY = 5
 
 
 def declare_and_validate(node, specs: Iterable[Param]) -> dict:
-    """Declare every parameter with its descriptor and return {name: validated value}.
-
-    Values given as ints for float parameters are accepted (YAML ``1`` vs ``1.0``). Raises ParameterError
-    naming the first bad parameter.
-    """
+    """Declare every parameter with its descriptor and return {name: checked value} (type, range, choices of
+    the spec). Raises ParameterError naming the first bad parameter; the parameter files and ``-p`` of the
+    command line were checked before, naming the file (``check_ros_arguments`` in ``run_node``)."""
     out = {}
     for spec in specs:
-        default = spec.default
         try:
-            node.declare_parameter(spec.name, default, spec.descriptor())
-        except Exception as e:  # type mismatch between the file and the default, e.g. '1' for a float
-            # rclpy raises InvalidParameterTypeException naming only the type; make it name the parameter
-            raise ParameterError(f'parameter {spec.name!r}: {e}') from None
+            node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        except Exception as e:  # a type mismatch rclpy found, e.g. 1 for a float: name the parameter
+            raise ParameterError(f'{type(e).__name__}: {e}', spec.name, source='parameter override') from None
         value = node.get_parameter(spec.name).value
-        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        out[spec.name] = spec.validate(value)
+        try:
+            out[spec.name] = spec.parse(value)
+        except ParameterError as e:
+            raise e.with_source('parameter override') from None
     return out
+
+
+def checked_arguments(schema: Callable[[], Schema], node_name: str):
+    """The ``check_args`` of ``run_node``: the node's schema (a function building it: it reads the package's
+    parameter files, whose errors then also end in one line) applied to its command line, and no arguments
+    besides the ROS ones (a node takes its settings as parameters)."""
+    def check(argv):
+        layers = check_ros_arguments(argv, schema(), node_name)
+        extra = strip_ros_args(argv)[1:]
+        if extra:
+            raise ParameterError(f'unexpected argument(s) {" ".join(extra)}: give settings as parameters, '
+                                 '--ros-args -p NAME:=VALUE or --params-file FILE', source='command line')
+        return layers
+    return check
+
+
+def strip_ros_args(argv) -> list:
+    """argv without its ROS arguments (rclpy.utilities.remove_ros_args); ParameterError naming an unknown one."""
+    from rclpy.utilities import remove_ros_args
+    try:
+        return remove_ros_args(list(argv))
+    except Exception as e:  # UnknownROSArgsError, RCLError (a -p rcl cannot parse)
+        what = 'unknown ROS argument(s)' if type(e).__name__ == 'UnknownROSArgsError' else 'bad ROS arguments:'
+        raise ParameterError(f'{what} {" ".join(str(e).split())}', source='command line') from None
+
+
+def cli_arguments(prog: str, argv) -> list:
+    """For a tool's argparse: argv (without the program name) minus its ROS arguments; an unknown ROS argument
+    prints one line and exits 2, like argparse does for its own errors."""
+    try:
+        return strip_ros_args(['_'] + list(argv))[1:]
+    except ParameterError as e:
+        print(f'{prog}: error: {e}', file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def init_ros(args=None, **kw) -> Optional[str]:
+    """``rclpy.init``; None when it worked, else the one-line reason (an argument rcl cannot parse: unknown
+    ``--ros-args`` flag, bad ``-p``, unreadable ``--params-file``), for the caller to print and exit 2."""
+    try:
+        rclpy.init(args=args, **kw)
+    except Exception as e:  # RCLError, UnknownROSArgsError
+        return f'command line: {type(e).__name__}: {" ".join(str(e).split())}'
+    return None
 
 
 # --------------------------------------------------------------------------- executor
@@ -201,16 +242,28 @@ def init_without_signal_handlers(args=None, context=None):
 
 
 def run_node(make_node: Callable[..., Any], args=None, executor_factory=None, executor: str = 'events',
-             realtime_priority: str = 'none') -> int:
+             realtime_priority: str = 'none', check_args: Optional[Callable[[list], Any]] = None) -> int:
     """init, build the node, spin until Ctrl-C / SIGTERM / node request, shut down cleanly; exit code.
 
     Nodes with their own ``spin()`` (the emulator) run it; it returns when ``request_stop()`` is called (by the
     signal handler) and may return an exit code. Other nodes get the process parameters of ``process_specs``
     (``executor``, ``realtime_priority``; the arguments are their defaults) unless they declare them themselves.
-    A ParameterError at construction prints one line naming the parameter and returns 2. SIGINT and SIGTERM end
-    the spin, then the node is closed and destroyed and the context shut down: exit 0 (StopSignals).
+    ``check_args(argv)`` (see ``checked_arguments``) checks the parameter files and ``-p`` of the command line
+    before rclpy reads them. A ParameterError there or at construction, and an argument rcl cannot parse,
+    print one line naming the parameter (and its file) and return 2. SIGINT and SIGTERM end the spin, then the
+    node is closed and destroyed and the context shut down: exit 0 (StopSignals).
     """
-    init_without_signal_handlers(args)
+    from rclpy.signals import SignalHandlerOptions
+    if check_args is not None:
+        try:
+            check_args(sys.argv if args is None else args)
+        except ParameterError as e:
+            print(f'[ERROR] {e}', file=sys.stderr)
+            return 2
+    err = init_ros(args, signal_handler_options=SignalHandlerOptions.NO)    # see StopSignals
+    if err is not None:
+        print(f'[ERROR] {err}', file=sys.stderr)
+        return 2
     node = None
     code = 0
     ex = None
