@@ -36,6 +36,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from crawler_description.paths import param_file, params_dir
 from crawler_hw_sim.loop import MODES
+from crawler_msgs_py.params import unflatten
 
 NODES = ('hw_sim', 'walking_layer', 'leg_odometry')
 MODULES = {'hw_sim': 'crawler_hw_sim.node', 'walking_layer': 'crawler_walking.node',
@@ -133,32 +134,9 @@ def scenario_overrides(path_or_name) -> Tuple[Dict[str, dict], List[str]]:
 def terrain_overrides(terrain) -> Dict[str, object]:
     """{'type': 'step', 'height_m': 0.04} or 'type=step,height_m=0.04' (or just 'step') -> hw_sim parameters
     {'terrain.type': 'step', 'terrain.height_m': 0.04}."""
-    import yaml
-    if isinstance(terrain, str):
-        items = {}
-        for part in terrain.split(','):
-            if not part.strip():
-                continue
-            if '=' not in part:
-                if not items:            # a bare name is the type: --terrain step
-                    items['type'] = part.strip()
-                    continue
-                raise ValueError(f'--terrain: expected key=value, got {part!r}')
-            k, v = part.split('=', 1)
-            items[k.strip()] = yaml.safe_load(v.strip())
-        terrain = items
+    from crawler_hw_sim.config import parse_terrain
+    terrain = parse_terrain(terrain)
     return {f'terrain.{k}': v for k, v in terrain.items()}
-
-
-def _nest(flat: dict) -> dict:
-    out: dict = {}
-    for k, v in flat.items():
-        d = out
-        parts = k.split('.')
-        for part in parts[:-1]:
-            d = d.setdefault(part, {})
-        d[parts[-1]] = v
-    return out
 
 
 def write_overrides(name: str, params: dict, directory: Path, suffix: str = 'overrides') -> Path:
@@ -168,7 +146,7 @@ def write_overrides(name: str, params: dict, directory: Path, suffix: str = 'ove
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f'{name}_{suffix}.yaml'
     # '/**/<name>': the node in any namespace (a `-r __ns:=...` passthrough must not lose the overrides)
-    path.write_text(yaml.safe_dump({f'/**/{name}': {'ros__parameters': _nest(params)}}, sort_keys=False))
+    path.write_text(yaml.safe_dump({f'/**/{name}': {'ros__parameters': unflatten(params)}}, sort_keys=False))
     return path
 
 
@@ -363,6 +341,12 @@ def main(argv=None) -> int:
     p.add_argument('--commands', metavar='FILE', help='also run command_script FILE (a timeline on sim time)')
     p.add_argument('--dry-run', action='store_true', help='print the commands and exit')
     args = p.parse_args(own)
+    from crawler_msgs_py.node_utils import ParameterError, strip_ros_args
+    try:        # rcl's syntax of the arguments every node gets: one line here instead of one per node
+        strip_ros_args(['crawler-bringup', '--ros-args', *ros_args] if ros_args else ['crawler-bringup'])
+    except ParameterError as e:
+        print(f'[bringup] ERROR: {e}', file=sys.stderr)
+        return 2
     only = [n.strip() for n in args.only.split(',') if n.strip()]
     bad = [n for n in only if n not in NODES]
     if bad:

@@ -15,6 +15,7 @@ disabled, all in the step that receives the message; recovery restores the six-l
 import collections
 import copy
 import math
+import os
 from dataclasses import dataclass
 from typing import Optional
 
@@ -25,7 +26,7 @@ from crawler_msgs_py.layout import LEGS, LOST, STANCE, SWING, GaitState, JointCo
 
 from .contact import ContactDetector, ContactParams
 from .failure_detection import MIN_FUNCTIONAL_LEGS, FailureDetectionParams, FailureDetector, leg_set_with_minimum
-from .gait_kernel import NEIGHBOUR_PAIR_INDICES, neighbour_overlap
+from .gait_kernel import NEIGHBOUR_PAIR_INDICES, neighbour_overlap, update_recovering
 from .reflexes import ReflexParams, Reflexes
 from .stability import stability_margin
 from .trajectory import stance_velocity_at
@@ -76,13 +77,15 @@ class SafetyParams:
 
 
 def load_walking_params(path=None) -> dict:
-    """Nested walking-layer parameters from params/walking.yaml (node ``walking_layer``); {} when the file is
-    missing (every core then uses its code defaults = the thesis values)."""
-    from crawler_description.paths import load_ros_params, param_file
-    try:
-        return load_ros_params(path or param_file('walking.yaml'), 'walking_layer')
-    except FileNotFoundError:
-        return {}
+    """Nested walking-layer parameters from params/walking.yaml (node ``walking_layer``), checked; {} when the
+    package file is missing (every core then uses its code defaults = the thesis values)."""
+    from crawler_description.paths import param_file
+    from .params_section import load_walking_file
+    if path is None:
+        path = param_file('walking.yaml')
+        if not os.path.isfile(path):
+            return {}
+    return load_walking_file(path)
 
 
 @njit
@@ -110,9 +113,7 @@ def leg_history_step(phase, prev_phase, feet, prev_feet, have_prev_feet, liftoff
             if have_prev_feet:
                 dx, dy, dz = feet[i, 0] - prev_feet[i, 0], feet[i, 1] - prev_feet[i, 1], feet[i, 2] - prev_feet[i, 2]
                 stance_distance[i] += math.sqrt(dx * dx + dy * dy + dz * dz)
-            recovering[i] = False
-        elif phase[i] == LOST:
-            recovering[i] = True
+    update_recovering(phase, recovering)
     return neighbour_overlap(phase, recovering, pairs)
 
 
@@ -185,15 +186,6 @@ class LegLossResponse:
         return self._gains
 
 
-def _deep_update(dst, src):
-    for k, v in src.items():
-        if isinstance(v, dict) and isinstance(dst.get(k), dict):
-            _deep_update(dst[k], v)
-        else:
-            dst[k] = copy.deepcopy(v)
-    return dst
-
-
 class WalkingController:
     """The walking layer of one robot. ``step`` runs the pipeline per joint_states sample; the stages own their
     state: ``contact`` (ContactDetector), ``reflexes`` (Reflexes), ``coord`` (Coordinator), ``history``
@@ -208,13 +200,13 @@ class WalkingController:
         from .coordination import CoordinationParams, Coordinator
         self.model = model or default_model()
         self.params = load_walking_params() if params is None else copy.deepcopy(params)
-        P = self.params
-        self.contact_params = ContactParams.from_dict(P.get('contact'))
-        self.reflex_params = ReflexParams.from_dict(P.get('reflexes'))
-        self.command_params = CommandParams.from_dict(P.get('commands'))
-        self.fd_params = FailureDetectionParams.from_dict(P.get('failure_detection'))
-        self.safety_params = SafetyParams.from_dict(P.get('safety'))
-        self.coord_params = CoordinationParams.from_dict(P)    # reads only its own sections
+        sections = self.params
+        self.contact_params = ContactParams.from_dict(sections.get('contact'))
+        self.reflex_params = ReflexParams.from_dict(sections.get('reflexes'))
+        self.command_params = CommandParams.from_dict(sections.get('commands'))
+        self.fd_params = FailureDetectionParams.from_dict(sections.get('failure_detection'))
+        self.safety_params = SafetyParams.from_dict(sections.get('safety'))
+        self.coord_params = CoordinationParams.from_dict(sections)    # reads only its own sections
         self.coord = Coordinator(self.model, self.coord_params)
         self.contact = ContactDetector(self.model, self.contact_params)
         self.reflexes_configured = (self.reflex_params.stretch_enabled, self.reflex_params.search_enabled,
@@ -224,7 +216,7 @@ class WalkingController:
         self.leg_loss = LegLossResponse(self.model, self.coord_params.stiffness_factor,
                                         self.coord_params.disable_reflexes, self.command_params.joint_damping_scale)
         self.detector = FailureDetector(self.model, self.fd_params)
-        self.posture = PostureControl(PostureParams.from_dict(P.get('posture')))
+        self.posture = PostureControl(PostureParams.from_dict(sections.get('posture')))
         self.events = collections.deque(maxlen=500)
         self.detection_log = []        # every failure-detector decision (events is a bounded ring)
         self.safety_value = bool(self.safety_params.safety_value)
@@ -278,11 +270,6 @@ class WalkingController:
     def envelope_error(self) -> str:
         """Why no velocity envelope is loaded ('' when one is)."""
         return self._envelope_error
-
-    @property
-    def _reflex_cfg(self):
-        # old name of reflexes_configured, still read by the node's start-up log line
-        return self.reflexes_configured
 
     def _load_envelope(self):
         # Loaded once per set of lost legs: parsing the YAML takes tens of ms, too long for the 1 kHz step
