@@ -22,21 +22,8 @@ GENERATED = ('report.md', 'gait_diagram.png', 'trajectory.png', 'odometry_errors
 
 
 def parse_terrain(text: str) -> dict:
-    out = {}
-    for kv in (text or '').split(','):
-        if not kv.strip():
-            continue
-        if '=' not in kv:
-            raise ValueError(f'--terrain: expected key=value, got {kv!r}')
-        k, v = (x.strip() for x in kv.split('=', 1))
-        if k == 'type':
-            out[k] = v
-        else:
-            try:
-                out[k] = int(v) if v.lstrip('-').isdigit() and k == 'seed' else float(v)
-            except ValueError:
-                raise ValueError(f'--terrain: {k}={v!r} is not a number') from None
-    return out
+    from crawler_hw_sim.config import parse_terrain as parse
+    return parse(text)
 
 
 def _clean(out: Path):
@@ -257,6 +244,10 @@ def main(argv=None) -> int:
     p.add_argument('--gif-frames', type=int, default=48, help='frames of robot.gif (0 = no GIF)')
     p.add_argument('--docs-img', default='', help='also copy the main pictures to DIR/demo_*.png')
     args = p.parse_args(argv)
+    try:
+        parse_terrain(args.terrain)
+    except ValueError as e:
+        p.error(str(e))
     from .report import Segment, load_bag, write_report
     t_start = time.monotonic()
     try:

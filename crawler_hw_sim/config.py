@@ -8,7 +8,7 @@ thesis figure and defaults to ideal sensors (scenarios switch it on).
 """
 from pathlib import Path
 
-from crawler_msgs_py.params import Param
+from crawler_msgs_py.params import Param, Schema, load_params_file
 
 from .loop import MODES  # noqa: F401  (re-exported: the mode parameter's choices)
 
@@ -73,6 +73,13 @@ SPECS = (
        'the link (harmonic drive + torque-sensor flexure): position = q_link + tau / k and the '
        'compliance law acts on it, so k is in series with the commanded stiffness; 0 = rigid (exact link '
        'angles)', 0.0, 1e6, read_only=True),
+    # contact model
+    _s('contact_model', 'full', 'full: PyBullet contacts of every link with Coulomb friction; thesis: the '
+       'simplified model of sec. 3.5, only the feet touch the terrain and a stance foot outside the friction cone '
+       'slides with the first-order velocity of eq. 3.23 (crawler_hw_sim.thesis_contact); feet_only: only the '
+       'feet touch the terrain, Coulomb friction kept', read_only=True, choices=('full', 'thesis', 'feet_only')),
+    _s('slip_velocity_nominal_mps', 1.0, 'contact_model thesis: v_slip,nom of eq. 3.23 (Appendix A: 1 m/s)',
+       0.01, 100.0, read_only=True),
     # terrain
     _s('terrain.type', 'flat', 'flat | step (height_m, distance_m, face_angle_deg; height < 0 = step down) | '
        'slope (angle_deg, distance_m) | gravel (amplitude_m, seed, cell_size_m) | fig6_12_course (the thesis\' '
@@ -94,54 +101,54 @@ SPECS = (
        0.5, 50.0, read_only=True),
 )
 
-SPEC_BY_NAME = {s.name: s for s in SPECS}
-DEFAULTS = {s.name: s.default for s in SPECS}
+SCHEMA = Schema(SPECS, name='hw_sim')
+SPEC_BY_NAME = SCHEMA.params
+DEFAULTS = SCHEMA.defaults()
 TERRAIN_KEYS = tuple(s.name.split('.', 1)[1] for s in SPECS if s.name.startswith('terrain.'))
+NODE_NAME = 'hw_sim'
 
 
 def file_defaults(path=None) -> dict:
-    """Flat defaults: the table, overridden by params/hw_sim.yaml when present (node section ``hw_sim``)."""
-    out = dict(DEFAULTS)
-    try:
-        from crawler_description.paths import flatten, load_ros_params, param_file
-        p = Path(path) if path else param_file('hw_sim.yaml')
-        if p.is_file():
-            for k, v in flatten(load_ros_params(p, 'hw_sim')).items():
-                if k in out:
-                    out[k] = v
-    except FileNotFoundError:
-        pass
+    """Flat defaults: the table, overridden by params/hw_sim.yaml (node section ``hw_sim``) when present; every
+    value of the file checked (ParameterError naming the key and the file)."""
+    from crawler_description.paths import param_file
+    p = Path(path) if path else param_file('hw_sim.yaml')
+    if not path and not p.is_file():
+        return dict(DEFAULTS)
+    return SCHEMA.resolve([(load_params_file(p, NODE_NAME), str(p))])
+
+
+def check_value(name: str, value, source=None):
+    """Type/range/choice check of one parameter; returns the value (ints accepted for floats)."""
+    return SCHEMA.check(name, value, source)
+
+
+def resolve(params: dict = None, defaults: dict = None, source: str = 'hw_sim params') -> dict:
+    """Complete, checked flat parameter dict; unknown keys raise ParameterError naming the key."""
+    out = SCHEMA.check_all(defaults, 'defaults') if defaults is not None else file_defaults()
+    out.update(SCHEMA.check_all(params or {}, source))
     return out
 
 
-def check_value(name: str, value):
-    """Type/range/choice check of one parameter; returns the value (ints accepted for floats)."""
-    spec = SPEC_BY_NAME.get(name)
-    if spec is None:
-        raise ValueError(f'unknown hw_sim parameter {name!r}; known: {", ".join(sorted(SPEC_BY_NAME))}')
-    d = spec.default
-    if isinstance(d, bool):
-        if not isinstance(value, bool):
-            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected a bool')
-    elif isinstance(d, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected a number')
-        value = float(value)
-    elif isinstance(d, int):
-        if isinstance(value, bool) or not (isinstance(value, int) or (isinstance(value, float)
-                                                                      and value.is_integer())):
-            raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected an integer')
-        value = int(value)
-    elif isinstance(d, str) and not isinstance(value, str):
-        raise ValueError(f'hw_sim parameter {name!r} = {value!r}: expected a string')
-    return spec.validate(value)   # choices, finite, range (ParameterError is a ValueError)
-
-
-def resolve(params: dict = None, defaults: dict = None) -> dict:
-    """Complete, checked flat parameter dict; unknown keys raise ValueError naming the key."""
-    out = dict(defaults if defaults is not None else file_defaults())
-    for k, v in (params or {}).items():
-        out[k] = check_value(k, v)
-    for k in list(out):
-        out[k] = check_value(k, out[k])
+def parse_terrain(text, source: str = '--terrain') -> dict:
+    """'type=step,height_m=0.04' (or just 'step', or a dict) -> {'type': 'step', 'height_m': 0.04}, every key and
+    value checked against the ``terrain.*`` specs (ParameterError naming the key)."""
+    from crawler_msgs_py.params import ParameterError, parse_assignment
+    if isinstance(text, dict):
+        items = dict(text)
+    else:
+        items = {}
+        for part in str(text or '').split(','):
+            if not part.strip():
+                continue
+            if '=' not in part and not items:      # a bare name is the type: --terrain step
+                items['type'] = part.strip()
+                continue
+            key, value = parse_assignment(part, source=source)
+            items[key] = value
+    out = {}
+    for key, value in items.items():
+        if f'terrain.{key}' not in SPEC_BY_NAME:
+            raise ParameterError(f'unknown terrain key (known: {", ".join(TERRAIN_KEYS)})', key, value, source)
+        out[key] = SCHEMA.check(f'terrain.{key}', value, source)
     return out
