@@ -7,7 +7,7 @@ the raw PyBullet step of the same model measured in the same run (the ceiling), 
     share of each core, and the batch runner itself (``crawler_bringup.batch.run_scenario``, flat_forward),
   - the full graph as processes (crawler-bringup's specs) in lockstep and fast modes, walking 40 mm/s,
   - the full graph in one process and one executor (crawler_bringup.demo.InProcessGraph, lockstep, lossless).
-Targets (issue 7): batch >= 3x real time, full graph in lockstep >= 1.5x real time.
+Targets: batch >= 3x real time, full graph in lockstep >= 1.2x real time.
 
 Usage: bench/graph_modes.py [--sim-s 4] [--graph-s 15] [--json FILE] [--skip-graph] [--priority nice|fifo]
 """

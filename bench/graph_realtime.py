@@ -11,7 +11,7 @@ only to ``diagnostics`` (1 Hz), so it adds almost no load. Figures (over the mea
   - emulator period p50 / p99 / max, overruns (steps started > 1 period late) and late commands (samples whose
     answer had not arrived when the next step started) in %,
   - CPU % (of one core) and resident memory per node process (/proc).
-Targets (issue 7): p99 round trip < 2 ms, overruns < 0.5 %.
+Targets: p99 round trip < 2 ms, overruns < 0.5 %.
 
 Usage: bench/graph_realtime.py [--duration 60] [--json FILE] [--priority fifo|nice|none] [--composed]
                               [--hw realtime_busy_wait_s=0.0001 ...] [--nice -10]

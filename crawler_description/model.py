@@ -117,7 +117,6 @@ class RobotModel:
                              np.ascontiguousarray(t3).reshape(-1), X.reshape(-1), Z.reshape(-1))
         return X, Z
 
-    _planar = planar      # old name, read by the emulator's sensor-offset model
 
     def _planar_reach(self, t3):
         """Distance hip -> foot with th2 = 0 and this th3."""

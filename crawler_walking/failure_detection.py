@@ -122,7 +122,7 @@ class FailureDetector:
 
     def _persistence(self, dt, pl, vl, el, cmd, nonfinite, skip, new):
         """The limp/locked-leg test (module doc, rule 2) over the rows of this sample, leg by leg in scalar
-        Python (issue 7: the same element-wise formulas as numpy on (6, 3) arrays, about 3x cheaper). NaN
+        Python (the same element-wise formulas as numpy on (6, 3) arrays, about 3x cheaper). NaN
         behaves as in numpy: comparisons with it are false, and min(max(x, lo), hi) keeps a NaN x."""
         p = self.p
         cq, ck, cd, cv, cf = (np.asarray(a, float).tolist() for a in (cmd.position, cmd.stiffness, cmd.damping,
@@ -197,7 +197,7 @@ class FailureDetector:
         pos, vel, eff = (np.asarray(a, float) for a in (sample.position, sample.velocity, sample.effort))
         skip = self._no_skip if skip is None else np.asarray(skip, bool)
         new = []
-        # Rows as lists (issue 7: six list comparisons cost less than the numpy calls on (6, 3) arrays).
+        # Rows as lists (six list comparisons cost less than the numpy calls on (6, 3) arrays).
         # List == compares the floats like numpy's == (fresh float objects: NaN never equals, -0.0 == 0.0).
         pl, el = pos.tolist(), eff.tolist()
         # a finite total means every value is finite (NaN/inf propagate); only otherwise look per leg

@@ -1,4 +1,4 @@
-"""The batch runner's odometry in a second process gives the same results as the in-process evaluation (issue 7).
+"""The batch runner's odometry in a second process gives the same results as the in-process evaluation.
 
 ``run_scenario(..., odometry_mode='process')`` streams the joint samples in blocks to a child process that runs
 the leg odometry while the emulator and the walking layer step; ``'inline'`` evaluates the finished log in the

@@ -13,7 +13,7 @@ SCRIPTS = tomllib.loads((ROOT / 'pyproject.toml').read_text())['project']['scrip
 
 # bad arguments every script must refuse
 GENERIC = (['--no-such-option'], ['--ros-args', '--no-such-ros-flag'], ['--ros-args', '-p', 'nonsense'])
-# bad values of the scripts' own options (issue 14's probes among them)
+# bad values of the scripts' own options (the robustness probes of docs/robustness.md among them)
 SPECIFIC = {
     'crawler-scenario': (['flat_forward', '--set', 'nonsense=1'], ['flat_forward', '--set', 'reflexes=maybe'],
                          ['flat_forward', '--set', 'safety_value=7'], ['flat_forward', '--set', 'duration_s=1e9'],

@@ -1,4 +1,4 @@
-"""The 1 kHz path of the graph (issue 7): executor choice and its fallback, the spin loop that works with rclpy's
+"""The 1 kHz path of the graph: executor choice and its fallback, the spin loop that works with rclpy's
 EventsExecutor, the node processes answering every sample under both executors, scheduling priorities (what
 bringup sets per mode, never raising), and the emulator's round-trip bookkeeping for answers that arrive after
 the next step."""

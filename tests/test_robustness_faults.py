@@ -1,4 +1,4 @@
-"""Faults of the whole graph (issue 7), the three nodes in one executor, lockstep (deterministic):
+"""Faults of the whole graph, the three nodes in one executor, lockstep (deterministic):
 sensor dropout of one joint / one leg / all legs, all legs declared lost, the odometry killed and restarted, the
 emulator restarted (the others see the clock jump back and reset). The walking layer killed and restarted is
 tests/test_graph_lockstep.py::test_walking_layer_killed_and_restarted; the SIGKILLed bag recorder is

@@ -1,4 +1,4 @@
-"""Hypothesis fuzzing of the crawler_msgs_py decoders and of the nodes' input paths (issue 7): whatever arrives,
+"""Hypothesis fuzzing of the crawler_msgs_py decoders and of the nodes' input paths: whatever arrives,
 a decoder either returns a valid value or raises MessageError (a ValueError with a message), never anything else,
 and the nodes' callbacks never raise. Extends tests/test_msgs_contract.py (the command and leg-loss decoders)."""
 import math

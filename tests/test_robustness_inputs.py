@@ -1,4 +1,4 @@
-"""Bad input on every subscribed topic of the three nodes (issue 7): wrong lengths, NaN/inf, absurd magnitudes,
+"""Bad input on every subscribed topic of the three nodes: wrong lengths, NaN/inf, absurd magnitudes,
 unknown legs, wrong joint names, empty messages, a 10 kHz burst. Every node stays up, rejects, counts and reports
 the rejection in its diagnostics, and the robot keeps a safe state (the last valid command stays in force, the
 published commands stay valid, the odometry stays finite).

@@ -1,5 +1,5 @@
 """Physics scenarios (emulator + walking layer, ROS-free batch runner), shortened for CI. The full-length runs
-are `make scenarios` (crawler-scenario --all); their table is in the issue's closing note."""
+are `make scenarios` (crawler-scenario --all); their table is docs/scenario_table.md."""
 import json
 
 import numpy as np
