@@ -1,5 +1,7 @@
-"""Shared output helpers of the bench scripts: an aligned figure table on stdout, and the optional JSON file."""
+"""Shared output helpers of the bench scripts: an aligned figure table on stdout, tables in plain text and
+Markdown, and the optional JSON file (strict JSON: NaN becomes null)."""
 import json
+import math
 
 
 def print_table(title, rows):
@@ -10,8 +12,37 @@ def print_table(title, rows):
         print(f'  {k:<{w}}  {v}')
 
 
+def text_table(header, rows):
+    """Columns aligned with two spaces between them, a dashed line under the header."""
+    cells = [list(map(str, header))] + [list(map(str, r)) for r in rows]
+    w = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    line = lambda r: '  '.join(c.ljust(w[i]) for i, c in enumerate(r)).rstrip()
+    return '\n'.join([line(cells[0]), '  '.join('-' * x for x in w)] + [line(r) for r in cells[1:]])
+
+
+def markdown_table(header, rows):
+    esc = lambda c: str(c).replace('|', '\\|')
+    out = ['| ' + ' | '.join(map(esc, header)) + ' |', '|' + ' --- |' * len(header)]
+    return '\n'.join(out + ['| ' + ' | '.join(map(esc, r)) + ' |' for r in rows])
+
+
+def json_safe(o):
+    """Nested dicts/lists/tuples with non-finite floats replaced by None, numpy values by Python ones."""
+    if isinstance(o, dict):
+        return {str(k): json_safe(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [json_safe(v) for v in o]
+    if hasattr(o, 'tolist') and not isinstance(o, (str, bytes)):   # numpy array or scalar
+        return json_safe(o.tolist())
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if o is None or isinstance(o, (str, int, float, bool)):
+        return o
+    return str(o)
+
+
 def write_json(path, res):
     """Write the figures to ``path`` when one was given (``--json FILE``)."""
     if path:
         with open(path, 'w') as fh:
-            json.dump(res, fh, indent=2)
+            json.dump(json_safe(res), fh, indent=2)
