@@ -23,8 +23,9 @@ demo: $(STAMP)
 test: $(STAMP)
 	CRAWLER_REQUIRE_INSTALLED=1 $(BIN)/python -m pytest -q tests
 
+# The speed targets as one table (bench/results.md, .json), about 10 min; BENCH_ARGS=--quick: about 3 min
 bench: $(STAMP)
-	$(BIN)/python bench/run_all.py
+	$(BIN)/python bench/run_all.py $(BENCH_ARGS)
 
 scenarios: $(STAMP)
 	$(BIN)/python -m crawler_bringup.scenario --all --out scenario_output

@@ -59,6 +59,7 @@ def probe():
     t['gait_sim'] = time.perf_counter() - a
     emu.close()
     t['total'] = time.perf_counter() - t0
+    t['cpu_s'] = time.process_time()        # CPU of this process so far, interpreter start included
     print(json.dumps(t))
 
 
@@ -97,6 +98,8 @@ def main(argv=None):
     r = compile_cost()
     rows = [(f'{g}', f'{r["cold"][g]:6.2f} s cold   {r["warm"][g]:6.2f} s warm') for g in GROUPS]
     rows += [('total in the process', f'{r["cold"]["total"]:6.2f} s cold   {r["warm"]["total"]:6.2f} s warm'),
+             ('CPU time of the process to the last first call',
+              f'{r["cold"]["cpu_s"]:6.2f} s cold   {r["warm"]["cpu_s"]:6.2f} s warm'),
              ('process wall (interpreter start to exit)',
               f'{r["cold"]["process_wall"]:6.2f} s cold   {r["warm"]["process_wall"]:6.2f} s warm'),
              ('load average (1 min), cores', f'{os.getloadavg()[0]:.2f}, {os.cpu_count()}')]

@@ -270,7 +270,8 @@ def describe(results, sizes):
         lines.append(f'- compile: a fresh process imports the stack and calls each kernel group once, '
                      f'NUMBA_CACHE_DIR an empty temporary directory (cold) and then the same directory (warm): '
                      f'{c["cold_to_first_step_s"]:.1f} s vs {c["warm_to_first_step_s"]:.1f} s to the last first '
-                     f'call; compiling per group (cold - warm): {per}; process wall '
+                     f'call (CPU {c["cold"]["cpu_s"]:.1f} s vs {c["warm"]["cpu_s"]:.1f} s); compiling per group '
+                     f'(cold - warm wall): {per}; process wall '
                      f'{c["cold"]["process_wall"]:.1f} / {c["warm"]["process_wall"]:.1f} s.')
     for k, r in results.items():
         if r['error']:
