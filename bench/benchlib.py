@@ -12,6 +12,12 @@ def print_table(title, rows):
         print(f'  {k:<{w}}  {v}')
 
 
+def load_row():
+    """The (label, value) row of the machine's load, printed by every bench table (figures carry the load)."""
+    import os
+    return 'load average (1 min), cores', f'{os.getloadavg()[0]:.2f}, {os.cpu_count()}'
+
+
 def text_table(header, rows):
     """Columns aligned with two spaces between them, a dashed line under the header."""
     cells = [list(map(str, header))] + [list(map(str, r)) for r in rows]

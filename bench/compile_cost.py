@@ -22,7 +22,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 if HERE not in sys.path:
     sys.path.insert(0, HERE)
-from benchlib import print_table, write_json
+from benchlib import load_row, print_table, write_json
 
 GROUPS = ('import', 'emulator', 'walking', 'odometry', 'gait_sim')
 
@@ -102,7 +102,7 @@ def main(argv=None):
               f'{r["cold"]["cpu_s"]:6.2f} s cold   {r["warm"]["cpu_s"]:6.2f} s warm'),
              ('process wall (interpreter start to exit)',
               f'{r["cold"]["process_wall"]:6.2f} s cold   {r["warm"]["process_wall"]:6.2f} s warm'),
-             ('load average (1 min), cores', f'{os.getloadavg()[0]:.2f}, {os.cpu_count()}')]
+             load_row()]
     print_table('numba compile cost per process (first call of each kernel group)', rows)
     write_json(a.json, r)
     return 0

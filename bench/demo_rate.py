@@ -17,7 +17,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 if HERE not in sys.path:
     sys.path.insert(0, HERE)
-from benchlib import print_table, write_json
+from benchlib import load_row, print_table, write_json
 
 SIMULATED = re.compile(r'simulated ([0-9.]+) s in ([0-9.]+) s wall')
 
@@ -52,7 +52,7 @@ def main(argv=None):
     print_table('make demo (crawler-demo, fresh process)', [
         ('course loop: sim / wall', f'{r["sim_s"]:.1f} s / {r["wall_s"]:.1f} s = {r["rtf"]:.2f} x real time'),
         ('whole process (start, course, report)', f'{r["process_wall_s"]:.1f} s'),
-        ('load average (1 min), cores', f'{os.getloadavg()[0]:.2f}, {os.cpu_count()}')])
+        load_row()])
     write_json(a.json, r)
     return 0
 

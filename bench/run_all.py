@@ -246,9 +246,9 @@ def describe(results, sizes):
                      f'1 ms / raw step before the part = {b["ceiling_rtf"]:.2f} x.')
     if 'demo' in d:
         m = d['demo']
-        lines.append(f'- demo: crawler-demo as a fresh process, {"the whole course" if not m["duration_arg_s"] else "--duration " + format(m["duration_arg_s"], "g")}, no GIF: '
-                     f'simulated {m["sim_s"]:.1f} s in {m["wall_s"]:.1f} s (its own figure), whole process '
-                     f'{m["process_wall_s"]:.0f} s.')
+        length = f'--duration {m["duration_arg_s"]:g}' if m['duration_arg_s'] else 'the whole course'
+        lines.append(f'- demo: crawler-demo as a fresh process, {length}, no GIF: simulated {m["sim_s"]:.1f} s in '
+                     f'{m["wall_s"]:.1f} s (its own figure), whole process {m["process_wall_s"]:.0f} s.')
     if 'lockstep' in d:
         g = d['lockstep']
         lines.append(f'- lockstep: crawler-bringup\'s three processes in lockstep walking 40 mm/s, '

@@ -26,7 +26,7 @@ ROOT = os.path.dirname(HERE)
 for p in (ROOT, HERE):
     if p not in sys.path:
         sys.path.insert(0, p)
-from benchlib import print_table, write_json
+from benchlib import load_row, print_table, write_json
 
 # as crawler_walking.sweep.run_sweep (full sweep)
 CONFIGS = ((), False), (('L1',), False), (('L2',), False), (('L3',), False), \
@@ -96,7 +96,7 @@ def main(argv=None):
     rows += [('margin studies', f'{r["margins_scaled_wall_s"] / 60:.1f} min (from {n_margin} measured)'),
              ('full sweep, estimated', f'{r["estimated_wall_s"] / 60:.1f} min ({r["how"]})'),
              ('measured wall of this estimate', f'{r["measured_wall_s"]:.0f} s'),
-             ('load average (1 min), cores', f'{os.getloadavg()[0]:.2f}, {os.cpu_count()}')]
+             load_row()]
     print_table('full envelope sweep wall time, estimated from a fraction', rows)
     write_json(a.json, r)
     return 0
