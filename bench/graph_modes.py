@@ -26,9 +26,10 @@ for p in (ROOT, HERE):
 from benchlib import print_table, write_json  # noqa: E402  (bench/ is sys.path[0])
 
 
-def raw_steps(n=2000, rounds=5):
+def raw_steps(n=2000, rounds=5, clock=time.perf_counter):
     """(raw stepSimulation s/step, Emulator.step s/step) of the same model, this process. Interleaved in
-    ``rounds`` blocks so that a change of the machine's load hits both alike; the best block of each counts."""
+    ``rounds`` blocks so that a change of the machine's load hits both alike; the best block of each counts.
+    ``clock``: e.g. ``time.thread_time`` for CPU time, which leaves out the time other jobs hold the core."""
     import pybullet as pb
     from crawler_hw_sim.emulator import Emulator
     m = max(1, n // rounds)
@@ -36,14 +37,14 @@ def raw_steps(n=2000, rounds=5):
     with Emulator() as emu:
         emu.reset()
         for _ in range(rounds):
-            t0 = time.perf_counter()
+            t0 = clock()
             for _ in range(m):
                 emu.step()
-            emu_b.append((time.perf_counter() - t0) / m)
-            t0 = time.perf_counter()
+            emu_b.append((clock() - t0) / m)
+            t0 = clock()
             for _ in range(m):
                 pb.stepSimulation(physicsClientId=emu._cid)
-            raw_b.append((time.perf_counter() - t0) / m)
+            raw_b.append((clock() - t0) / m)
     return min(raw_b), min(emu_b)
 
 

@@ -2,7 +2,8 @@
 """Where the time goes: cProfile of the walking step, the odometry update, the emulator step, the batch runner's
 loop, the demo's in-process graph and the gait simulator of the sweep, top entries by own time.
 
-cProfile adds a fixed cost to every Python call, so the shares of many small Python calls are inflated against
+Each profiled call includes building its objects; the YAML parsing of the parameter files is left out of the
+listing. cProfile adds a fixed cost to every Python call, so the shares of many small Python calls are inflated against
 compiled code (a numba kernel is one call, its inside invisible); read the entries as "which Python-level work is
 left", not as exact shares. Used by run_all.py for the rows that miss their target.
 
@@ -37,7 +38,8 @@ def profile_call(fn, top=12):
         pr.disable()
     buf = io.StringIO()
     st = pstats.Stats(pr, stream=buf)
-    st.sort_stats('tottime').print_stats(top)
+    # set-up left out: the parameter files' YAML parsing (each part builds its objects inside the profiled call)
+    st.sort_stats('tottime').print_stats(r'^(?!.*yaml)', top)
     text = buf.getvalue()
     for pre in _PREFIXES:
         text = text.replace(pre, '')
@@ -104,7 +106,8 @@ def targets(steps, samples):
     return {
         'walking': (f'WalkingController.step, {len(samples)} recorded samples', lambda: walking(samples)),
         'odometry': (f'LegOdometry.update, {len(samples)} recorded samples', lambda: odometry(samples)),
-        'emulator': (f'Emulator.step, {steps} steps', lambda: emulator(steps)),
+        'emulator': (f'Emulator.step, {steps} steps after reset (its settling steps included)',
+                     lambda: emulator(steps)),
         'batch': (f'run_scenario flat_forward, {sim_s:g} sim s, odometry inline', lambda: batch(sim_s)),
         'graph': (f'in-process graph (the demo), lockstep, {sim_s:g} sim s', lambda: in_process_graph(sim_s)),
         'sweep': ('gait_sim.simulate, 200 commands x 20 s at 10 ms', lambda: sweep(200, 20.0)),

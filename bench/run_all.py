@@ -137,10 +137,14 @@ def part_odometry(z):
 
 def part_emulator(z):
     from graph_modes import raw_steps
-    raw_s, emu_s = raw_steps(z['emu_n'], rounds=10)
-    return {'emulator_overhead_us': (emu_s - raw_s) * 1e6}, {
-        'raw_pybullet_step_us': raw_s * 1e6, 'emulator_step_us': emu_s * 1e6, 'steps': z['emu_n'],
-        'ratio': emu_s / raw_s}
+    # CPU time of this thread: the difference of two wall-clock figures drowns in the load of other jobs
+    raw_s, emu_s = raw_steps(z['emu_n'], rounds=10, clock=time.thread_time)
+    raw_w, emu_w = raw_steps(z['emu_n'] // 2, rounds=5)
+    return {'emulator_overhead_us': (emu_s - raw_s) * 1e6, 'emulator_overhead_us_per_raw': emu_s / raw_s - 1.0,
+            'emulator_overhead_us_note': 'thread CPU time'}, {
+        'raw_pybullet_step_cpu_us': raw_s * 1e6, 'emulator_step_cpu_us': emu_s * 1e6, 'steps': z['emu_n'],
+        'ratio': emu_s / raw_s, 'wall': {'raw_pybullet_step_us': raw_w * 1e6, 'emulator_step_us': emu_w * 1e6,
+                                         'overhead_us': (emu_w - raw_w) * 1e6}}
 
 
 def part_batch(z, raw_us):
@@ -182,7 +186,9 @@ def part_sweep(z):
 def part_compile(z):
     from compile_cost import compile_cost
     r = compile_cost()
-    return {'compile_cold_s': r['cold_to_first_step_s'], 'compile_warm_s': r['warm_to_first_step_s']}, r
+    return {'compile_cold_s': r['cold_to_first_step_s'], 'compile_warm_s': r['warm_to_first_step_s'],
+            'compile_cold_s_note': f'CPU {r["cold"]["cpu_s"]:.1f} s',
+            'compile_warm_s_note': f'CPU {r["warm"]["cpu_s"]:.1f} s'}, r
 
 
 def run_part(name, z):
@@ -213,7 +219,10 @@ def row_cells(row, res, quick):
     met = row.met(v)
     fig = f'{v:{row.fmt}} {row.unit}'
     if row.unit == 'us':                # the same figure in raw steps: comparable across machine loads
-        fig += f' ({v / statistics.mean(raw.values()):.2f} raw steps)'
+        per_raw = res['figures'].get(row.key + '_per_raw', v / statistics.mean(raw.values()))
+        fig += f' ({per_raw:.2f} raw steps)'
+    if res['figures'].get(row.key + '_note'):
+        fig += f' ({res["figures"][row.key + "_note"]})'
     return [row.label, fig, row.target_text(), {True: 'yes', False: 'NO', None: '-'}[met], raw_text, cmd]
 
 
@@ -235,9 +244,10 @@ def describe(results, sizes):
                      f'us, p99 {o["p99_us"]:.0f} us ({SCRIPTS["odometry"]}).')
     if 'emulator' in d:
         e = d['emulator']
-        lines.append(f'- emulator: Emulator.step {e["emulator_step_us"]:.0f} us vs raw stepSimulation '
-                     f'{e["raw_pybullet_step_us"]:.0f} us, interleaved blocks, best block of each '
-                     f'(ratio {e["ratio"]:.2f}).')
+        lines.append(f'- emulator: Emulator.step {e["emulator_step_cpu_us"]:.0f} us vs raw stepSimulation '
+                     f'{e["raw_pybullet_step_cpu_us"]:.0f} us of thread CPU time, interleaved blocks, best block of '
+                     f'each (ratio {e["ratio"]:.2f}); wall clock {e["wall"]["emulator_step_us"]:.0f} vs '
+                     f'{e["wall"]["raw_pybullet_step_us"]:.0f} us.')
     if 'batch' in d:
         b = d['batch']
         lines.append(f'- batch: crawler_bringup.batch.run_scenario flat_forward, {b["sim_s"]:g} sim s: walking-loop '
