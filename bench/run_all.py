@@ -221,6 +221,8 @@ def row_cells(row, res, quick):
     if row.unit == 'us':                # the same figure in raw steps: comparable across machine loads
         per_raw = res['figures'].get(row.key + '_per_raw', v / statistics.mean(raw.values()))
         fig += f' ({per_raw:.2f} raw steps)'
+    if row.unit == 'x' and row.key != 'batch_rtf':   # a real-time factor against the raw-step ceiling
+        fig += f' ({v * statistics.mean(raw.values()) / 10:.0f} % of the raw-step ceiling)'
     if res['figures'].get(row.key + '_note'):
         fig += f' ({res["figures"][row.key + "_note"]})'
     return [row.label, fig, row.target_text(), {True: 'yes', False: 'NO', None: '-'}[met], raw_text, cmd]
@@ -354,7 +356,8 @@ def main(argv=None):
           ('Each figure stands beside the raw PyBullet step (`pybullet.stepSimulation` of the Crawler model) '
           'measured in the same process right before and right after it: on a machine shared with other jobs read '
           'the figures against it (a quiet 2-core machine steps in 150-250 us). The "raw steps" figure is the '
-          'time figure divided by the mean raw step.'), '',
+          'time figure divided by the mean raw step; a real-time factor is also given as its share of the '
+           'raw-step ceiling (1 ms / raw step).'), '',
           markdown_table(HEADER, cells), '', f'{met} of {len(ROWS)} rows met.', '', '## What each row measured', '',
           *describe(results, z), '']
     if profiles:
