@@ -52,3 +52,30 @@ def write_json(path, res):
     if path:
         with open(path, 'w') as fh:
             json.dump(json_safe(res), fh, indent=2)
+
+
+def fresh_process_runs(argv, runs=('cold (empty numba cache)', 'warm (cache filled)'), timeout_s=1800):
+    """Run ``argv`` as fresh processes sharing one new, empty numba cache (NUMBA_CACHE_DIR = a temporary
+    directory): the first run compiles every kernel it calls, the next ones load them. Returns
+    [(label, wall seconds, stdout)]; the interpreter start and the imports are in every run."""
+    import os
+    import subprocess
+    import tempfile
+    import time
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = []
+    with tempfile.TemporaryDirectory(prefix='bench_numba_') as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=root + os.pathsep + os.environ.get('PYTHONPATH', ''))
+        for label in runs:
+            t0 = time.perf_counter()
+            p = subprocess.run(argv, env=env, check=True, capture_output=True, text=True, timeout=timeout_s)
+            out.append((label, time.perf_counter() - t0, p.stdout))
+    return out
+
+
+def compile_cost(code, runs=(('cold (empty numba cache)', True), ('warm (cache filled)', False))):
+    """Wall seconds of a fresh interpreter running ``code``, first with an empty numba cache, then with that
+    cache filled (``fresh_process_runs``). Returns [(label, seconds)]."""
+    import sys
+    return [(label, sec) for label, sec, _ in fresh_process_runs([sys.executable, '-c', code],
+                                                                 tuple(r[0] for r in runs))]

@@ -13,16 +13,13 @@ Usage: bench/compile_cost.py [--json FILE]
 import argparse
 import json
 import os
-import subprocess
 import sys
-import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
 if HERE not in sys.path:
     sys.path.insert(0, HERE)
-from benchlib import load_row, print_table, write_json
+from benchlib import fresh_process_runs, load_row, print_table, write_json  # noqa: E402  (bench/ on sys.path)
 
 GROUPS = ('import', 'emulator', 'walking', 'odometry', 'gait_sim')
 
@@ -63,25 +60,15 @@ def probe():
     print(json.dumps(t))
 
 
-def run_probe(cache_dir):
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
-    env['PYTHONPATH'] = ROOT + os.pathsep + env.get('PYTHONPATH', '')
-    t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, os.path.abspath(__file__), '--probe'], env=env, capture_output=True,
-                       text=True, timeout=1800, check=False)
-    wall = time.perf_counter() - t0
-    if p.returncode != 0:
-        raise RuntimeError(f'probe failed ({p.returncode}):\n{p.stderr[-2000:]}')
-    res = json.loads(p.stdout.strip().splitlines()[-1])
-    res['process_wall'] = wall        # including the interpreter start and exit
-    return res
-
-
 def compile_cost():
-    """{'cold': stage seconds, 'warm': stage seconds, 'compile_s': cold - warm of the kernel stages}."""
-    with tempfile.TemporaryDirectory(prefix='bench_numba_') as d:
-        cold = run_probe(d)
-        warm = run_probe(d)
+    """{'cold': stage seconds, 'warm': stage seconds, 'compile_s': cold - warm of the kernel stages}; each also
+    has 'process_wall' (interpreter start to exit)."""
+    runs = fresh_process_runs([sys.executable, os.path.abspath(__file__), '--probe'], ('cold', 'warm'))
+    res = {}
+    for label, wall, stdout in runs:
+        res[label] = json.loads(stdout.strip().splitlines()[-1])
+        res[label]['process_wall'] = wall
+    cold, warm = res['cold'], res['warm']
     kernels = ('walking', 'odometry', 'gait_sim')
     return {'cold': cold, 'warm': warm, 'compile_s': {k: cold[k] - warm[k] for k in kernels},
             'cold_to_first_step_s': cold['total'], 'warm_to_first_step_s': warm['total']}

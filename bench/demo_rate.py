@@ -17,7 +17,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 if HERE not in sys.path:
     sys.path.insert(0, HERE)
-from benchlib import load_row, print_table, write_json
+from benchlib import load_row, print_table, write_json  # noqa: E402  (bench/ on sys.path)
 
 SIMULATED = re.compile(r'simulated ([0-9.]+) s in ([0-9.]+) s wall')
 

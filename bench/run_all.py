@@ -32,7 +32,7 @@ ROOT = HERE.parent
 for _p in (str(ROOT), str(HERE)):
     if _p not in sys.path:
         sys.path.insert(0, _p)
-from benchlib import json_safe, markdown_table, text_table
+from benchlib import json_safe, markdown_table, text_table  # noqa: E402  (bench/ on sys.path)
 
 
 @dataclass(frozen=True)

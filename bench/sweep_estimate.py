@@ -26,7 +26,7 @@ ROOT = os.path.dirname(HERE)
 for p in (ROOT, HERE):
     if p not in sys.path:
         sys.path.insert(0, p)
-from benchlib import load_row, print_table, write_json
+from benchlib import load_row, print_table, write_json  # noqa: E402  (bench/ on sys.path)
 
 # as crawler_walking.sweep.run_sweep (full sweep)
 CONFIGS = ((), False), (('L1',), False), (('L2',), False), (('L3',), False), \

@@ -1,6 +1,6 @@
 """bag_record: record topics of the graph into a rosbag2 bag (MCAP default, sqlite3 by option) with rosbags.
 
-    crawler-bag-record [-o BAG] [--storage mcap|sqlite3] [--all | TOPIC ...] [--time sim|wall] [--duration S]
+    crawler-bag-record [-o BAG] [--storage mcap|sqlite3] [--all | TOPIC ...] [--time sim|wall] [--duration S] [--tf]
     crawler-bag-record --recover BAG [-o OUT]          # rewrite a bag whose recorder was killed
 
 - Default topics: every topic of the contract (``Topics.contract()``); ``--all`` records whatever the graph has.
@@ -13,10 +13,17 @@
   transient-local when the publishers are latched. The publishers' QoS goes into the bag (offered_qos_profiles).
 - Writing happens in a separate thread; the executor thread only queues bytes.
 - Timestamps: ``--time sim`` (default) stamps each message with the latest /clock received (the emulator is the
-  clock, so a bag replays on sim-time pacing; without any /clock publisher for 1 s it falls back to wall time);
-  ``--time wall`` uses the receive wall time, like ros2 bag.
-- SIGINT/SIGTERM close the bag cleanly and print the message counts. The file is flushed (MCAP) or committed
-  (sqlite3) every 0.5 s, so after a SIGKILL ``--recover`` gets back everything up to the last complete chunk.
+  clock, so a bag replays on sim-time pacing; without any /clock publisher for ``--clock-wait`` s, default 1, it
+  falls back to wall time); ``--time wall`` uses the receive wall time, like ros2 bag.
+- Start: the contract topics are subscribed and the type store loaded (seconds; messages received meanwhile wait
+  in memory), then ``[bag_record] ready`` is printed. A
+  bag starts with the first message of every topic when the publishers start after that line and wait for
+  their subscriptions to match before publishing (a publisher that sends at once loses its first ~40 ms to DDS
+  matching, bench/bag_record_start.py). Until the first /clock, messages are held and get its stamp.
+- SIGINT/SIGTERM close the bag cleanly and print the message counts. Every 0.1 s of wall time the MCAP chunk
+  being filled is closed and the file flushed (sqlite3: committed), so a SIGKILL loses at most the messages
+  received in the last 0.1 s (plus any writer backlog); ``--recover`` gets back everything before that.
+  ``--recover`` is idempotent: a complete bag is left alone, an earlier recovery of the same bag is replaced.
 """
 import argparse
 import collections
@@ -33,13 +40,16 @@ from rclpy.node import Node
 
 from crawler_msgs_py.layout import Topics
 
-from .bag_common import (CONTRACT_LATCHED, CONTRACT_TYPES, BagError, UnknownTypeError, clock_ns_from_cdr, has_definition, import_msg_type,
-                         make_executor, qos_to_rosbags, recover_bag, subscription_qos_for, typestore)
+from .bag_common import (CONTRACT_LATCHED, CONTRACT_TYPES, FLUSH_PERIOD_S, BagError, UnknownTypeError,
+                         clock_ns_from_cdr, has_definition, import_msg_type, make_durable, make_executor,
+                         prepare_for_recording, qos_to_rosbags, recover_bag, subscription_qos_for, typestore)
 
-_FLUSH_PERIOD_S = 0.5
 _WRITER_PERIOD_S = 0.01
 _ADD = object()
-_CLOCK_WAIT_NS = 1_000_000_000
+ROBOT_DESCRIPTION = 'robot_description'
+TF_TOPIC, TF_STATIC_TOPIC = '/tf', '/tf_static'
+READY_TEXT = '[bag_record] ready'    # printed once the recorder is subscribed (see main)
+STATUS_TEXT = '[bag_record] status'  # --status-period: counts received and on disk (safe from a SIGKILL)
 
 
 class BagRecorder(Node):
@@ -48,7 +58,8 @@ class BagRecorder(Node):
     def __init__(self, out, topics: Optional[Iterable[str]] = None, record_all: bool = False,
                  storage: str = 'mcap', time_source: str = 'sim', node_name: str = 'bag_record',
                  context=None, discovery_period_s: float = 0.25, log=print, threaded: bool = True,
-                 presubscribe: bool = True, **node_kwargs):
+                 presubscribe: bool = True, derive_tf: bool = False, tf_period_s: float = 0.02,
+                 status_period_s: float = 0.0, clock_wait_s: float = 1.0, **node_kwargs):
         super().__init__(node_name, context=context, **node_kwargs)
         from rosbags.rosbag2 import StoragePlugin, Writer
         if storage not in ('mcap', 'sqlite3'):
@@ -58,8 +69,9 @@ class BagRecorder(Node):
         self._log = log
         self.out = Path(out)
         self.record_all = record_all
-        wanted = list(Topics.contract() if topics is None else topics)
-        self.wanted = [self._resolve(t) for t in wanted]
+        # the contract, and the robot model hw_sim publishes latched (viewers need it next to /tf)
+        wanted = list((*Topics.contract(), ROBOT_DESCRIPTION) if topics is None else topics)
+        self.wanted = list(dict.fromkeys(self._resolve(t) for t in wanted))
         self.time_source = time_source
         # With threaded=True every writer call happens in the writer thread (sqlite3 objects are bound to the
         # thread that created them).
@@ -77,6 +89,12 @@ class BagRecorder(Node):
         self._closed = False
         self._added = set()       # topics whose bag connection is queued
         self._mismatch = set()
+        self._tf = _TfDeriver(self, tf_period_s) if derive_tf else None
+        self._tf_types = derive_tf
+        self.durable = 0                   # messages a SIGKILL can no longer lose
+        self._clock_wait_ns = int(clock_wait_s * 1e9)
+        self._status_period_s = status_period_s
+        self._last_status = 0.0
         # deque.append is atomic and wakes nobody: the writer thread drains it every few ms (no GIL ping-pong
         # per message). In-process use next to other nodes (threaded=False) writes in the callback instead.
         self._queue: 'collections.deque' = collections.deque()
@@ -84,6 +102,10 @@ class BagRecorder(Node):
         self._threaded = threaded
         self._stop_writer = threading.Event()
         self._opened = threading.Event()
+        # Set once the type store (and, for derive_tf, the serializers) is loaded: seconds (3.3 s measured on a
+        # loaded machine). Until then received messages wait in memory, where a SIGKILL loses them; the ready
+        # line of main() is printed after it.
+        self.writer_ready = threading.Event()
         if threaded:
             self._thread = threading.Thread(target=self._write_loop, name='bag_writer', daemon=True)
             self._thread.start()
@@ -91,6 +113,7 @@ class BagRecorder(Node):
         else:
             self._thread = None
             self._open()
+            self._load_types()
         if self.error:
             raise BagError(self.error)
         self._timer = self.create_timer(discovery_period_s, self.discover)
@@ -219,15 +242,26 @@ class BagRecorder(Node):
     def _open(self):
         try:
             self._writer.open()
+            prepare_for_recording(self._writer)
         except Exception as e:   # e.g. the output directory exists: rosbags refuses to overwrite
             self.error = f'cannot create bag {self.out}: {e}'
         self._last_flush = time.monotonic()
         self._opened.set()
 
+    def _load_types(self):
+        ts = typestore()
+        if self._tf_types:
+            # rosbags generates a type's (de)serializer on first use (~1 s here): now, not in the middle of the run
+            for name in ('sensor_msgs/msg/JointState', 'nav_msgs/msg/Odometry', 'std_msgs/msg/String',
+                         'tf2_msgs/msg/TFMessage'):
+                ts.get_msgdef(name)
+        self.writer_ready.set()
+
     def _write_loop(self):
         self._open()
         if self.error:
             return
+        self._load_types()     # subscriptions exist meanwhile: their messages queue up, none is lost
         while not self._stop_writer.is_set():
             self._stop_writer.wait(_WRITER_PERIOD_S)
             self._drain_queue()
@@ -236,8 +270,12 @@ class BagRecorder(Node):
 
     def _drain_queue(self):
         q = self._queue
+        n = 0
         while q:
             self._handle(q.popleft())
+            n += 1
+            if n % 512 == 0:     # a long backlog (machine under load) must not hold back the flush
+                self._housekeeping()
         self._housekeeping()
 
     def _handle(self, item):
@@ -255,6 +293,8 @@ class BagRecorder(Node):
                 self._write(p[0], t, p[3])
             self._pending.clear()
             self._write(name, t, data)
+            if self._tf is not None:
+                self._tf.after(name, t, data)
         except Exception as e:     # report, keep the recording alive
             self.error = f'{type(e).__name__}: {e}'
             self._log(f'[bag_record] write failed: {self.error}')
@@ -263,19 +303,23 @@ class BagRecorder(Node):
 
     def _housekeeping(self):
         pending = self._pending
-        if pending and not self._clock_in_graph and time.time_ns() - pending[0][2] > _CLOCK_WAIT_NS:
+        if pending and not self._clock_in_graph and time.time_ns() - pending[0][2] > self._clock_wait_ns:
             # No /clock in the graph: sim time cannot be had, fall back to receive wall time.
             self.time_source = 'wall'
-            self._log('[bag_record] no /clock publisher for 1 s: stamping with wall time')
+            self._log(f'[bag_record] no /clock publisher for {self._clock_wait_ns / 1e9:g} s: stamping with wall time')
             for p in pending:
                 self._write(p[0], p[2], p[3])
             pending.clear()
-        if time.monotonic() - self._last_flush > _FLUSH_PERIOD_S:
+        if time.monotonic() - self._last_flush >= FLUSH_PERIOD_S:
             self._last_flush = time.monotonic()
             try:
-                self._flush()
+                make_durable(self._writer)
+                self.durable = sum(self.written.values())
             except Exception as e:
                 self._log(f'[bag_record] flush failed: {e}')
+            if self._status_period_s > 0 and self._last_flush - self._last_status >= self._status_period_s:
+                self._last_status = self._last_flush
+                self._log(f'{STATUS_TEXT}: {sum(self.received.values())} received, {self.durable} durable')
 
     def _finish(self):
         try:
@@ -291,14 +335,6 @@ class BagRecorder(Node):
     def _write(self, name, t, data):
         self._writer.write(self._conns[name], int(t), data)
         self.written[name] += 1
-
-    def _flush(self):
-        """Make what is written durable for a reader after a SIGKILL (see --recover)."""
-        storage = getattr(self._writer, 'storage', None)
-        if hasattr(storage, 'bio'):
-            storage.bio.flush()
-        elif hasattr(storage, 'conn'):
-            storage.conn.commit()
 
     # ------------------------------------------------------------------ status / close
     @property
@@ -337,6 +373,84 @@ class BagRecorder(Node):
         return dict(self.written)
 
 
+class _TfDeriver:
+    """Writes /tf (body pose + revolute joints, every ``period_s`` of bag time) and, once, /tf_static (fixed
+    joints) into the recorder's bag from the messages it records (crawler_bringup.bag_tf). The body pose is
+    odom -> base_link from the odometry when it is recorded (what the odometry node puts on /tf where tf2_msgs
+    imports), else world -> base_link from ground_truth/odom. The URDF is the recorded robot_description; if none
+    arrived before the first transform, crawler_description's URDF is written as robot_description too."""
+
+    def __init__(self, rec: 'BagRecorder', period_s: float):
+        self.rec = rec
+        self.period_ns = int(period_s * 1e9)
+        self.js_topic = rec._resolve(Topics.JOINT_STATES)
+        self.odom_topic = rec._resolve(Topics.ODOM)
+        self.gt_topic = rec._resolve(Topics.GROUND_TRUTH)
+        self.rd_topic = rec._resolve(ROBOT_DESCRIPTION)
+        self.latest: Dict[str, bytes] = {}
+        self.next_ns = None
+        self.tree = None
+        self.conn = None
+
+    def after(self, name, t, data):
+        if name in (self.js_topic, self.odom_topic, self.gt_topic, self.rd_topic):
+            self.latest[name] = data
+        elif name in (TF_TOPIC, TF_STATIC_TOPIC):
+            return
+        rec = self.rec
+        if TF_TOPIC in rec._subs:      # the graph publishes /tf itself: record that, derive nothing
+            return
+        pose = self.odom_topic if self.odom_topic in rec._added else self.gt_topic
+        if self.js_topic not in self.latest or pose not in self.latest or (self.next_ns is not None
+                                                                          and t < self.next_ns):
+            return
+        self.next_ns = t + self.period_ns
+        from .bag_tf import UrdfTree, body_transform, tf_message
+        ts = typestore()
+        if self.tree is None:
+            self._start(ts, t, UrdfTree, tf_message)
+        js = ts.deserialize_cdr(self.latest[self.js_topic], 'sensor_msgs/msg/JointState')
+        od = ts.deserialize_cdr(self.latest[pose], 'nav_msgs/msg/Odometry')
+        msg = tf_message(ts, t, [body_transform(od), *self.tree.moving(dict(zip(js.name, js.position)))])
+        rec._writer.write(self.conn, t, ts.serialize_cdr(msg, 'tf2_msgs/msg/TFMessage'))
+        rec.written[TF_TOPIC] = rec.written.get(TF_TOPIC, 0) + 1
+
+    def _start(self, ts, t, UrdfTree, tf_message):
+        rec = self.rec
+        urdf = None
+        if self.rd_topic in self.latest:
+            urdf = ts.deserialize_cdr(self.latest[self.rd_topic], 'std_msgs/msg/String').data
+        else:
+            from crawler_description.model import RobotModel
+            from crawler_description.urdf import urdf_string
+            urdf = urdf_string(RobotModel.from_yaml())
+            rec._log('[bag_record] no robot_description recorded yet: writing crawler_description\'s URDF')
+            if self.rd_topic not in rec._conns:
+                rec._conns[self.rd_topic] = rec._writer.add_connection(
+                    self.rd_topic, 'std_msgs/msg/String', typestore=ts, offered_qos_profiles=[_latched_qos()])
+                rec.types[self.rd_topic] = 'std_msgs/msg/String'
+                rec._added.add(self.rd_topic)
+            rec._writer.write(rec._conns[self.rd_topic], t,
+                              ts.serialize_cdr(ts.types['std_msgs/msg/String'](data=urdf), 'std_msgs/msg/String'))
+            rec.written[self.rd_topic] = rec.written.get(self.rd_topic, 0) + 1
+        self.tree = UrdfTree(urdf)
+        static = rec._writer.add_connection(TF_STATIC_TOPIC, 'tf2_msgs/msg/TFMessage', typestore=ts,
+                                            offered_qos_profiles=[_latched_qos()])
+        rec._writer.write(static, t, ts.serialize_cdr(tf_message(ts, t, self.tree.static()),
+                                                      'tf2_msgs/msg/TFMessage'))
+        rec.written[TF_STATIC_TOPIC] = 1
+        rec.types[TF_STATIC_TOPIC] = rec.types[TF_TOPIC] = 'tf2_msgs/msg/TFMessage'
+        rec._added |= {TF_STATIC_TOPIC, TF_TOPIC}
+        self.conn = rec._writer.add_connection(TF_TOPIC, 'tf2_msgs/msg/TFMessage', typestore=ts)
+
+
+def _latched_qos():
+    """Offered QoS of a latched publisher (reliable, transient local), so a player republishes it latched."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+    return Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, QosTime(0, 0),
+               QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False)
+
+
 def default_bag_name() -> str:
     return datetime.datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
 
@@ -351,21 +465,33 @@ def build_parser():
     p.add_argument('--time', choices=('sim', 'wall'), default='sim',
                    help='message timestamps: latest /clock (default) or receive wall time')
     p.add_argument('--duration', type=float, default=0.0, help='stop after this many wall seconds (0 = never)')
+    p.add_argument('--tf', action='store_true',
+                   help='also write /tf and /tf_static computed from odom (else ground_truth/odom), joint_states '
+                        'and robot_description, where no node can publish tf2_msgs (PyPI wheels)')
+    p.add_argument('--clock-wait', type=float, default=1.0, metavar='S',
+                   help='--time sim: wall seconds to hold messages for a /clock publisher before stamping with wall '
+                        'time (default 1; a supervisor starting the emulator after the recorder passes more)')
+    p.add_argument('--status-period', type=float, default=0.0, metavar='S',
+                   help='print the messages received and durable (safe from a SIGKILL) every S wall seconds')
     p.add_argument('--recover', metavar='BAG', help='rewrite a bag whose recorder was killed, then exit')
     return p
 
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    from rclpy.utilities import remove_ros_args
-    args = build_parser().parse_args(remove_ros_args(['x'] + argv)[1:])
+    from crawler_msgs_py.node_utils import cli_arguments
+    args = build_parser().parse_args(cli_arguments('crawler-bag-record', argv))
     if args.recover:
         try:
             res = recover_bag(args.recover, args.output)
         except BagError as e:
             print(f'[bag_record] ERROR: {e}', file=sys.stderr)
             return 1
+        if res.output is None:
+            print(f'[bag_record] {res.source} is complete (closed by its recorder): nothing to recover')
+            return 0
         print(f'[bag_record] recovered {res.source} -> {res.output}'
+              f'{" (replacing an earlier recovery)" if res.replaced else ""}'
               f' ({res.truncated_bytes} trailing bytes of an unfinished chunk dropped)')
         for t, n in sorted(res.counts.items()):
             print(f'[bag_record]   {t:32s} {n:8d} messages')
@@ -380,9 +506,16 @@ def main(argv=None) -> int:
     rec = None
     try:
         rec = BagRecorder(args.output or default_bag_name(), topics=args.topics or None, record_all=args.all,
-                          storage=args.storage, time_source=args.time)
+                          derive_tf=args.tf, status_period_s=args.status_period, clock_wait_s=args.clock_wait,
+                          storage=args.storage,
+                          time_source=args.time, log=lambda line: print(line, flush=True))
         ex = make_executor()
         ex.add_node(rec)
+        # A supervisor (bringup) starts the publishers after this line: the subscriptions then exist before the
+        # first message, and the recorder can make what it gets durable at once.
+        while not rec.writer_ready.is_set() and not stop.is_set() and rec.error is None:
+            ex.spin_once(timeout_sec=0.05)
+        print(f'{READY_TEXT}: subscribed to {len(rec._subs)} topics, writing {rec.out}', flush=True)
         t_end = time.monotonic() + args.duration if args.duration > 0 else float('inf')
         while not stop.is_set() and time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.1)

@@ -36,6 +36,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from crawler_description.paths import param_file, params_dir
 from crawler_hw_sim.loop import MODES
+from crawler_msgs_py.params import unflatten
 
 NODES = ('hw_sim', 'walking_layer', 'leg_odometry')
 MODULES = {'hw_sim': 'crawler_hw_sim.node', 'walking_layer': 'crawler_walking.node',
@@ -79,6 +80,9 @@ class ProcessSpec:
 
 
 HW_SIM_READY = ('hw_sim', 'hw_sim ready')   # the emulator's log line once its publishers (/clock) exist
+# crawler_bringup.bag_record.READY_TEXT (not imported: bag_record imports rclpy), checked by a test
+BAG_RECORD_READY = ('bag_record', '[bag_record] ready')
+RECORD_CLOCK_WAIT_S = 120    # wall seconds the recorder holds messages for hw_sim's /clock (slow start under load)
 
 
 def node_param_files(name: str) -> List[Path]:
@@ -130,32 +134,9 @@ def scenario_overrides(path_or_name) -> Tuple[Dict[str, dict], List[str]]:
 def terrain_overrides(terrain) -> Dict[str, object]:
     """{'type': 'step', 'height_m': 0.04} or 'type=step,height_m=0.04' (or just 'step') -> hw_sim parameters
     {'terrain.type': 'step', 'terrain.height_m': 0.04}."""
-    import yaml
-    if isinstance(terrain, str):
-        items = {}
-        for part in terrain.split(','):
-            if not part.strip():
-                continue
-            if '=' not in part:
-                if not items:            # a bare name is the type: --terrain step
-                    items['type'] = part.strip()
-                    continue
-                raise ValueError(f'--terrain: expected key=value, got {part!r}')
-            k, v = part.split('=', 1)
-            items[k.strip()] = yaml.safe_load(v.strip())
-        terrain = items
+    from crawler_hw_sim.config import parse_terrain
+    terrain = parse_terrain(terrain)
     return {f'terrain.{k}': v for k, v in terrain.items()}
-
-
-def _nest(flat: dict) -> dict:
-    out: dict = {}
-    for k, v in flat.items():
-        d = out
-        parts = k.split('.')
-        for part in parts[:-1]:
-            d = d.setdefault(part, {})
-        d[parts[-1]] = v
-    return out
 
 
 def write_overrides(name: str, params: dict, directory: Path, suffix: str = 'overrides') -> Path:
@@ -165,7 +146,7 @@ def write_overrides(name: str, params: dict, directory: Path, suffix: str = 'ove
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f'{name}_{suffix}.yaml'
     # '/**/<name>': the node in any namespace (a `-r __ns:=...` passthrough must not lose the overrides)
-    path.write_text(yaml.safe_dump({f'/**/{name}': {'ros__parameters': _nest(params)}}, sort_keys=False))
+    path.write_text(yaml.safe_dump({f'/**/{name}': {'ros__parameters': unflatten(params)}}, sort_keys=False))
     return path
 
 
@@ -257,10 +238,19 @@ class ProcessGroup:
         return None
 
     def stop(self, grace_s: float = STOP_GRACE_S) -> Dict[str, int]:
-        """SIGINT to every live process, SIGTERM after ``grace_s``, SIGKILL after 2 x ``grace_s``."""
+        """SIGINT to every live process, SIGTERM after ``grace_s``, SIGKILL after 2 x ``grace_s``. The recorder
+        last, once the others are gone: stopped together, it lost the last ~80 ms of some topics."""
         with self._start_lock:
             self.stopping = True
-        live = {n: p for n, p in self.procs.items() if p.poll() is None}
+        last = [n for n in self.procs if n == BAG_RECORD_READY[0]]
+        self._stop_live([n for n in self.procs if n not in last], grace_s)
+        self._stop_live(last, grace_s)
+        for t in self._threads:
+            t.join(timeout=1.0)
+        return {n: p.returncode for n, p in self.procs.items()}
+
+    def _stop_live(self, names, grace_s):
+        live = {n: self.procs[n] for n in names if self.procs[n].poll() is None}
         for p in live.values():
             _signal(p, signal.SIGINT)
         t0 = time.monotonic()
@@ -280,9 +270,6 @@ class ProcessGroup:
             if dt > 2 * grace_s:
                 escalated.add('kill')
             time.sleep(0.05)
-        for t in self._threads:
-            t.join(timeout=1.0)
-        return {n: p.returncode for n, p in self.procs.items()}
 
 
 def _die_with_parent():
@@ -354,6 +341,12 @@ def main(argv=None) -> int:
     p.add_argument('--commands', metavar='FILE', help='also run command_script FILE (a timeline on sim time)')
     p.add_argument('--dry-run', action='store_true', help='print the commands and exit')
     args = p.parse_args(own)
+    from crawler_msgs_py.node_utils import ParameterError, strip_ros_args
+    try:        # rcl's syntax of the arguments every node gets: one line here instead of one per node
+        strip_ros_args(['crawler-bringup', '--ros-args', *ros_args] if ros_args else ['crawler-bringup'])
+    except ParameterError as e:
+        print(f'[bringup] ERROR: {e}', file=sys.stderr)
+        return 2
     only = [n.strip() for n in args.only.split(',') if n.strip()]
     bad = [n for n in only if n not in NODES]
     if bad:
@@ -372,15 +365,18 @@ def graph_specs(mode=None, scenario=None, terrain=None, only: Sequence[str] = NO
                 record: Optional[str] = None, commands: Optional[str] = None, python: str = sys.executable,
                 overrides_dir: Optional[Path] = None) -> List[ProcessSpec]:
     """Every process of a run (the nodes, and the recorder / command player when asked), as crawler-bringup and
-    launch/crawler.launch.py start them. The recorder starts once hw_sim is ready (its /clock publisher exists),
-    so its sim-time stamps never fall back to wall time."""
+    launch/crawler.launch.py start them. With a recorder, it starts first and the nodes once it is ready
+    (subscribed, type store loaded: seconds), so the bag starts with the first message of every topic; it holds
+    messages for their /clock stamp until hw_sim is up (--clock-wait), never falling back to wall time. Started
+    after hw_sim instead, it missed the first 2.7 s of the run (measured, paced mode)."""
     specs = build_specs(mode, scenario, terrain, only, ros_args, python, overrides_dir)
     tail = ['--ros-args', *ros_args] if ros_args else []
     env = {'PYTHONUNBUFFERED': '1'}
     if record:
-        after = HW_SIM_READY if 'hw_sim' in only else None
-        specs.append(ProcessSpec('bag_record', [python, '-m', 'crawler_bringup.bag_record', '-o', record, *tail],
-                                 env, start_after=after))
+        for s in specs:
+            s.start_after = BAG_RECORD_READY
+        specs.insert(0, ProcessSpec('bag_record', [python, '-m', 'crawler_bringup.bag_record', '-o', record,
+                                                   '--clock-wait', str(RECORD_CLOCK_WAIT_S), *tail], env))
     if not commands and scenario and scenario_has_commands(scenario):
         commands = str(scenario_path(scenario))    # a batch-runner scenario: play its commands too
     if commands:

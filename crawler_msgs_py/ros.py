@@ -1,16 +1,15 @@
 """ROS side of the contract: QoS profiles and conversions between ROS messages and the layouts of ``layout``."""
-import math
 
 import numpy as np
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point32, PolygonStamped, Twist, TwistStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .layout import (COMMAND_FIELDS, COMMAND_LENGTH, COMMAND_STAMP_INDEX, GAIT_LEG_FIELDS, JOINT_NAMES,
-                     LEGS, N_JOINTS, GaitState, JointCommand, JointSample, MessageError, decode_leg_loss,
-                     encode_leg_loss, validate_joint_arrays, validate_polygon, validate_twist)
+                     LEGS, N_JOINTS, GaitState, JointCommand, JointSample, MessageError, validate_joint_arrays,
+                     validate_polygon, validate_twist)
 
 
 # --------------------------------------------------------------------------- QoS (REP-2003 spirit)
@@ -35,6 +34,45 @@ QOS_COMMAND = qos_stream(100)        # 1 kHz command stream: a lagging recorder 
 QOS_CLOCK_PUB = qos_stream(10)
 QOS_DEFAULT = qos_stream(10)
 QOS_LATCHED = qos_latched()
+# what `ros2 topic pub` and most nodes offer (reliable, volatile); a subscription asking for transient-local never
+# matches such a publisher, so state topics are also read with this profile (see StateSubscription)
+QOS_STATE_VOLATILE = qos_stream(1)
+
+
+class StateSubscription:
+    """A state topic (safety_value, leg_loss) read with both durabilities, each message handled once.
+
+    The transient-local subscription gets the current latched state from transient-local publishers (also after
+    the reader restarts); the volatile one matches every reliable publisher, e.g. ``ros2 topic pub --once`` with
+    its default QoS. A transient-local publisher reaches both, so a message equal to one the other subscription
+    delivered within ``window_s`` is that message's copy and dropped (DDS delivers each publisher's messages in
+    order, so the copies are matched oldest first)."""
+
+    def __init__(self, node, msg_type, topic: str, callback, window_s: float = 0.5):
+        import collections
+        self._callback = callback
+        self._window_s = float(window_s)
+        self._unmatched = (collections.deque(maxlen=32), collections.deque(maxlen=32))
+        self.subscriptions = tuple(
+            node.create_subscription(msg_type, topic, (lambda msg, lane=lane: self.receive(lane, msg)), qos)
+            for lane, qos in enumerate((QOS_LATCHED, QOS_STATE_VOLATILE)))
+
+    def receive(self, lane: int, msg):
+        """Handle ``msg`` from subscription ``lane`` (0 transient-local, 1 volatile); returns whether it was
+        passed on (False: the copy of a message already handled)."""
+        import time
+        now = time.monotonic()
+        other = self._unmatched[1 - lane]
+        while other and now - other[0][1] > self._window_s:
+            other.popleft()
+        for k, (m, _) in enumerate(other):
+            if m == msg:
+                for _ in range(k + 1):
+                    other.popleft()
+                return False
+        self._unmatched[lane].append((msg, now))
+        self._callback(msg)
+        return True
 
 
 # --------------------------------------------------------------------------- time
@@ -112,15 +150,6 @@ def decode_gait_state(msg: Float64MultiArray) -> GaitState:
     return GaitState.from_array(msg.data)
 
 
-# --------------------------------------------------------------------------- leg loss
-def encode_leg_loss_msg(lost) -> String:
-    return String(data=encode_leg_loss(lost))
-
-
-def decode_leg_loss_msg(msg: String):
-    return decode_leg_loss(msg.data)
-
-
 # --------------------------------------------------------------------------- cmd_vel
 def decode_twist(msg) -> tuple:
     """Twist or TwistStamped -> (vx, vy, wz); MessageError on NaN/inf."""
@@ -152,8 +181,9 @@ def decode_envelope(msg: PolygonStamped) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- diagnostics
-def make_diagnostics(stamp_s: float, statuses) -> 'DiagnosticArray':
-    """statuses: iterable of (name, level, message, {key: value}); level 0 OK, 1 WARN, 2 ERROR, 3 STALE."""
+def make_diagnostics(stamp_s: float, statuses):
+    """statuses: iterable of (name, level, message, {key: value}) -> diagnostic_msgs/DiagnosticArray; level 0 OK,
+    1 WARN, 2 ERROR, 3 STALE."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     arr = DiagnosticArray()
     arr.header.stamp = s_to_stamp(stamp_s)
@@ -175,16 +205,6 @@ def diagnostics_to_dict(msg) -> dict:
         d.update({kv.key: kv.value for kv in st.values})
         out[st.name] = d
     return out
-
-
-# --------------------------------------------------------------------------- odometry helpers
-def quaternion_to_yaw_pitch_roll(q) -> tuple:
-    """geometry_msgs Quaternion -> (yaw, pitch, roll) rad (ZYX)."""
-    x, y, z, w = q.x, q.y, q.z, q.w
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return yaw, pitch, roll
 
 
 __all__ = [n for n in dir() if not n.startswith('_')] + ['COMMAND_LENGTH', 'COMMAND_STAMP_INDEX', 'MessageError']

@@ -15,6 +15,7 @@ disabled, all in the step that receives the message; recovery restores the six-l
 import collections
 import copy
 import math
+import os
 from dataclasses import dataclass
 from typing import Optional
 
@@ -24,8 +25,8 @@ from crawler_description.jit import njit
 from crawler_msgs_py.layout import LEGS, LOST, STANCE, SWING, GaitState, JointCommand, JointSample
 
 from .contact import ContactDetector, ContactParams
-from .failure_detection import FailureDetectionParams, FailureDetector
-from .gait_kernel import NEIGHBOUR_PAIR_INDICES, neighbour_overlap
+from .failure_detection import MIN_FUNCTIONAL_LEGS, FailureDetectionParams, FailureDetector, leg_set_with_minimum
+from .gait_kernel import NEIGHBOUR_PAIR_INDICES, neighbour_overlap, update_recovering
 from .reflexes import ReflexParams, Reflexes
 from .stability import stability_margin
 from .trajectory import stance_velocity_at
@@ -34,9 +35,6 @@ from .params_section import from_section
 ENVELOPE_MODES = ('scale', 'reject', 'pass')
 JOINT_SPEED_LIMIT_RAD_S = 6.0          # feed-forward joint velocity of the command, clipped
 
-
-# fewest functional legs a leg-loss report may leave (issue 7: "all legs lost" is refused, the robot stands)
-MIN_FUNCTIONAL_LEGS = 4
 
 @dataclass
 class CommandParams:
@@ -78,13 +76,15 @@ class SafetyParams:
 
 
 def load_walking_params(path=None) -> dict:
-    """Nested walking-layer parameters from params/walking.yaml (node ``walking_layer``); {} when the file is
-    missing (every core then uses its code defaults = the thesis values)."""
-    from crawler_description.paths import load_ros_params, param_file
-    try:
-        return load_ros_params(path or param_file('walking.yaml'), 'walking_layer')
-    except FileNotFoundError:
-        return {}
+    """Nested walking-layer parameters from params/walking.yaml (node ``walking_layer``), checked; {} when the
+    package file is missing (every core then uses its code defaults = the thesis values)."""
+    from crawler_description.paths import param_file
+    from .params_section import load_walking_file
+    if path is None:
+        path = param_file('walking.yaml')
+        if not os.path.isfile(path):
+            return {}
+    return load_walking_file(path)
 
 
 @njit
@@ -112,9 +112,7 @@ def leg_history_step(phase, prev_phase, feet, prev_feet, have_prev_feet, liftoff
             if have_prev_feet:
                 dx, dy, dz = feet[i, 0] - prev_feet[i, 0], feet[i, 1] - prev_feet[i, 1], feet[i, 2] - prev_feet[i, 2]
                 stance_distance[i] += math.sqrt(dx * dx + dy * dy + dz * dz)
-            recovering[i] = False
-        elif phase[i] == LOST:
-            recovering[i] = True
+    update_recovering(phase, recovering)
     return neighbour_overlap(phase, recovering, pairs)
 
 
@@ -187,15 +185,6 @@ class LegLossResponse:
         return self._gains
 
 
-def _deep_update(dst, src):
-    for k, v in src.items():
-        if isinstance(v, dict) and isinstance(dst.get(k), dict):
-            _deep_update(dst[k], v)
-        else:
-            dst[k] = copy.deepcopy(v)
-    return dst
-
-
 class WalkingController:
     """The walking layer of one robot. ``step`` runs the pipeline per joint_states sample; the stages own their
     state: ``contact`` (ContactDetector), ``reflexes`` (Reflexes), ``coord`` (Coordinator), ``history``
@@ -210,13 +199,13 @@ class WalkingController:
         from .coordination import CoordinationParams, Coordinator
         self.model = model or default_model()
         self.params = load_walking_params() if params is None else copy.deepcopy(params)
-        P = self.params
-        self.contact_params = ContactParams.from_dict(P.get('contact'))
-        self.reflex_params = ReflexParams.from_dict(P.get('reflexes'))
-        self.command_params = CommandParams.from_dict(P.get('commands'))
-        self.fd_params = FailureDetectionParams.from_dict(P.get('failure_detection'))
-        self.safety_params = SafetyParams.from_dict(P.get('safety'))
-        self.coord_params = CoordinationParams.from_dict(P)    # reads only its own sections
+        sections = self.params
+        self.contact_params = ContactParams.from_dict(sections.get('contact'))
+        self.reflex_params = ReflexParams.from_dict(sections.get('reflexes'))
+        self.command_params = CommandParams.from_dict(sections.get('commands'))
+        self.fd_params = FailureDetectionParams.from_dict(sections.get('failure_detection'))
+        self.safety_params = SafetyParams.from_dict(sections.get('safety'))
+        self.coord_params = CoordinationParams.from_dict(sections)    # reads only its own sections
         self.coord = Coordinator(self.model, self.coord_params)
         self.contact = ContactDetector(self.model, self.contact_params)
         self.reflexes_configured = (self.reflex_params.stretch_enabled, self.reflex_params.search_enabled,
@@ -231,6 +220,7 @@ class WalkingController:
         self.safety_value = bool(self.safety_params.safety_value)
         self.operator_lost = ()
         self.detected_lost = ()
+        self.below_minimum_legs = False
         self._envelope = None
         self._envelope_error = ''
         self._envelope_cache = {}
@@ -278,11 +268,6 @@ class WalkingController:
         """Why no velocity envelope is loaded ('' when one is)."""
         return self._envelope_error
 
-    @property
-    def _reflex_cfg(self):
-        # old name of reflexes_configured, still read by the node's start-up log line
-        return self.reflexes_configured
-
     def _load_envelope(self):
         # Loaded once per set of lost legs: parsing the YAML takes tens of ms, too long for the 1 kHz step
         # that handles a leg loss (the envelope objects are never modified).
@@ -325,13 +310,15 @@ class WalkingController:
         lim = np.array([cp.max_vx_mps, cp.max_vy_mps, math.radians(cp.max_wz_dps)])
         v = np.clip(v, -lim, lim)
         out = tuple(float(x) for x in v)
-        if self._envelope is not None and cp.envelope_mode != 'pass' and not self._envelope.contains(*out):
+        # scale_into returns an inside command unchanged (one envelope test for inside and outside alike)
+        scaled = out if self._envelope is None or cp.envelope_mode == 'pass' else self._envelope.scale_into(*out)
+        if scaled != out:
             if cp.envelope_mode == 'reject':
                 self.counters['rejected_commands'] += 1
                 self._event('command_rejected', reason='outside envelope', value=str(out))
                 self._cmd_stamp = self.t
                 return self.applied
-            out = tuple(float(x) for x in self._envelope.scale_into(*out))
+            out = scaled
             self.counters['scaled_commands'] += 1
         self._requested = out
         self._cmd_stamp = self.t
@@ -342,7 +329,7 @@ class WalkingController:
         if tuple(v) != tuple(self.applied) and self.reflexes.needs_higher_level:
             self._clear_higher_level('new command')
         self.applied = tuple(v)
-        self.coord.set_command(*v)
+        self.coord.set_command(*((0.0, 0.0, 0.0) if self.below_minimum_legs else v))
 
     def set_safety_value(self, value: bool):
         value = bool(value)
@@ -351,8 +338,15 @@ class WalkingController:
             if not value:
                 self._clear_higher_level('safety value 0')
         self.safety_value = value
-        # The coordinator applies it at each leg's next swing-to-stance transition.
-        self.coord.require_support = np.full(6, value, bool)
+        self._apply_support_requirement()
+
+    def _apply_support_requirement(self):
+        # The coordinator applies it at each leg's next swing-to-stance transition. A detected leg still walked
+        # (too few legs to drop it) cannot sense support: it steps down at its swing end like safety value 0.
+        req = np.full(6, self.safety_value, bool)
+        if self.below_minimum_legs:
+            req[[LEGS.index(l) for l in self.detected_lost]] = False
+        self.coord.require_support = req
 
     def set_leg_loss(self, legs):
         """Operator/navigation report (the ``leg_loss`` topic): these legs are lost, the others functional."""
@@ -366,15 +360,21 @@ class WalkingController:
                              f'at least {MIN_FUNCTIONAL_LEGS} are needed to stand and walk; keeping lost legs '
                              f'{",".join(self.lost) or "none"}')
         recovered = [l for l in self.detected_lost if l not in legs]
-        if recovered and set(self.operator_lost) - set(legs):
-            # the operator clears a leg the detector had found: trust the operator
+        if recovered and (not legs or set(self.operator_lost) - set(legs)):
+            # "" (all functional) or clearing a leg: trust the operator, also over the detector's findings
             self.detector.clear(recovered)
             self.detected_lost = tuple(l for l in self.detected_lost if l in legs)
         self.operator_lost = legs
         self._update_lost()
 
     def _update_lost(self):
-        lost = tuple(l for l in LEGS if l in set(self.operator_lost) | set(self.detected_lost))
+        lost, below = leg_set_with_minimum(self.operator_lost, self.detected_lost, self.lost)
+        if below != self.below_minimum_legs:    # too few legs left: stop and stand, never walk on
+            self.below_minimum_legs = below
+            (self.coord.request_central_stop if below else self.coord.release_central_stop)('too_few_legs')
+            self._event('too_few_legs' if below else 'too_few_legs_cleared', detected=','.join(self.detected_lost))
+            self._apply_command(self.applied)      # stand still while below the minimum
+        self._apply_support_requirement()
         if lost == self.lost:
             return
         old = set(self.lost)
@@ -405,6 +405,7 @@ class WalkingController:
         self._reset_state()
         self.detector.reset()
         self.detected_lost = ()
+        self.below_minimum_legs = False
         feet = None
         if sample is not None:
             q = np.asarray(sample.position, float)
@@ -429,6 +430,11 @@ class WalkingController:
         self._detect_failed_legs(dt, sample)
         self._command_timeout()
         contacts = self.contact.update(q_measured, tau_measured, self.history.phase, dt)
+        position = np.asarray(sample.position, float)
+        if not math.isfinite(float(position.sum())):
+            # a leg without readings: support as commanded (no reflex acting on a missing sensor)
+            good = np.all(np.isfinite(position), axis=1)
+            contacts.support = np.where(good, contacts.support, self.history.phase == STANCE)
         reflex = self._reflex_stage(dt, contacts, q_measured)
         gait = self._coordination_stage(dt, contacts, reflex)
         self.history.update(gait.phase, gait.foot_targets_body, self.applied, dt, gait.central_stop)
@@ -602,7 +608,11 @@ class WalkingController:
                      'elevator_enabled': p.elevator_enabled, **{f'{k}_activations': v for k, v in
                                                                self.reflexes.activations.items()}}))
         lost_lvl = 2 if self.detected_lost else (1 if self.lost else 0)
-        out.append(('walking_layer/leg_loss', lost_lvl, ', '.join(self.lost) or 'all legs functional',
+        msg = ', '.join(self.lost) or 'all legs functional'
+        if self.below_minimum_legs:
+            msg = (f'central stop: detected {",".join(self.detected_lost)} failed, fewer than '
+                   f'{MIN_FUNCTIONAL_LEGS} functional legs would be left (lost {msg})')
+        out.append(('walking_layer/leg_loss', lost_lvl, msg,
                     {'operator': ','.join(self.operator_lost), 'detected': ','.join(self.detected_lost),
                      **{f'reason_{LEGS[i]}': self.detector.reason[i] for i in range(6) if self.detector.reason[i]}}))
         cstop = bool(self.out.central_stop) if self.out is not None else False

@@ -20,6 +20,23 @@ from .gait_sim import simulate, simulate_parallel
 WZ_UNIT = np.deg2rad(1.0)
 
 
+# leg configurations of the sweep: (lost legs, COG shift)
+CONFIGS = (((), False), (('L1',), False), (('L2',), False), (('L3',), False),
+           (('L1',), True), (('L2',), True), (('L3',), True))
+
+
+def sweep_commands(axes):
+    """All commands of one configuration, plane after plane: (commands (n, 3), {plane: (start, end)})."""
+    cmds, slices = [], {}
+    k = 0
+    for plane in PLANES:
+        c = plane_commands(plane, *axes[plane])
+        slices[plane] = (k, k + len(c))
+        k += len(c)
+        cmds.append(c)
+    return np.vstack(cmds), slices
+
+
 def grid(quick: bool = False, v_max: float = 0.1, wz_max_deg: float = 30.0):
     """Axis values per plane: (a_vals, b_vals). Full planes (the thesis' vx >= 0 half has 861 points)."""
     dv = 0.01 if quick else 0.005
@@ -60,14 +77,8 @@ def axis_max(a_vals, b_vals, stable, direction):
 
 
 def run_config(lost, cog_shift, axes, params, duration_s, dt_s, processes, label):
-    cmds, slices = [], {}
-    k = 0
-    for plane in PLANES:
-        c = plane_commands(plane, *axes[plane])
-        slices[plane] = (k, k + len(c))
-        k += len(c)
-        cmds.append(c)
-    res = simulate_parallel(np.vstack(cmds), processes=processes, label=label, params=params, lost=lost,
+    cmds, slices = sweep_commands(axes)
+    res = simulate_parallel(cmds, processes=processes, label=label, params=params, lost=lost,
                             cog_shift=cog_shift, duration_s=duration_s, dt_s=dt_s, drop_unstable=True)
     out = {}
     for plane in PLANES:
@@ -94,10 +105,8 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
     duration_s = duration_s or (60.0 if quick else 180.0)
     dt_s = dt_s or (0.02 if quick else 0.01)
     axes = grid(quick)
-    configs = [((), False), (('L1',), False), (('L2',), False), (('L3',), False),
-               (('L1',), True), (('L2',), True), (('L3',), True)]
     maps, walls = {}, {}
-    for lost, cog in configs:
+    for lost, cog in CONFIGS:
         name = config_name(lost) + ('_cog' if cog else '')
         log.write(f'[sweep] {name}: {sum(len(a) * len(b) for a, b in axes.values())} commands, '
                   f'{duration_s:.0f} s at dt {dt_s * 1e3:.0f} ms\n')
@@ -112,7 +121,7 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
                          round(float(axes[p][1][1] - axes[p][1][0]), 6)]}
                for p in PLANES}
     envs = {}
-    for lost, cog in configs:
+    for lost, cog in CONFIGS:
         if cog:
             continue
         name = config_name(lost)
@@ -136,7 +145,7 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
             e.save(Path(d) / f'{name}.yaml')
     # ---------------------------------------------------------------- maps
     deg = np.rad2deg(1.0)
-    for lost, cog in configs:
+    for lost, cog in CONFIGS:
         name = config_name(lost) + ('_cog' if cog else '')
         fig, axs = plots.plt.subplots(1, 3, figsize=(12, 3.8))
         env = envs[config_name(lost)]
@@ -175,7 +184,7 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
     summary = {'duration_s': duration_s, 'dt_s': dt_s, 'quick': bool(quick), 'processes': processes,
                'grid_points': {p: int(len(a) * len(b)) for p, (a, b) in axes.items()},
                'wall_time_s': {}, 'configurations': {}}
-    for lost, cog in configs:
+    for lost, cog in CONFIGS:
         name = config_name(lost) + ('_cog' if cog else '')
         m = maps[name]
         vv, vw = axes['vx_vy'], axes['vx_wz']
@@ -223,3 +232,66 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
         shutil.copy(out / 'margin_leg_loss.png', d / 'margin_leg_loss.png')
     log.write(f'[sweep] done in {summary["wall_time_s"]["total"]:.0f} s -> {out}\n')
     return summary
+
+
+def two_leg_envelopes(out_dir, scale: float = 0.7, n_rays: int = 24, duration_s: float = 40.0,
+                      dt_s: float = 0.02, rounds: int = 3, shrink: float = 0.6, processes: int = 2,
+                      envelope_dir=None, params: CoordinationParams = None, log=sys.stderr) -> dict:
+    """Envelopes of every set of two lost legs (the most the walking layer accepts: four functional legs).
+
+    No full sweep per set (15 sets): each starts as the conservative_envelope of its two single-loss
+    envelopes scaled by ``scale``; the command at the end of every ray is then simulated (with and without
+    the COG shift, like the single-loss sweeps) and the rays whose command is unstable are shortened by
+    ``shrink``, for up to ``rounds`` rounds; a ray still unstable after that is set to zero length (a
+    tiny polygon around the origin keeps the envelope valid). Returns {name: {'rays': n, 'shortened': k}}."""
+    import itertools
+
+    from .envelope import LEGS, PLANE_AXES, conservative_envelope, ray_directions
+    params = params or CoordinationParams()
+    d = Path(envelope_dir) if envelope_dir else None
+    singles = {l: VelocityEnvelope.load((l,), directory=d) for l in LEGS}
+    report = {}
+    for pair in itertools.combinations(LEGS, 2):
+        name = config_name(pair)
+        first = conservative_envelope([singles[l] for l in pair], pair, scale=scale, n_rays=n_rays)
+        dirs = {p: ray_directions(p, n_rays) for p in PLANES}
+        radii = {}
+        for p in PLANES:     # ray lengths back from the vertices (vertex k = r_k x the in-plane direction k)
+            i, j = PLANE_AXES[p]
+            d2 = dirs[p][:, [i, j]]
+            radii[p] = np.sum(first.polygons[p] * d2, 1) / np.sum(d2 * d2, 1)
+        shortened = np.zeros((len(PLANES), n_rays), bool)
+        todo = np.ones((len(PLANES), n_rays), bool)
+        t0 = time.time()
+        for rnd in range(rounds):
+            idx = np.argwhere(todo)
+            if not len(idx):
+                break
+            cmds = np.array([radii[PLANES[a]][k] * dirs[PLANES[a]][k] for a, k in idx])
+            stable = np.ones(len(cmds), bool)
+            for cog in (False, True):
+                res = simulate_parallel(cmds, processes=processes, label=f'{name} round {rnd}', quiet=True,
+                                        params=params, lost=pair, cog_shift=cog, duration_s=duration_s,
+                                        dt_s=dt_s, drop_unstable=True)
+                stable &= res.stable
+            todo[:] = False
+            for (a, k), ok in zip(idx, stable):
+                if not ok:
+                    shortened[a, k] = True
+                    last = rnd == rounds - 1
+                    radii[PLANES[a]][k] = 0.0 if last else radii[PLANES[a]][k] * shrink
+                    todo[a, k] = not last
+        for p in PLANES:     # a zero ray would make a degenerate polygon: keep 1 % of the ray instead
+            radii[p] = np.maximum(radii[p], 0.01)
+        md = {'generator': 'crawler_walking.sweep.two_leg_envelopes', 'scale': scale, 'shrink': shrink,
+              'rounds': rounds, 'duration_s': duration_s, 'dt_s': dt_s,
+              'criterion': 'ray-end commands stable in the gait simulator with and without the COG shift',
+              'rays_shortened': int(shortened.sum())}
+        env = conservative_envelope([singles[l] for l in pair], pair, scale=scale, n_rays=n_rays, radii=radii,
+                                    metadata=md)
+        for target in [Path(out_dir)] + ([d] if d else []):
+            env.save(target / f'{name}.yaml')
+        report[name] = {'rays': 3 * n_rays, 'shortened': int(shortened.sum()), 'wall_s': round(time.time() - t0)}
+        log.write(f'[two-leg envelopes] {name}: {int(shortened.sum())} of {3 * n_rays} rays shortened '
+                  f'({time.time() - t0:.0f} s)\n')
+    return report
