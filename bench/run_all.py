@@ -149,6 +149,7 @@ def part_emulator(z):
 
 def part_batch(z, raw_us):
     from graph_modes import batch_runner
+    batch_runner(0.05)       # kernels loaded from the numba cache first (a per-process cost: the compile rows)
     r = batch_runner(z['batch_sim_s'])
     ceiling = 1e3 / raw_us
     return {'batch_rtf': r['loop_rtf'], 'batch_ceiling_pct': 100.0 * r['loop_rtf'] / ceiling}, {
