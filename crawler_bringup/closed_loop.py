@@ -47,7 +47,8 @@ def apply_event(kind, e, wc, emu):
 # What the log holds per step (shape after the step count); the columns of the joint arrays are JOINT_NAMES.
 LOG_FIELDS = (('t', ()), ('position', (18,)), ('velocity', (18,)), ('effort', (18,)), ('gt_position', (3,)),
               ('gt_quaternion_xyzw', (4,)), ('phase', (6,)), ('cmd', (3,)), ('contact_gt', (6,)),
-              ('contact_est', (6,)), ('reflex', (6, 3)), ('cmd_requested', (3,)))
+              ('contact_est', (6,)), ('reflex', (6, 3)), ('cmd_requested', (3,)),
+              ('foot_position', (6, 3)), ('foot_velocity', (6, 3)))     # PyBullet foot ground truth (foot_slip.py)
 
 
 def new_log(n: int) -> dict:
@@ -72,6 +73,8 @@ def run_loop(emu, wc, queues, log, n, name, duration, progress, odo_proc):
     log_phase, log_applied, log_requested = log['phase'], log['cmd'], log['cmd_requested']
     log_contact_true, log_contact_estimated, log_reflex = log['contact_gt'], log['contact_est'], log['reflex']
     foot_contacts = emu.foot_contacts
+    foot_states, log_foot_position, log_foot_velocity = (emu.foot_states_world, log['foot_position'],
+                                                         log['foot_velocity'])
     reflexes = wc.reflexes
     heads = [0] * len(queues)        # next entry of each queue
 
@@ -101,6 +104,7 @@ def run_loop(emu, wc, queues, log, n, name, duration, progress, odo_proc):
         log_applied[k] = wc.applied
         log_requested[k] = requested
         log_contact_true[k] = foot_contacts()
+        log_foot_position[k], log_foot_velocity[k] = foot_states()
         log_contact_estimated[k] = wc.contact.support
         reflex = wc.reflex_output
         row = log_reflex[k]

@@ -92,6 +92,8 @@ def summarize(sc, log, wc, yaw0, p0, fell_at, wall) -> dict:
         'wall_time_s': wall,
         'real_time_factor': duration / max(wall, 1e-9),
     }
+    from .foot_slip import scenario_slip
+    summary['foot_slip'] = scenario_slip(sc, log)
     terr = sc.get('terrain') or {}
     if terr.get('type') in ('step', 'slope'):
         edge = float(terr.get('distance_m', 0.3))

@@ -19,6 +19,10 @@ Command stream: the latest valid command is applied until it is older than ``com
 the emulator holds the posture of that moment with the high stiffness of Appendix A ('hold'), and resumes with the
 next valid command. Before any command it holds the nominal stance ('waiting').
 
+Contact model (``contact_model``): 'full' = PyBullet contacts of every link with Coulomb friction (mu = 0.8);
+'thesis' = the simplified model of sec. 3.5 as far as PyBullet allows: feet-only collision and the eq. 3.23 slip
+law for stance feet (``crawler_hw_sim.thesis_contact``).
+
 The same object runs in the ROS node (``crawler_hw_sim.node``), the tests and the ROS-free batch runner.
 """
 import os
@@ -221,6 +225,14 @@ class Emulator:
                                    physicsClientId=cid)
             p.changeConstraint(c, gearRatio=-1, maxForce=1000, erp=0.2, physicsClientId=cid)
             self._gears.append(c)
+        self.thesis_contact = None
+        if self.params['contact_model'] == 'thesis':
+            from .thesis_contact import SlipLawContacts
+            self.thesis_contact = SlipLawContacts(cid, self.body, self._foot_links, self.terrain.bodies, friction,
+                                                  self.params['slip_velocity_nominal_mps'], DT_S)
+        elif self.params['contact_model'] == 'feet_only':
+            from .thesis_contact import feet_only_collision
+            feet_only_collision(cid, self.body, self._foot_links, self.terrain.bodies)
         q0 = self._q_nominal.reshape(6, 3)
         for leg in range(6):
             for j in range(3):
@@ -354,6 +366,8 @@ class Emulator:
         p.setJointMotorControlArray(self.body, self._idx, p.TORQUE_CONTROL, forces=tau.tolist(),
                                     physicsClientId=self._cid)
         p.stepSimulation(physicsClientId=self._cid)
+        if self.thesis_contact is not None:
+            self.thesis_contact.step()
         self._read_state()
         if f.any and f.lock.any():
             tau[f.lock] = np.array(self._applied[:18])[f.lock]
@@ -394,8 +408,9 @@ class Emulator:
     def _offset_factor(self) -> np.ndarray:
         """Base-joint sensor 2.8 cm distal of the j1/j2 axes (sec. 3.2), force assumed at the foot: the sensor
         reads tau (r - s) / r with r the foot's lever arm about the axis (j1: radial X, j2: planar distance)."""
-        q = self._q.reshape(6, 3)
-        X, Z = self.model._planar(q[:, 1], q[:, 2])
+        # the planar chain of eq. 3.6 in leg frame 0: X = distance from the j1 axis, Z along it
+        p0 = self.model.fk_B(self._q.reshape(6, 3)) @ self.model.R_B0
+        X, Z = np.hypot(p0[:, 0], p0[:, 1]), p0[:, 2]
         s = self._sensor_offset
         fac = np.ones((6, 3))
         r1 = np.maximum(np.abs(X), 1e-3)
@@ -448,9 +463,20 @@ class Emulator:
                 out[name] = True
         return out
 
+    @property
+    def client_id(self) -> int:
+        """The PyBullet physics client of this emulator (for ground-truth probes such as ray casts)."""
+        return self._cid
+
     def foot_positions_world(self) -> np.ndarray:
         st = p.getLinkStates(self.body, self._foot_links, physicsClientId=self._cid)
         return np.array([s[4] for s in st])
+
+    def foot_states_world(self):
+        """((6, 3) positions, (6, 3) linear velocities) of the foot sphere centres in the world frame (ground
+        truth for the foot-slip evaluation)."""
+        st = p.getLinkStates(self.body, self._foot_links, computeLinkVelocity=1, physicsClientId=self._cid)
+        return np.array([s[4] for s in st]), np.array([s[6] for s in st])
 
     def coupling_error(self) -> np.ndarray:
         """(6,) distal minus medial joint angle (should stay ~0: the 1:1 coupling)."""

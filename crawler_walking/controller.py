@@ -31,6 +31,7 @@ from .reflexes import ReflexParams, Reflexes
 from .stability import stability_margin
 from .trajectory import stance_velocity_at
 from .params_section import from_section
+from .posture import PostureControl, PostureParams
 
 ENVELOPE_MODES = ('scale', 'reject', 'pass')
 JOINT_SPEED_LIMIT_RAD_S = 6.0          # feed-forward joint velocity of the command, clipped
@@ -215,6 +216,7 @@ class WalkingController:
         self.leg_loss = LegLossResponse(self.model, self.coord_params.stiffness_factor,
                                         self.coord_params.disable_reflexes, self.command_params.joint_damping_scale)
         self.detector = FailureDetector(self.model, self.fd_params)
+        self.posture = PostureControl(PostureParams.from_dict(sections.get('posture')))
         self.events = collections.deque(maxlen=500)
         self.detection_log = []        # every failure-detector decision (events is a bounded ring)
         self.safety_value = bool(self.safety_params.safety_value)
@@ -249,6 +251,7 @@ class WalkingController:
         self.contact.reset()
         self.reflexes.reset()
         self.history.reset()
+        self.posture.reset()
         self.margin = 0.0
         self._cstop_prev = False
 
@@ -438,7 +441,8 @@ class WalkingController:
         reflex = self._reflex_stage(dt, contacts, q_measured)
         gait = self._coordination_stage(dt, contacts, reflex)
         self.history.update(gait.phase, gait.foot_targets_body, self.applied, dt, gait.central_stop)
-        ik = self.model.ik(gait.foot_targets_body + reflex.offset)
+        offset = self.posture.offsets(reflex.offset, gait.foot_targets_body, contacts, dt)   # posture.py
+        ik = self.model.ik(gait.foot_targets_body + offset)
         cmd = self._joint_command(ik.q, gait.phase == LOST, dt)
         self.contact_state, self.reflex_output, self.reachable = contacts, reflex, ik.reachable
         return cmd

@@ -89,16 +89,18 @@ def from_section(cls, d, section: str, source: Optional[str] = None):
 
 def walking_specs(defaults: Optional[dict] = None) -> list:
     """[Param] of every walking.yaml section (coordination, weights, leg_loss, trajectory, body, contact,
-    reflexes, commands, failure_detection, safety); ``defaults``: nested values replacing the code's."""
+    reflexes, commands, failure_detection, safety, posture); ``defaults``: nested values replacing the code's."""
     from .contact import ContactParams
     from .controller import CommandParams, SafetyParams
     from .coordination import CoordinationParams
     from .failure_detection import FailureDetectionParams
+    from .posture import PostureParams
     from .reflexes import ReflexParams
     d = defaults or {}
     out = CoordinationParams.specs(d)
     for cls, section in ((ContactParams, 'contact'), (ReflexParams, 'reflexes'), (CommandParams, 'commands'),
-                         (FailureDetectionParams, 'failure_detection'), (SafetyParams, 'safety')):
+                         (FailureDetectionParams, 'failure_detection'), (SafetyParams, 'safety'),
+                         (PostureParams, 'posture')):
         out += section_specs(cls, section, defaults=d.get(section))
     return out
 

@@ -97,6 +97,16 @@ walking_layer:
       max_sample_gap_s: 0.0025      # a larger stamp gap (missed samples) is no evidence ...
       settle_time_s: 0.1            # ... nor is anything this long after it
       max_sample_lag_s: 0.003       # a sample handled later than this after its stamp is late (no evidence)
+    # Body posture from the torque-based gravity vector (beyond the thesis, crawler_walking.posture): rotate the
+    # foot targets about the body y axis so that the body pitch returns into the dead band
+    posture:
+      enabled: false                # off: on step_up_8cm it levels the body (9.6 vs 16-19 deg) but the climb still stalls
+      dead_band_deg: 4.0
+      gain_per_s: 1.0               # rad/s of target rotation per rad of pitch error
+      max_rate_dps: 4.0
+      max_angle_deg: 10.0
+      filter_time_s: 0.5            # low-pass of the gravity direction
+      min_support_force_n: 10.0
     # Safety value (sec. 4.4); the leg-loss responses are in section leg_loss
     safety:
       safety_value: true            # start value; 1 = careful mode (a leg needs support to enter stance)
