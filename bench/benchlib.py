@@ -1,5 +1,7 @@
-"""Shared output helpers of the bench scripts: an aligned figure table on stdout, and the optional JSON file."""
+"""Shared output helpers of the bench scripts: an aligned figure table on stdout, tables in plain text and
+Markdown, and the optional JSON file (strict JSON: NaN becomes null)."""
 import json
+import math
 
 
 def print_table(title, rows):
@@ -10,28 +12,70 @@ def print_table(title, rows):
         print(f'  {k:<{w}}  {v}')
 
 
+def load_row():
+    """The (label, value) row of the machine's load, printed by every bench table (figures carry the load)."""
+    import os
+    return 'load average (1 min), cores', f'{os.getloadavg()[0]:.2f}, {os.cpu_count()}'
+
+
+def text_table(header, rows):
+    """Columns aligned with two spaces between them, a dashed line under the header."""
+    cells = [list(map(str, header))] + [list(map(str, r)) for r in rows]
+    w = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    line = lambda r: '  '.join(c.ljust(w[i]) for i, c in enumerate(r)).rstrip()
+    return '\n'.join([line(cells[0]), '  '.join('-' * x for x in w)] + [line(r) for r in cells[1:]])
+
+
+def markdown_table(header, rows):
+    esc = lambda c: str(c).replace('|', '\\|')
+    out = ['| ' + ' | '.join(map(esc, header)) + ' |', '|' + ' --- |' * len(header)]
+    return '\n'.join(out + ['| ' + ' | '.join(map(esc, r)) + ' |' for r in rows])
+
+
+def json_safe(o):
+    """Nested dicts/lists/tuples with non-finite floats replaced by None, numpy values by Python ones."""
+    if isinstance(o, dict):
+        return {str(k): json_safe(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [json_safe(v) for v in o]
+    if hasattr(o, 'tolist') and not isinstance(o, (str, bytes)):   # numpy array or scalar
+        return json_safe(o.tolist())
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if o is None or isinstance(o, (str, int, float, bool)):
+        return o
+    return str(o)
+
+
 def write_json(path, res):
     """Write the figures to ``path`` when one was given (``--json FILE``)."""
     if path:
         with open(path, 'w') as fh:
-            json.dump(res, fh, indent=2)
+            json.dump(json_safe(res), fh, indent=2)
 
 
-def compile_cost(code, runs=(('cold (empty numba cache)', True), ('warm (cache filled)', False))):
-    """Wall seconds of a fresh interpreter running ``code`` (after the imports), first with an empty numba cache
-    (NUMBA_CACHE_DIR = a new temporary directory: every kernel compiles), then again with that cache filled.
-    Returns [(label, seconds)]; the import and interpreter start are in both."""
+def fresh_process_runs(argv, runs=('cold (empty numba cache)', 'warm (cache filled)'), timeout_s=1800):
+    """Run ``argv`` as fresh processes sharing one new, empty numba cache (NUMBA_CACHE_DIR = a temporary
+    directory): the first run compiles every kernel it calls, the next ones load them. Returns
+    [(label, wall seconds, stdout)]; the interpreter start and the imports are in every run."""
     import os
     import subprocess
-    import sys
     import tempfile
     import time
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = []
-    with tempfile.TemporaryDirectory() as cache:
+    with tempfile.TemporaryDirectory(prefix='bench_numba_') as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=root + os.pathsep + os.environ.get('PYTHONPATH', ''))
-        for label, _ in runs:
+        for label in runs:
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, '-c', code], env=env, check=True, capture_output=True)
-            out.append((label, time.perf_counter() - t0))
+            p = subprocess.run(argv, env=env, check=True, capture_output=True, text=True, timeout=timeout_s)
+            out.append((label, time.perf_counter() - t0, p.stdout))
     return out
+
+
+def compile_cost(code, runs=(('cold (empty numba cache)', True), ('warm (cache filled)', False))):
+    """Wall seconds of a fresh interpreter running ``code``, first with an empty numba cache, then with that
+    cache filled (``fresh_process_runs``). Returns [(label, seconds)]."""
+    import sys
+    return [(label, sec) for label, sec, _ in fresh_process_runs([sys.executable, '-c', code],
+                                                                 tuple(r[0] for r in runs))]
