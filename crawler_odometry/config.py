@@ -5,7 +5,7 @@ and the node, params/odometry.yaml holding the same values in ROS 2 format (node
 The configuration the core works with is the nested dict of that section (``contact``, ``stage1``, ``stage2``,
 ``stage3``, ``covariance``, ``adaptation``, ...). ``resolve`` accepts what callers have at hand: None (file values),
 the node's ``ros__parameters`` dict (with ``odometry``), or a (partial) ``odometry`` dict whose values win. Every
-value is checked against its spec (range, type); a bad one raises ``ConfigError`` naming the key, e.g.
+value is checked against its spec (range, type); a bad one raises ``crawler_msgs_py.params.ParameterError`` naming the key, e.g.
 ``parameter 'odometry.contact.enter_force_n' = -5: below the minimum 0.1``.
 
 There are no per-case profiles: the estimator selects its parameter set itself (``adaptation``, thesis sec.
@@ -14,14 +14,10 @@ There are no per-case profiles: the estimator selects its parameter set itself (
 import copy
 
 from crawler_description.paths import flatten, load_ros_params, param_file
-from crawler_msgs_py.params import Param, ParameterError
+from crawler_msgs_py.params import Param, ParameterError, deep_update, unflatten
 
 NODE_NAME = 'leg_odometry'
 PREFIX = 'odometry.'
-
-
-class ConfigError(ParameterError):
-    """A bad odometry parameter; the message names it."""
 
 
 def _p(name, default, description, lo=None, hi=None):
@@ -104,29 +100,9 @@ SPEC_BY_NAME = {s.name: s for s in SPECS}
 MODES = ('level', 'rough')
 
 
-def _nest(flat: dict) -> dict:
-    out = {}
-    for name, value in flat.items():
-        node = out
-        parts = name.split('.')
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-        node[parts[-1]] = copy.deepcopy(value)
-    return out
-
-
 def defaults() -> dict:
     """The spec defaults as the nested ``odometry`` dict."""
-    return _nest({s.name[len(PREFIX):]: s.default for s in SPECS})
-
-
-def deep_update(dst: dict, src: dict) -> dict:
-    for k, v in (src or {}).items():
-        if isinstance(v, dict) and isinstance(dst.get(k), dict):
-            deep_update(dst[k], v)
-        else:
-            dst[k] = copy.deepcopy(v)
-    return dst
+    return unflatten({s.name[len(PREFIX):]: copy.deepcopy(s.default) for s in SPECS})
 
 
 def load_file(path=None) -> dict:
@@ -150,14 +126,14 @@ def resolve(params=None) -> dict:
     if isinstance(params, dict):
         deep_update(cfg, params.get('odometry', {}) if 'odometry' in params else params)
     elif params is not None:
-        raise ConfigError(f'odometry params: expected a dict, got {type(params).__name__}')
+        raise ParameterError(f'odometry params: expected a dict, got {type(params).__name__}')
     return validate(cfg)
 
 
 def mode_config(cfg: dict, mode: str) -> dict:
     """The parameter set of ``mode``: the base values, with the ``adaptation.rough`` overrides for 'rough'."""
     if mode not in MODES:
-        raise ConfigError(f'odometry mode {mode!r}: expected one of {MODES}')
+        raise ParameterError(f'odometry mode {mode!r}: expected one of {MODES}')
     out = copy.deepcopy(cfg)
     if mode == 'rough':
         deep_update(out, cfg['adaptation']['rough'])
@@ -168,7 +144,7 @@ def get(cfg: dict, path: str):
     node = cfg
     for part in path.split('.'):
         if not isinstance(node, dict) or part not in node:
-            raise ConfigError(f"parameter '{PREFIX}{path}' missing")
+            raise ParameterError(f"parameter '{PREFIX}{path}' missing")
         node = node[part]
     return node
 
@@ -179,32 +155,29 @@ def validate(cfg: dict) -> dict:
     for name, value in flat.items():
         spec = SPEC_BY_NAME.get(name)
         if spec is None:
-            raise ConfigError(f'unknown parameter {name!r} (known: see crawler_odometry.config.SPECS)')
+            raise ParameterError('unknown parameter (known: see crawler_odometry.config.SPECS)', name)
         if isinstance(spec.default, bool):
             if not isinstance(value, bool):
-                raise ConfigError(f'parameter {name!r} = {value!r}: expected true or false')
-        elif isinstance(spec.default, (int, float, list)) and not isinstance(spec.default, bool):
+                raise ParameterError('expected true or false', name, value)
+        elif isinstance(spec.default, (int, float, list)):
             vals = value if isinstance(value, (list, tuple)) else [value]
             if isinstance(spec.default, list) != isinstance(value, (list, tuple)) or any(
                     isinstance(v, bool) or not isinstance(v, (int, float)) for v in vals):
-                raise ConfigError(f'parameter {name!r} = {value!r}: expected '
-                                  f'{"a list of numbers" if isinstance(spec.default, list) else "a number"}')
-        try:
-            spec.validate(value)
-        except ParameterError as e:
-            raise ConfigError(str(e)) from None
+                raise ParameterError(f'expected {"a list of numbers" if isinstance(spec.default, list) else "a number"}',
+                                     name, value)
+        spec.validate(value)
     for name in SPEC_BY_NAME:
         if name not in flat:
-            raise ConfigError(f'parameter {name!r} missing')
+            raise ParameterError('missing', name)
     for mode in MODES:
         m = cfg if mode == 'level' else deep_update(copy.deepcopy(cfg), cfg['adaptation']['rough'])
         if get(m, 'contact.stay_force_n') > get(m, 'contact.enter_force_n'):
             key = 'contact.stay_force_n' if mode == 'level' else 'adaptation.rough.contact.stay_force_n'
-            raise ConfigError(f"parameter '{PREFIX}{key}' = {get(m, 'contact.stay_force_n')}: must not exceed "
+            raise ParameterError(f"parameter '{PREFIX}{key}' = {get(m, 'contact.stay_force_n')}: must not exceed "
                               f"odometry.contact.enter_force_n (sec. 6.3.2: the entry threshold is the higher one)")
     for key in ('stage1.discard_threshold_m', 'adaptation.rough.stage1.discard_threshold_m'):
         if get(cfg, key) < get(cfg, 'stage1.slip_threshold_m'):
-            raise ConfigError(f"parameter '{PREFIX}{key}' = {get(cfg, key)}: must be >= stage1.slip_threshold_m")
+            raise ParameterError(f"parameter '{PREFIX}{key}' = {get(cfg, key)}: must be >= stage1.slip_threshold_m")
     if get(cfg, 'stage2.max_force_ratio') < get(cfg, 'stage2.min_force_ratio'):
-        raise ConfigError("parameter 'odometry.stage2.max_force_ratio' must be >= stage2.min_force_ratio")
+        raise ParameterError("parameter 'odometry.stage2.max_force_ratio' must be >= stage2.min_force_ratio")
     return cfg

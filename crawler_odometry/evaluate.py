@@ -111,7 +111,7 @@ def main(argv=None) -> int:
         if args.params:
             params = cfgmod.load_file(args.params)
         result = evaluate_log(log, out_dir=args.out, params=params, label=args.label or Path(args.input).name)
-    except (InputError, cfgmod.ConfigError, OSError) as e:
+    except (InputError, cfgmod.ParameterError, OSError) as e:
         print(f'crawler-odometry-eval: error: {e}', file=sys.stderr)
         return 2
     print(format_table(result))

@@ -56,7 +56,7 @@ def node_specs(file_params: dict = None) -> list:
     ]
     try:
         base = cfgmod.validate(cfgmod.base_config(file_params))
-    except cfgmod.ConfigError as e:
+    except cfgmod.ParameterError as e:
         raise ParameterError(f'params/odometry.yaml: {e}') from None
     for name, value in flatten(base, cfgmod.PREFIX).items():
         spec = cfgmod.SPEC_BY_NAME[name]
@@ -79,7 +79,7 @@ class LegOdometryNode(Node):
         model = declare_robot_model(self)
         try:
             self.odo = LegOdometry(model=model, params=self._estimator_params(self.p))
-        except cfgmod.ConfigError as e:
+        except cfgmod.ParameterError as e:
             raise ParameterError(str(e)) from None
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -128,8 +128,8 @@ class LegOdometryNode(Node):
             cfg = cfgmod.resolve(self._estimator_params(new))
             for spec_name in ('diagnostics_period_s', 'reject_log_period_s'):
                 if not (isinstance(new[spec_name], (int, float)) and new[spec_name] >= 0):
-                    raise cfgmod.ConfigError(f'parameter {spec_name!r} must be >= 0')
-        except cfgmod.ConfigError as e:
+                    raise cfgmod.ParameterError(f'parameter {spec_name!r} must be >= 0')
+        except cfgmod.ParameterError as e:
             return SetParametersResult(successful=False, reason=str(e))
         self.p = new
         self.odo.set_config(cfg)

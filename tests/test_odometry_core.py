@@ -197,7 +197,7 @@ def test_bad_parameters_are_rejected_naming_the_key():
                         ({'contact': {'enter_force_n': 1.0, 'stay_force_n': 2.0}}, 'stay_force_n'),
                         ({'stage1': {'no_such_key': 1.0}}, 'no_such_key'),
                         ({'adaptation': {'rough_hold_s': 'long'}}, 'rough_hold_s')):
-        with pytest.raises(cfgmod.ConfigError, match=key):
+        with pytest.raises(cfgmod.ParameterError, match=key):
             LegOdometry(params=params)
 
 

@@ -65,9 +65,9 @@ def test_load_weighting_keeps_ideal_walking_exact_and_is_validated():
     gt = Rotation.from_euler('z', R0.as_euler('ZYX')[0]).inv().apply(log['gt_position'][-1] - log['gt_position'][0])
     err = np.linalg.norm(e.stage1_position - gt)
     assert err < 1e-6, f'load weights must not bias a rigid foot cloud: stage 1 off by {err:.2e} m'
-    with pytest.raises(cfgmod.ConfigError, match='full_weight_force_n'):
+    with pytest.raises(cfgmod.ParameterError, match='full_weight_force_n'):
         LegOdometry(params={'stage1': {'full_weight_force_n': -1.0}})
-    with pytest.raises(cfgmod.ConfigError, match='support_force_n'):
+    with pytest.raises(cfgmod.ParameterError, match='support_force_n'):
         LegOdometry(params={'stage2': {'support_force_n': float('nan')}})
 
 
