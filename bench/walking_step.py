@@ -36,10 +36,10 @@ COMPILE_PROBE = ('from crawler_hw_sim.emulator import Emulator\n'
 
 def record(seconds):
     from crawler_hw_sim.emulator import Emulator
-    P = load_walking_params()
-    P.setdefault('commands', {})['timeout_s'] = 0.0
+    walking_params = load_walking_params()
+    walking_params.setdefault('commands', {})['timeout_s'] = 0.0
     emu = Emulator(terrain={'type': 'flat'})
-    wc = WalkingController(params=P)
+    wc = WalkingController(params=walking_params)
     s = emu.reset()
     wc.reset(s)
     wc.set_command(0.04, 0.0, 0.0)
@@ -56,10 +56,10 @@ def record(seconds):
 
 
 def replay(samples, overrides=None):
-    P = load_walking_params()
-    P.setdefault('commands', {})['timeout_s'] = 0.0
-    deep_update(P, overrides or {})
-    wc = WalkingController(params=P)
+    walking_params = load_walking_params()
+    walking_params.setdefault('commands', {})['timeout_s'] = 0.0
+    deep_update(walking_params, overrides or {})
+    wc = WalkingController(params=walking_params)
     wc.reset(samples[0])
     wc.set_command(0.04, 0.0, 0.0)
     dts = np.empty(len(samples))

@@ -107,10 +107,10 @@ def walking_on_emulator(vx):
     timeout; returns (emulator, controller, first sample)."""
     from crawler_hw_sim.emulator import Emulator
     from crawler_walking.controller import WalkingController, load_walking_params
-    P = load_walking_params()
-    P.setdefault('commands', {})['timeout_s'] = 0.0
+    walking_params = load_walking_params()
+    walking_params.setdefault('commands', {})['timeout_s'] = 0.0
     emu = Emulator(terrain={'type': 'flat'})
-    wc = WalkingController(params=P)
+    wc = WalkingController(params=walking_params)
     s = emu.reset()
     wc.reset(s)
     wc.set_command(vx, 0.0, 0.0)
