@@ -79,3 +79,14 @@ def compile_cost(code, runs=(('cold (empty numba cache)', True), ('warm (cache f
     import sys
     return [(label, sec) for label, sec, _ in fresh_process_runs([sys.executable, '-c', code],
                                                                  tuple(r[0] for r in runs))]
+
+
+def walking_controller_without_timeout(overrides=None):
+    """A WalkingController with the package parameters and no command timeout: a bench sets its command once and
+    holds it. ``overrides``: walking.yaml-shaped values that win."""
+    from crawler_msgs_py.params import deep_update
+    from crawler_walking.controller import WalkingController, load_walking_params
+    walking_params = load_walking_params()
+    walking_params.setdefault('commands', {})['timeout_s'] = 0.0
+    deep_update(walking_params, overrides or {})
+    return WalkingController(params=walking_params)

@@ -19,7 +19,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 if HERE not in sys.path:
     sys.path.insert(0, HERE)
-from benchlib import fresh_process_runs, load_row, print_table, write_json  # noqa: E402  (bench/ on sys.path)
+from benchlib import fresh_process_runs, load_row, print_table, walking_controller_without_timeout, write_json  # noqa: E402  (bench/ on sys.path)
 
 GROUPS = ('import', 'emulator', 'walking', 'odometry', 'gait_sim')
 
@@ -32,7 +32,6 @@ def probe():
 
     from crawler_hw_sim.emulator import Emulator
     from crawler_odometry.estimator import LegOdometry
-    from crawler_walking.controller import WalkingController, load_walking_params
     from crawler_walking.gait_sim import simulate
     t['import'] = time.perf_counter() - t0
     a = time.perf_counter()
@@ -40,9 +39,7 @@ def probe():
     sample = emu.reset()
     t['emulator'] = time.perf_counter() - a
     a = time.perf_counter()
-    P = load_walking_params()
-    P.setdefault('commands', {})['timeout_s'] = 0.0
-    wc = WalkingController(params=P)
+    wc = walking_controller_without_timeout()
     wc.reset(sample)
     wc.set_command(0.04, 0.0, 0.0)
     wc.step(sample)

@@ -23,7 +23,7 @@ ROOT = os.path.dirname(HERE)
 for p in (ROOT, HERE):
     if p not in sys.path:
         sys.path.insert(0, p)
-from benchlib import print_table, write_json  # noqa: E402  (bench/ is sys.path[0])
+from benchlib import print_table, walking_controller_without_timeout, write_json  # noqa: E402  (bench/ is sys.path[0])
 
 
 def raw_steps(n=2000, rounds=5, clock=time.perf_counter):
@@ -52,11 +52,8 @@ def batch_cores(sim_s=4.0, vx=0.04):
     """Emulator + WalkingController + LegOdometry in one loop: wall per sim second, and each core's share."""
     from crawler_hw_sim.emulator import Emulator
     from crawler_odometry.estimator import LegOdometry
-    from crawler_walking.controller import WalkingController, load_walking_params
-    P = load_walking_params()
-    P.setdefault('commands', {})['timeout_s'] = 0.0
     emu = Emulator(terrain={'type': 'flat'})
-    wc = WalkingController(params=P)
+    wc = walking_controller_without_timeout()
     odo = LegOdometry()
     s = emu.reset()
     wc.reset(s)

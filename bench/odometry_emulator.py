@@ -14,6 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchlib import walking_controller_without_timeout  # noqa: E402  (bench/ on sys.path)
+
 # name: (commands, duration_s, terrain, stiffness_factor)
 DIST_M = 1.6
 
@@ -42,11 +45,8 @@ def simulate(name, cmds, duration, terrain, stiffness_factor, out: Path, progres
     ``hw_params``: emulator parameter overrides (e.g. {'drive_stiffness_nm_per_rad': 0.0} = rigid drives)."""
     import math
     from crawler_hw_sim.emulator import Emulator
-    from crawler_walking.controller import WalkingController, load_walking_params
     emu = Emulator(terrain=dict(terrain), params=dict(hw_params or {}))
-    P = load_walking_params()
-    P.setdefault('commands', {})['timeout_s'] = 0.0
-    wc = WalkingController(params=P)
+    wc = walking_controller_without_timeout()
     sample = emu.reset()
     wc.reset(sample)
     n = int(round(duration / emu.dt_s))

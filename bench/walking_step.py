@@ -22,9 +22,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from benchlib import compile_cost  # noqa: E402
-from crawler_msgs_py.params import deep_update  # noqa: E402
-from crawler_walking.controller import WalkingController, load_walking_params  # noqa: E402
+from benchlib import compile_cost, walking_controller_without_timeout  # noqa: E402
 from graph_modes import raw_steps  # noqa: E402
 
 TARGET_US = 30.0
@@ -36,10 +34,8 @@ COMPILE_PROBE = ('from crawler_hw_sim.emulator import Emulator\n'
 
 def record(seconds):
     from crawler_hw_sim.emulator import Emulator
-    walking_params = load_walking_params()
-    walking_params.setdefault('commands', {})['timeout_s'] = 0.0
     emu = Emulator(terrain={'type': 'flat'})
-    wc = WalkingController(params=walking_params)
+    wc = walking_controller_without_timeout()
     s = emu.reset()
     wc.reset(s)
     wc.set_command(0.04, 0.0, 0.0)
@@ -56,10 +52,7 @@ def record(seconds):
 
 
 def replay(samples, overrides=None):
-    walking_params = load_walking_params()
-    walking_params.setdefault('commands', {})['timeout_s'] = 0.0
-    deep_update(walking_params, overrides or {})
-    wc = WalkingController(params=walking_params)
+    wc = walking_controller_without_timeout(overrides)
     wc.reset(samples[0])
     wc.set_command(0.04, 0.0, 0.0)
     dts = np.empty(len(samples))
