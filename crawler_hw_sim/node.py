@@ -17,6 +17,7 @@ import array
 import time
 
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -41,6 +42,7 @@ from .loop import PACED_SLOW_RTF, AnswerTracker, Loop, LoopIO, LoopStats, Thrott
 
 _LOOP_FIFO_PRIORITY = 10       # above node_utils.NODE_FIFO_PRIORITY (walking layer): the clock first
 STARTUP_DISCOVERY_S = 1.0      # wall time a starting hw_sim looks for a running emulator on the domain
+FLUSH_TIMEOUT_S = 0.5           # wall time the reliable streams get at exit to be acknowledged
 OTHER_EMULATOR_GRACE_S = 5.0   # wall time a newcomer emulator gets to refuse by itself before this one stops
 EXIT_SECOND_EMULATOR = 2
 
@@ -394,6 +396,13 @@ class HwSimNode(Node):
             self._direct_service = False
 
     def close(self):
+        """Before the node goes: let the reliable streams deliver what was published (a recorder that stops after
+        the emulator must get the last step's joint_states too, not only its clock), then end PyBullet."""
+        for pub in (self._js_pub, self._gt_pub):
+            try:
+                pub.wait_for_all_acked(Duration(seconds=FLUSH_TIMEOUT_S))
+            except Exception:   # the context is already gone (shutdown by another path): nothing to flush
+                pass
         self.emu.close()
 
 

@@ -34,16 +34,20 @@ def test_bringup_record_has_every_message_from_the_first_sample(ros_context, tmp
     proc = subprocess.Popen([sys.executable, '-m', 'crawler_bringup.bringup', '--record', str(bag)], cwd=ROOT,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines, ready = [], threading.Event()
+    # paced hw_sim steps only with the walking layer's answers: the recording runs once both are up (the walking
+    # layer's first start in a fresh venv loads its compiled kernels, seconds on a loaded machine)
+    up = set()
 
     def pump():
         for line in proc.stdout:
             lines.append(line)
-            if 'hw_sim ready' in line:
+            up.update(n for n in ('hw_sim ready', 'walking_layer ready') if n in line)
+            if len(up) == 2:
                 ready.set()
     th = threading.Thread(target=pump, daemon=True)
     th.start()
     try:
-        assert ready.wait(120), 'hw_sim never came up:\n' + ''.join(lines[-20:])
+        assert ready.wait(180), 'hw_sim and walking_layer never came up:\n' + ''.join(lines[-20:])
         time.sleep(3.0)
     finally:
         proc.send_signal(signal.SIGINT)
@@ -63,6 +67,12 @@ def test_bringup_record_has_every_message_from_the_first_sample(ros_context, tmp
         assert not len(gaps), f'{topic}: samples missing after {st[gaps[:5]]} ms'
     n = {t: len(st) for t, st in streams.items()}
     assert len(set(n.values())) == 1, f'hw_sim streams recorded unevenly (lost at the end?): {n}'
-    assert counts.get('/joint_commands', 0) >= n['/joint_states'] - 2, \
-        f'joint_commands {counts.get("/joint_commands")} for {n["/joint_states"]} samples'
+    # paced hw_sim holds the robot until the walking layer answers its first sample; from then on every sample
+    # gets its command, and the bag holds them all
+    from crawler_bringup.bag_common import read_messages
+    answered_ms = np.array([round(m.data[90] * 1000) for _, _, m in read_messages(bag, ['/joint_commands'])])
+    assert len(answered_ms), 'no joint_commands recorded'
+    since_first = int(np.sum(streams['/joint_states'] >= answered_ms.min()))
+    assert len(answered_ms) >= since_first - 2, \
+        f'joint_commands {len(answered_ms)} for {since_first} samples since the first answer ({answered_ms.min()} ms)'
     assert counts.get('/robot_description') == 1, f'robot_description not recorded: {counts}'
