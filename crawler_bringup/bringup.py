@@ -238,12 +238,15 @@ class ProcessGroup:
         return None
 
     def stop(self, grace_s: float = STOP_GRACE_S) -> Dict[str, int]:
-        """SIGINT to every live process, SIGTERM after ``grace_s``, SIGKILL after 2 x ``grace_s``. The recorder
-        last, once the others are gone: stopped together, it lost the last ~80 ms of some topics."""
+        """SIGINT to every live process, SIGTERM after ``grace_s``, SIGKILL after 2 x ``grace_s``. The emulator
+        first (no new samples, so the last one still gets its answer), the recorder last, once the others are
+        gone: stopped together, it lost the last ~80 ms of some topics."""
         with self._start_lock:
             self.stopping = True
+        first = [n for n in self.procs if n == HW_SIM_READY[0]]
         last = [n for n in self.procs if n == BAG_RECORD_READY[0]]
-        self._stop_live([n for n in self.procs if n not in last], grace_s)
+        self._stop_live(first, grace_s)
+        self._stop_live([n for n in self.procs if n not in first + last], grace_s)
         self._stop_live(last, grace_s)
         for t in self._threads:
             t.join(timeout=1.0)

@@ -631,3 +631,17 @@ class WalkingController:
         ev = list(self.events)
         self.events.clear()
         return ev
+
+
+def compile_kernels(model=None, params: Optional[dict] = None, steps: int = 3):
+    """Compile (or load from numba's cache) every kernel of the control step before the first real sample: a
+    throwaway controller walks a few steps on a standing sample. The first start of a fresh install compiles for
+    tens of seconds; a node that said "ready" and then spent that time on its first sample would hold the robot
+    (paced emulator) or miss every sample (realtime)."""
+    wc = WalkingController(model=model, params=params)
+    q = wc.model.nominal_joint_angles()
+    sample = JointSample(0.0, q, np.zeros_like(q), np.zeros_like(q))
+    wc.reset(sample)
+    wc.set_command(0.02, 0.0, 0.0)
+    for k in range(steps):
+        wc.step(JointSample(0.001 * (k + 1), q, np.zeros_like(q), np.zeros_like(q)))

@@ -35,7 +35,7 @@ from crawler_msgs_py.ros import (QOS_COMMAND, QOS_CONTROLLER, QOS_DEFAULT, QOS_L
                                  decode_twist, encode_envelope, encode_gait_state, encode_joint_command,
                                  make_diagnostics, s_to_stamp, stamp_to_s)
 
-from .controller import WalkingController, load_walking_params
+from .controller import WalkingController, compile_kernels, load_walking_params
 from .params_section import walking_specs
 
 _LOG_PERIOD_S = 2.0
@@ -82,6 +82,7 @@ class WalkingLayerNode(Node):
         params = unflatten(declare_and_validate(self, walking_specs(load_walking_params())))
         model = declare_robot_model(self)
         try:
+            compile_kernels(model=model, params=params)
             self.wc = WalkingController(model=model, params=params)
         except ValueError as e:     # the rules between parameters (e.g. contact.support_stay_n <= enter)
             if isinstance(e, ParameterError):
@@ -117,7 +118,7 @@ class WalkingLayerNode(Node):
         self.get_logger().info(
             f'walking_layer ready: safety value {int(self.wc.safety_value)}, reflexes '
             f'{"on" if any(self.wc.reflexes_configured) else "off"}, envelope '
-            f'{"loaded" if self.wc.envelope is not None else "missing (" + self.wc._envelope_error + ")"}')
+            f'{"loaded" if self.wc.envelope is not None else "missing (" + self.wc.envelope_error + ")"}')
 
     # ------------------------------------------------------------------ inputs
     def _decode(self, msg: JointState) -> JointSample:
