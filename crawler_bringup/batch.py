@@ -31,13 +31,15 @@ from pathlib import Path
 
 import numpy as np
 
+from crawler_odometry.metrics import json_safe
+
 from .closed_loop import event_queues, new_log, run_loop
 from .odometry_process import (ODOMETRY_BLOCK_STEPS, ODOMETRY_MODES, STREAMED, OdometryProcess,  # noqa: F401
                                choose_odometry_mode, concat_runs)
 from .scenario_file import (MAX_DURATION_S, SHORTHANDS, apply_overrides, check_scenario,  # noqa: F401
                             list_scenarios, load_scenario, parse_overrides, scenario_dir, scenario_walking_params)
 from .scenario_plots import plot_run
-from .scenario_summary import count_neighbour_overlaps, jsonable, summarize  # noqa: F401
+from .scenario_summary import count_neighbour_overlaps, summarize  # noqa: F401
 
 DEFAULT_DURATION_S = 30.0
 
@@ -100,11 +102,11 @@ def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=T
     elif evaluate:
         try:
             from crawler_odometry.evaluation import evaluate_log
-            summary['odometry'] = jsonable(evaluate_log(log, out_dir=str(out)))
+            summary['odometry'] = json_safe(evaluate_log(log, out_dir=str(out)))
         except Exception as e:      # the walking result stays valid; say why odometry is missing
             summary['odometry'] = {'error': f'{type(e).__name__}: {e}'}
     with open(out / 'summary.json', 'w') as f:
-        json.dump(jsonable(summary), f, indent=2)
+        json.dump(json_safe(summary), f, indent=2)
     if progress:
         print(f'[{name}] done: distance {summary["distance_m"]:.3f} m, fell {summary["fell"]}, '
               f'wall {wall:.1f} s ({duration / max(wall, 1e-9):.1f}x real time)', file=sys.stderr, flush=True)

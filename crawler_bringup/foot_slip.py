@@ -11,7 +11,9 @@ friction cone). This module measures that from the PyBullet ground truth the bat
 Per leg and per part of each stance phase, while the foot touches the ground: touch-down = ``window_s`` either side
 of the swing-to-stance switch (a foot that lands before its swing ends skids in), lift-off = ``window_s`` either
 side of the stance-to-swing switch (a foot dragged before it lifts), stance = the rest of the stance phase; the
-largest and mean horizontal foot speed (mm/s) and the slid distance (mm, summed over all stance phases).
+largest and mean horizontal foot speed (mm/s) and the slid distance (mm, summed over all stance phases). The
+slid length per sample is ``crawler_odometry.metrics.stance_slip`` (the stance-foot slip the odometry suite also
+reports) of the PyBullet foot velocity times the step.
 
 A foot "really stands" when it touches the ground and its horizontal speed is below ``stand_speed_mps``. The real
 margin is ``crawler_walking.stability.stability_margin`` (sec. 4.2, Fig. 4.7; COM = body origin, massless legs of
@@ -20,6 +22,8 @@ the phase margin is the same with the feet the walking layer holds in stance. Le
 intervals, e.g. the 5 s after a leg-loss or recovery message) are left out of the real-margin figures.
 """
 import numpy as np
+
+from crawler_odometry.metrics import stance_slip
 
 WINDOW_S = 0.05            # touch-down / lift-off part of a stance phase
 STAND_SPEED_MPS = 0.02     # a touching foot slower than this stands (the body moves at 10-60 mm/s)
@@ -39,13 +43,22 @@ def _stats(speed, dt):
             'slid_mm': float(1e3 * speed.sum() * dt)}
 
 
+def touching_speed(log):
+    """(horizontal speed (N, 6) in m/s of the feet touching the ground (0 elsewhere), touching (N, 6) bool, dt)."""
+    t = np.asarray(log['t'], float)
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1e-3
+    touching = np.asarray(log['contact_gt']) > 0.5
+    s = stance_slip(np.asarray(log['foot_velocity'], float) * dt, touching, horizontal=True)
+    return s['leg_step_m'] / dt, touching, dt
+
+
 def real_margin(log, stand_speed_mps=STAND_SPEED_MPS):
     """(margin_real (N,), margin_phase (N,)) in m: body origin in the support polygon of the feet that really
     stand / of the feet in stance phase (horizontal projection)."""
     from crawler_walking.stability import stability_margin
     fp = np.asarray(log['foot_position'], float)
-    hspeed = np.linalg.norm(np.asarray(log['foot_velocity'], float)[..., :2], axis=-1)
-    standing = (np.asarray(log['contact_gt']) > 0.5) & (hspeed < stand_speed_mps)
+    hspeed, touching, _ = touching_speed(log)
+    standing = touching & (hspeed < stand_speed_mps)
     com = np.asarray(log['gt_position'], float)[:, :2]
     m_real, _ = stability_margin(fp[..., :2], standing, com)
     m_phase, _ = stability_margin(fp[..., :2], np.asarray(log['phase']) == STANCE, com)
@@ -59,10 +72,8 @@ def summarize_slip(log, exclude=(), window_s=WINDOW_S, stand_speed_mps=STAND_SPE
     if 'foot_velocity' not in log or len(log['t']) < 2:
         return {}
     t = np.asarray(log['t'], float)
-    dt = float(np.median(np.diff(t)))
+    hspeed, touching, dt = touching_speed(log)      # (N, 6)
     w = max(1, int(round(window_s / dt)))
-    hspeed = np.linalg.norm(np.asarray(log['foot_velocity'], float)[..., :2], axis=-1)     # (N, 6)
-    touching = np.asarray(log['contact_gt']) > 0.5
     phase = np.asarray(log['phase'])
     legs = {}
     for i, leg in enumerate(LEGS):

@@ -5,7 +5,7 @@ import time
 
 import numpy as np
 
-from .scenario_summary import jsonable
+from crawler_odometry.metrics import json_safe
 
 ODOMETRY_MODES = ('auto', 'process', 'inline')
 ODOMETRY_BLOCK_STEPS = 250          # joint samples per message to the odometry process
@@ -71,7 +71,7 @@ def _odometry_process_main(blocks, results):
                 for key in STREAMED:
                     log[key] = np.concatenate([b[key] for b in streamed])
                 run = concat_runs(parts)
-                results.put(('ok', jsonable(_evaluate_with_run(log, run, out_dir))))
+                results.put(('ok', json_safe(_evaluate_with_run(log, run, out_dir))))
                 return
             else:
                 return                      # 'stop': the run was abandoned

@@ -4,26 +4,9 @@ import math
 
 import numpy as np
 
-
 from crawler_walking.gait_kernel import count_neighbour_overlaps  # noqa: F401  (re-exported)
 
 from .closed_loop import rpy_deg, timeline
-
-
-def jsonable(o):
-    if isinstance(o, dict):
-        return {str(k): jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [jsonable(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return jsonable(o.tolist())
-    if isinstance(o, (np.bool_, bool)):
-        return bool(o)
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating, float)):
-        return float(o) if math.isfinite(o) else None
-    return o
 
 
 def interval_stats(t, rpy, yaw_unwrapped, t_a, t_b):

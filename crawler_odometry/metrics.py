@@ -163,6 +163,30 @@ def segment_errors(t, p_est, R_est: Rotation, p_gt, R_gt: Rotation, t0=None, t1=
 
 
 # --------------------------------------------------------------------------- ground-truth foot slip
+def stance_slip(step_m, counted, load=None, horizontal=False) -> dict:
+    """The slip of the stance feet from their world motion: the one implementation behind the suite's slip
+    floor (``foot_slip``) and the scenario summary's per-leg slip (``crawler_bringup.foot_slip``).
+
+    ``step_m`` (N, 6, 3): world displacement of each foot point from sample k-1 to k; ``counted`` (N, 6): the foot
+    stands on the ground at k (non-finite steps never count); ``load`` (N, 6): support forces weighting the mean
+    (None: equal weights); ``horizontal``: only the x, y parts count (sliding along the ground).
+    -> {'leg_step_m': (N, 6) slid length of each counted foot per sample (0 elsewhere), 'counted': (N, 6),
+    'cum': (N, 3) cumulative (load-weighted) mean step of the counted feet, 'total': (N,) cumulative length of
+    that mean step, 'per_leg_m': (6,) slip path of each leg weighted by its share of the load}."""
+    step = np.array(step_m, float)
+    if horizontal:
+        step[..., 2] = 0.0
+    counted = np.asarray(counted, bool) & np.isfinite(step).all(-1)
+    step = np.where(counted[..., None], step, 0.0)
+    w = counted * (1.0 if load is None else np.clip(np.nan_to_num(np.asarray(load, float)), 0.0, None))
+    w_sum = w.sum(axis=1, keepdims=True)
+    w = np.divide(w, w_sum, out=np.zeros_like(w), where=w_sum > 0.0)
+    mean = np.einsum('nl,nld->nd', w, step)
+    length = np.linalg.norm(step, axis=-1)
+    return {'leg_step_m': length, 'counted': counted, 'cum': np.cumsum(mean, axis=0),
+            'total': np.cumsum(np.linalg.norm(mean, axis=1)), 'per_leg_m': (w * length).sum(axis=0)}
+
+
 def foot_slip(log, model=None, drive_stiffness_nm_per_rad=None, radius_m=None) -> dict:
     """Ground-truth slip of the stance feet: per sample, the load-weighted mean world displacement of the material
     contact points of the feet in ground contact (``contact_gt``) at both samples -> {'cum': (N, 3) cumulative
@@ -193,42 +217,28 @@ def foot_slip(log, model=None, drive_stiffness_nm_per_rad=None, radius_m=None) -
     contact = np.asarray(log['contact_gt']) > 0.5
     kern = LegKernel(model, None)
     radius = float(model.params.get('foot_radius_m', 0.0)) if radius_m is None else float(radius_m)
-    cum = np.zeros((n, 3))
-    cum_c = np.zeros((n, 3))
-    total = np.zeros(n)
-    per_leg = np.zeros(6)
+    step = np.full((n, 6, 3), np.nan)          # material contact point: from k-1 (centre) to k (rolled back)
+    step_c = np.full((n, 6, 3), np.nan)        # sphere centre
+    load = np.zeros((n, 6))
     prev_world = None
-    acc = np.zeros(3)
-    acc_c = np.zeros(3)
-    tot = 0.0
     for k in range(n):
         ql = q[k].tolist()
         up = Rm[k][2].tolist()
         feet, forces, shift = kern.compute(ql, tau[k].tolist(), None, q[k - 1].tolist() if k else None,
                                            up if k else None, radius)
         feet = np.asarray(feet)
-        if shift is not None:
-            feet_now = feet + np.asarray(shift)      # the material point that touched the ground at k-1
-        else:
-            feet_now = feet
-        world_now = p[k] + feet_now @ Rm[k].T
+        feet_now = feet + np.asarray(shift) if shift is not None else feet   # the point that touched at k-1
+        centre = p[k] + feet @ Rm[k].T
         if prev_world is not None:
-            fz = np.nan_to_num(np.asarray(forces)[:, 2], nan=0.0).clip(min=0.0)
-            both = contact[k] & contact[k - 1] & np.isfinite(world_now).all(1) & np.isfinite(prev_world).all(1)
-            w = np.where(both & (fz > SLIP_MIN_FORCE_N), fz, 0.0)
-            if w.sum() > 0.0:
-                w = w / w.sum()
-                dd = np.nan_to_num(world_now - prev_world)
-                m = w @ dd
-                acc = acc + m
-                acc_c = acc_c + w @ np.nan_to_num(p[k] + feet @ Rm[k].T - prev_world)
-                tot += float(np.linalg.norm(m))
-                per_leg += w * np.linalg.norm(dd, axis=1)
-        cum[k] = acc
-        cum_c[k] = acc_c
-        total[k] = tot
-        prev_world = p[k] + feet @ Rm[k].T
-    return {'cum': cum, 'cum_centre': cum_c, 'total': total, 'per_leg_m': per_leg}
+            step[k] = p[k] + feet_now @ Rm[k].T - prev_world
+            step_c[k] = centre - prev_world
+            load[k] = np.nan_to_num(np.asarray(forces)[:, 2], nan=0.0)
+        prev_world = centre
+    counted = contact & np.r_[np.zeros((1, 6), bool), contact[:-1]] & (load > SLIP_MIN_FORCE_N)
+    material = stance_slip(step, counted, load)
+    centre = stance_slip(step_c, counted & np.isfinite(step).all(-1), load)
+    return {'cum': material['cum'], 'cum_centre': centre['cum'], 'total': material['total'],
+            'per_leg_m': material['per_leg_m']}
 
 
 # --------------------------------------------------------------------------- a whole course
