@@ -12,8 +12,8 @@ commands, safety value, leg-loss reports, emulator faults) and writes to ``out_d
   gt_quaternion_xyzw (N, 4), phase (N, 6), cmd (N, 3), contact_gt (N, 6), contact_est (N, 6), reflex (N, 6, 3);
 * ``gait.png`` (gait diagram + attitude) and ``trajectory.png`` (xy path, height).
 
-The odometry only consumes joint samples, so with ``odometry_mode='process'`` it runs in a second process
-(``OdometryProcess``) fed blocks of ``ODOMETRY_BLOCK_STEPS`` samples while the emulator and the walking layer
+The odometry only consumes joint samples and the walking layer's gait state, so with ``odometry_mode='process'``
+it runs in a second process (``OdometryProcess``) fed blocks of ``ODOMETRY_BLOCK_STEPS`` samples while the emulator and the walking layer
 step: with a free core the evaluation then costs little more than its last block. ``odometry_mode='inline'``
 evaluates the finished log in this process; the default 'auto' takes 'process' only when a core is free
 (``choose_odometry_mode``). All give the same summary and files

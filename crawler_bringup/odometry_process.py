@@ -1,6 +1,6 @@
-"""The leg odometry evaluation of a batch run in a second process: fed blocks of joint samples while the emulator
-and the walking layer step (2 cores), with the same result as ``evaluate_log`` on the whole log afterwards
-(tests/test_batch_parallel.py)."""
+"""The leg odometry evaluation of a batch run in a second process: fed blocks of joint samples and of the walking
+layer's gait state while the emulator and the walking layer step (2 cores), with the same result as
+``evaluate_log`` on the whole log afterwards (tests/test_batch_parallel.py)."""
 import time
 
 import numpy as np
@@ -9,7 +9,9 @@ from crawler_odometry.metrics import json_safe
 
 ODOMETRY_MODES = ('auto', 'process', 'inline')
 ODOMETRY_BLOCK_STEPS = 250          # joint samples per message to the odometry process
-STREAMED = ('t', 'position', 'velocity', 'effort')     # what the estimator consumes, sent while the loop runs
+# what the estimator consumes, sent while the loop runs: joint states and the columns of the walking layer's
+# gait state (``crawler_odometry.evaluation.gait_state_rows``: phase, reflex flags, contact, applied command)
+STREAMED = ('t', 'position', 'velocity', 'effort', 'phase', 'reflex', 'contact_est', 'cmd')
 
 
 def concat_runs(parts):
@@ -50,25 +52,27 @@ def _preload_plotting():
 
 
 def _odometry_process_main(blocks, results):
-    """Entry point of the odometry process: ('block', {t, position, velocity, effort}) messages are run
-    through one LegOdometry as they arrive; ('finish', rest of the log, out_dir) evaluates and answers."""
+    """Entry point of the odometry process: ('block', {STREAMED columns}) messages are run through one LegOdometry
+    as they arrive, the gait state replayed at the walking node's publishing rate over the block boundaries as in
+    one pass (``GaitStateReplay``); ('finish', rest of the log, out_dir) evaluates and answers."""
     try:
         from crawler_odometry.estimator import LegOdometry
-        from crawler_odometry.evaluation import run_estimator
+        from crawler_odometry.evaluation import GaitStateReplay, run_estimator
         odo = LegOdometry()
+        replay = GaitStateReplay()
         _preload_plotting()
         parts, streamed = [], []
         while True:
             msg = blocks.get()
             if msg[0] == 'block':
-                parts.append(run_estimator(msg[1], odometry=odo))
+                parts.append(run_estimator(msg[1], odometry=odo, replay=replay))
                 streamed.append(msg[1])
             elif msg[0] == 'finish':
                 _, rest, out_dir = msg
                 log = dict(rest)
                 if not streamed:
                     raise ValueError('empty log: no joint samples to evaluate')
-                for key in STREAMED:
+                for key in streamed[0]:
                     log[key] = np.concatenate([b[key] for b in streamed])
                 run = concat_runs(parts)
                 results.put(('ok', json_safe(_evaluate_with_run(log, run, out_dir))))
@@ -95,7 +99,7 @@ def choose_odometry_mode() -> str:
 
 class OdometryProcess:
     """The leg odometry evaluation of a batch run in a second process (2 cores: it runs while the emulator
-    and the walking layer step). The odometry only consumes joint samples, so it is fed blocks of
+    and the walking layer step). The odometry only consumes joint samples and the gait state, so it is fed blocks of
     ``block_steps`` samples through a queue (no per-step message, sending never blocks the loop) and gives
     the same result as ``evaluate_log`` on the whole log afterwards (tests/test_batch_parallel.py)."""
 
@@ -122,7 +126,7 @@ class OdometryProcess:
 
     def _send(self, upto):
         a, lg = self._sent, self._log
-        self._blocks.put(('block', {k: lg[k][a:upto].copy() for k in STREAMED}))
+        self._blocks.put(('block', {k: lg[k][a:upto].copy() for k in STREAMED if k in lg}))
         self._sent = upto
 
     def finish(self, out_dir):

@@ -51,11 +51,32 @@ def gait_state_rows(log) -> np.ndarray:
     return out
 
 
-def run_estimator(log, params=None, model=None, odometry: LegOdometry = None, gait_state=True) -> dict:
+class GaitStateReplay:
+    """The walking node's ``gait_state`` publisher replayed from log rows: every ``GAIT_STATE_PERIOD_S`` the row of
+    the sample before, handed to the estimator before the next joint sample (as the node receives it). It carries
+    its schedule across calls, so a log fed in blocks (the batch runner's odometry process) gets the same
+    messages at the same samples as one pass over the whole log."""
+
+    def __init__(self, period_s=GAIT_STATE_PERIOD_S):
+        self.period_s = float(period_s)
+        self.next_s = -math.inf
+        self.previous = None        # (t, row) of the last sample seen
+
+    def before(self, odo: LegOdometry, t_s, row):
+        """Called before the joint sample at ``t_s`` (its gait row ``row``) is fed to ``odo``."""
+        if self.previous is not None and self.previous[0] >= self.next_s:
+            odo.set_gait_state(self.previous[1])
+            self.next_s = self.previous[0] + self.period_s - 1e-9
+        self.previous = (t_s, row)
+
+
+def run_estimator(log, params=None, model=None, odometry: LegOdometry = None, gait_state=True,
+                  replay: GaitStateReplay = None) -> dict:
     """Feed every joint-state sample of ``log`` to the estimator; -> arrays of both stages (N rows).
 
     ``gait_state``: also replay the walking layer's gait state of the log (``gait_state_rows``) every
-    ``GAIT_STATE_PERIOD_S``, the last one published before each sample, as the node receives it."""
+    ``GAIT_STATE_PERIOD_S``, the last one published before each sample, as the node receives it; ``replay``: the
+    schedule of that replay kept over consecutive calls with the same ``odometry`` (a log fed in blocks)."""
     odo = odometry or LegOdometry(model=model, params=params)
     t = np.asarray(log['t'], float)
     q = np.asarray(log['position'], float).reshape(len(t), 6, 3)
@@ -71,12 +92,12 @@ def run_estimator(log, params=None, model=None, odometry: LegOdometry = None, ga
     out['pos_std'] = np.zeros(n)
     out['mode'] = np.zeros(n, '<U5')
     gait = gait_state_rows(log) if gait_state else None
-    next_gait = -math.inf
+    if gait is not None and replay is None:
+        replay = GaitStateReplay()
     start = time.perf_counter()
     for k in range(n):
-        if gait is not None and k > 0 and t[k - 1] >= next_gait:
-            odo.set_gait_state(gait[k - 1])
-            next_gait = t[k - 1] + GAIT_STATE_PERIOD_S - 1e-9
+        if gait is not None:
+            replay.before(odo, float(t[k]), gait[k])
         e = odo.update(JointSample(float(t[k]), q[k], vel[k], tau[k]))
         out['fused_position'][k] = e.position
         out['fused_quat'][k] = e.quaternion_xyzw

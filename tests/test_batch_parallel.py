@@ -68,16 +68,19 @@ def test_log_is_complete_in_both_modes(runs):
 
 
 def test_estimator_fed_in_blocks_equals_one_pass(runs):
-    """The block protocol itself: uneven blocks through one LegOdometry, joined, equal one run_estimator pass."""
+    """The block protocol itself: uneven blocks through one LegOdometry (and one gait-state replay schedule),
+    joined, equal one run_estimator pass."""
     from crawler_bringup.odometry_process import STREAMED, concat_runs
     from crawler_odometry.estimator import LegOdometry
-    from crawler_odometry.evaluation import run_estimator
+    from crawler_odometry.evaluation import GaitStateReplay, run_estimator
     d, _ = runs['inline']
     log = {k: v[:1200] for k, v in np.load(d / 'log.npz').items() if k in STREAMED}
     whole = run_estimator(log)
-    odo = LegOdometry()
+    assert {'phase', 'reflex'} <= set(log), 'the gait state columns must be streamed'
+    odo, replay = LegOdometry(), GaitStateReplay()
     edges = [0, 1, 250, 251, 700, 1200]
-    parts = [run_estimator({k: v[a:b] for k, v in log.items()}, odometry=odo) for a, b in zip(edges, edges[1:])]
+    parts = [run_estimator({k: v[a:b] for k, v in log.items()}, odometry=odo, replay=replay)
+             for a, b in zip(edges, edges[1:])]
     joined = concat_runs(parts)
     assert set(joined) == set(whole), f'keys differ: {set(joined) ^ set(whole)}'
     for k, v in whole.items():
@@ -88,6 +91,27 @@ def test_estimator_fed_in_blocks_equals_one_pass(runs):
                 f'{k} differs when the estimator is fed in blocks'
         else:
             assert joined[k] == v, f'{k}: {joined[k]!r} != {v!r}'
+
+
+def test_in_loop_odometry_gets_the_gait_state_and_equals_the_offline_evaluation(tmp_path):
+    """A leg lost early (the estimator adapts to it from the gait state): the estimate the odometry process computes
+    while the loop runs equals the offline evaluation of the same log (what the suite and the node compute: joint
+    states plus the gait state at the walking node's publishing rate), and differs from joint states alone."""
+    from crawler_bringup.batch import load_scenario, run_scenario
+    from crawler_odometry.evaluation import evaluate_log, run_estimator
+    from crawler_odometry.metrics import json_safe
+    sc = load_scenario('leg_loss_L2')
+    sc['leg_loss'] = [{'t_s': 0.5, 'lost': ['R2']}]
+    s = run_scenario(sc, tmp_path / 'run', overrides={'duration_s': 3.0}, progress=False, plots=False,
+                     odometry_mode='process')
+    assert 'error' not in s['odometry'], f'odometry process failed: {s["odometry"]}'
+    log = dict(np.load(tmp_path / 'run' / 'log.npz'))
+    offline = json_safe(evaluate_log(log, out_dir=str(tmp_path / 'offline')))
+    diff = _differences(s['odometry'], offline)
+    assert not diff, 'in-loop odometry differs from the offline evaluation:\n' + '\n'.join(diff[:20])
+    with_gait = run_estimator(log)['fused_position']
+    joints_only = run_estimator(log, gait_state=False)['fused_position']
+    assert np.abs(with_gait - joints_only).max() > 1e-4, 'the gait state must matter here, else the test proves nothing'
 
 
 def test_unknown_odometry_mode_is_refused(tmp_path):
