@@ -60,7 +60,8 @@ FAMILIES = {
                  'duration_s': 32.0},
     'limp_leg': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.020, 0.035),
                  'limp_leg': ['L1', 'L2', 'L3', 'R1', 'R2', 'R3'], 'fault_s': 5.0, 'duration_s': 20.0},
-    'fig_6_12': {'kind': 'fig_6_12', 'speed_mps': (0.025, 0.035), 'duration_s': 40.0},
+    # duration: the scenario fig6_12_course's timeline stretched to the drawn speed (_fig_6_12_course)
+    'fig_6_12': {'kind': 'fig_6_12', 'speed_mps': (0.030, 0.040), 'duration_s': None},
 }
 
 
@@ -80,13 +81,28 @@ def _draw(rng, spec):
 
 
 def _fig_6_12_course(v):
-    """The uphill course of Fig. 6.12 as far as one terrain piece expresses it: a 15 deg slope up, walked
-    forward, then sideways, then a 90 deg turn and forward again on the slope (the thesis' plateau, 5 cm edge
-    and second slope need a composite terrain the emulator does not have)."""
-    t_side = 14.0
-    return ({'type': 'slope', 'angle_deg': 15.0, 'distance_m': 0.20},
-            [{'t_s': 0.0, 'vx_mps': v}, {'t_s': t_side, 'vy_mps': v}, {'t_s': t_side + 8.0, 'wz_dps': 10.0},
-             {'t_s': t_side + 17.0, 'vx_mps': v}])
+    """The uphill course of Fig. 6.12 (sec. 6.3.5): the terrain and timeline of the scenario ``fig6_12_course``
+    (15 deg slope up, sideways and a 90 deg left turn on the plateau, the 5 cm edge down, the second 15 deg slope),
+    walked at the drawn forward speed ``v``: the translation phases scaled to ``v`` (sideways in the scenario's
+    proportion) and stretched so the robot covers the same ground, the turn on the spot unchanged.
+    -> (terrain, commands, duration_s)."""
+    from crawler_bringup.closed_loop import timeline
+    from crawler_bringup.scenario_file import load_scenario
+    sc = load_scenario('fig6_12_course')
+    cmds = timeline(sc['commands'])
+    v_file = max(math.hypot(c.get('vx_mps', 0.0), c.get('vy_mps', 0.0)) for c in cmds)
+    stretch = v_file / v
+    out, t_s = [], 0.0
+    for c, c_next in zip(cmds, cmds[1:] + [None]):
+        t_end = float(c_next['t_s']) if c_next else float(sc['duration_s'])
+        translating = bool(c.get('vx_mps') or c.get('vy_mps'))
+        new = {'t_s': round(t_s, 2)}
+        for k in ('vx_mps', 'vy_mps', 'wz_dps'):
+            if c.get(k):
+                new[k] = c[k] / stretch if k.endswith('mps') else c[k]
+        out.append(new)
+        t_s += (t_end - float(c['t_s'])) * (stretch if translating else 1.0)
+    return dict(sc['terrain']), out, round(t_s, 1)
 
 
 def make_course(family: str, seed: int) -> dict:
@@ -120,7 +136,7 @@ def make_course(family: str, seed: int) -> dict:
     elif kind == 'curve':
         cmds = [{'t_s': 0.0}, {'t_s': start, 'vx_mps': v, 'wz_dps': s * d['yaw_rate_dps']}]
     elif kind == 'fig_6_12':
-        terrain, cmds = _fig_6_12_course(v)
+        terrain, cmds, d['duration_s'] = _fig_6_12_course(v)
     else:
         raise ValueError(f'course family {family!r}: unknown kind {kind!r}')
     for c in cmds:
@@ -159,6 +175,8 @@ def describe(sc) -> str:
         parts[0] = f'slope {t["angle_deg"]:+.1f} deg'
     elif t['type'] == 'step':
         parts[0] = f'step {100 * t["height_m"]:+.1f} cm, face {t.get("face_angle_deg", 90):g} deg'
+    elif t['type'] == 'fig6_12_course':
+        parts[0] = f'Fig. 6.12 course ({t["angle_deg"]:g} deg slopes, {100 * t["height_m"]:+.0f} cm edge)'
     elif t['type'] == 'gravel':
         parts[0] = f'gravel +-{1000 * t["amplitude_m"]:.0f} mm / {100 * t["cell_size_m"]:.1f} cm, seed {t["seed"]}'
     c = [x for x in sc['commands'] if len(x) > 1]

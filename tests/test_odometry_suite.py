@@ -112,6 +112,27 @@ def test_the_suite_has_both_halves_of_every_family_and_covers_the_issue():
     assert {c['course']['drawn'].get('lost_leg') for c in cs} - {None}, 'leg-loss courses'
 
 
+def test_the_fig_6_12_courses_walk_the_real_course_at_their_drawn_speed():
+    """Both halves on the scenario's Fig. 6.12 terrain (slope, plateau, 5 cm edge, second slope), at different
+    drawn speeds, each covering the ground of the scenario's timeline (the same turn, the same distances)."""
+    from crawler_bringup import odometry_suite as su
+    from crawler_bringup.scenario_file import load_scenario
+
+    def ground(cmds, duration_s):
+        ends = [c['t_s'] for c in cmds[1:]] + [duration_s]
+        return [(math.hypot(c.get('vx_mps', 0.0), c.get('vy_mps', 0.0)) * (b - c['t_s']),
+                 c.get('wz_dps', 0.0) * (b - c['t_s'])) for c, b in zip(cmds, ends)]
+    ref = load_scenario('fig6_12_course')
+    expected = ground(ref['commands'], ref['duration_s'])
+    fig = [c for c in su.courses() if c['course']['family'] == 'fig_6_12']
+    assert [c['terrain'] for c in fig] == [ref['terrain']] * 2, 'the Fig. 6.12 courses need the real terrain'
+    assert fig[0]['course']['drawn']['speed_mps'] != fig[1]['course']['drawn']['speed_mps'], 'drawn per half'
+    for c in fig:
+        got = ground(c['commands'], c['duration_s'])
+        assert np.allclose(np.array(got)[:, 0], np.array(expected)[:, 0], atol=5e-3), f'{c["name"]}: {got} (m)'
+        assert np.allclose(np.array(got)[:, 1], np.array(expected)[:, 1], atol=0.5), f'{c["name"]}: {got} (deg)'
+
+
 @pytest.mark.parametrize('family,duration_s', [('flat_fast', 8.0), ('turn_spot', 7.0)])
 def test_a_short_course_of_the_suite_meets_its_bounds(tmp_path, family, duration_s):
     """Two short courses through the closed loop (emulator + walking layer), the odometry as in the node."""
