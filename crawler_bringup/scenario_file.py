@@ -17,7 +17,8 @@ SHORTHANDS = ('reflexes', 'safety_value', 'cog_shift', 'stiffness_factor', 'dura
 REFLEXES = ('stretch', 'search', 'elevator')
 # top-level keys of a scenario file: description, timeline, parameter sections, checks
 SCENARIO_KEYS = ('name', 'description', 'thesis', 'duration_s', 'terrain', 'commands', 'leg_loss', 'faults',
-                 'safety_events', 'walking', 'hw_sim', 'odometry', 'reflexes', 'safety_value', 'expect', 'variants')
+                 'safety_events', 'walking', 'hw_sim', 'odometry', 'reflexes', 'safety_value', 'expect', 'variants',
+                 'joint_stiffness_factor')
 _TIMELINE = ('commands', 'leg_loss', 'faults', 'safety_events')
 
 
@@ -58,6 +59,8 @@ def check_scenario(sc: dict, source: str = 'scenario') -> dict:
         _duration(sc['duration_s'], source)
     if 'safety_value' in sc:
         _safety_value(sc['safety_value'], source)
+    if 'joint_stiffness_factor' in sc:
+        _stiffness_factor(sc['joint_stiffness_factor'], source)
     if 'reflexes' in sc:
         _reflexes(sc['reflexes'], source)
     for section, schema in (('walking', _walking_schema()), ('hw_sim', _hw_sim_schema())):
@@ -94,6 +97,13 @@ def _duration(value, source):
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= MAX_DURATION_S:
         raise ParameterError(f'expected a number of seconds in (0, {MAX_DURATION_S:g}] (the log is '
                              'preallocated in memory)', 'duration_s', value, source)
+    return float(value)
+
+
+def _stiffness_factor(value, source):
+    # scales every commanded joint stiffness (closed_loop.run_loop): ch. 6's medium and doubled settings
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 10:
+        raise ParameterError('expected a factor in (0, 10]', 'joint_stiffness_factor', value, source)
     return float(value)
 
 

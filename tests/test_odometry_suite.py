@@ -112,6 +112,13 @@ def test_the_suite_has_both_halves_of_every_family_and_covers_the_issue():
     assert {c['course']['drawn'].get('lost_leg') for c in cs} - {None}, 'leg-loss courses'
 
 
+def test_every_course_is_a_valid_scenario():
+    from crawler_bringup import odometry_suite as su
+    from crawler_bringup.scenario_file import check_scenario
+    for c in su.courses():
+        check_scenario({k: v for k, v in c.items() if k != 'course'}, c['name'])     # raises naming the key
+
+
 def test_the_fig_6_12_courses_walk_the_real_course_at_their_drawn_speed():
     """Both halves on the scenario's Fig. 6.12 terrain (slope, plateau, 5 cm edge, second slope), at different
     drawn speeds, each covering the ground of the scenario's timeline (the same turn, the same distances)."""
