@@ -31,7 +31,7 @@ QOS_SENSOR_PUB = qos_stream(100)       # joint_states / ground_truth publisher (
 QOS_CONTROLLER = qos_stream(10)        # walking layer reading joint_states, emulator reading commands
 QOS_ESTIMATOR = qos_stream(2000)       # odometry and bag recorder: every sample
 QOS_COMMAND = qos_stream(100)        # 1 kHz command stream: a lagging recorder must not lose any
-QOS_CLOCK_PUB = qos_stream(100)        # like joint_states: a recorder lagging 10 ms must not lose /clock samples
+QOS_CLOCK_PUB = qos_stream(1000)       # 1 s of /clock: a recorder lagging under load must not lose samples
 QOS_DEFAULT = qos_stream(10)
 QOS_LATCHED = qos_latched()
 # what `ros2 topic pub` and most nodes offer (reliable, volatile); a subscription asking for transient-local never
