@@ -255,11 +255,11 @@ def _job(args):
 def run_suite(out, jobs=2, reuse=False, only=None, params=None, seed=0, simulate=True, progress=True,
               evaluate=True) -> list:
     from multiprocessing import get_context
-    cs = [c for c in courses(seed) if not only or c['name'] in only or c['course']['family'] in only]
+    selected = [c for c in courses(seed) if not only or c['name'] in only or c['course']['family'] in only]
     # the families with targets first (a run cut short still covers them), longest first within a rank
     rank = {f: i for i, f in enumerate(RUN_ORDER)}
-    cs.sort(key=lambda c: (rank.get(c['course']['family'], len(rank)), -c['duration_s']))
-    args = [(c, str(out), reuse, params, simulate, evaluate) for c in cs]
+    selected.sort(key=lambda c: (rank.get(c['course']['family'], len(rank)), -c['duration_s']))
+    args = [(c, str(out), reuse, params, simulate, evaluate) for c in selected]
     results = []
     if jobs <= 1:
         for a in args:

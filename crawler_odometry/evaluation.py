@@ -38,9 +38,9 @@ def gait_state_rows(log) -> np.ndarray:
     out = np.zeros((n, GAIT_STATE_LENGTH))
     rows = out[:, :6 * len(GAIT_LEG_FIELDS)].reshape(n, 6, len(GAIT_LEG_FIELDS))
     rows[:, :, GAIT_LEG_FIELDS.index('phase')] = np.asarray(log['phase'])
-    rx = np.asarray(log['reflex']).reshape(n, 6, 3)
+    reflex_active = np.asarray(log['reflex']).reshape(n, 6, 3)
     for j, f in enumerate(('stretch', 'search', 'elevator')):
-        rows[:, :, GAIT_LEG_FIELDS.index(f)] = rx[:, :, j]
+        rows[:, :, GAIT_LEG_FIELDS.index(f)] = reflex_active[:, :, j]
     if 'contact_est' in log:
         rows[:, :, GAIT_LEG_FIELDS.index('contact')] = np.asarray(log['contact_est'])
     g0 = 6 * len(GAIT_LEG_FIELDS)
