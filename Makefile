@@ -13,6 +13,7 @@ $(BIN)/python:
 # Non-editable install: it also installs the ROS 2 layout (ament index, lib/<pkg>/<exe>) that `ros2 run` needs.
 $(STAMP): $(BIN)/python pyproject.toml $(shell find crawler_* params ament launch -type f -not -path "*/__pycache__/*" 2>/dev/null)
 	$(BIN)/pip install -q ".[test]"
+	$(BIN)/python -m crawler_bringup.compile_kernels   # numba kernels into the cache once, not at each node's first start
 	touch $(STAMP)
 
 install: $(STAMP)
