@@ -79,10 +79,11 @@ walking_layer:
       max_vy_mps: 0.1
       max_wz_dps: 25.0
       # Joint damping sent with the impedance set-points = this x Appendix A damping (1.0 = thesis value).
-      # 0.1 because the reflexes and contact thresholds were tuned at it, while an earlier emulator without
-      # drive inertia let a swinging leg chatter at full damping. With the drive armature the emulator is
-      # stable at 1.0 (tests/test_hw_sim_core.py) and walks on every terrain, but the 8 cm step down is then
-      # no longer crossed with the current reflex tuning: re-tune before switching to 1.0.
+      # The emulator is stable and well damped at 1.0: a lifted leg's step response overshoots 0-7 %, against
+      # 40-55 % at 0.1 (tests/test_damping.py). Every short scenario keeps its outcome at 1.0 except the 8 cm
+      # step down, which stalls at the edge from 0.7 on (0.5 still crosses). There the middle legs' 30 mm swing
+      # drags the loaded foot over the upper plane, and at 1.0 that foot sticks. With step_height_m 0.05 the
+      # robot crosses at 1.0 too (docs/fidelity.md section 5). So 0.1 stays until the swing clears the edge.
       joint_damping_scale: 0.1
     # Failed-leg detection from joint states (beyond the thesis)
     failure_detection:
