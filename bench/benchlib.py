@@ -1,7 +1,8 @@
 """Shared output helpers of the bench scripts: an aligned figure table on stdout, tables in plain text and
 Markdown, and the optional JSON file (strict JSON: NaN becomes null)."""
 import json
-import math
+
+from crawler_odometry.metrics import json_safe  # noqa: F401  (the one converter; re-exported for bench scripts)
 
 
 def print_table(title, rows):
@@ -30,21 +31,6 @@ def markdown_table(header, rows):
     esc = lambda c: str(c).replace('|', '\\|')
     out = ['| ' + ' | '.join(map(esc, header)) + ' |', '|' + ' --- |' * len(header)]
     return '\n'.join(out + ['| ' + ' | '.join(map(esc, r)) + ' |' for r in rows])
-
-
-def json_safe(o):
-    """Nested dicts/lists/tuples with non-finite floats replaced by None, numpy values by Python ones."""
-    if isinstance(o, dict):
-        return {str(k): json_safe(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [json_safe(v) for v in o]
-    if hasattr(o, 'tolist') and not isinstance(o, (str, bytes)):   # numpy array or scalar
-        return json_safe(o.tolist())
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if o is None or isinstance(o, (str, int, float, bool)):
-        return o
-    return str(o)
 
 
 def write_json(path, res):

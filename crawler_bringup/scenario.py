@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from crawler_msgs_py.params import ParameterError
+from crawler_odometry.metrics import json_safe
 
 from .batch import run_scenario
 from .scenario_file import apply_overrides, list_scenarios, load_scenario, parse_overrides
@@ -144,7 +145,7 @@ def main(argv=None) -> int:
     if args.all:
         out_root.mkdir(parents=True, exist_ok=True)
         (out_root / 'table.md').write_text(table + '\n')
-        (out_root / 'table.json').write_text(json.dumps(rows, indent=2, default=str))
+        (out_root / 'table.json').write_text(json.dumps(json_safe(rows), indent=2))
     print(table)
     return 0 if all(r['ok'] for r in rows) else 1
 

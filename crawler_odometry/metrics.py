@@ -311,16 +311,16 @@ def evaluate_course_log(log, params=None, run=None, segment_s=None, slip=True) -
 
 
 def json_safe(o):
+    """Nested dicts/lists/tuples as JSON: numpy values as Python ones, non-finite floats as None, and any other
+    object as its string (the one converter for every JSON the project writes)."""
     if isinstance(o, dict):
         return {str(k): json_safe(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
         return [json_safe(v) for v in o]
-    if isinstance(o, np.ndarray):
+    if hasattr(o, 'tolist') and not isinstance(o, (str, bytes)):   # numpy array or scalar
         return json_safe(o.tolist())
-    if isinstance(o, (np.bool_, bool)):
-        return bool(o)
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, (np.floating, float)):
-        return float(o) if math.isfinite(float(o)) else None
-    return o
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if o is None or isinstance(o, (str, int, bool)):
+        return o
+    return str(o)
