@@ -82,8 +82,8 @@ walking_layer:
       # The emulator is stable and well damped at 1.0: a lifted leg's step response overshoots 0-7 %, against
       # 40-55 % at 0.1 (tests/test_damping.py). Every short scenario keeps its outcome at 1.0 except the 8 cm
       # step down, which stalls at the edge from 0.7 on (0.5 still crosses). There the middle legs' 30 mm swing
-      # drags the loaded foot over the upper plane, and at 1.0 that foot sticks. With step_height_m 0.05 the
-      # robot crosses at 1.0 too (docs/fidelity.md section 5). So 0.1 stays until the swing clears the edge.
+      # drags the loaded foot over the upper plane, and at 1.0 that foot sticks. step_height_m 0.05 crosses at
+      # 1.0, but then the step down is also walked down without reflexes (docs/fidelity.md section 5).
       joint_damping_scale: 0.1
     # Failed-leg detection from joint states (beyond the thesis)
     failure_detection:
