@@ -13,6 +13,9 @@ thresholds that depend on the leg's state:
   of the lift-off is not mistaken for one): a swinging leg carries almost nothing, so the torque of any joint above its own threshold
   (``collision_threshold_nm``, per joint: the distal pair is weaker) or a horizontal foot force above
   ``collision_force_n`` is a collision with an obstacle (the elevator reflex decides what to do with it).
+  A leg still loaded ``loaded_swing_arm_s`` after lift-off did not lift its foot (measured: the middle legs at
+  the edge of an 8 cm step down, body pitched 15-20 deg, drag the foot over the upper plane through the whole
+  swing); detection is then armed too, so that load counts as the collision it is (0 = off).
 
 Torques are low-pass filtered (first order, ``filter_time_s``) against the 1 kHz noise of contact impacts.
 Near the fully extended singularity the force mapping is undefined; such legs fall back to the torque test.
@@ -39,6 +42,7 @@ class ContactParams:
     collision_force_n: float = 3.0     # horizontal foot force in swing counted as a collision
     filter_time_s: float = 0.004       # low-pass on the measured torques
     arm_time_s: float = 0.03           # swing: collision detection armed once the leg has been unloaded this long
+    loaded_swing_arm_s: float = 0.15   # ... or once it has swung this long without unloading (0 = off)
 
     @classmethod
     def from_dict(cls, d: Optional[dict]) -> 'ContactParams':
@@ -69,14 +73,15 @@ class ContactState:
 
 @njit
 def contact_step(frame0_to_body, hips, lengths, q, tau, phase, dt, thresholds, joint_thresholds, filtered,
-                 first, prev_support, prev_phase, quiet_t, armed, support, collision, high_load, force):
+                 first, prev_support, prev_phase, quiet_t, swing_t, armed, support, collision, high_load, force):
     """One detection step of the six legs (see the module docstring). ``thresholds`` = (support_enter_n,
-    support_stay_n, high_load_n, collision_force_n, filter_time_s, arm_time_s), ``joint_thresholds`` (3,) the
-    collision torques. State arrays: ``filtered`` torques (6, 3), ``prev_support``, ``prev_phase``,
-    ``quiet_t``, ``armed`` (6,), updated in place; results into ``support``, ``collision``, ``high_load`` (6,)
+    support_stay_n, high_load_n, collision_force_n, filter_time_s, arm_time_s, loaded_swing_arm_s),
+    ``joint_thresholds`` (3,) the collision torques. State arrays: ``filtered`` torques (6, 3), ``prev_support``,
+    ``prev_phase``, ``quiet_t``, ``swing_t`` (time since lift-off), ``armed`` (6,), updated in place; results into ``support``, ``collision``, ``high_load`` (6,)
     and ``force`` (6, 3) (foot forces, 0 where singular or not finite)."""
     enter, stay, high_n, collision_force, filter_time, arm_time = (thresholds[0], thresholds[1], thresholds[2],
                                                                    thresholds[3], thresholds[4], thresholds[5])
+    loaded_arm = thresholds[6]
     a = 1.0 if (first or filter_time <= 0) else min(1.0, dt / filter_time)
     for i in range(6):
         finite = True
@@ -107,6 +112,7 @@ def contact_step(frame0_to_body, hips, lengths, q, tau, phase, dt, thresholds, j
         # A leg that has just lifted off still unloads: collisions count only after it was quiet once.
         if swing and prev_phase[i] != SWING:
             quiet_t[i] = 0.0
+            swing_t[i] = 0.0
             armed[i] = False
         elif not swing:
             armed[i] = False
@@ -114,7 +120,9 @@ def contact_step(frame0_to_body, hips, lengths, q, tau, phase, dt, thresholds, j
             quiet_t[i] += dt
         elif not armed[i]:
             quiet_t[i] = 0.0
-        if swing and quiet_t[i] >= arm_time:
+        if swing:
+            swing_t[i] += dt
+        if swing and (quiet_t[i] >= arm_time or (loaded_arm > 0.0 and swing_t[i] >= loaded_arm)):
             armed[i] = True
         collision[i] = swing and armed[i] and finite and loaded
         high_load[i] = phase[i] == STANCE and fz > high_n
@@ -131,7 +139,7 @@ class ContactDetector:
         self.p = params or ContactParams()
         p = self.p
         self._thresholds = np.array([p.support_enter_n, p.support_stay_n, p.high_load_n, p.collision_force_n,
-                                     p.filter_time_s, p.arm_time_s], float)
+                                     p.filter_time_s, p.arm_time_s, p.loaded_swing_arm_s], float)
         self._joint_thresholds = np.asarray(p.collision_threshold_nm, float)
         self.reset()
 
@@ -141,6 +149,7 @@ class ContactDetector:
         self._prev_support = np.zeros(6, bool)
         self._prev_phase = np.full(6, STANCE, np.int64)
         self._quiet_t = np.zeros(6)
+        self._swing_t = np.zeros(6)
         self._armed = np.zeros(6, bool)
         self.support = np.zeros(6, bool)
         self.state = ContactState(np.zeros(6, bool), np.zeros(6, bool), np.zeros(6, bool), np.zeros((6, 3)))
@@ -152,7 +161,8 @@ class ContactDetector:
         force = np.empty((6, 3))
         contact_step(g.frame0_to_body, g.hips, g.lengths, np.asarray(q, float), np.asarray(tau, float),
                      np.asarray(phase, np.int64), float(dt_s), self._thresholds, self._joint_thresholds,
-                     self._filtered, self._first, self._prev_support, self._prev_phase, self._quiet_t, self._armed,
+                     self._filtered, self._first, self._prev_support, self._prev_phase, self._quiet_t, self._swing_t,
+                     self._armed,
                      support, collision, high, force)
         self._first = False
         self.support = support

@@ -50,6 +50,10 @@ walking_layer:
       collision_threshold_nm: [0.35, 0.35, 0.25]   # per joint (j1, j2, j3) in swing
       collision_force_n: 3.0        # horizontal foot force in swing counted as collision
       filter_time_s: 0.004          # first-order low-pass on the measured torques
+      # swing: a leg still loaded this long after lift-off did not lift its foot, and its load counts as a
+      # collision, so the elevator raises it. This is the middle legs at an 8 cm step down with the body
+      # pitched 15-20 deg: without it they stall there at damping 1.0. 0 = off.
+      loaded_swing_arm_s: 0.15
     # Leg reflexes (sec. 4.4, Fig. 4.11)
     reflexes:
       stretch_enabled: true
@@ -79,12 +83,9 @@ walking_layer:
       max_vy_mps: 0.1
       max_wz_dps: 25.0
       # Joint damping sent with the impedance set-points = this x Appendix A damping (1.0 = thesis value).
-      # The emulator is stable and well damped at 1.0: a lifted leg's step response overshoots 0-7 %, against
-      # 40-55 % at 0.1 (tests/test_damping.py). Every short scenario keeps its outcome at 1.0 except the 8 cm
-      # step down, which stalls at the edge from 0.7 on (0.5 still crosses). There the middle legs' 30 mm swing
-      # drags the loaded foot over the upper plane, and at 1.0 that foot sticks. step_height_m 0.05 crosses at
-      # 1.0, but then the step down is also walked down without reflexes (docs/fidelity.md section 5).
-      joint_damping_scale: 0.1
+      # At 1.0 the emulated legs are near critically damped: a lifted leg's step response overshoots 0-7 %,
+      # against 40-55 % at 0.1. The short scenarios keep their outcomes (docs/fidelity.md section 5).
+      joint_damping_scale: 1.0
     # Failed-leg detection from joint states (beyond the thesis)
     failure_detection:
       enabled: true
