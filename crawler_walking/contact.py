@@ -137,26 +137,37 @@ class ContactDetector:
 
     def reset(self):
         self._filtered = np.zeros((6, 3))
-        self._first = True
+        self._first = np.ones(1, bool)
         self._prev_support = np.zeros(6, bool)
         self._prev_phase = np.full(6, STANCE, np.int64)
         self._quiet_t = np.zeros(6)
         self._armed = np.zeros(6, bool)
+        # results of the last step, written in place by the kernel
         self.support = np.zeros(6, bool)
-        self.state = ContactState(np.zeros(6, bool), np.zeros(6, bool), np.zeros(6, bool), np.zeros((6, 3)))
+        self.collision = np.zeros(6, bool)
+        self.high_load = np.zeros(6, bool)
+        self.force = np.zeros((6, 3))
+
+    def kernel_arrays(self) -> tuple:
+        """(thresholds, joint_thresholds, filtered, first (1,), prev_support, prev_phase, quiet_t, armed, support,
+        collision, high_load, force): this detector's arguments of ``contact_step`` (``first[0]`` as the scalar),
+        for a caller that runs the kernel inside its own."""
+        return (self._thresholds, self._joint_thresholds, self._filtered, self._first, self._prev_support,
+                self._prev_phase, self._quiet_t, self._armed, self.support, self.collision, self.high_load, self.force)
+
+    @property
+    def state(self) -> ContactState:
+        """The results of the last step (copies)."""
+        return ContactState(self.support.copy(), self.collision.copy(), self.high_load.copy(), self.force.copy())
 
     def update(self, q: np.ndarray, tau: np.ndarray, phase: np.ndarray, dt_s: float) -> ContactState:
         """q, tau (6, 3) measured; phase (6,) 0 stance / 1 swing / 2 lost (the walking layer's own state)."""
         g = self.model.geometry
-        support, collision, high = np.empty(6, bool), np.empty(6, bool), np.empty(6, bool)
-        force = np.empty((6, 3))
         contact_step(g.frame0_to_body, g.hips, g.lengths, np.asarray(q, float), np.asarray(tau, float),
                      np.asarray(phase, np.int64), float(dt_s), self._thresholds, self._joint_thresholds,
-                     self._filtered, self._first, self._prev_support, self._prev_phase, self._quiet_t, self._armed,
-                     support, collision, high, force)
-        self._first = False
-        self.support = support
-        self.state = ContactState(support, collision, high, force)
+                     self._filtered, bool(self._first[0]), self._prev_support, self._prev_phase, self._quiet_t,
+                     self._armed, self.support, self.collision, self.high_load, self.force)
+        self._first[0] = False
         return self.state
 
     @property

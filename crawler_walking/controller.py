@@ -21,20 +21,20 @@ from typing import Optional
 
 import numpy as np
 
-from crawler_description.jit import njit
-from crawler_msgs_py.layout import LEGS, LOST, STANCE, SWING, GaitState, JointCommand, JointSample
+from crawler_msgs_py.layout import LEGS, STANCE, GaitState, JointCommand, JointSample
 
-from .contact import ContactDetector, ContactParams
-from .failure_detection import MIN_FUNCTIONAL_LEGS, FailureDetectionParams, FailureDetector, leg_set_with_minimum
-from .gait_kernel import NEIGHBOUR_PAIR_INDICES, neighbour_overlap, update_recovering
+from . import step_kernel as SK
+from .contact import ContactDetector, ContactParams, ContactState
+from .failure_detection import (MIN_FUNCTIONAL_LEGS, FailureDetectionParams, FailureDetector, float_rows,
+                                leg_set_with_minimum)
+from .gait_kernel import NEIGHBOUR_PAIR_INDICES
 from .reflexes import ReflexParams, Reflexes
 from .stability import stability_margin
-from .trajectory import stance_velocity_at
 from .params_section import from_section
 from .posture import PostureControl, PostureParams
 
 ENVELOPE_MODES = ('scale', 'reject', 'pass')
-JOINT_SPEED_LIMIT_RAD_S = 6.0          # feed-forward joint velocity of the command, clipped
+JOINT_SPEED_LIMIT_RAD_S = SK.JOINT_SPEED_LIMIT_RAD_S   # feed-forward joint velocity of the command, clipped
 
 
 @dataclass
@@ -88,38 +88,9 @@ def load_walking_params(path=None) -> dict:
     return load_walking_file(path)
 
 
-@njit
-def leg_history_step(phase, prev_phase, feet, prev_feet, have_prev_feet, liftoff, foothold_drift,
-                     stance_distance, recovering, vx, vy, wz, dt, central_stop, pairs):
-    """Per-leg history of the gait: lift-off point of each swing, where the last foothold is now in the body
-    frame (it moves like a stance foot, except during a central stop), distance travelled in the current
-    stance, and whether a leg is back from leg loss and has not stood yet. Returns 1 when two neighbouring
-    legs swing together in this step (a leg swinging back from leg loss not counted), else 0."""
-    for i in range(6):
-        if phase[i] == SWING and prev_phase[i] != SWING:
-            for k in range(3):
-                liftoff[i, k] = feet[i, k]
-                foothold_drift[i, k] = 0.0
-    if not central_stop:
-        for i in range(6):
-            sx, sy = stance_velocity_at(liftoff[i, 0] + foothold_drift[i, 0], liftoff[i, 1] + foothold_drift[i, 1],
-                                        vx, vy, wz)
-            foothold_drift[i, 0] += sx * dt
-            foothold_drift[i, 1] += sy * dt
-    for i in range(6):
-        if phase[i] == STANCE:
-            if prev_phase[i] == SWING:
-                stance_distance[i] = 0.0
-            if have_prev_feet:
-                dx, dy, dz = feet[i, 0] - prev_feet[i, 0], feet[i, 1] - prev_feet[i, 1], feet[i, 2] - prev_feet[i, 2]
-                stance_distance[i] += math.sqrt(dx * dx + dy * dy + dz * dz)
-    update_recovering(phase, recovering)
-    return neighbour_overlap(phase, recovering, pairs)
-
-
 class LegHistory:
-    """The walking layer's per-leg memory between steps (``leg_history_step``): the reflexes read the lift-off
-    points and the last footholds, the gait state the stance distances; counts neighbour overlaps."""
+    """The walking layer's per-leg memory between steps (``step_kernel.leg_history_step``): the reflexes read the
+    lift-off points and the last footholds, the gait state the stance distances; counts neighbour overlaps."""
 
     def __init__(self):
         self.reset()
@@ -131,25 +102,22 @@ class LegHistory:
         self.recovering = np.zeros(6, bool)
         self.phase = np.zeros(6, np.int64)
         self.feet = np.zeros((6, 3))
-        self.has_feet = False
-        self.overlap_steps = 0
+        self._has_feet = np.zeros(1, bool)
+        self._overlap_steps = np.zeros(1, np.int64)
 
-    def swing_directions_xy(self, aep_targets):
-        """(6, 2) from each lift-off point to the AEP target (the elevator reflex retracts against it)."""
-        return (aep_targets - self.liftoff)[:, :2]
+    @property
+    def has_feet(self) -> bool:
+        return bool(self._has_feet[0])
 
-    def foothold_offsets_xy(self, foot_targets):
-        """(6, 2) from each foot target to the last foothold (where a failed search returns)."""
-        return (self.liftoff + self.foothold_drift - foot_targets)[:, :2]
+    @property
+    def overlap_steps(self) -> int:
+        return int(self._overlap_steps[0])
 
-    def update(self, phase, feet, command, dt, central_stop):
-        vx, vy, wz = command
-        self.overlap_steps += leg_history_step(phase, self.phase, feet, self.feet, self.has_feet, self.liftoff,
-                                               self.foothold_drift, self.stance_distance, self.recovering,
-                                               vx, vy, wz, dt, central_stop, NEIGHBOUR_PAIR_INDICES)
-        self.phase = phase
-        self.feet = feet
-        self.has_feet = True
+    def kernel_arrays(self) -> tuple:
+        """(liftoff, foothold_drift, stance_distance, recovering, phase, feet, has_feet (1,), overlap_steps (1,),
+        neighbour pairs): the history's arguments of ``walking_step``, updated in place."""
+        return (self.liftoff, self.foothold_drift, self.stance_distance, self.recovering, self.phase, self.feet,
+                self._has_feet, self._overlap_steps, NEIGHBOUR_PAIR_INDICES)
 
 
 class LegLossResponse:
@@ -238,13 +206,10 @@ class WalkingController:
 
     # ------------------------------------------------------------------ set-up
     def _reset_state(self):
-        self.out = None
-        self.contact_state = None
-        self.reflex_output = None
-        self.reachable = np.ones(6, bool)
+        self._stepped = False          # a step ran since the reset (the results below exist)
+        self._results = [None, None, None]   # out, contact_state, reflex_output: built when first read
+        self._reachable = np.ones((1, 6), bool)
         self._last_cmd = None
-        self._q_prev_target = None
-        self._paused = np.zeros(6, bool)
         self._body_raise_t = 0.0
         self._body_raise_applied = 0.0
         self._central_stop_sources = set()
@@ -254,12 +219,77 @@ class WalkingController:
         self.posture.reset()
         self.margin = 0.0
         self._cstop_prev = False
+        self._dt = 0.001
+        # the controller's per-step arrays of the fused step (step_kernel.walking_step)
+        self._inputs = np.zeros(SK.INPUT_COUNT)
+        self._measured_q = np.zeros((6, 3))
+        self._support = np.zeros(6, bool)
+        self._previous = np.zeros((6, SK.PREVIOUS_COLUMNS))
+        self._last_feet = np.zeros((6, 3))
+        self._q_previous = np.zeros((6, 3))
+        self._record = np.zeros(SK.RECORD_COUNT, np.int64)
+        self._targets = np.zeros((1, 6, 3))
+        self._no_command = np.zeros((6, 3))
+        self._stage_arrays = None
+
+    def _kernel_arrays(self) -> tuple:
+        """The arrays of ``walking_step`` after the command answered (the stages' state, in the kernel's order);
+        gathered again after every change that may replace one (reset, leg loss, safety value, reflex switches)."""
+        if self._stage_arrays is None:
+            g = self.model.geometry
+            reflex_state, reflex_results = self.reflexes.kernel_arrays()
+            prm, *detector_state = self.detector.kernel_arrays()
+            self._stage_arrays = (
+                (g.frame0_to_body, g.hips, g.lengths, g.limits, prm, *detector_state, *self.contact.kernel_arrays(),
+                 *reflex_state, *reflex_results, *self.history.kernel_arrays(), *self.coord.core.kernel_arrays(),
+                 self.coord.require_support, self.coord.paused_swings, self._measured_q, self._support,
+                 self._previous, self._last_feet, self._q_previous, self._record, self._targets, self._reachable))
+            self._inputs[SK.IN_POSTURE] = float(self.posture.p.enabled)
+            self._inputs[SK.IN_DETECTION] = float(self.detector.p.enabled)
+        return self._stage_arrays
 
     # ------------------------------------------------------------------ accessors
     @property
     def lost(self) -> tuple:
         """Legs lost now (operator report and failure detection), in LEGS order."""
         return self.leg_loss.lost
+
+    @property
+    def out(self):
+        """CoordinatorOutput of the last step (None before the first step after a reset)."""
+        r = self._results
+        if r[0] is None and self._stepped:
+            last = self._last_feet.copy() if self._record[SK.REC_HAVE_LAST_FEET] else None
+            r[0] = self.coord.output(self._dt, last)
+        return r[0]
+
+    @property
+    def contact_state(self) -> Optional[ContactState]:
+        """ContactState of the last step, with the support the step used (legs without readings: as commanded)."""
+        r = self._results
+        if r[1] is None and self._stepped:
+            c = self.contact
+            r[1] = ContactState(self._support.copy(), c.collision.copy(), c.high_load.copy(), c.force.copy())
+        return r[1]
+
+    @property
+    def reflex_output(self):
+        """ReflexOutput of the last step."""
+        r = self._results
+        if r[2] is None and self._stepped:
+            r[2] = self.reflexes.output()
+        return r[2]
+
+    @property
+    def reachable(self) -> np.ndarray:
+        """(6,) bool: the IK reached every foot target of the last step."""
+        return self._reachable[0].copy()
+
+    def _keep_results(self):
+        # the results are built when first read; before a change between steps, build them from the state the
+        # step left (they describe the step, not the change)
+        if self._stepped:
+            self.out, self.contact_state, self.reflex_output
 
     @property
     def overlap_steps(self) -> int:
@@ -301,6 +331,7 @@ class WalkingController:
     def set_command(self, vx, vy, wz):
         """Apply a velocity command; returns the (vx, vy, wz) actually applied (the previous one when the
         command is rejected)."""
+        self._keep_results()
         try:
             v = np.array([vx, vy, wz], float)
         except (TypeError, ValueError):
@@ -335,6 +366,7 @@ class WalkingController:
         self.coord.set_command(*((0.0, 0.0, 0.0) if self.below_minimum_legs else v))
 
     def set_safety_value(self, value: bool):
+        self._keep_results()
         value = bool(value)
         if value != self.safety_value:
             self._event('safety_value', value=int(value))
@@ -350,9 +382,11 @@ class WalkingController:
         if self.below_minimum_legs:
             req[[LEGS.index(l) for l in self.detected_lost]] = False
         self.coord.require_support = req
+        self._stage_arrays = None
 
     def set_leg_loss(self, legs):
         """Operator/navigation report (the ``leg_loss`` topic): these legs are lost, the others functional."""
+        self._keep_results()
         bad = set(legs) - set(LEGS)
         if bad:
             raise ValueError(f'unknown leg(s) {sorted(bad)}')
@@ -387,6 +421,7 @@ class WalkingController:
         for l in old - set(lost):
             self._event('leg_recovered', leg=l)
         self.coord.set_lost(lost)      # rewiring, rest pose and COG shift (coordinator, sec. 5.2/5.3)
+        self._stage_arrays = None
         self._apply_reflex_enable()
         self._load_envelope()
         if self.applied != (0.0, 0.0, 0.0):
@@ -394,6 +429,7 @@ class WalkingController:
 
     def _apply_reflex_enable(self):
         self.reflexes.set_enabled(*self.leg_loss.reflexes_enabled(self.reflexes_configured))
+        self._stage_arrays = None
 
     def _clear_higher_level(self, why):
         self.reflexes.clear_higher_level()
@@ -424,30 +460,71 @@ class WalkingController:
         self.coord.set_command(*self.applied)
         self._initialised = True
         self._cmd_stamp = self.t
+        self._stage_arrays = None
 
     def step(self, sample: JointSample) -> JointCommand:
         """One control step per joint_states sample: sense contacts -> reflexes -> coordination ->
-        trajectories (foot targets + reflex offsets) -> one IK -> joint command with the leg-loss gains."""
+        trajectories (foot targets + reflex offsets) -> one IK -> joint command with the leg-loss gains.
+
+        The pipeline is ``step_kernel.walking_step``, one compiled call; it returns here only where Python acts
+        before the next stage (rare: a leg declared failed or a command timing out, a body raise, the posture
+        control when enabled)."""
         dt = self._advance_clock(sample)
-        q_measured, tau_measured = self._measured_rows(sample)
-        self._detect_failed_legs(dt, sample)
-        self._command_timeout()
-        contacts = self.contact.update(q_measured, tau_measured, self.history.phase, dt)
-        position = np.asarray(sample.position, float)
-        if not math.isfinite(float(position.sum())):
-            # a leg without readings: support as commanded (no reflex acting on a missing sensor)
-            good = np.all(np.isfinite(position), axis=1)
-            contacts.support = np.where(good, contacts.support, self.history.phase == STANCE)
-        reflex = self._reflex_stage(dt, contacts, q_measured)
-        gait = self._coordination_stage(dt, contacts, reflex)
-        self.history.update(gait.phase, gait.foot_targets_body, self.applied, dt, gait.central_stop)
-        offset = self.posture.offsets(reflex.offset, gait.foot_targets_body, contacts, dt)   # posture.py
-        ik = self.model.ik(gait.foot_targets_body + offset)
-        cmd = self._joint_command(ik.q, gait.phase == LOST, dt)
-        self.contact_state, self.reflex_output, self.reachable = contacts, reflex, ik.reachable
+        stop_after_sense = self._timeout_fires()
+        self._set_inputs(dt, stop_after_sense)
+        sample_rows = (float_rows(sample.position), float_rows(sample.velocity), float_rows(sample.effort))
+        stiffness, damping = self.leg_loss.gains(self.coord.lost_mask)
+        command = np.empty((5, 6, 3))
+        code = self._run(SK.SENSE, sample_rows, stiffness, damping, command)
+        if code == SK.STOPPED_DETECTED:
+            self._failed_legs_detected()
+            self._command_timeout()
+            stiffness, damping = self.leg_loss.gains(self.coord.lost_mask)
+            self._set_inputs(dt, False)
+            code = self._run(SK.REFLEXES, sample_rows, stiffness, damping, command)
+        reflex_requests_done = code == SK.STOPPED_REFLEX_REQUEST
+        if reflex_requests_done:
+            self._reflex_requests(dt, body_raise=True)
+            self._set_inputs(dt, False)
+            code = self._run(SK.COORDINATION, sample_rows, stiffness, damping, command)
+        if code == SK.STOPPED_POSTURE:
+            self._posture_command(dt, stiffness, damping, command)
+        if not reflex_requests_done:
+            self._reflex_requests(dt, body_raise=False)
+        central_stop = self._record[SK.REC_CENTRAL_STOP] != 0
+        if central_stop and not self._cstop_prev:
+            self._event('central_stop', source='search' if 'search' in self._central_stop_sources
+                        else 'coordination')
+        self._cstop_prev = central_stop
+        cmd = JointCommand(position=command[0], velocity=command[1], stiffness=command[2], damping=command[3],
+                           torque_ff=command[4], answers_stamp_s=self.t)
+        self._last_cmd = cmd
+        self._stepped = True
         return cmd
 
-    # ------------------------------------------------------------------ pipeline stages
+    # ------------------------------------------------------------------ pipeline stages (Python's part)
+    def _run(self, from_stage, sample_rows, stiffness, damping, command):
+        cmd = self._last_cmd
+        if cmd is None:
+            z = self._no_command
+            answered = (False, z, z, z, z, z)
+        else:
+            answered = (True, float_rows(cmd.position), float_rows(cmd.velocity), float_rows(cmd.stiffness),
+                        float_rows(cmd.damping), float_rows(cmd.torque_ff))
+        code = SK.walking_step(from_stage, self._inputs, *sample_rows, *answered, *self._kernel_arrays(), stiffness,
+                               damping, command)
+        self._results = [None, None, None]
+        return code
+
+    def _set_inputs(self, dt, stop_after_sense):
+        x = self._inputs
+        x[SK.IN_T], x[SK.IN_DT] = self.t, dt
+        x[SK.IN_VX], x[SK.IN_VY], x[SK.IN_WZ] = self.applied
+        x[SK.IN_EXTERNAL_STOP] = self.coord.central_stop_requested
+        x[SK.IN_BODY_RAISE_APPLIED] = self._body_raise_applied
+        x[SK.IN_STOP_AFTER_SENSE] = stop_after_sense
+        self._dt = dt
+
     def _advance_clock(self, sample) -> float:
         t = float(sample.stamp_s)
         if not self._initialised:
@@ -460,28 +537,31 @@ class WalkingController:
         self.t = t
         return dt if 0.0 < dt < 0.1 else 0.001
 
-    def _measured_rows(self, sample):
-        """Joint angles and torques; a leg with a non-finite reading keeps its last target and no torque."""
-        q = np.asarray(sample.position, float)
-        effort = np.asarray(sample.effort, float)
-        if math.isfinite(float(q.sum())):
-            return q, effort
-        good = np.all(np.isfinite(q), axis=1)
-        last = self._q_prev_target if self._q_prev_target is not None else 0.0
-        return np.where(good[:, None], q, last), np.where(good[:, None], effort, 0.0)
+    def _failed_legs_detected(self):
+        n = int(self._record[SK.REC_DETECTED])
+        if not n:
+            return
+        new_failed = self.detector.newly_failed(n)
+        self.detected_lost = tuple(leg for leg in LEGS if leg in set(self.detected_lost) | set(new_failed))
+        for leg in new_failed:
+            self._event('leg_loss_detected', leg=leg, reason=self.detector.reason[LEGS.index(leg)])
+            self.detection_log.append(dict(self.events[-1]))
+        self._update_lost()
 
-    def _detect_failed_legs(self, dt, sample):
-        new_failed = self.detector.update(dt, sample, self._last_cmd, skip=self.coord.lost_mask)
-        if new_failed:
-            self.detected_lost = tuple(leg for leg in LEGS if leg in set(self.detected_lost) | set(new_failed))
-            for leg in new_failed:
-                self._event('leg_loss_detected', leg=leg, reason=self.detector.reason[LEGS.index(leg)])
-                self.detection_log.append(dict(self.events[-1]))
-            self._update_lost()
+    def _timeout_due(self) -> bool:
+        cp = self.command_params
+        return cp.timeout_s > 0 and self._cmd_stamp is not None and self.t - self._cmd_stamp > cp.timeout_s
+
+    def _timeout_fires(self) -> bool:
+        """Whether the command timeout acts in this step: then the step stops after the failure detector, whose
+        findings come first, and ``_command_timeout`` runs before the contacts."""
+        if not self._timeout_due():
+            self._timed_out = False
+            return False
+        return not self._timed_out and self.applied != (0.0, 0.0, 0.0)
 
     def _command_timeout(self):
-        cp = self.command_params
-        if cp.timeout_s > 0 and self._cmd_stamp is not None and self.t - self._cmd_stamp > cp.timeout_s:
+        if self._timeout_due():
             if not self._timed_out and self.applied != (0.0, 0.0, 0.0):
                 self._event('command_timeout')
                 self._timed_out = True
@@ -490,56 +570,27 @@ class WalkingController:
         else:
             self._timed_out = False
 
-    def _reflex_stage(self, dt, contacts, q_measured):
-        """Stretch, search and elevator (sec. 4.4) on the previous step's gait; their requests (paused swings,
-        central stop, body raise) go to the coordinator before it steps."""
-        prev = self.out
-        if prev is not None:
-            progress, waiting = prev.swing_progress, prev.waiting_for_support
-            targets, aep = prev.foot_targets_body, prev.aep_targets
-        else:
-            progress, waiting = np.zeros(6), np.zeros(6, bool)
-            targets = aep = self.model.fk(q_measured)
-        vx, vy, _ = self.applied
-        walk_dir = np.array([vx, vy]) if abs(vx) + abs(vy) > 1e-6 else np.array([1.0, 0.0])
-        reflex = self.reflexes.step(dt, self.history.phase, contacts.support, contacts.collision,
-                                    contacts.high_load, progress, waiting, self.history.swing_directions_xy(aep),
-                                    walk_dir, self.history.foothold_offsets_xy(targets))
-        for name, i in self.reflexes.drain_events():
-            self._event(name, leg=LEGS[i])
-        if reflex.pause.any() or self._paused.any():
-            for i in np.flatnonzero(reflex.pause != self._paused):
-                self.coord.pause_swing(int(i), bool(reflex.pause[i]))
-            self._paused = reflex.pause.copy()
-        if reflex.central_stop and 'search' not in self._central_stop_sources:
+    def _reflex_requests(self, dt, body_raise):
+        """The reflexes' events and their requests to the coordinator (sec. 4.4): a failed search stops all legs
+        (central stop); an exhausted elevator asks for a higher body (``body_raise``: before coordinating)."""
+        n = int(self._record[SK.REC_REFLEX_EVENTS])
+        if n:
+            self.reflexes.record_events(n)
+            for name, i in self.reflexes.drain_events():
+                self._event(name, leg=LEGS[i])
+        if self._record[SK.REC_REFLEX_CENTRAL_STOP] and 'search' not in self._central_stop_sources:
             self.coord.request_central_stop('search')
             self._central_stop_sources.add('search')
-        if reflex.body_raise_m > self._body_raise_applied + 1e-9 or self._body_raise_applied > 0:
-            self._body_raise(reflex.body_raise_m, dt)
-        return reflex
+        if body_raise:
+            self._body_raise(self.reflexes.body_raise_m, dt)
 
-    def _coordination_stage(self, dt, contacts, reflex):
-        """Cruse rules + mechanism 0 (sec. 4.2/4.3): phases and foot targets of this step."""
-        out = self.coord.step(dt, contact=contacts.support)
-        if out.central_stop and not self._cstop_prev:
-            self._event('central_stop', source='search' if 'search' in self._central_stop_sources
-                        else 'coordination')
-        self._cstop_prev = out.central_stop
-        self.out = out
-        return out
-
-    def _joint_command(self, q_target, lost_mask, dt) -> JointCommand:
-        """Impedance command: joint targets, their rate as feed-forward velocity, the leg-loss gains."""
-        if self._q_prev_target is None:
-            qd = np.zeros((6, 3))
-        else:
-            qd = np.clip((q_target - self._q_prev_target) / dt, -JOINT_SPEED_LIMIT_RAD_S, JOINT_SPEED_LIMIT_RAD_S)
-        self._q_prev_target = q_target
-        stiff, damp = self.leg_loss.gains(lost_mask)
-        cmd = JointCommand(position=q_target.copy(), velocity=qd, stiffness=stiff.copy(), damping=damp.copy(),
-                           torque_ff=np.zeros((6, 3)), answers_stamp_s=self.t)
-        self._last_cmd = cmd
-        return cmd
+    def _posture_command(self, dt, stiffness, damping, command):
+        """Posture control (posture.py) on the foot targets, then the one IK and the joint command."""
+        g = self.model.geometry
+        feet = self.coord.core.feet[0]
+        offset = self.posture.offsets(self.reflex_output.offset, feet.copy(), self.contact_state, dt)
+        SK.command_step(g.frame0_to_body, g.hips, g.lengths, g.limits, feet, np.ascontiguousarray(offset, float), dt,
+                        self._q_previous, self._record, self._targets, self._reachable, stiffness, damping, command)
 
     def _body_raise(self, requested, dt):
         if requested > self._body_raise_applied + 1e-9:

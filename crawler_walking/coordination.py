@@ -316,6 +316,12 @@ class GaitBatch:
         self.cmd = np.broadcast_to(np.asarray(cmd, float), (self.n, 3))
 
     # ------------------------------------------------------------------ step
+    def kernel_arrays(self) -> tuple:
+        """(parameters, weights, adjacency, lost_mask, centres, legs, flags, body, stops, feet): the arguments of
+        ``gait_kernel.gait_step`` that this batch owns, for a caller that runs the kernel inside its own."""
+        return (self._prm, self._weights, self._adjacency, self.lost_mask, self.c, self.legs, self.flags, self.body,
+                self.stops, self.feet)
+
     def step(self, dt: float, contact: np.ndarray = None, require_support: np.ndarray = None,
              external_stop: np.ndarray = None, paused: np.ndarray = None):
         """Advance all robots by dt. contact (n, 6) bool or None (ideal touch-down), require_support (n, 6),
@@ -522,17 +528,32 @@ class Coordinator:
         self._paused[0, int(leg_index)] = bool(paused)
 
     # ------------------------------------------------------------------ step
+    @property
+    def paused_swings(self) -> np.ndarray:
+        """(1, 6) bool: swings whose progress is held (``pause_swing``); a fused caller writes it in place."""
+        return self._paused
+
+    @property
+    def central_stop_requested(self) -> bool:
+        """Whether any external source requests a central stop now."""
+        return bool(self._stop_sources)
+
     def step(self, dt_s: float, contact=None) -> CoordinatorOutput:
         core = self.core
         self._external_stop[0] = bool(self._stop_sources)
         core.step(float(dt_s), None if contact is None else np.asarray(contact, bool).reshape(1, 6),
                   self.require_support.reshape(1, 6), self._external_stop, self._paused)
-        feet = core.feet[0].copy()
         last = self._last_targets
-        self._last_targets = feet
+        self._last_targets = core.feet[0].copy()
+        return self.output(dt_s, last)
+
+    def output(self, dt_s: float, last_feet=None) -> CoordinatorOutput:
+        """The CoordinatorOutput of the current state (a snapshot), ``last_feet`` (6, 3) the foot targets one
+        step of ``dt_s`` before (None: foot velocities 0)."""
+        core = self.core
         sources = tuple(sorted(self._stop_sources))
         stops = core.stops[0]
         if stops[K.INTERNAL_STOP]:
             sources = ('mechanism0',) + sources
-        return CoordinatorOutput(core.legs[0].copy(), core.flags[0].copy(), core.body[0].copy(), feet, last,
-                                 dt_s, core.c, bool(stops[K.CENTRAL_STOP]), sources, self.model)
+        return CoordinatorOutput(core.legs[0].copy(), core.flags[0].copy(), core.body[0].copy(), core.feet[0].copy(),
+                                 last_feet, dt_s, core.c, bool(stops[K.CENTRAL_STOP]), sources, self.model)

@@ -36,7 +36,10 @@ from typing import Optional, Tuple
 
 import numpy as np
 
+from crawler_description.jit import njit
 from crawler_msgs_py.layout import LEGS
+
+from .columns import Column
 
 from .params_section import from_section
 
@@ -90,101 +93,231 @@ def leg_set_with_minimum(operator: Sequence[str], detected: Sequence[str], appli
     return tuple(l for l in LEGS if l in keep), True
 
 
+# detector state: per-leg float columns, per-leg int columns, scalars (float / int)
+(STALE_T, STALE_CMD, SCORE, MAX_SCORE, REASON_ERROR) = range(5)
+LEG_FLOAT_COLUMNS = 5
+REASON_CODE, REASON_JOINT, NEW_LEG = range(3)          # NEW_LEG: the newly failed legs of a step, in order
+LEG_INT_COLUMNS = 3
+ACC_DT, LAST_STAMP, SETTLE_UNTIL = range(3)
+(N_SAMPLES, HAVE_LAST_ROWS, HAVE_LAST_CMD, HAVE_LAST_STAMP, LATE, DISCONTINUITIES, ANY_STALE) = range(7)
+INT_SCALARS = 7
+# reason codes
+NO_REASON, DROPOUT_NONFINITE, DROPOUT_STALE, PERSISTENT = range(4)
+# parameter vector
+(P_STALE_TIME, P_STALE_MIN_COMMAND, P_TORQUE_RESIDUAL, P_TRACKING_ERROR, P_PERSIST_TIME, P_RECOVERY_RATE,
+ P_CHECK_EVERY_N, P_MAX_SAMPLE_GAP, P_SETTLE_TIME, P_LIM1, P_LIM2, P_LIM3) = range(12)
+
+
+@njit
+def failure_step(prm, dt, t, pos, vel, eff, have_cmd, cmd_q, cmd_qd, cmd_k, cmd_d, cmd_ff, skip, legs, codes,
+                 failed, rows, scalars, counts):
+    """One sample of the detector (module docstring, rules 1 and 2) on its state arrays: ``legs`` (6,
+    LEG_FLOAT_COLUMNS), ``codes`` (6, LEG_INT_COLUMNS), ``failed`` (6,) bool, ``rows`` (3, 6, 3) = last position,
+    last effort, last commanded position, ``scalars`` (3,), ``counts`` (INT_SCALARS,). ``cmd_*`` (6, 3): the
+    command answering the previous sample (used when ``have_cmd``). Returns the number of legs newly failed;
+    their indices are ``codes[:k, NEW_LEG]``, their reasons in ``codes[:, REASON_CODE]``."""
+    n_new = 0
+    nonfinite = np.zeros(6, np.bool_)
+    all_finite = True
+    for i in range(6):
+        for j in range(3):
+            if not (math.isfinite(pos[i, j]) and math.isfinite(vel[i, j]) and math.isfinite(eff[i, j])):
+                nonfinite[i] = True
+                all_finite = False
+    t_prev = scalars[LAST_STAMP]
+    had_stamp = counts[HAVE_LAST_STAMP] != 0
+    scalars[LAST_STAMP] = t
+    counts[HAVE_LAST_STAMP] = 1
+    if not had_stamp or not (0.0 < t - t_prev <= prm[P_MAX_SAMPLE_GAP]) or counts[LATE] != 0:
+        counts[LATE] = 0
+        if had_stamp:
+            counts[DISCONTINUITIES] += 1
+        scalars[SETTLE_UNTIL] = t + prm[P_SETTLE_TIME]
+    settled = t >= scalars[SETTLE_UNTIL]
+    if not settled:
+        _restart_stale(legs, counts)
+        scalars[ACC_DT] = 0.0
+    elif counts[HAVE_LAST_ROWS] != 0:
+        any_same = False
+        same = np.zeros(6, np.bool_)
+        for i in range(6):
+            # == on floats: NaN never equals, -0.0 == 0.0 (frozen sensors repeat bit-identical values)
+            same[i] = (pos[i, 0] == rows[0, i, 0] and pos[i, 1] == rows[0, i, 1] and pos[i, 2] == rows[0, i, 2]
+                       and eff[i, 0] == rows[1, i, 0] and eff[i, 1] == rows[1, i, 1] and eff[i, 2] == rows[1, i, 2])
+            any_same = any_same or same[i]
+        if any_same:
+            moved_known = have_cmd and counts[HAVE_LAST_CMD] != 0
+            any_stale = False
+            for i in range(6):
+                moved = 0.0
+                if moved_known:
+                    moved = (abs(cmd_q[i, 0] - rows[2, i, 0]) + abs(cmd_q[i, 1] - rows[2, i, 1])
+                             + abs(cmd_q[i, 2] - rows[2, i, 2]))
+                legs[i, STALE_T] = legs[i, STALE_T] + dt if same[i] else 0.0
+                legs[i, STALE_CMD] = legs[i, STALE_CMD] + moved if same[i] else 0.0
+                any_stale = any_stale or legs[i, STALE_T] != 0.0 or legs[i, STALE_CMD] != 0.0
+            counts[ANY_STALE] = 1 if any_stale else 0
+        else:
+            _restart_stale(legs, counts)
+    for i in range(6):
+        for j in range(3):
+            rows[0, i, j] = pos[i, j]
+            rows[1, i, j] = eff[i, j]
+            if have_cmd:
+                rows[2, i, j] = cmd_q[i, j]
+    counts[HAVE_LAST_ROWS] = 1
+    counts[HAVE_LAST_CMD] = 1 if have_cmd else 0
+    # frozen readings while the leg is commanded to move: a measuring robot never repeats bit-identical
+    # values then (standing still, e.g. in a central stop, is not blamed)
+    if not all_finite or counts[ANY_STALE] != 0:
+        for i in range(6):
+            stale = legs[i, STALE_T] >= prm[P_STALE_TIME] and legs[i, STALE_CMD] > prm[P_STALE_MIN_COMMAND]
+            if (nonfinite[i] or stale) and not skip[i] and not failed[i]:
+                failed[i] = True
+                codes[i, REASON_CODE] = DROPOUT_NONFINITE if nonfinite[i] else DROPOUT_STALE
+                codes[n_new, NEW_LEG] = i
+                n_new += 1
+    if not settled:
+        return n_new
+    counts[N_SAMPLES] += 1
+    scalars[ACC_DT] += dt
+    every = int(prm[P_CHECK_EVERY_N])
+    every = every if every > 1 else 1
+    if have_cmd and counts[N_SAMPLES] % every == 0:
+        acc_dt = scalars[ACC_DT]
+        scalars[ACC_DT] = 0.0
+        n_new = _persistence(prm, acc_dt, pos, vel, eff, cmd_q, cmd_qd, cmd_k, cmd_d, cmd_ff, nonfinite, skip,
+                             legs, codes, failed, n_new)
+    return n_new
+
+
+@njit
+def _restart_stale(legs, counts):
+    if counts[ANY_STALE] != 0:
+        for i in range(6):
+            legs[i, STALE_T] = 0.0
+            legs[i, STALE_CMD] = 0.0
+        counts[ANY_STALE] = 0
+
+
+@njit
+def _persistence(prm, dt, pos, vel, eff, cmd_q, cmd_qd, cmd_k, cmd_d, cmd_ff, nonfinite, skip, legs, codes, failed,
+                 n_new):
+    """The limp/locked-leg test (module doc, rule 2). NaN behaves as in numpy: comparisons with it are false,
+    and the saturation keeps a NaN torque."""
+    for i in range(6):
+        bad = False
+        for j in range(3):
+            e = cmd_q[i, j] - pos[i, j]
+            th = cmd_k[i, j] * e + cmd_d[i, j] * (cmd_qd[i, j] - vel[i, j]) + cmd_ff[i, j]
+            lim = prm[P_LIM1 + j]
+            if th < -lim:
+                th = -lim
+            elif th > lim:
+                th = lim
+            if abs(eff[i, j] - th) > prm[P_TORQUE_RESIDUAL] or abs(e) > prm[P_TRACKING_ERROR]:
+                bad = True
+                break
+        if skip[i]:
+            s = 0.0
+        elif bad and not nonfinite[i]:
+            s = legs[i, SCORE] + dt
+        else:
+            s = legs[i, SCORE] - prm[P_RECOVERY_RATE] * dt
+            s = s if s > 0.0 else 0.0
+        legs[i, SCORE] = s
+        if s > legs[i, MAX_SCORE]:
+            legs[i, MAX_SCORE] = s
+    for i in range(6):
+        if legs[i, SCORE] > prm[P_PERSIST_TIME] and not failed[i] and not skip[i]:
+            failed[i] = True
+            j_max, e_max = 0, -1.0
+            for j in range(3):            # first largest error, as np.argmax
+                a = abs(cmd_q[i, j] - pos[i, j])
+                if a > e_max:
+                    j_max, e_max = j, a
+            codes[i, REASON_CODE] = PERSISTENT
+            codes[i, REASON_JOINT] = j_max
+            legs[i, REASON_ERROR] = cmd_q[i, j_max] - pos[i, j_max]
+            codes[n_new, NEW_LEG] = i
+            n_new += 1
+    return n_new
+
+
 class FailureDetector:
+    """The detector of the six legs (``failure_step``) with its state; ``score``, ``max_score`` (6,) and
+    ``failed`` (6,) bool are views of the state arrays, ``reason`` a list of six strings ('' = functional)."""
+    score = Column('_legs', SCORE)
+    max_score = Column('_legs', MAX_SCORE)        # for the false-alarm statistics
+
     def __init__(self, model, params: FailureDetectionParams = None):
         self.model = model
         self.p = params or FailureDetectionParams()
-        self._lim = tuple(float(v) for v in np.broadcast_to(model.max_joint_torque, (3,)))   # per joint j1..j3
+        p = self.p
+        lim = tuple(float(v) for v in np.broadcast_to(model.max_joint_torque, (3,)))   # per joint j1..j3
+        self._prm = np.array([p.stale_time_s, p.stale_min_command_rad, p.torque_residual_nm, p.tracking_error_rad,
+                              p.persist_time_s, p.recovery_rate, max(1, int(p.check_every_n)), p.max_sample_gap_s,
+                              p.settle_time_s, *lim], float)
+        self._no_command = np.zeros((6, 3))
         self.reset()
 
     _no_skip = np.zeros(6, bool)
     _no_skip.flags.writeable = False
-    _all_finite = np.zeros(6, bool)      # 'nonfinite' when every value is finite; shared, never written
-    _all_finite.flags.writeable = False
 
     def reset(self):
-        self._last_pos = None              # previous sample's position / effort rows (lists of 3 floats)
-        self._last_eff = None
-        self._stale_t = np.zeros(6)
-        self._stale_cmd = np.zeros(6)
-        self._any_stale = False            # = self._stale_t.any() or self._stale_cmd.any()
-        self._last_cmd_pos = None
-        self.score = np.zeros(6)
+        self._legs = np.zeros((6, LEG_FLOAT_COLUMNS))
+        self._codes = np.zeros((6, LEG_INT_COLUMNS), np.int64)
         self.failed = np.zeros(6, bool)
+        self._rows = np.zeros((3, 6, 3))
+        self._scalars = np.array([0.0, 0.0, -math.inf])
+        self._counts = np.zeros(INT_SCALARS, np.int64)
         self.reason = [''] * 6
-        self.max_score = np.zeros(6)       # for the false-alarm statistics
-        self._n = 0
-        self._acc_dt = 0.0
-        self._last_stamp = None
-        self._settle_until = -math.inf     # sample time before which no evidence is gathered
-        self._late = False                 # the next sample was marked late by the caller
-        self.discontinuities = 0           # samples that were not evidence (gaps, repeats, jumps, late)
 
-    def _persistence(self, dt, pl, vl, el, cmd, nonfinite, skip, new):
-        """The limp/locked-leg test (module doc, rule 2) over the rows of this sample, leg by leg in scalar
-        Python (the same element-wise formulas as numpy on (6, 3) arrays, about 3x cheaper). NaN
-        behaves as in numpy: comparisons with it are false, and min(max(x, lo), hi) keeps a NaN x."""
-        p = self.p
-        cq, ck, cd, cv, cf = (np.asarray(a, float).tolist() for a in (cmd.position, cmd.stiffness, cmd.damping,
-                                                                        cmd.velocity, cmd.torque_ff))
-        lim = self._lim
-        res, trk, rate = p.torque_residual_nm, p.tracking_error_rad, p.recovery_rate
-        nf, sk, failed = nonfinite.tolist(), skip.tolist(), self.failed.tolist()
-        score, ms = self.score.tolist(), self.max_score.tolist()
-        for i in range(6):
-            bad = False
-            qi, ki, di, vi, fi, pi, wi, ei = cq[i], ck[i], cd[i], cv[i], cf[i], pl[i], vl[i], el[i]
-            for j in range(3):
-                e = qi[j] - pi[j]
-                th = ki[j] * e + di[j] * (vi[j] - wi[j]) + fi[j]
-                th = min(max(th, -lim[j]), lim[j])          # np.clip(tau_hat, -lim, lim)
-                if abs(ei[j] - th) > res or abs(e) > trk:
-                    bad = True
-                    break
-            if sk[i]:
-                s = 0.0
-            elif bad and not nf[i]:
-                s = score[i] + dt
-            else:
-                s = max(0.0, score[i] - rate * dt)
-            score[i] = s
-            if s > ms[i]:
-                ms[i] = s
-        self.score = np.array(score)
-        self.max_score = np.array(ms)
-        for i in range(6):
-            if score[i] > p.persist_time_s and not failed[i] and not sk[i]:
-                self.failed[i] = True
-                err = [cq[i][j] - pl[i][j] for j in range(3)]
-                j = max(range(3), key=lambda k: abs(err[k]))     # first largest, as np.argmax
+    @property
+    def discontinuities(self) -> int:
+        """Samples that were not evidence (gaps, repeats, jumps, late)."""
+        return int(self._counts[DISCONTINUITIES])
+
+    def kernel_arrays(self) -> tuple:
+        """(parameters, legs, codes, failed, rows, scalars, counts): this detector's arguments of ``failure_step``
+        (the parameters first, the state after ``skip``), for a caller that runs the kernel inside its own (it then
+        passes the returned count to ``newly_failed``)."""
+        return self._prm, self._legs, self._codes, self.failed, self._rows, self._scalars, self._counts
+
+    def newly_failed(self, n_new) -> Tuple[str, ...]:
+        """The legs of the last ``failure_step`` that returned ``n_new``, their reasons written to ``reason``."""
+        new = []
+        for k in range(n_new):
+            i = int(self._codes[k, NEW_LEG])
+            code = self._codes[i, REASON_CODE]
+            if code == PERSISTENT:
+                j = int(self._codes[i, REASON_JOINT])
                 self.reason[i] = (f'persistent tracking error / torque inconsistent with command '
-                                  f'(joint {j + 1}: error {math.degrees(err[j]):.1f} deg)')
-                new.append(LEGS[i])
+                                  f'(joint {j + 1}: error {math.degrees(self._legs[i, REASON_ERROR]):.1f} deg)')
+            else:
+                self.reason[i] = 'sensor dropout (NaN/inf)' if code == DROPOUT_NONFINITE else \
+                    'sensor dropout (stale values)'
+            new.append(LEGS[i])
+        return tuple(new)
 
     def clear(self, legs=None):
         idx = range(6) if legs is None else [LEGS.index(l) for l in legs]
         for i in idx:
             self.failed[i] = False
-            self.score[i] = 0.0
-            self._stale_t[i] = 0.0
+            self._legs[i, SCORE] = 0.0
+            self._legs[i, STALE_T] = 0.0
             self.reason[i] = ''
-        self._any_stale = bool(self._stale_t.any() or self._stale_cmd.any())
+        self._counts[ANY_STALE] = bool(self._legs[:, STALE_T].any() or self._legs[:, STALE_CMD].any())
 
     def note_late_sample(self):
         """The next sample is late: answered well after its stamp (the caller knows, e.g. from its clock)."""
-        self._late = True
+        self._counts[LATE] = 1
 
     def note_sample_lag(self, lag_s: float):
         """The next sample is handled ``lag_s`` after its stamp (the caller's clock); late above
         ``max_sample_lag_s``."""
         if lag_s > self.p.max_sample_lag_s:
-            self._late = True
-
-    def _restart_stale(self):
-        if self._any_stale:
-            self._stale_t = np.zeros(6)
-            self._stale_cmd = np.zeros(6)
-            self._any_stale = False
+            self._counts[LATE] = 1
 
     def detected(self) -> Tuple[str, ...]:
         return tuple(l for i, l in enumerate(LEGS) if self.failed[i])
@@ -194,59 +327,17 @@ class FailureDetector:
         previous sample (None at start); ``skip`` (6,) bool marks legs not to evaluate (already lost)."""
         if not self.p.enabled:
             return ()
-        pos, vel, eff = (np.asarray(a, float) for a in (sample.position, sample.velocity, sample.effort))
-        skip = self._no_skip if skip is None else np.asarray(skip, bool)
-        new = []
-        # Rows as lists (six list comparisons cost less than the numpy calls on (6, 3) arrays).
-        # List == compares the floats like numpy's == (fresh float objects: NaN never equals, -0.0 == 0.0).
-        pl, el = pos.tolist(), eff.tolist()
-        # a finite total means every value is finite (NaN/inf propagate); only otherwise look per leg
-        if math.isfinite(sum(map(sum, pl)) + float(vel.sum()) + sum(map(sum, el))):
-            nonfinite = self._all_finite
-        else:
-            nonfinite = ~(np.all(np.isfinite(pos), 1) & np.all(np.isfinite(vel), 1) & np.all(np.isfinite(eff), 1))
-        t, t_prev = float(sample.stamp_s), self._last_stamp
-        self._last_stamp = t
-        if t_prev is None or not (0.0 < t - t_prev <= self.p.max_sample_gap_s) or self._late:
-            self._late = False
-            if t_prev is not None:
-                self.discontinuities += 1
-            self._settle_until = t + self.p.settle_time_s
-        settled = t >= self._settle_until
-        lp, le = self._last_pos, self._last_eff
-        if not settled:
-            self._restart_stale()
-            self._acc_dt = 0.0
-        elif lp is not None:
-            same = [pl[i] == lp[i] and el[i] == le[i] for i in range(6)]
-            if True in same:
-                same = np.array(same)
-                moved = np.zeros(6)
-                if cmd is not None and self._last_cmd_pos is not None:
-                    moved = np.abs(np.asarray(cmd.position) - self._last_cmd_pos).sum(axis=1)
-                self._stale_t = np.where(same, self._stale_t + dt, 0.0)
-                self._stale_cmd = np.where(same, self._stale_cmd + moved, 0.0)
-                self._any_stale = bool(self._stale_t.any() or self._stale_cmd.any())
-            else:
-                self._restart_stale()
-        self._last_pos, self._last_eff = pl, el
-        self._last_cmd_pos = None if cmd is None else np.array(cmd.position, float)
-        # frozen readings while the leg is commanded to move: a measuring robot never repeats bit-identical
-        # values then (standing still, e.g. in a central stop, is not blamed)
-        if nonfinite is self._all_finite and not self._any_stale:
-            cand = ()          # the common case: nothing frozen, nothing non-finite
-        else:
-            stale = (self._stale_t >= self.p.stale_time_s) & (self._stale_cmd > self.p.stale_min_command_rad)
-            cand = np.flatnonzero((nonfinite | stale) & ~skip & ~self.failed)
-        for i in cand:
-            self.failed[i] = True
-            self.reason[i] = 'sensor dropout (NaN/inf)' if nonfinite[i] else 'sensor dropout (stale values)'
-            new.append(LEGS[i])
-        if not settled:
-            return tuple(new)
-        self._n += 1
-        self._acc_dt += dt
-        if cmd is not None and self._n % max(1, int(self.p.check_every_n)) == 0:
-            dt, self._acc_dt = self._acc_dt, 0.0
-            self._persistence(dt, pl, vel.tolist(), el, cmd, nonfinite, skip, new)
-        return tuple(new)
+        z = self._no_command
+        c = (z, z, z, z, z) if cmd is None else tuple(
+            float_rows(a) for a in (cmd.position, cmd.velocity, cmd.stiffness, cmd.damping, cmd.torque_ff))
+        prm, *state = self.kernel_arrays()
+        n_new = failure_step(prm, float(dt), float(sample.stamp_s), float_rows(sample.position),
+                             float_rows(sample.velocity), float_rows(sample.effort), cmd is not None, *c,
+                             self._no_skip if skip is None else np.asarray(skip, bool), *state)
+        return self.newly_failed(n_new) if n_new else ()
+
+
+def float_rows(a):
+    """(6, 3) float64 rows without a copy when they already are."""
+    return a if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous else \
+        np.ascontiguousarray(a, dtype=float).reshape(6, 3)

@@ -341,6 +341,17 @@ class Reflexes:
         self._k = np.zeros((6, INT_COLUMNS), np.int8)
         self._body_raise = np.zeros(1)
         self._param_vector()
+        # results of the last step, written in place by the kernel
+        self._offset = np.zeros((6, 3))
+        self._pause = np.zeros(6, bool)
+        self._search_active = np.zeros(6, bool)
+
+    def kernel_arrays(self) -> tuple:
+        """(x, k, body_raise, parameters) and (offset, pause, search_active, events): this object's arguments of
+        ``reflex_step`` before and after its inputs, for a caller that runs the kernel inside its own (it then
+        passes the returned event count to ``record_events``)."""
+        return (self._x, self._k, self._body_raise, self._prm), (self._offset, self._pause, self._search_active,
+                                                                  self._events)
 
     @property
     def body_raise_m(self) -> float:
@@ -378,24 +389,34 @@ class Reflexes:
         """One control step. ``swing_dir_xy`` (6, 2) direction of each swing (for the retraction),
         ``walk_dir_xy`` (2,) walking direction of the body (search steps), ``foothold_offset_xy`` (6, 2)
         offset from the swing-end target to the last foothold (the search's return)."""
-        offset = np.empty((6, 3))
-        pause = np.empty(6, bool)
-        search_active = np.empty(6, bool)
         n = reflex_step(self._x, self._k, self._body_raise, self._prm, float(dt), _ints(phase), _bools(support),
                         _bools(collision), _bools(high_load), _floats(swing_progress), _bools(waiting),
-                        _floats(swing_dir_xy), _floats(walk_dir_xy), _floats(foothold_offset_xy), offset, pause,
-                        search_active, self._events)
+                        _floats(swing_dir_xy), _floats(walk_dir_xy), _floats(foothold_offset_xy), self._offset,
+                        self._pause, self._search_active, self._events)
+        self.record_events(n)
+        return self.output()
+
+    def record_events(self, n: int):
+        """Count and queue the first ``n`` events the kernel wrote (the activations of the last step)."""
         if n:
             for code, leg in self._events[:n].tolist():
                 name = EVENT_NAMES[code]
                 if name in self.activations:
                     self.activations[name] += 1
                 self.events.append((name, leg))
+
+    @property
+    def central_stop(self) -> bool:
+        """A search failed in the last step: all legs must stop."""
+        return bool(self._k[:, SEARCH_FAILED].any())
+
+    def output(self) -> ReflexOutput:
+        """The results of the last step (copies)."""
         k = self._k
         failed_any = bool(k[:, SEARCH_FAILED].any())
-        return ReflexOutput(offset=offset, pause=pause, stretch_active=k[:, STRETCH_ACTIVE] != 0,
-                            search_active=search_active, elevator_active=k[:, ELEVATOR_ACTIVE] != 0,
-                            central_stop=failed_any,
+        return ReflexOutput(offset=self._offset.copy(), pause=self._pause.copy(),
+                            stretch_active=k[:, STRETCH_ACTIVE] != 0, search_active=self._search_active.copy(),
+                            elevator_active=k[:, ELEVATOR_ACTIVE] != 0, central_stop=failed_any,
                             needs_higher_level=failed_any or bool((k[:, SEARCH_STATE] == _S_FAILED).any()),
                             body_raise_m=float(self._body_raise[0]))
 

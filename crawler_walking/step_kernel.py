@@ -1,0 +1,232 @@
+"""One control step of the walking layer as one compiled call: the thesis pipeline of ``WalkingController.step``.
+
+sense (failure detection, torque-based contacts, sec. 4.4) -> reflexes (stretch, search, elevator, sec. 4.4) ->
+coordination (Cruse rules + mechanism 0, sec. 4.2/4.3/5.2) -> leg history -> foot targets + reflex offsets ->
+one IK (sec. 3.3) -> joint command.
+
+Each stage is the stage's own kernel (``failure_step``, ``contact_step``, ``reflex_step``, ``gait_step``,
+``leg_history_step``, ``ik_body``), called here on the state arrays its Python object owns; this module adds only
+the wiring between them. Entering a numba function costs a few microseconds of argument unboxing, about as much as
+a stage's work, so the six stages are entered once per step instead of once each.
+
+The step returns to Python where Python must act before the next stage (``STOPPED_*``): legs newly declared
+failed (the leg-loss switch rewires the coordinator), reflex requests the coordinator must see first (a body
+raise), and the posture control (a numpy stage, when enabled). Python then resumes the step at the next stage
+(``from_stage``). ``NUMBA_DISABLE_JIT=1`` runs the same functions as Python.
+"""
+import math
+
+import numpy as np
+
+from crawler_description.fast import foot_and_planar_at, ik_body
+from crawler_description.jit import njit
+from crawler_msgs_py.layout import STANCE, SWING
+
+from . import gait_kernel as K
+from .contact import contact_step
+from .failure_detection import failure_step
+from .reflexes import SEARCH_FAILED, reflex_step
+from .trajectory import stance_velocity_at
+
+# stages (where a step starts) and the codes of where it stopped
+SENSE, REFLEXES, COORDINATION, COMMAND = range(4)
+DONE, STOPPED_DETECTED, STOPPED_REFLEX_REQUEST, STOPPED_POSTURE = range(4)
+# inputs (float): time, dt, the applied command, external central stop, body raise applied, posture on,
+# failure detection on, stop after the detector (Python acts on the command timeout before the contacts)
+(IN_T, IN_DT, IN_VX, IN_VY, IN_WZ, IN_EXTERNAL_STOP, IN_BODY_RAISE_APPLIED, IN_POSTURE, IN_DETECTION,
+ IN_STOP_AFTER_SENSE) = range(10)
+INPUT_COUNT = 10
+# step record (int): what the step found, and the state between steps
+(REC_DETECTED, REC_REFLEX_EVENTS, REC_REFLEX_CENTRAL_STOP, REC_CENTRAL_STOP, REC_HAVE_PREVIOUS,
+ REC_HAVE_Q_PREVIOUS, REC_HAVE_LAST_FEET) = range(7)
+RECORD_COUNT = 7
+# previous step's gait as the reflexes read it: foot targets, AEP targets (base_link), swing progress, waiting
+PREV_TARGET, PREV_AEP, PREV_PROGRESS, PREV_WAITING = 0, 3, 6, 7
+PREVIOUS_COLUMNS = 8
+JOINT_SPEED_LIMIT_RAD_S = 6.0          # feed-forward joint velocity of the command, clipped
+
+
+@njit
+def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, q_previous, record, targets, reachable,
+                 stiffness, damping, command):
+    """One IK of the foot targets plus their offsets (6, 3) -> the joint command ``command`` (5, 6, 3) in the
+    order of COMMAND_FIELDS: joint targets, their rate as feed-forward velocity (clipped to the joint speed limit;
+    0 in the first step), ``stiffness`` and ``damping`` (6, 3), no feed-forward torque; ``reachable`` (1, 6).
+    ``targets`` (1, 6, 3) scratch."""
+    q = command[0:1]
+    qd = command[1]
+    for i in range(6):
+        for k in range(3):
+            targets[0, i, k] = feet[i, k] + offset[i, k]
+    ik_body(frame0_to_body, hips, lengths, limits, targets, q, reachable)
+    have_previous = record[REC_HAVE_Q_PREVIOUS] != 0
+    for i in range(6):
+        for k in range(3):
+            v = 0.0
+            if have_previous:
+                v = (q[0, i, k] - q_previous[i, k]) / dt
+                if v < -JOINT_SPEED_LIMIT_RAD_S:
+                    v = -JOINT_SPEED_LIMIT_RAD_S
+                elif v > JOINT_SPEED_LIMIT_RAD_S:
+                    v = JOINT_SPEED_LIMIT_RAD_S
+            qd[i, k] = v
+            q_previous[i, k] = q[0, i, k]
+            command[2, i, k] = stiffness[i, k]
+            command[3, i, k] = damping[i, k]
+            command[4, i, k] = 0.0
+    record[REC_HAVE_Q_PREVIOUS] = 1
+
+
+@njit
+def walking_step(from_stage, inputs, position, velocity, effort, have_command, cmd_q, cmd_qd, cmd_k, cmd_d, cmd_ff,
+                 frame0_to_body, hips, lengths, limits,
+                 fd_prm, fd_legs, fd_codes, fd_failed, fd_rows, fd_scalars, fd_counts,
+                 c_thresholds, c_joint_thresholds, c_filtered, c_first, c_prev_support, c_prev_phase, c_quiet_t,
+                 c_armed, c_support, c_collision, c_high_load, c_force,
+                 r_x, r_k, r_body_raise, r_prm, r_offset, r_pause, r_search_active, r_events,
+                 h_liftoff, h_drift, h_stance_distance, h_recovering, h_phase, h_feet, h_has_feet, h_overlap, pairs,
+                 g_prm, g_weights, g_adjacency, g_lost_mask, g_centres, g_legs, g_flags, g_body, g_stops, g_feet,
+                 g_require, g_paused,
+                 measured_q, support, previous, last_feet, q_previous, record, targets, reachable, stiffness, damping,
+                 command):
+    """One step from ``from_stage`` (SENSE .. COMMAND) to the end or to the first point where Python must act;
+    returns DONE or the STOPPED_* code. Arrays are the stages' state (prefix: fd_ failure detector, c_ contact,
+    r_ reflexes, h_ leg history, g_ gait coordination) and the controller's (``measured_q`` (6, 3) the angles
+    the step used, ``support`` (6,) the support it used, ``previous`` (6, PREVIOUS_COLUMNS), ``last_feet``,
+    ``q_previous`` (6, 3), ``record`` (RECORD_COUNT,)); results: ``command`` (5, 6, 3) with the joint gains
+    ``stiffness``, ``damping`` (6, 3) (``command_step``) and ``reachable`` (1, 6)."""
+    t, dt = inputs[IN_T], inputs[IN_DT]
+    vx, vy, wz = inputs[IN_VX], inputs[IN_VY], inputs[IN_WZ]
+    if from_stage <= SENSE:
+        # failure detection on the sample and the command that answered the previous one
+        record[REC_DETECTED] = 0
+        if inputs[IN_DETECTION] != 0.0:
+            n_new = failure_step(fd_prm, dt, t, position, velocity, effort, have_command, cmd_q, cmd_qd, cmd_k,
+                                 cmd_d, cmd_ff, g_lost_mask, fd_legs, fd_codes, fd_failed, fd_rows, fd_scalars,
+                                 fd_counts)
+            record[REC_DETECTED] = n_new
+        if record[REC_DETECTED] != 0 or inputs[IN_STOP_AFTER_SENSE] != 0.0:
+            return STOPPED_DETECTED
+    if from_stage <= REFLEXES:
+        # joint angles and torques; a leg with a non-finite angle keeps its last target and no torque
+        tau = np.empty((6, 3))
+        readable = np.ones(6, np.bool_)
+        for i in range(6):
+            for k in range(3):
+                if not np.isfinite(position[i, k]):
+                    readable[i] = False
+            for k in range(3):
+                if readable[i]:
+                    measured_q[i, k], tau[i, k] = position[i, k], effort[i, k]
+                else:
+                    measured_q[i, k] = q_previous[i, k] if record[REC_HAVE_Q_PREVIOUS] != 0 else 0.0
+                    tau[i, k] = 0.0
+        contact_step(frame0_to_body, hips, lengths, measured_q, tau, h_phase, dt, c_thresholds, c_joint_thresholds,
+                     c_filtered, c_first[0], c_prev_support, c_prev_phase, c_quiet_t, c_armed, c_support,
+                     c_collision, c_high_load, c_force)
+        c_first[0] = False
+        for i in range(6):
+            # a leg without readings: support as commanded (no reflex acting on a missing sensor)
+            support[i] = c_support[i] if readable[i] else h_phase[i] == STANCE
+        # reflexes on the previous step's gait
+        progress = np.zeros(6)
+        waiting = np.zeros(6, np.bool_)
+        aep = np.empty((6, 3))
+        foot_targets = np.empty((6, 3))
+        if record[REC_HAVE_PREVIOUS] != 0:
+            for i in range(6):
+                progress[i] = previous[i, PREV_PROGRESS]
+                waiting[i] = previous[i, PREV_WAITING] != 0.0
+                for k in range(3):
+                    foot_targets[i, k] = previous[i, PREV_TARGET + k]
+                    aep[i, k] = previous[i, PREV_AEP + k]
+        else:
+            for i in range(6):
+                f = foot_and_planar_at(frame0_to_body, hips, lengths, i, measured_q[i, 0], measured_q[i, 1],
+                                       measured_q[i, 2])
+                for k in range(3):
+                    foot_targets[i, k] = aep[i, k] = f[k]
+        swing_direction = np.empty((6, 2))
+        foothold_offset = np.empty((6, 2))
+        for i in range(6):
+            for k in range(2):
+                swing_direction[i, k] = aep[i, k] - h_liftoff[i, k]
+                foothold_offset[i, k] = h_liftoff[i, k] + h_drift[i, k] - foot_targets[i, k]
+        walk_direction = np.empty(2)
+        if abs(vx) + abs(vy) > 1e-6:
+            walk_direction[0], walk_direction[1] = vx, vy
+        else:
+            walk_direction[0], walk_direction[1] = 1.0, 0.0
+        record[REC_REFLEX_EVENTS] = reflex_step(r_x, r_k, r_body_raise, r_prm, dt, h_phase, support, c_collision,
+                                                c_high_load, progress, waiting, swing_direction, walk_direction,
+                                                foothold_offset, r_offset, r_pause, r_search_active, r_events)
+        failed_search = False
+        for i in range(6):
+            g_paused[0, i] = r_pause[i]          # the elevator holds its swing
+            failed_search = failed_search or r_k[i, SEARCH_FAILED] != 0
+        record[REC_REFLEX_CENTRAL_STOP] = 1 if failed_search else 0
+        applied = inputs[IN_BODY_RAISE_APPLIED]
+        if r_body_raise[0] > applied + 1e-9 or applied > 0.0:
+            return STOPPED_REFLEX_REQUEST     # the higher-level body raise sets the coordinator's body height
+    if from_stage <= COORDINATION:
+        external_stop = np.empty(1, np.bool_)
+        external_stop[0] = inputs[IN_EXTERNAL_STOP] != 0.0 or record[REC_REFLEX_CENTRAL_STOP] != 0
+        K.gait_step(dt, g_prm, g_weights, g_adjacency, g_lost_mask, g_centres, g_legs, g_flags, g_body, g_stops,
+                    g_feet, support.reshape((1, 6)), g_require.reshape((1, 6)), external_stop, g_paused, True, True)
+        central_stop = g_stops[0, K.CENTRAL_STOP] != 0
+        record[REC_CENTRAL_STOP] = 1 if central_stop else 0
+        phase = np.empty(6, np.int64)
+        for i in range(6):
+            phase[i] = g_flags[0, i, K.PHASE]
+        feet = g_feet[0]
+        h_overlap[0] += leg_history_step(phase, h_phase, feet, h_feet, h_has_feet[0], h_liftoff, h_drift,
+                                         h_stance_distance, h_recovering, vx, vy, wz, dt, central_stop, pairs)
+        h_has_feet[0] = True
+        record[REC_HAVE_LAST_FEET] = record[REC_HAVE_PREVIOUS]
+        ox, oy, height = g_body[0, K.OFFSET_X], g_body[0, K.OFFSET_Y], g_body[0, K.HEIGHT]
+        for i in range(6):
+            h_phase[i] = phase[i]
+            for k in range(3):
+                h_feet[i, k] = feet[i, k]
+                last_feet[i, k] = previous[i, PREV_TARGET + k]     # for the foot velocities
+                previous[i, PREV_TARGET + k] = feet[i, k]
+            previous[i, PREV_AEP] = g_centres[i, 0] - ox + g_legs[0, i, K.AEP_X]
+            previous[i, PREV_AEP + 1] = g_centres[i, 1] - oy + g_legs[0, i, K.AEP_Y]
+            previous[i, PREV_AEP + 2] = -height
+            previous[i, PREV_PROGRESS] = g_legs[0, i, K.S] if phase[i] == SWING else 0.0
+            previous[i, PREV_WAITING] = g_flags[0, i, K.WAITING]
+        record[REC_HAVE_PREVIOUS] = 1
+        if inputs[IN_POSTURE] != 0.0:
+            return STOPPED_POSTURE
+    command_step(frame0_to_body, hips, lengths, limits, g_feet[0], r_offset, dt, q_previous, record, targets, reachable,
+                 stiffness, damping, command)
+    return DONE
+
+
+@njit
+def leg_history_step(phase, prev_phase, feet, prev_feet, have_prev_feet, liftoff, foothold_drift,
+                     stance_distance, recovering, vx, vy, wz, dt, central_stop, pairs):
+    """Per-leg history of the gait: lift-off point of each swing, where the last foothold is now in the body
+    frame (it moves like a stance foot, except during a central stop), distance travelled in the current
+    stance, and whether a leg is back from leg loss and has not stood yet. Returns 1 when two neighbouring
+    legs swing together in this step (a leg swinging back from leg loss not counted), else 0."""
+    for i in range(6):
+        if phase[i] == SWING and prev_phase[i] != SWING:
+            for k in range(3):
+                liftoff[i, k] = feet[i, k]
+                foothold_drift[i, k] = 0.0
+    if not central_stop:
+        for i in range(6):
+            sx, sy = stance_velocity_at(liftoff[i, 0] + foothold_drift[i, 0], liftoff[i, 1] + foothold_drift[i, 1],
+                                        vx, vy, wz)
+            foothold_drift[i, 0] += sx * dt
+            foothold_drift[i, 1] += sy * dt
+    for i in range(6):
+        if phase[i] == STANCE:
+            if prev_phase[i] == SWING:
+                stance_distance[i] = 0.0
+            if have_prev_feet:
+                dx, dy, dz = feet[i, 0] - prev_feet[i, 0], feet[i, 1] - prev_feet[i, 1], feet[i, 2] - prev_feet[i, 2]
+                stance_distance[i] += math.sqrt(dx * dx + dy * dy + dz * dz)
+    K.update_recovering(phase, recovering)
+    return K.neighbour_overlap(phase, recovering, pairs)
