@@ -7,7 +7,10 @@ listing. cProfile adds a fixed cost to every Python call, so the shares of many 
 compiled code (a numba kernel is one call, its inside invisible); read the entries as "which Python-level work is
 left", not as exact shares. Used by run_all.py for the rows that miss their target.
 
-Usage: bench/profile_rows.py [--only walking,odometry,...] [--steps 2000] [--top 12]
+``--stages``: the parts of the walking step inside its one compiled call (``walking_stages``), which cProfile
+cannot see.
+
+Usage: bench/profile_rows.py [--only walking,odometry,...] [--steps 2000] [--top 12] [--stages]
 """
 import argparse
 import cProfile
@@ -53,6 +56,79 @@ def profile_call(fn, top=12):
 def walking(samples):
     from walking_step import replay
     return lambda: replay(samples)
+
+
+def walking_stages(samples, every=10, repeat=5):
+    """Median us per part of ``WalkingController.step`` over the recorded samples: the Python around the fused
+    kernel, entering the kernel (argument unboxing, timed with a kernel that takes the same arguments and does
+    nothing) and each stage's compiled work. The stage figures come from re-running ``walking_step`` from each
+    stage on copies of the state of every ``every``-th step (``repeat`` times, best of); a stage's figure is the
+    difference between starting before it and after it. Returns [(part, us)]."""
+    import statistics
+    import time
+
+    import numpy as np
+
+    from benchlib import walking_controller_without_timeout
+    from crawler_description.jit import njit
+    from crawler_walking import step_kernel as SK
+
+    @njit(cache=False)
+    def entry_only(*args):
+        return 0
+
+    def copies(args):
+        return tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)
+
+    kernel = SK.walking_step
+    kernel_s, captured = [], []
+    pc = time.perf_counter
+
+    def timed(*args):
+        if len(kernel_s) % every == 0 and args[0] == SK.SENSE:
+            captured.append(copies(args))        # the state before this step
+        a = pc()
+        r = kernel(*args)
+        kernel_s.append(pc() - a)
+        return r
+
+    wc = walking_controller_without_timeout()
+    wc.reset(samples[0])
+    wc.set_command(0.04, 0.0, 0.0)
+    step_s = []
+    SK.walking_step = timed
+    try:
+        for s in samples:
+            a = pc()
+            wc.step(s)
+            step_s.append(pc() - a)
+    finally:
+        SK.walking_step = kernel
+    entry_only(*captured[0])
+
+    def best_median(stage):
+        runs = []
+        for _ in range(repeat):
+            ts = []
+            for args in captured:
+                c = copies(args)
+                fn, c = (entry_only, c) if stage is None else (kernel, (stage,) + c[1:])
+                a = pc()
+                fn(*c)
+                ts.append(pc() - a)
+            runs.append(statistics.median(ts))
+        return min(runs) * 1e6
+
+    t = {st: best_median(st) for st in (None, SK.SENSE, SK.REFLEXES, SK.COORDINATION, SK.COMMAND)}
+    step_us, kernel_us = statistics.median(step_s) * 1e6, statistics.median(kernel_s) * 1e6
+    return [('whole step (WalkingController.step)', step_us),
+            ('Python around the kernel (clock, timeout, inputs, JointCommand)', step_us - kernel_us),
+            ('walking_step call', kernel_us),
+            ('  entering it (unboxing about 60 array arguments)', t[None]),
+            ('  failure detection', t[SK.SENSE] - t[SK.REFLEXES]),
+            ('  contacts + reflexes', t[SK.REFLEXES] - t[SK.COORDINATION]),
+            ('  coordination + leg history', t[SK.COORDINATION] - t[SK.COMMAND]),
+            ('  one IK + command', t[SK.COMMAND] - t[None])]
 
 
 def odometry(samples):
@@ -119,10 +195,17 @@ def main(argv=None):
     ap.add_argument('--only', default='walking,odometry,emulator,batch,graph,sweep')
     ap.add_argument('--steps', type=int, default=2000)
     ap.add_argument('--top', type=int, default=12)
+    ap.add_argument('--stages', action='store_true', help='also time the parts of the fused walking step')
     a = ap.parse_args(argv)
     from walking_step import record
     samples, _ = record(a.steps / 1000.0)
     t = targets(a.steps, samples)
+    if a.stages:
+        walking_stages(samples)              # compile / load caches
+        print(f'== walking stages: WalkingController.step, {len(samples)} recorded samples, median us')
+        for part, us in walking_stages(samples):
+            print(f'  {part:<66} {us:6.1f}')
+        print()
     for name in a.only.split(','):
         label, make = t[name]
         fn = make()

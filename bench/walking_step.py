@@ -8,7 +8,9 @@ them through a fresh WalkingController and prints mean / median / p99 / max per 
 parameters and with all reflexes + failure detection off (the coordination share). Besides the wall-clock
 figures it prints the CPU time of this thread per step (``time.thread_time``): on a machine shared with other
 jobs the wall figures carry their load, the CPU figure much less. Speed is printed, never asserted.
-Usage: .venv/bin/python bench/walking_step.py [--seconds 4] [--repeat 3] [--node] [--no-compile]
+``--stages`` adds where the time of the default step goes (``profile_rows.walking_stages``): the Python around the
+one compiled call, entering it, and each stage inside it.
+Usage: .venv/bin/python bench/walking_step.py [--seconds 4] [--repeat 3] [--node] [--no-compile] [--stages]
 """
 import argparse
 import os
@@ -106,6 +108,8 @@ def main(argv=None):
     ap.add_argument('--repeat', type=int, default=3)
     ap.add_argument('--node', action='store_true', help='also time the node callback (rclpy, no subscribers)')
     ap.add_argument('--no-compile', action='store_true', help='skip the compile-cost runs (two fresh processes)')
+    ap.add_argument('--stages', action='store_true', help='also time the parts of the step (Python, kernel entry, '
+                    'each stage inside the one compiled call)')
     a = ap.parse_args(argv)
     samples, emu_us = record(a.seconds)
     raw_s, _ = raw_steps()
@@ -126,6 +130,12 @@ def main(argv=None):
               f'steps over 1 ms {int((best > 1000).sum())}/{len(best)}; CPU {cpu:.0f} us/step  '
               f'(best of {a.repeat}); median = {statistics.median(best) / (raw_s * 1e6):.2f} x raw PyBullet step; '
               f'target <= {TARGET_US:.0f} us')
+    if a.stages:
+        from profile_rows import walking_stages
+        walking_stages(samples[:200])        # compile the timing helpers
+        print(f'where the default step goes (median us; raw PyBullet step {raw_s * 1e6:.0f} us):')
+        for part, us in walking_stages(samples):
+            print(f'  {part:<66} {us:6.1f}')
     if not a.no_compile:
         for label, sec in compile_cost(COMPILE_PROBE):
             print(f'first WalkingController step in a fresh process, {label}: {sec:.1f} s (incl. imports + emulator)')

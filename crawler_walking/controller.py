@@ -21,7 +21,7 @@ from typing import Optional
 
 import numpy as np
 
-from crawler_msgs_py.layout import LEGS, STANCE, GaitState, JointCommand, JointSample
+from crawler_msgs_py.layout import COMMAND_FIELDS, LEGS, STANCE, GaitState, JointCommand, JointSample
 
 from . import step_kernel as SK
 from .contact import ContactDetector, ContactParams, ContactState
@@ -142,14 +142,14 @@ class LegLossResponse:
         return (False, False, False) if (self.lost and self.disable_reflexes) else tuple(configured)
 
     def gains(self, lost_mask):
-        """(stiffness (6, 3), damping (6, 3)) of the joint command; lost_mask (6,): legs in the LOST phase."""
+        """(2, 6, 3): stiffness and damping of the joint command; lost_mask (6,): the lost legs."""
         key = (self.lost, lost_mask.tobytes())
         if key != self._gain_key:
             stiff = np.tile(self.model.stiffness_low, (6, 1))
             if self.lost:
                 stiff[~lost_mask] *= self.stiffness_factor()
             damp = np.tile(self.model.damping * self.damping_scale, (6, 1))
-            self._gains = (stiff, damp)
+            self._gains = np.stack([stiff, damp])
             self._gain_key = key
         return self._gains
 
@@ -208,7 +208,6 @@ class WalkingController:
     def _reset_state(self):
         self._stepped = False          # a step ran since the reset (the results below exist)
         self._results = [None, None, None]   # out, contact_state, reflex_output: built when first read
-        self._reachable = np.ones((1, 6), bool)
         self._last_cmd = None
         self._body_raise_t = 0.0
         self._body_raise_applied = 0.0
@@ -222,14 +221,12 @@ class WalkingController:
         self._dt = 0.001
         # the controller's per-step arrays of the fused step (step_kernel.walking_step)
         self._inputs = np.zeros(SK.INPUT_COUNT)
-        self._measured_q = np.zeros((6, 3))
-        self._support = np.zeros(6, bool)
+        self._rows = np.zeros((SK.CONTROLLER_ROWS, 6, 3))
+        self._flags = np.zeros((2, 6), bool)
+        self._flags[SK.ROW_REACHABLE] = True
         self._previous = np.zeros((6, SK.PREVIOUS_COLUMNS))
-        self._last_feet = np.zeros((6, 3))
-        self._q_previous = np.zeros((6, 3))
         self._record = np.zeros(SK.RECORD_COUNT, np.int64)
-        self._targets = np.zeros((1, 6, 3))
-        self._no_command = np.zeros((6, 3))
+        self._answered = self._no_command = np.zeros((5, 6, 3))
         self._stage_arrays = None
 
     def _kernel_arrays(self) -> tuple:
@@ -242,8 +239,8 @@ class WalkingController:
             self._stage_arrays = (
                 (g.frame0_to_body, g.hips, g.lengths, g.limits, prm, *detector_state, *self.contact.kernel_arrays(),
                  *reflex_state, *reflex_results, *self.history.kernel_arrays(), *self.coord.core.kernel_arrays(),
-                 self.coord.require_support, self.coord.paused_swings, self._measured_q, self._support,
-                 self._previous, self._last_feet, self._q_previous, self._record, self._targets, self._reachable))
+                 self.coord.require_support, self.coord.paused_swings, self._rows, self._flags, self._previous,
+                 self._record))
             self._inputs[SK.IN_POSTURE] = float(self.posture.p.enabled)
             self._inputs[SK.IN_DETECTION] = float(self.detector.p.enabled)
         return self._stage_arrays
@@ -259,7 +256,7 @@ class WalkingController:
         """CoordinatorOutput of the last step (None before the first step after a reset)."""
         r = self._results
         if r[0] is None and self._stepped:
-            last = self._last_feet.copy() if self._record[SK.REC_HAVE_LAST_FEET] else None
+            last = self._rows[SK.ROW_LAST_FEET].copy() if self._record[SK.REC_HAVE_LAST_FEET] else None
             r[0] = self.coord.output(self._dt, last)
         return r[0]
 
@@ -269,7 +266,7 @@ class WalkingController:
         r = self._results
         if r[1] is None and self._stepped:
             c = self.contact
-            r[1] = ContactState(self._support.copy(), c.collision.copy(), c.high_load.copy(), c.force.copy())
+            r[1] = ContactState(self._flags[SK.ROW_SUPPORT].copy(), c.collision.copy(), c.high_load.copy(), c.force.copy())
         return r[1]
 
     @property
@@ -283,7 +280,7 @@ class WalkingController:
     @property
     def reachable(self) -> np.ndarray:
         """(6,) bool: the IK reached every foot target of the last step."""
-        return self._reachable[0].copy()
+        return self._flags[SK.ROW_REACHABLE].copy()
 
     def _keep_results(self):
         # the results are built when first read; before a change between steps, build them from the state the
@@ -473,22 +470,21 @@ class WalkingController:
         stop_after_sense = self._timeout_fires()
         self._set_inputs(dt, stop_after_sense)
         sample_rows = (float_rows(sample.position), float_rows(sample.velocity), float_rows(sample.effort))
-        stiffness, damping = self.leg_loss.gains(self.coord.lost_mask)
+        answered = self._answered_command()
         command = np.empty((5, 6, 3))
-        code = self._run(SK.SENSE, sample_rows, stiffness, damping, command)
+        code = self._run(SK.SENSE, sample_rows, answered, command)
         if code == SK.STOPPED_DETECTED:
             self._failed_legs_detected()
             self._command_timeout()
-            stiffness, damping = self.leg_loss.gains(self.coord.lost_mask)
             self._set_inputs(dt, False)
-            code = self._run(SK.REFLEXES, sample_rows, stiffness, damping, command)
+            code = self._run(SK.REFLEXES, sample_rows, answered, command)
         reflex_requests_done = code == SK.STOPPED_REFLEX_REQUEST
         if reflex_requests_done:
             self._reflex_requests(dt, body_raise=True)
             self._set_inputs(dt, False)
-            code = self._run(SK.COORDINATION, sample_rows, stiffness, damping, command)
+            code = self._run(SK.COORDINATION, sample_rows, answered, command)
         if code == SK.STOPPED_POSTURE:
-            self._posture_command(dt, stiffness, damping, command)
+            self._posture_command(dt, command)
         if not reflex_requests_done:
             self._reflex_requests(dt, body_raise=False)
         central_stop = self._record[SK.REC_CENTRAL_STOP] != 0
@@ -496,23 +492,28 @@ class WalkingController:
             self._event('central_stop', source='search' if 'search' in self._central_stop_sources
                         else 'coordination')
         self._cstop_prev = central_stop
-        cmd = JointCommand(position=command[0], velocity=command[1], stiffness=command[2], damping=command[3],
-                           torque_ff=command[4], answers_stamp_s=self.t)
+        views = self._views = (command[0], command[1], command[2], command[3], command[4])
+        cmd = JointCommand(*views, answers_stamp_s=self.t)
         self._last_cmd = cmd
+        self._answered = command
         self._stepped = True
         return cmd
 
     # ------------------------------------------------------------------ pipeline stages (Python's part)
-    def _run(self, from_stage, sample_rows, stiffness, damping, command):
-        cmd = self._last_cmd
-        if cmd is None:
-            z = self._no_command
-            answered = (False, z, z, z, z, z)
-        else:
-            answered = (True, float_rows(cmd.position), float_rows(cmd.velocity), float_rows(cmd.stiffness),
-                        float_rows(cmd.damping), float_rows(cmd.torque_ff))
-        code = SK.walking_step(from_stage, self._inputs, *sample_rows, *answered, *self._kernel_arrays(), stiffness,
-                               damping, command)
+    def _answered_command(self):
+        """(5, 6, 3): the command that answered the previous sample, as the failure detector compares it; the
+        caller may have changed its fields (e.g. the batch runner scales the stiffness)."""
+        cmd, block = self._last_cmd, self._answered
+        self._inputs[SK.IN_HAVE_COMMAND] = cmd is not None
+        if cmd is None or (cmd.position is self._views[0] and cmd.velocity is self._views[1]
+                           and cmd.stiffness is self._views[2] and cmd.damping is self._views[3]
+                           and cmd.torque_ff is self._views[4]):
+            return block
+        return np.stack([float_rows(getattr(cmd, f)) for f in COMMAND_FIELDS])
+
+    def _run(self, from_stage, sample_rows, answered, command):
+        code = SK.walking_step(from_stage, self._inputs, *sample_rows, answered, *self._kernel_arrays(),
+                               self.leg_loss.gains(self.coord.lost_mask), command)
         self._results = [None, None, None]
         return code
 
@@ -584,13 +585,13 @@ class WalkingController:
         if body_raise:
             self._body_raise(self.reflexes.body_raise_m, dt)
 
-    def _posture_command(self, dt, stiffness, damping, command):
+    def _posture_command(self, dt, command):
         """Posture control (posture.py) on the foot targets, then the one IK and the joint command."""
         g = self.model.geometry
         feet = self.coord.core.feet[0]
         offset = self.posture.offsets(self.reflex_output.offset, feet.copy(), self.contact_state, dt)
         SK.command_step(g.frame0_to_body, g.hips, g.lengths, g.limits, feet, np.ascontiguousarray(offset, float), dt,
-                        self._q_previous, self._record, self._targets, self._reachable, stiffness, damping, command)
+                        self._rows, self._flags, self._record, self.leg_loss.gains(self.coord.lost_mask), command)
 
     def _body_raise(self, requested, dt):
         if requested > self._body_raise_applied + 1e-9:

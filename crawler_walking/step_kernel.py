@@ -32,10 +32,15 @@ from .trajectory import stance_velocity_at
 SENSE, REFLEXES, COORDINATION, COMMAND = range(4)
 DONE, STOPPED_DETECTED, STOPPED_REFLEX_REQUEST, STOPPED_POSTURE = range(4)
 # inputs (float): time, dt, the applied command, external central stop, body raise applied, posture on,
-# failure detection on, stop after the detector (Python acts on the command timeout before the contacts)
+# failure detection on, stop after the detector (Python acts on the command timeout before the contacts),
+# a command answered the previous sample
 (IN_T, IN_DT, IN_VX, IN_VY, IN_WZ, IN_EXTERNAL_STOP, IN_BODY_RAISE_APPLIED, IN_POSTURE, IN_DETECTION,
- IN_STOP_AFTER_SENSE) = range(10)
-INPUT_COUNT = 10
+ IN_STOP_AFTER_SENSE, IN_HAVE_COMMAND) = range(11)
+INPUT_COUNT = 11
+# the controller's rows (6, 3) and flags (6,) between steps
+ROW_MEASURED_Q, ROW_LAST_FEET, ROW_Q_PREVIOUS, ROW_TARGETS = range(4)
+CONTROLLER_ROWS = 4
+ROW_SUPPORT, ROW_REACHABLE = range(2)
 # step record (int): what the step found, and the state between steps
 (REC_DETECTED, REC_REFLEX_EVENTS, REC_REFLEX_CENTRAL_STOP, REC_CENTRAL_STOP, REC_HAVE_PREVIOUS,
  REC_HAVE_Q_PREVIOUS, REC_HAVE_LAST_FEET) = range(7)
@@ -47,14 +52,17 @@ JOINT_SPEED_LIMIT_RAD_S = 6.0          # feed-forward joint velocity of the comm
 
 
 @njit
-def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, q_previous, record, targets, reachable,
-                 stiffness, damping, command):
+def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, flags, record, gains, command):
     """One IK of the foot targets plus their offsets (6, 3) -> the joint command ``command`` (5, 6, 3) in the
     order of COMMAND_FIELDS: joint targets, their rate as feed-forward velocity (clipped to the joint speed limit;
-    0 in the first step), ``stiffness`` and ``damping`` (6, 3), no feed-forward torque; ``reachable`` (1, 6).
-    ``targets`` (1, 6, 3) scratch."""
+    0 in the first step), the joint ``gains`` (2, 6, 3) (stiffness, damping), no feed-forward torque; whether
+    the IK reached each target into ``flags[ROW_REACHABLE]``. ``rows``, ``flags``: the controller's arrays
+    (``walking_step``)."""
     q = command[0:1]
     qd = command[1]
+    targets = rows[ROW_TARGETS:ROW_TARGETS + 1]
+    q_previous = rows[ROW_Q_PREVIOUS]
+    reachable = flags[ROW_REACHABLE:ROW_REACHABLE + 1]
     for i in range(6):
         for k in range(3):
             targets[0, i, k] = feet[i, k] + offset[i, k]
@@ -71,14 +79,14 @@ def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, q_prev
                     v = JOINT_SPEED_LIMIT_RAD_S
             qd[i, k] = v
             q_previous[i, k] = q[0, i, k]
-            command[2, i, k] = stiffness[i, k]
-            command[3, i, k] = damping[i, k]
+            command[2, i, k] = gains[0, i, k]
+            command[3, i, k] = gains[1, i, k]
             command[4, i, k] = 0.0
     record[REC_HAVE_Q_PREVIOUS] = 1
 
 
 @njit
-def walking_step(from_stage, inputs, position, velocity, effort, have_command, cmd_q, cmd_qd, cmd_k, cmd_d, cmd_ff,
+def walking_step(from_stage, inputs, position, velocity, effort, answered,
                  frame0_to_body, hips, lengths, limits,
                  fd_prm, fd_legs, fd_codes, fd_failed, fd_rows, fd_scalars, fd_counts,
                  c_thresholds, c_joint_thresholds, c_filtered, c_first, c_prev_support, c_prev_phase, c_quiet_t,
@@ -87,22 +95,24 @@ def walking_step(from_stage, inputs, position, velocity, effort, have_command, c
                  h_liftoff, h_drift, h_stance_distance, h_recovering, h_phase, h_feet, h_has_feet, h_overlap, pairs,
                  g_prm, g_weights, g_adjacency, g_lost_mask, g_centres, g_legs, g_flags, g_body, g_stops, g_feet,
                  g_require, g_paused,
-                 measured_q, support, previous, last_feet, q_previous, record, targets, reachable, stiffness, damping,
-                 command):
+                 rows, flags, previous, record, gains, command):
     """One step from ``from_stage`` (SENSE .. COMMAND) to the end or to the first point where Python must act;
     returns DONE or the STOPPED_* code. Arrays are the stages' state (prefix: fd_ failure detector, c_ contact,
-    r_ reflexes, h_ leg history, g_ gait coordination) and the controller's (``measured_q`` (6, 3) the angles
-    the step used, ``support`` (6,) the support it used, ``previous`` (6, PREVIOUS_COLUMNS), ``last_feet``,
-    ``q_previous`` (6, 3), ``record`` (RECORD_COUNT,)); results: ``command`` (5, 6, 3) with the joint gains
-    ``stiffness``, ``damping`` (6, 3) (``command_step``) and ``reachable`` (1, 6)."""
+    r_ reflexes, h_ leg history, g_ gait coordination) and the controller's: ``answered`` (5, 6, 3) the command
+    that answered the previous sample (used when ``inputs[IN_HAVE_COMMAND]``), ``rows`` (CONTROLLER_ROWS, 6, 3)
+    (the angles the step used, the previous foot targets, the previous joint targets, IK scratch), ``flags``
+    (2, 6) bool (the support the step used, IK reachable), ``previous`` (6, PREVIOUS_COLUMNS), ``record``
+    (RECORD_COUNT,). Result: ``command`` (5, 6, 3) with the joint ``gains`` (2, 6, 3) (``command_step``)."""
+    measured_q, last_feet, q_previous = rows[ROW_MEASURED_Q], rows[ROW_LAST_FEET], rows[ROW_Q_PREVIOUS]
+    support = flags[ROW_SUPPORT]
     t, dt = inputs[IN_T], inputs[IN_DT]
     vx, vy, wz = inputs[IN_VX], inputs[IN_VY], inputs[IN_WZ]
     if from_stage <= SENSE:
         # failure detection on the sample and the command that answered the previous one
         record[REC_DETECTED] = 0
         if inputs[IN_DETECTION] != 0.0:
-            n_new = failure_step(fd_prm, dt, t, position, velocity, effort, have_command, cmd_q, cmd_qd, cmd_k,
-                                 cmd_d, cmd_ff, g_lost_mask, fd_legs, fd_codes, fd_failed, fd_rows, fd_scalars,
+            n_new = failure_step(fd_prm, dt, t, position, velocity, effort, inputs[IN_HAVE_COMMAND] != 0.0,
+                                 answered[0], answered[1], answered[2], answered[3], answered[4], g_lost_mask, fd_legs, fd_codes, fd_failed, fd_rows, fd_scalars,
                                  fd_counts)
             record[REC_DETECTED] = n_new
         if record[REC_DETECTED] != 0 or inputs[IN_STOP_AFTER_SENSE] != 0.0:
@@ -198,8 +208,7 @@ def walking_step(from_stage, inputs, position, velocity, effort, have_command, c
         record[REC_HAVE_PREVIOUS] = 1
         if inputs[IN_POSTURE] != 0.0:
             return STOPPED_POSTURE
-    command_step(frame0_to_body, hips, lengths, limits, g_feet[0], r_offset, dt, q_previous, record, targets, reachable,
-                 stiffness, damping, command)
+    command_step(frame0_to_body, hips, lengths, limits, g_feet[0], r_offset, dt, rows, flags, record, gains, command)
     return DONE
 
 
