@@ -266,7 +266,8 @@ class WalkingController:
         r = self._results
         if r[1] is None and self._stepped:
             c = self.contact
-            r[1] = ContactState(self._flags[SK.ROW_SUPPORT].copy(), c.collision.copy(), c.high_load.copy(), c.force.copy())
+            r[1] = ContactState(self._flags[SK.ROW_SUPPORT].copy(), c.collision.copy(), c.high_load.copy(),
+                                c.force.copy())
         return r[1]
 
     @property

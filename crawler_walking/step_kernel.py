@@ -112,8 +112,8 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
         record[REC_DETECTED] = 0
         if inputs[IN_DETECTION] != 0.0:
             n_new = failure_step(fd_prm, dt, t, position, velocity, effort, inputs[IN_HAVE_COMMAND] != 0.0,
-                                 answered[0], answered[1], answered[2], answered[3], answered[4], g_lost_mask, fd_legs, fd_codes, fd_failed, fd_rows, fd_scalars,
-                                 fd_counts)
+                                 answered[0], answered[1], answered[2], answered[3], answered[4], g_lost_mask,
+                                 fd_legs, fd_codes, fd_failed, fd_rows, fd_scalars, fd_counts)
             record[REC_DETECTED] = n_new
         if record[REC_DETECTED] != 0 or inputs[IN_STOP_AFTER_SENSE] != 0.0:
             return STOPPED_DETECTED
