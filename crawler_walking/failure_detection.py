@@ -338,6 +338,8 @@ class FailureDetector:
 
 
 def float_rows(a):
-    """(6, 3) float64 rows without a copy when they already are."""
-    return a if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous else \
-        np.ascontiguousarray(a, dtype=float).reshape(6, 3)
+    """(6, 3) float64 rows, C-contiguous and writable, without a copy when they already are (one compiled version
+    of the kernels: numba compiles another for each array layout, and read-only arrays are one)."""
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.array(a, dtype=float).reshape(6, 3)
