@@ -136,24 +136,26 @@ class ContactDetector:
         self.reset()
 
     def reset(self):
-        self._filtered = np.zeros((6, 3))
+        # state and results in few arrays (each array a compiled call takes costs its unboxing): rows (6, 3)
+        # filtered torques, foot forces; flags (6,) previous support, armed; results (6,) support, collision,
+        # high load
+        self._rows = np.zeros((2, 6, 3))
+        self._flags = np.zeros((2, 6), bool)
+        self._results = np.zeros((3, 6), bool)
         self._first = np.ones(1, bool)
-        self._prev_support = np.zeros(6, bool)
         self._prev_phase = np.full(6, STANCE, np.int64)
         self._quiet_t = np.zeros(6)
-        self._armed = np.zeros(6, bool)
+        self._filtered, self.force = self._rows
+        self._prev_support, self._armed = self._flags
         # results of the last step, written in place by the kernel
-        self.support = np.zeros(6, bool)
-        self.collision = np.zeros(6, bool)
-        self.high_load = np.zeros(6, bool)
-        self.force = np.zeros((6, 3))
+        self.support, self.collision, self.high_load = self._results
 
     def kernel_arrays(self) -> tuple:
-        """(thresholds, joint_thresholds, filtered, first (1,), prev_support, prev_phase, quiet_t, armed, support,
-        collision, high_load, force): this detector's arguments of ``contact_step`` (``first[0]`` as the scalar),
-        for a caller that runs the kernel inside its own."""
-        return (self._thresholds, self._joint_thresholds, self._filtered, self._first, self._prev_support,
-                self._prev_phase, self._quiet_t, self._armed, self.support, self.collision, self.high_load, self.force)
+        """(thresholds, joint_thresholds, rows (filtered, force), first (1,), flags (prev_support, armed),
+        prev_phase, quiet_t, results (support, collision, high_load)): this detector's state for ``contact_step``
+        (``first[0]`` as the scalar), for a caller that runs the kernel inside its own."""
+        return (self._thresholds, self._joint_thresholds, self._rows, self._first, self._flags, self._prev_phase,
+                self._quiet_t, self._results)
 
     @property
     def state(self) -> ContactState:

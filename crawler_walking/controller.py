@@ -230,8 +230,9 @@ class WalkingController:
         self._stage_arrays = None
 
     def _kernel_arrays(self) -> tuple:
-        """The arrays of ``walking_step`` after the command answered (the stages' state, in the kernel's order);
-        gathered again after every change that may replace one (reset, leg loss, safety value, reflex switches)."""
+        """The arrays of ``walking_step`` after the command answered (the stages' state in the kernel's order, the
+        leg-loss gains last); gathered again after every change that may replace one (reset, leg loss, safety
+        value, reflex switches)."""
         if self._stage_arrays is None:
             g = self.model.geometry
             reflex_state, reflex_results = self.reflexes.kernel_arrays()
@@ -240,7 +241,7 @@ class WalkingController:
                 (g.frame0_to_body, g.hips, g.lengths, g.limits, prm, *detector_state, *self.contact.kernel_arrays(),
                  *reflex_state, *reflex_results, *self.history.kernel_arrays(), *self.coord.core.kernel_arrays(),
                  self.coord.require_support, self.coord.paused_swings, self._rows, self._flags, self._previous,
-                 self._record))
+                 self._record, self.leg_loss.gains(self.coord.lost_mask)))
             self._inputs[SK.IN_POSTURE] = float(self.posture.p.enabled)
             self._inputs[SK.IN_DETECTION] = float(self.detector.p.enabled)
         return self._stage_arrays
@@ -513,8 +514,7 @@ class WalkingController:
         return np.stack([float_rows(getattr(cmd, f)) for f in COMMAND_FIELDS])
 
     def _run(self, from_stage, sample_rows, answered, command):
-        code = SK.walking_step(from_stage, self._inputs, *sample_rows, answered, *self._kernel_arrays(),
-                               self.leg_loss.gains(self.coord.lost_mask), command)
+        code = SK.walking_step(from_stage, self._inputs, *sample_rows, answered, *self._kernel_arrays(), command)
         self._results = [None, None, None]
         return code
 

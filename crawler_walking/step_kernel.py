@@ -89,8 +89,7 @@ def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, 
 def walking_step(from_stage, inputs, position, velocity, effort, answered,
                  frame0_to_body, hips, lengths, limits,
                  fd_prm, fd_legs, fd_codes, fd_failed, fd_rows, fd_scalars, fd_counts,
-                 c_thresholds, c_joint_thresholds, c_filtered, c_first, c_prev_support, c_prev_phase, c_quiet_t,
-                 c_armed, c_support, c_collision, c_high_load, c_force,
+                 c_thresholds, c_joint_thresholds, c_rows, c_first, c_flags, c_prev_phase, c_quiet_t, c_results,
                  r_x, r_k, r_body_raise, r_prm, r_offset, r_pause, r_search_active, r_events,
                  h_liftoff, h_drift, h_stance_distance, h_recovering, h_phase, h_feet, h_has_feet, h_overlap, pairs,
                  g_prm, g_weights, g_adjacency, g_lost_mask, g_centres, g_legs, g_flags, g_body, g_stops, g_feet,
@@ -131,9 +130,10 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
                 else:
                     measured_q[i, k] = q_previous[i, k] if record[REC_HAVE_Q_PREVIOUS] != 0 else 0.0
                     tau[i, k] = 0.0
+        c_support, c_collision, c_high_load = c_results[0], c_results[1], c_results[2]
         contact_step(frame0_to_body, hips, lengths, measured_q, tau, h_phase, dt, c_thresholds, c_joint_thresholds,
-                     c_filtered, c_first[0], c_prev_support, c_prev_phase, c_quiet_t, c_armed, c_support,
-                     c_collision, c_high_load, c_force)
+                     c_rows[0], c_first[0], c_flags[0], c_prev_phase, c_quiet_t, c_flags[1], c_support, c_collision,
+                     c_high_load, c_rows[1])
         c_first[0] = False
         for i in range(6):
             # a leg without readings: support as commanded (no reflex acting on a missing sensor)
