@@ -498,7 +498,6 @@ class WalkingController:
         cmd = JointCommand(*views, answers_stamp_s=self.t)
         self._last_cmd = cmd
         self._answered = command
-        self._stepped = True
         return cmd
 
     # ------------------------------------------------------------------ pipeline stages (Python's part)
@@ -516,6 +515,7 @@ class WalkingController:
     def _run(self, from_stage, sample_rows, answered, command):
         code = SK.walking_step(from_stage, self._inputs, *sample_rows, answered, *self._kernel_arrays(), command)
         self._results = [None, None, None]
+        self._stepped = True
         return code
 
     def _set_inputs(self, dt, stop_after_sense):
