@@ -20,12 +20,14 @@ def samples():
             for t, a in zip(d['stamps'][:1200], d['samples'][:1200])]
 
 
-def _controller(posture=None):
+def _controller(posture=None, detection=True):
     from crawler_walking.controller import WalkingController, load_walking_params
     params = copy.deepcopy(load_walking_params())
     params.setdefault('commands', {})['timeout_s'] = 0.0
     if posture:
         params['posture'] = posture
+    # the samples come from a run with other commands: a controller that stops finds its legs not tracking
+    params.setdefault('failure_detection', {})['enabled'] = detection
     return WalkingController(params=params)
 
 
@@ -66,3 +68,43 @@ def test_results_of_a_step_describe_the_step_not_a_later_change(samples):
     assert wc.out.phase[i] == LOST, 'the lost leg is out of the gait in the step after the report'
     wc.step(samples[301])           # the contacts of a step are sensed on the phases of the step before
     assert not wc.contact_state.support[i], 'a lost leg reports no support'
+
+
+def test_command_timeout_stops_in_place_within_the_step_it_fires(samples):
+    """No new command for longer than commands.timeout_s: the step that notices it applies zero before its
+    coordination (the compiled step stops after the failure detector for it); the legs then stand."""
+    wc = _controller(detection=False)
+    wc.command_params.timeout_s = 0.2
+    wc.reset(samples[0])
+    wc.set_command(0.05, 0.0, 0.0)
+    fired = None
+    for k, s in enumerate(samples):
+        wc.step(s)
+        if fired is None and any(e['kind'] == 'command_timeout' for e in wc.drain_events()):
+            fired = k
+            assert wc.applied == (0.0, 0.0, 0.0), 'the timeout must zero the applied command'
+            assert np.allclose(wc.coord.command, 0.0), 'the coordinator of that step must walk with zero'
+    assert fired is not None and 195 <= fired <= 205, f'timeout after 0.2 s of samples expected, fired at {fired}'
+    assert np.all(wc.out.phase == 0), f'after the timeout the legs finish their swings and stand: {wc.out.phase}'
+
+
+def test_body_raise_request_reaches_the_coordination_of_the_same_step(samples):
+    """A higher-level body raise from the reflexes (elevator exhausted) sets the body height target before the
+    coordination steps (the compiled step returns to Python for it), is held for safety.body_raise_hold_s and
+    then released."""
+    wc = _controller()
+    wc.safety_params.body_raise_hold_s = 0.1
+    wc.reset(samples[0])
+    wc.set_command(0.05, 0.0, 0.0)
+    for s in samples[:50]:
+        wc.step(s)
+    h0 = wc.out.body_height_m
+    wc.reflexes.body_raise_m = 0.01
+    wc.step(samples[50])
+    assert [e['kind'] for e in wc.drain_events()].count('body_raise') == 1, 'one body_raise event expected'
+    assert wc.out.body_height_m > h0, 'the raise must act in the coordination of the step that requested it'
+    for s in samples[51:200]:
+        wc.step(s)
+    assert wc.reflexes.body_raise_m == 0.0, 'the raise is released after body_raise_hold_s'
+    assert wc.gait_state().globals['body_height_m'] == pytest.approx(wc.coord_params.height_m), \
+        'after the release the body height target is the nominal one again'
