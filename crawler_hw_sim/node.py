@@ -33,7 +33,7 @@ from crawler_description.robot_params import ROBOT_SCHEMA, declare_robot_model
 from crawler_msgs_py.node_utils import (ParameterError, checked_arguments, declare_and_validate, raise_priority,
                                         run_node)
 from crawler_msgs_py.ros import (QOS_CLOCK_PUB, QOS_CONTROLLER, QOS_DEFAULT, QOS_LATCHED, QOS_SENSOR_PUB,
-                                 make_diagnostics, s_to_stamp)
+                                 deserialize, make_diagnostics, s_to_stamp, wire)
 
 from . import config, rcl_direct
 from .emulator import Emulator
@@ -76,8 +76,10 @@ class HwSimNode(Node):
         self._gt_pub = self.create_publisher(Odometry, Topics.GROUND_TRUTH, QOS_SENSOR_PUB)
         self._diag_pub = self.create_publisher(DiagnosticArray, Topics.DIAGNOSTICS, QOS_DEFAULT)
         self._description_pub = self.create_publisher(String, Topics.ROBOT_DESCRIPTION, QOS_LATCHED)
+        # the 1 kHz streams as bytes of their fixed layout (crawler_msgs_py.ros.wire): no message objects per step
+        self._js_wire, self._clock_wire, self._cmd_wire = wire('joint_states'), wire('clock'), wire('joint_commands')
         self._cmd_sub = self.create_subscription(Float64MultiArray, Topics.JOINT_COMMANDS, self._on_command,
-                                                 QOS_CONTROLLER)
+                                                 QOS_CONTROLLER, raw=self._cmd_wire is not None)
         self._fault_sub = self.create_subscription(String, Topics.FAULTS, self._on_fault, QOS_DEFAULT)
         self._js = JointState()
         self._js.name = list(JOINT_NAMES)
@@ -129,9 +131,15 @@ class HwSimNode(Node):
             self.get_logger().info(f'parameters changed: {updates}')
         return SetParametersResult(successful=True)
 
-    def _on_command(self, msg: Float64MultiArray, received_ns: int = 0):
+    def _on_command(self, msg, received_ns: int = 0):
+        """A joint_commands message (Float64MultiArray, or its serialised bytes)."""
         emu = self.emu
-        if not emu.accept_command(msg.data):
+        if isinstance(msg, bytes):
+            values = self._cmd_wire.decode(msg)
+            data = values['data'] if values is not None else deserialize(msg, Float64MultiArray).data
+        else:
+            data = msg.data
+        if not emu.accept_command(data):
             self._throttle.warn('cmd', f'rejected joint_commands: {emu.last_rejection} '
                                        f'(total {emu.stats["rejected_commands"]}); keeping the last valid one')
             return
@@ -169,23 +177,32 @@ class HwSimNode(Node):
     # ------------------------------------------------------------------ publishing
     def _publish(self, s):
         t = s.stamp_s
-        stamp = s_to_stamp(t)
-        self._clock_msg.clock = stamp
-        self._clock_pub.publish(self._clock_msg)
-        js = self._js
-        js.header.stamp = stamp
-        js.position = array.array('d', s.position.tobytes())
-        js.velocity = array.array('d', s.velocity.tobytes())
-        js.effort = array.array('d', s.effort.tobytes())
-        pub_ns = time.time_ns()
-        self._js_pub.publish(js)
+        stamp = None
+        if self._clock_wire is not None:
+            self._clock_pub.publish(self._clock_wire.encode(stamp=t))
+        else:
+            stamp = s_to_stamp(t)
+            self._clock_msg.clock = stamp
+            self._clock_pub.publish(self._clock_msg)
+        if self._js_wire is not None:
+            raw = self._js_wire.encode(stamp=t, position=s.position, velocity=s.velocity, effort=s.effort)
+            pub_ns = time.time_ns()
+            self._js_pub.publish(raw)
+        else:
+            js = self._js
+            js.header.stamp = stamp = stamp or s_to_stamp(t)
+            js.position = array.array('d', s.position.tobytes())
+            js.velocity = array.array('d', s.velocity.tobytes())
+            js.effort = array.array('d', s.effort.tobytes())
+            pub_ns = time.time_ns()
+            self._js_pub.publish(js)
         self.answers.published(t, pub_ns, self._commander_present)
         self.stats.published()
         n = self.emu.stats['steps']
         if n % 200 == 0:   # ground truth costs ~0.1 ms per step: only when someone listens (graph checked at 5 Hz)
             self._gt_listeners = self._gt_pub.get_subscription_count() > 0
         if self._gt_listeners and n % self.p['ground_truth_every_n'] == 0:
-            self._publish_ground_truth(stamp)
+            self._publish_ground_truth(stamp or s_to_stamp(t))
         period_steps = max(1, int(round(self.p['diagnostics_period_s'] / self.emu.dt_s)))
         if n % period_steps == 0 and n > 0:
             self._publish_diagnostics(t)

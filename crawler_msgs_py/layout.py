@@ -98,17 +98,21 @@ def joint_permutation(names: Sequence[str]) -> np.ndarray:
 
 
 def validate_joint_arrays(names, position, velocity, effort, require_effort=True, stamp_s=0.0) -> JointSample:
-    perm = joint_permutation(names)
+    """Arrays of one joint_states sample in the received name order -> JointSample in contract order (fresh
+    arrays); MessageError on any violation. The 1 kHz path: names in contract order are not permuted."""
+    names = tuple(names)
+    perm = None if names == JOINT_NAMES else joint_permutation(names)
     arrs = []
     for label, a, required in (('position', position, True), ('velocity', velocity, False),
                                ('effort', effort, require_effort)):
-        a = np.asarray(a, float)
+        a = np.array(a, float) if perm is None else np.asarray(a, float)
         if a.size == 0 and not required:
             a = np.zeros(N_JOINTS)
         if a.shape != (N_JOINTS,):
             raise MessageError(f'joint_states: {label} has {a.size} values, expected {N_JOINTS}')
-        _finite(f'joint_states.{label}', a)
-        arrs.append(a[perm].reshape(6, 3))
+        if not np.isfinite(a).all():
+            _finite(f'joint_states.{label}', a)
+        arrs.append((a if perm is None else a[perm]).reshape(6, 3))
     return JointSample(stamp_s, *arrs)
 
 

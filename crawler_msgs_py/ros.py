@@ -104,8 +104,16 @@ def make_joint_state(stamp_s: float, position, velocity, effort, msg: JointState
     return msg
 
 
-def decode_joint_state(msg: JointState, require_effort: bool = True) -> JointSample:
-    """JointState -> JointSample (reordered into contract order); MessageError on any violation."""
+def decode_joint_state(msg, require_effort: bool = True) -> JointSample:
+    """JointState, or its serialised bytes (a raw subscription), -> JointSample (reordered into contract order);
+    MessageError on any violation. Bytes of the emulator's fixed layout are read in place (``wire``)."""
+    if isinstance(msg, bytes):
+        codec = wire('joint_states')
+        values = codec.decode(msg) if codec is not None else None
+        if values is not None:
+            return validate_joint_arrays(JOINT_NAMES, values['position'], values['velocity'], values['effort'],
+                                         require_effort, values['stamp'])
+        msg = deserialize(msg, JointState)
     return validate_joint_arrays(msg.name, msg.position, msg.velocity, msg.effort, require_effort,
                                  stamp_to_s(msg.header.stamp))
 
@@ -205,6 +213,181 @@ def diagnostics_to_dict(msg) -> dict:
         d.update({kv.key: kv.value for kv in st.values})
         out[st.name] = d
     return out
+
+
+# --------------------------------------------------------------------------- 1 kHz wire codecs
+class WireError(RuntimeError):
+    """rclpy's serialisation does not match the fixed layout a FixedWire found (the caller uses messages)."""
+
+
+def _stamp_parts(t: float):
+    ns = int(round(t * 1e9))
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+class _quiet_stderr:
+    """File descriptor 2 to /dev/null for a moment (C code printing to stderr)."""
+
+    def __enter__(self):
+        import os
+        import sys
+        sys.stderr.flush()
+        self._saved = os.dup(2)
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 2)
+        os.close(null)
+
+    def __exit__(self, *exc):
+        import os
+        os.dup2(self._saved, 2)
+        os.close(self._saved)
+
+
+class FixedWire:
+    """One message type as serialised CDR bytes with a layout that never changes between messages (the same
+    names, frame ids and array lengths): the 1 kHz topics of the contract. Only the stamps and float64 arrays
+    (``slots``) change; they are written into / read from a template at offsets found once by probing rclpy's own
+    serialisation (``rclpy.serialization``), and checked against it at construction (``WireError`` if they do not
+    match, e.g. another rmw's encoding). Publishing the bytes (``Publisher.publish`` takes bytes) and taking raw
+    messages skip rclpy's per-message conversion between Python and C: measured 33 -> 10 us per JointState
+    publish with one subscriber, and no Python message object per received sample.
+
+    ``make_msg(values)`` builds the message from ``{slot: value}`` (a stamp slot: seconds; an array slot: float64
+    values); ``slots``: ``{name: n}`` with n the number of float64 values, 0 for a builtin_interfaces/Time stamp.
+    ``decode`` returns None for bytes of another layout (another name order, frame id, array length, or padding
+    written differently): the caller deserialises those into a message and takes its ordinary path.
+    """
+
+    def __init__(self, msg_type, make_msg, slots: dict):
+        import struct
+        from rclpy.serialization import deserialize_message, serialize_message
+        self.msg_type, self._make, self._serialize = msg_type, make_msg, serialize_message
+        self._pack, self._unpack = struct.Struct('<iI').pack_into, struct.Struct('<iI').unpack_from
+        probe = {}
+        for k, (name, n) in enumerate(slots.items()):
+            probe[name] = (4096.0 + 17 * k + 0.123456789 if n == 0
+                           else 1.0e5 + 1.0e3 * k + np.arange(n) + 0.0625)
+        raw = serialize_message(make_msg(probe))
+        self._template = bytearray(raw)
+        self._slots = []        # (name, n, offset, length in bytes)
+        for name, n in slots.items():
+            pattern = (struct.pack('<iI', *_stamp_parts(probe[name])) if n == 0
+                       else np.asarray(probe[name], '<f8').tobytes())
+            off = raw.find(pattern)
+            if off < 0 or raw.find(pattern, off + 1) >= 0:
+                raise WireError(f'{msg_type.__name__}: slot {name!r} not found once in the serialised probe')
+            self._slots.append((name, n, off, len(pattern)))
+        self._slots.sort(key=lambda s: s[2])
+        self._views = {name: np.frombuffer(self._template, '<f8', n, off) for name, n, off, _ in self._slots if n}
+        # The bytes outside the slots that a reader looks at: CDR padding is left uninitialised by the serialiser,
+        # so a byte counts only if changing it changes the deserialised message (probed once per process:
+        # 0.1 s for JointState).
+        in_slot = np.zeros(len(raw), bool)
+        for _, _, off, length in self._slots:
+            in_slot[off:off + length] = True
+        reference = deserialize_message(raw, msg_type)
+        with _quiet_stderr():     # the deserialiser prints every malformed probe (a flipped length) to stderr
+            significant = [int(i) for i in np.flatnonzero(~in_slot) if self._matters(raw, int(i), reference)]
+        self._sig_index = np.array(significant, np.intp)
+        self._sig_bytes = np.frombuffer(raw, np.uint8)[self._sig_index].copy()
+        self._check(slots)
+
+    def _matters(self, raw: bytes, i: int, reference) -> bool:
+        from rclpy.serialization import deserialize_message
+        flipped = bytearray(raw)
+        flipped[i] ^= 0xFF
+        try:
+            return deserialize_message(bytes(flipped), self.msg_type) != reference
+        except Exception:     # a length or string byte: the message no longer parses
+            return True
+
+    def _check(self, slots):
+        from rclpy.serialization import deserialize_message
+        rng = np.random.default_rng(7)
+        values = {name: (float(rng.uniform(0, 1e4)) if n == 0 else rng.standard_normal(n)) for name, n in
+                  slots.items()}
+        expected = self._make(values)
+        if deserialize_message(self.encode(**values), self.msg_type) != expected:
+            raise WireError(f'{self.msg_type.__name__}: the template encoding differs from rclpy serialisation')
+        back = self.decode(self._serialize(expected))
+        if back is None or self._make(back) != expected:
+            raise WireError(f'{self.msg_type.__name__}: decoding rclpy serialisation failed')
+
+    def encode(self, **values) -> bytes:
+        """Serialised message with the given slot values (stamps in seconds, arrays flattened)."""
+        buf = self._template
+        for name, n, off, _ in self._slots:
+            if n:
+                self._views[name][:] = np.ravel(values[name])
+            else:
+                self._pack(buf, off, *_stamp_parts(values[name]))
+        return bytes(buf)
+
+    def decode(self, raw: bytes):
+        """{slot: value} (stamps in seconds, arrays as fresh float64 arrays), or None for another layout."""
+        if len(raw) != len(self._template) or not (
+                np.frombuffer(raw, np.uint8)[self._sig_index] == self._sig_bytes).all():
+            return None
+        out = {}
+        for name, n, off, _ in self._slots:
+            if n:
+                out[name] = np.frombuffer(raw, '<f8', n, off).copy()
+            else:
+                sec, nsec = self._unpack(raw, off)
+                out[name] = sec + nsec * 1e-9
+        return out
+
+
+def _joint_state_from(values):
+    msg = JointState()
+    msg.name = list(JOINT_NAMES)
+    set_stamp(msg.header.stamp, values['stamp'])
+    msg.position, msg.velocity, msg.effort = (np.asarray(values[k], float) for k in ('position', 'velocity',
+                                                                                       'effort'))
+    return msg
+
+
+def _command_from(values):
+    msg = Float64MultiArray()
+    msg.layout.dim = _COMMAND_DIMS
+    msg.data = np.asarray(values['data'], float)
+    return msg
+
+
+def _clock_from(values):
+    from rosgraph_msgs.msg import Clock
+    msg = Clock()
+    set_stamp(msg.clock, values['stamp'])
+    return msg
+
+
+_WIRES = {}
+
+
+def wire(kind: str):
+    """The FixedWire of a 1 kHz topic, built once per process, or None where rclpy's serialisation does not
+    match the template (then every node uses messages, as before):
+      - 'joint_states': JointState with the names JOINT_NAMES, empty frame id; slots stamp, position, velocity,
+        effort (18 each);
+      - 'joint_commands': Float64MultiArray with the contract's layout.dim; slot data (COMMAND_LENGTH values);
+      - 'clock': rosgraph_msgs/Clock; slot stamp."""
+    if kind not in _WIRES:
+        from rosgraph_msgs.msg import Clock
+        make = {'joint_states': (JointState, _joint_state_from,
+                                 {'stamp': 0, 'position': N_JOINTS, 'velocity': N_JOINTS, 'effort': N_JOINTS}),
+                'joint_commands': (Float64MultiArray, _command_from, {'data': COMMAND_LENGTH}),
+                'clock': (Clock, _clock_from, {'stamp': 0})}[kind]
+        try:
+            _WIRES[kind] = FixedWire(*make)
+        except WireError:
+            _WIRES[kind] = None
+    return _WIRES[kind]
+
+
+def deserialize(raw: bytes, msg_type):
+    """A raw message (bytes) as a message object (the path for bytes a FixedWire does not recognise)."""
+    from rclpy.serialization import deserialize_message
+    return deserialize_message(raw, msg_type)
 
 
 __all__ = [n for n in dir() if not n.startswith('_')] + ['COMMAND_LENGTH', 'COMMAND_STAMP_INDEX', 'MessageError']

@@ -21,7 +21,7 @@ from crawler_msgs_py.layout import LEGS, MessageError, Topics
 from crawler_msgs_py.node_utils import (Param, ParameterError, checked_arguments, declare_and_validate, process_specs,
                                         run_node)
 from crawler_msgs_py.params import Schema, flatten, unflatten
-from crawler_msgs_py.ros import QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state, make_diagnostics, set_stamp
+from crawler_msgs_py.ros import QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state, make_diagnostics, set_stamp, wire
 
 from . import config as cfgmod
 from .config import NODE_NAME
@@ -89,8 +89,9 @@ class LegOdometryNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, Topics.DIAGNOSTICS, QOS_DEFAULT)
         self.pub_tf = (self.create_publisher(TFMessage, Topics.TF, QOS_DEFAULT)
                        if TFMessage is not None and self.p['publish_tf'] else None)
+        # as bytes of the emulator's fixed layout: decode_joint_state reads them in place (crawler_msgs_py.ros.wire)
         self.sub = self.create_subscription(type(_joint_state_msg()), Topics.JOINT_STATES, self._on_joint_state,
-                                            QOS_ESTIMATOR)
+                                            QOS_ESTIMATOR, raw=wire('joint_states') is not None)
         self.sub_gait = self.create_subscription(Float64MultiArray, Topics.GAIT_STATE, self._on_gait_state,
                                                  QOS_DEFAULT)
         self.rejected = 0

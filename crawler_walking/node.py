@@ -32,8 +32,8 @@ from crawler_msgs_py.node_utils import (Param, ParameterError, checked_arguments
                                         run_node)
 from crawler_msgs_py.params import Schema, unflatten
 from crawler_msgs_py.ros import (QOS_COMMAND, QOS_CONTROLLER, QOS_DEFAULT, QOS_LATCHED, StateSubscription,
-                                 decode_twist, encode_envelope, encode_gait_state, encode_joint_command,
-                                 make_diagnostics, s_to_stamp, stamp_to_s)
+                                 decode_twist, deserialize, encode_envelope, encode_gait_state, encode_joint_command,
+                                 make_diagnostics, s_to_stamp, stamp_to_s, wire)
 
 from .controller import WalkingController, compile_kernels, load_walking_params
 from .params_section import walking_specs
@@ -106,8 +106,10 @@ class WalkingLayerNode(Node):
         self.pub_detected = self.create_publisher(String, Topics.LEG_LOSS_DETECTED, QOS_LATCHED)
         self.pub_diag = self.create_publisher(DiagnosticArray, Topics.DIAGNOSTICS, QOS_DEFAULT)
         self.pub_markers = self.create_publisher(MarkerArray, Topics.MARKERS, QOS_DEFAULT)
-        # subscriptions
-        self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_states, QOS_CONTROLLER)
+        # subscriptions; the 1 kHz streams as bytes of their fixed layout (crawler_msgs_py.ros.wire)
+        self._js_wire, self._cmd_wire = wire('joint_states'), wire('joint_commands')
+        self.create_subscription(JointState, Topics.JOINT_STATES, self._on_joint_states, QOS_CONTROLLER,
+                                 raw=self._js_wire is not None)
         twist_type = TwistStamped if self.cfg['twist_stamped'] else Twist
         self.create_subscription(twist_type, Topics.CMD_VEL, self._on_cmd_vel, QOS_DEFAULT)
         # state topics: latched state from transient-local publishers and `ros2 topic pub` (volatile) alike
@@ -121,9 +123,16 @@ class WalkingLayerNode(Node):
             f'{"loaded" if self.wc.envelope is not None else "missing (" + self.wc.envelope_error + ")"}')
 
     # ------------------------------------------------------------------ inputs
-    def _decode(self, msg: JointState) -> JointSample:
+    def _decode(self, msg) -> JointSample:
         """Like crawler_msgs_py.ros.decode_joint_state, but a leg with NaN/inf values is passed on (the failure
-        detector reports it as a sensor dropout); a message with every value invalid is rejected."""
+        detector reports it as a sensor dropout); a message with every value invalid is rejected. ``msg``: a
+        JointState or its serialised bytes (the fixed layout of the emulator read in place, any other deserialised)."""
+        if isinstance(msg, bytes):
+            values = self._js_wire.decode(msg)
+            if values is not None:      # contract order already
+                return self._checked(JointSample(values['stamp'], values['position'].reshape(6, 3),
+                                                 values['velocity'].reshape(6, 3), values['effort'].reshape(6, 3)))
+            msg = deserialize(msg, JointState)
         names = tuple(msg.name)
         if names != self._perm_names:
             self._perm = joint_permutation(names)
@@ -137,10 +146,13 @@ class WalkingLayerNode(Node):
             if a.shape != (N_JOINTS,):
                 raise MessageError(f'joint_states: {label} has {a.size} values, expected {N_JOINTS}')
             arrs.append(a[self._perm].reshape(6, 3))
-        good_legs = np.all(np.isfinite(arrs[0]), 1) & np.all(np.isfinite(arrs[2]), 1)
-        if not good_legs.any():
+        return self._checked(JointSample(stamp_to_s(msg.header.stamp), *arrs))
+
+    @staticmethod
+    def _checked(sample: JointSample) -> JointSample:
+        if not (np.isfinite(sample.position).all(1) & np.isfinite(sample.effort).all(1)).any():
             raise MessageError('joint_states: no leg with finite position and effort values')
-        return JointSample(stamp_to_s(msg.header.stamp), *arrs)
+        return sample
 
     def _on_joint_states(self, msg: JointState):
         try:
@@ -166,7 +178,9 @@ class WalkingLayerNode(Node):
             self._throttle.warn('step', f'walking layer step failed: {type(e).__name__}: {e}')
             return
         pub = self.pub_cmd
-        if isinstance(pub, Publisher):    # reused message: an rclpy publisher serialises it synchronously
+        if isinstance(pub, Publisher) and self._cmd_wire is not None:
+            msg_out = self._cmd_wire.encode(data=cmd.to_array())
+        elif isinstance(pub, Publisher):    # reused message: an rclpy publisher serialises it synchronously
             msg_out = self._cmd_msg
             # array.array is the message's own storage type: no per-value conversion (3x cheaper)
             msg_out.data = array.array('d', cmd.to_array().tobytes())

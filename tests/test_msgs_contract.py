@@ -136,3 +136,44 @@ def test_ros_round_trips():
     assert R.stamp_to_s(R.s_to_stamp(12.000999)) == pytest.approx(12.000999, abs=1e-9)
     d = R.diagnostics_to_dict(R.make_diagnostics(1.0, [('hw_sim: loop', 1, 'late', {'overruns': 3})]))
     assert d['hw_sim: loop']['level'] == 1 and d['hw_sim: loop']['overruns'] == '3'
+
+
+def test_fixed_wire_bytes_are_the_messages_rclpy_serialises():
+    """The 1 kHz topics travel as bytes of a fixed layout (crawler_msgs_py.ros.wire): a subscriber that
+    deserialises them gets exactly the message, and bytes of any other layout are recognised as such."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from crawler_msgs_py import ros as R
+    rng = np.random.default_rng(3)
+    js_wire, cmd_wire, clock_wire = R.wire('joint_states'), R.wire('joint_commands'), R.wire('clock')
+    assert None not in (js_wire, cmd_wire, clock_wire), 'rclpy serialisation no longer matches a fixed layout'
+    for t in (0.0, 0.001, 12.345, 3599.999):
+        p, v, e = rng.standard_normal((3, 6, 3))
+        msg = deserialize_message(js_wire.encode(stamp=t, position=p, velocity=v, effort=e), JointState)
+        assert msg == R.make_joint_state(t, p, v, e), f'encoded joint_states at {t} s differ from the message'
+        s = R.decode_joint_state(serialize_message(msg))
+        assert s.stamp_s == pytest.approx(t, abs=1e-9) and np.array_equal(s.effort, e), 'decoded bytes differ'
+        c = deserialize_message(clock_wire.encode(stamp=t), Clock)
+        assert R.stamp_to_s(c.clock) == pytest.approx(t, abs=1e-9), 'encoded /clock differs'
+        cmd = _cmd(int(t))
+        raw = cmd_wire.encode(data=cmd.to_array())
+        assert deserialize_message(raw, Float64MultiArray) == R.encode_joint_command(cmd), 'command bytes differ'
+        assert np.array_equal(cmd_wire.decode(raw)['data'], cmd.to_array()), 'command bytes not read back'
+    # another name order, frame id or length: not the fixed layout; decode_joint_state reorders it as a message
+    msg = R.make_joint_state(1.5, np.arange(18.0), np.zeros(18), np.ones(18))
+    msg.name = list(reversed(msg.name))
+    assert js_wire.decode(serialize_message(msg)) is None, 'reversed names taken for the fixed layout'
+    s = R.decode_joint_state(serialize_message(msg))
+    assert s.position.reshape(18)[0] == 17.0, 'bytes of another name order were not reordered'
+    msg = R.make_joint_state(1.5, np.zeros(18), np.zeros(18), np.ones(18))
+    msg.header.frame_id = 'base_link'
+    assert js_wire.decode(serialize_message(msg)) is None, 'another frame id taken for the fixed layout'
+    msg.velocity = []
+    assert R.decode_joint_state(serialize_message(msg)).velocity.shape == (6, 3), 'no velocity: zeros expected'
+    short = Float64MultiArray(data=[0.0] * 90)
+    assert cmd_wire.decode(serialize_message(short)) is None, 'a 90-value command taken for the fixed layout'
+    with pytest.raises(L.MessageError):
+        R.decode_joint_state(js_wire.encode(stamp=1.0, position=np.full(18, np.nan), velocity=np.zeros(18),
+                                            effort=np.zeros(18)))
