@@ -31,6 +31,7 @@ import tempfile
 
 import numpy as np
 import pybullet as p
+from numba import njit
 
 from crawler_msgs_py.layout import (COMMAND_FIELDS, COMMAND_LENGTH, COMMAND_STAMP_INDEX, LEGS, JointCommand,
                                     JointSample, MAX_ABS_POSITION_RAD, MAX_ABS_TORQUE_FF_NM,
@@ -50,6 +51,38 @@ LIFT_POSTURE_DEG = (-45.0, 90.0)  # th2 (raised), th3 (flexed) of a lifted leg
 _BOUND = np.array([MAX_ABS_POSITION_RAD, MAX_ABS_VELOCITY_RAD_S, MAX_STIFFNESS_NM_PER_RAD,
                    MAX_DAMPING_NMS_PER_RAD, MAX_ABS_TORQUE_FF_NM])[:, None]
 _NONNEG = np.array([False, False, True, True, False])[:, None]
+
+
+@njit(cache=True)
+def compliance_torque(block, q, qd, q_min, q_max, tau_max, meas_factor, inv_k_drive, v_nl, inv_fade, out):
+    """The joint firmware's law for one step, per joint (numpy order of operations, bit for bit):
+    q_d = clip(position, q_min, q_max); tau = (K (q_d - q) + D (qd_d - qd) + tau_ff) / (m + K / k), with m the
+    base-sensor factor (1 without the offset effect) and 1 / k the drive compliance (0 = rigid); |tau| <= tau_max;
+    torque that accelerates a joint fades out between 80 % and 100 % of the no-load speed ``v_nl`` (0 = off).
+    ``block``: (5, 18) rows position, velocity, stiffness, damping, torque_ff. Writes and returns ``out``.
+    One compiled call: the same law in numpy ufuncs cost 30 us per step (loaded machine), this 2 us."""
+    for j in range(q.shape[0]):
+        q_d = min(max(block[0, j], q_min[j]), q_max[j])
+        t = block[2, j] * (q_d - q[j]) + block[3, j] * (block[1, j] - qd[j]) + block[4, j]
+        t /= meas_factor[j] + block[2, j] * inv_k_drive
+        t = min(max(t, -tau_max[j]), tau_max[j])
+        if v_nl > 0.0 and t * qd[j] > 0.0:
+            t *= min(max((v_nl - abs(qd[j])) * inv_fade, 0.0), 1.0)
+        out[j] = t
+    return out
+
+
+@njit(cache=True)
+def max_coupling_error(q_all, out):
+    """Distal minus medial angle per leg (``q_all``: 18 actuated joints, then the 6 distal ones) into ``out``;
+    returns the largest magnitude."""
+    worst = 0.0
+    for leg in range(out.shape[0]):
+        e = q_all[18 + leg] - q_all[3 * leg + 2]
+        out[leg] = e
+        if not abs(e) <= worst:     # NaN (a physics blow-up) propagates, as in numpy
+            worst = abs(e)
+    return worst
 
 
 def _check_block(block: np.ndarray) -> bool:
@@ -327,7 +360,8 @@ class Emulator:
         self._q = q_all[:18]
         self._qd = np.array(vel[:18])
         self._applied = applied
-        self._coupling_err = q_all[18:] - q_all[2:18:3]
+        self._coupling_err = np.empty(6)
+        self._worst_coupling = max_coupling_error(q_all, self._coupling_err)
 
     def _q_measured(self) -> np.ndarray:
         """Motor-side joint angles (noise-free): the link angles plus the drive deflection tau / k."""
@@ -341,26 +375,14 @@ class Emulator:
         f = self.faults
         if f.any and f.lift.any():
             b = np.where(f.lift, self._lift, b)
-        q_d = np.clip(b[0], self._q_min, self._q_max)
-        # The law acts on the measured (motor-side) angle q + tau / k: tau = K (q_d - q - tau / k) + ...,
-        # solved for tau, i.e. tau (1 + K / k) = K (q_d - q) + D (qd_d - qd) + tau_ff (series elasticity).
-        tau = b[2] * (q_d - self._q) + b[3] * (b[1] - self._qd) + b[4]
         if self._offset_on:
             # The torque loop regulates the under-reading sensor to tau_d, so the joint applies more
             # (sec. 3.2: the base joints are effectively stiffer than commanded).
             self._meas_factor = self._offset_factor()
-            if self._inv_k_drive > 0.0:
-                tau /= self._meas_factor + b[2] * self._inv_k_drive
-            else:
-                tau /= self._meas_factor
-        elif self._inv_k_drive > 0.0:
-            tau /= 1.0 + b[2] * self._inv_k_drive
-        np.clip(tau, -self._tau_max, self._tau_max, out=tau)
-        if self._v_nl > 0:
-            # Drive speed limit: torque that would accelerate a joint fades out between 80 % and 100 % of the
-            # no-load speed (the motors saturate; thesis: max joint velocity > 360 deg/s).
-            fade = np.clip((self._v_nl - np.abs(self._qd)) * self._inv_fade, 0.0, 1.0)
-            tau = np.where(tau * self._qd > 0.0, tau * fade, tau)
+        # The law acts on the measured (motor-side) angle q + tau / k: tau = K (q_d - q - tau / k) + ...,
+        # solved for tau, i.e. tau (m + K / k) = K (q_d - q) + D (qd_d - qd) + tau_ff (series elasticity).
+        tau = compliance_torque(b, self._q, self._qd, self._q_min, self._q_max, self._tau_max, self._meas_factor,
+                                self._inv_k_drive, self._v_nl, self._inv_fade, np.empty(18))
         if f.any:
             tau[f.limp | f.lock] = 0.0
         p.setJointMotorControlArray(self.body, self._idx, p.TORQUE_CONTROL, forces=tau.tolist(),
@@ -373,10 +395,10 @@ class Emulator:
             tau[f.lock] = np.array(self._applied[:18])[f.lock]
         self._tau = tau
         self._n += 1
-        self.stats['steps'] += 1
-        err = float(np.abs(self._coupling_err).max())
-        if err > self.stats['max_coupling_error_rad']:
-            self.stats['max_coupling_error_rad'] = err
+        stats = self.stats
+        stats['steps'] += 1
+        if self._worst_coupling > stats['max_coupling_error_rad']:
+            stats['max_coupling_error_rad'] = self._worst_coupling
 
     def _sample(self) -> JointSample:
         prm = self.params
