@@ -49,8 +49,8 @@ LIFT_POSTURE_DEG = (-45.0, 90.0)  # th2 (raised), th3 (flexed) of a lifted leg
 
 # Bounds of the contract per command field (rows of the (5, 18) command block), for the vectorised check.
 _BOUND = np.array([MAX_ABS_POSITION_RAD, MAX_ABS_VELOCITY_RAD_S, MAX_STIFFNESS_NM_PER_RAD,
-                   MAX_DAMPING_NMS_PER_RAD, MAX_ABS_TORQUE_FF_NM])[:, None]
-_NONNEG = np.array([False, False, True, True, False])[:, None]
+                   MAX_DAMPING_NMS_PER_RAD, MAX_ABS_TORQUE_FF_NM])
+_NONNEG = np.array([False, False, True, True, False])
 
 
 @njit(cache=True)
@@ -85,10 +85,20 @@ def max_coupling_error(q_all, out):
     return worst
 
 
+@njit(cache=True)
+def _block_within(block, bound, nonneg) -> bool:
+    for f in range(block.shape[0]):
+        for j in range(block.shape[1]):
+            v = block[f, j]
+            if not abs(v) <= bound[f] or (nonneg[f] and v < 0.0):    # NaN and inf fail the first test
+                return False
+    return True
+
+
 def _check_block(block: np.ndarray) -> bool:
-    """Fast vectorised contract check of a (5, 18) command block (fields x joints)."""
-    return bool(np.isfinite(block).all() and (np.abs(block) <= _BOUND).all()
-                and not (_NONNEG & (block < 0)).any())
+    """Contract check of a (5, 18) command block (fields x joints): finite, within the bounds, gains >= 0 (one
+    compiled loop: 1 us where eight numpy reductions took 20-50 us per command on a loaded machine)."""
+    return _block_within(block, _BOUND, _NONNEG)
 
 
 def command_block(data):

@@ -361,6 +361,21 @@ def _clock_from(values):
     return msg
 
 
+def _odometry_from(values):
+    from nav_msgs.msg import Odometry
+    msg = Odometry()
+    set_stamp(msg.header.stamp, values['stamp'])
+    msg.header.frame_id, msg.child_frame_id = 'odom', 'base_link'
+    pose, twist = np.asarray(values['pose'], float), np.asarray(values['twist'], float)
+    pp, o = msg.pose.pose.position, msg.pose.pose.orientation
+    pp.x, pp.y, pp.z, o.x, o.y, o.z, o.w = pose[:7].tolist()
+    msg.pose.covariance = pose[7:]
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    lin.x, lin.y, lin.z, ang.x, ang.y, ang.z = twist[:6].tolist()
+    msg.twist.covariance = twist[6:]
+    return msg
+
+
 _WIRES = {}
 
 
@@ -370,13 +385,17 @@ def wire(kind: str):
       - 'joint_states': JointState with the names JOINT_NAMES, empty frame id; slots stamp, position, velocity,
         effort (18 each);
       - 'joint_commands': Float64MultiArray with the contract's layout.dim; slot data (COMMAND_LENGTH values);
-      - 'clock': rosgraph_msgs/Clock; slot stamp."""
+      - 'clock': rosgraph_msgs/Clock; slot stamp;
+      - 'odom': nav_msgs/Odometry odom -> base_link; slots stamp, pose (position, orientation xyzw, 36 covariance
+        values) and twist (linear, angular, 36 covariance values)."""
     if kind not in _WIRES:
+        from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock
         make = {'joint_states': (JointState, _joint_state_from,
                                  {'stamp': 0, 'position': N_JOINTS, 'velocity': N_JOINTS, 'effort': N_JOINTS}),
                 'joint_commands': (Float64MultiArray, _command_from, {'data': COMMAND_LENGTH}),
-                'clock': (Clock, _clock_from, {'stamp': 0})}[kind]
+                'clock': (Clock, _clock_from, {'stamp': 0}),
+                'odom': (Odometry, _odometry_from, {'stamp': 0, 'pose': 43, 'twist': 42})}[kind]
         try:
             _WIRES[kind] = FixedWire(*make)
         except WireError:

@@ -10,11 +10,14 @@ settable at run time; there are no profiles to select, the estimator switches it
 """
 import math
 
+import numpy as np
+
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 
 from crawler_description.robot_params import ROBOT_SCHEMA, declare_robot_model
 from crawler_msgs_py.layout import LEGS, MessageError, Topics
@@ -94,6 +97,7 @@ class LegOdometryNode(Node):
                                             QOS_ESTIMATOR, raw=wire('joint_states') is not None)
         self.sub_gait = self.create_subscription(Float64MultiArray, Topics.GAIT_STATE, self._on_gait_state,
                                                  QOS_DEFAULT)
+        self._odom_wire = wire('odom')
         self.rejected = 0
         self._last_reject_log = -math.inf
         self._last_reject_reason = ''
@@ -193,7 +197,16 @@ class LegOdometryNode(Node):
         return m
 
     def _publish(self, est):
-        self.pub_odom.publish(self._fill(self._msg, est, est.position, est.quaternion_xyzw, est.pose_covariance))
+        if self._odom_wire is not None and self.pub_tf is None and isinstance(self.pub_odom, Publisher):
+            # as bytes of the fixed layout (crawler_msgs_py.ros.wire): no message conversion per sample
+            self.pub_odom.publish(self._odom_wire.encode(
+                stamp=est.stamp_s,
+                pose=np.concatenate((est.position, est.quaternion_xyzw, est.pose_covariance.reshape(36))),
+                twist=np.concatenate((est.linear_velocity_body, est.angular_velocity_body,
+                                      est.twist_covariance.reshape(36)))))
+        else:
+            self.pub_odom.publish(self._fill(self._msg, est, est.position, est.quaternion_xyzw,
+                                             est.pose_covariance))
         if _has_subscribers(self.pub_stage1):    # comparison output: only built when someone listens
             self.pub_stage1.publish(self._fill(self._msg1, est, est.stage1_position, est.stage1_quaternion_xyzw,
                                                est.stage1_pose_covariance))

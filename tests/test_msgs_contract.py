@@ -177,3 +177,22 @@ def test_fixed_wire_bytes_are_the_messages_rclpy_serialises():
     with pytest.raises(L.MessageError):
         R.decode_joint_state(js_wire.encode(stamp=1.0, position=np.full(18, np.nan), velocity=np.zeros(18),
                                             effort=np.zeros(18)))
+
+
+def test_fixed_wire_odometry_is_the_message():
+    """odom travels as bytes of its fixed layout: a subscriber deserialises exactly the estimate's message."""
+    from rclpy.serialization import deserialize_message
+    from nav_msgs.msg import Odometry
+    from crawler_msgs_py import ros as R
+    w = R.wire('odom')
+    assert w is not None, 'rclpy serialisation of Odometry no longer matches a fixed layout'
+    rng = np.random.default_rng(5)
+    pose, twist = rng.standard_normal(43), rng.standard_normal(42)
+    m = deserialize_message(w.encode(stamp=7.25, pose=pose, twist=twist), Odometry)
+    assert (m.header.frame_id, m.child_frame_id) == ('odom', 'base_link'), 'frames of odom changed'
+    assert R.stamp_to_s(m.header.stamp) == pytest.approx(7.25, abs=1e-9)
+    p, o = m.pose.pose.position, m.pose.pose.orientation
+    assert [p.x, p.y, p.z, o.x, o.y, o.z, o.w] == pose[:7].tolist(), 'pose values moved'
+    assert np.array_equal(m.pose.covariance, pose[7:]) and np.array_equal(m.twist.covariance, twist[6:])
+    t = m.twist.twist
+    assert [t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z] == twist[:6].tolist()
