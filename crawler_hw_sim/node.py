@@ -17,6 +17,7 @@ import array
 import time
 
 import numpy as np
+import pybullet as pb
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -78,6 +79,8 @@ class HwSimNode(Node):
         self._description_pub = self.create_publisher(String, Topics.ROBOT_DESCRIPTION, QOS_LATCHED)
         # the 1 kHz streams as bytes of their fixed layout (crawler_msgs_py.ros.wire): no message objects per step
         self._js_wire, self._clock_wire, self._cmd_wire = wire('joint_states'), wire('clock'), wire('joint_commands')
+        self._gt_wire = wire('ground_truth')
+        self._gt_pose, self._gt_twist = np.zeros(43), np.zeros(42)      # covariances stay zero: exact values
         self._cmd_sub = self.create_subscription(Float64MultiArray, Topics.JOINT_COMMANDS, self._on_command,
                                                  QOS_CONTROLLER, raw=self._cmd_wire is not None)
         self._fault_sub = self.create_subscription(String, Topics.FAULTS, self._on_fault, QOS_DEFAULT)
@@ -177,12 +180,10 @@ class HwSimNode(Node):
     # ------------------------------------------------------------------ publishing
     def _publish(self, s):
         t = s.stamp_s
-        stamp = None
         if self._clock_wire is not None:
             self._clock_pub.publish(self._clock_wire.encode(stamp=t))
         else:
-            stamp = s_to_stamp(t)
-            self._clock_msg.clock = stamp
+            self._clock_msg.clock = s_to_stamp(t)
             self._clock_pub.publish(self._clock_msg)
         if self._js_wire is not None:
             raw = self._js_wire.encode(stamp=t, position=s.position, velocity=s.velocity, effort=s.effort)
@@ -190,7 +191,7 @@ class HwSimNode(Node):
             self._js_pub.publish(raw)
         else:
             js = self._js
-            js.header.stamp = stamp = stamp or s_to_stamp(t)
+            js.header.stamp = s_to_stamp(t)
             js.position = array.array('d', s.position.tobytes())
             js.velocity = array.array('d', s.velocity.tobytes())
             js.effort = array.array('d', s.effort.tobytes())
@@ -202,23 +203,26 @@ class HwSimNode(Node):
         if n % 200 == 0:   # ground truth costs ~0.1 ms per step: only when someone listens (graph checked at 5 Hz)
             self._gt_listeners = self._gt_pub.get_subscription_count() > 0
         if self._gt_listeners and n % self.p['ground_truth_every_n'] == 0:
-            self._publish_ground_truth(stamp or s_to_stamp(t))
+            self._publish_ground_truth(t)
         period_steps = max(1, int(round(self.p['diagnostics_period_s'] / self.emu.dt_s)))
         if n % period_steps == 0 and n > 0:
             self._publish_diagnostics(t)
 
-    def _publish_ground_truth(self, stamp):
+    def _publish_ground_truth(self, t: float):
         gt = self.emu.ground_truth()
-        o = self._odom
-        o.header.stamp = stamp
-        pp = o.pose.pose
-        pp.position.x, pp.position.y, pp.position.z = (float(v) for v in gt['position'])
         q = gt['quaternion_xyzw']
-        pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w = (float(v) for v in q)
         # nav_msgs/Odometry: twist in the child frame (base_link)
-        import pybullet as pb
         base_to_world = np.array(pb.getMatrixFromQuaternion(q)).reshape(3, 3)
         v, w = base_to_world.T @ gt['linear_velocity'], base_to_world.T @ gt['angular_velocity']
+        if self._gt_wire is not None:
+            self._gt_pose[:3], self._gt_pose[3:7], self._gt_twist[:3], self._gt_twist[3:6] = gt['position'], q, v, w
+            self._gt_pub.publish(self._gt_wire.encode(stamp=t, pose=self._gt_pose, twist=self._gt_twist))
+            return
+        o = self._odom
+        o.header.stamp = s_to_stamp(t)
+        pp = o.pose.pose
+        pp.position.x, pp.position.y, pp.position.z = (float(x) for x in gt['position'])
+        pp.orientation.x, pp.orientation.y, pp.orientation.z, pp.orientation.w = (float(x) for x in q)
         tw = o.twist.twist
         tw.linear.x, tw.linear.y, tw.linear.z = (float(x) for x in v)
         tw.angular.x, tw.angular.y, tw.angular.z = (float(x) for x in w)

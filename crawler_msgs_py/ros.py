@@ -361,11 +361,11 @@ def _clock_from(values):
     return msg
 
 
-def _odometry_from(values):
+def _odometry_from(values, frame_id='odom'):
     from nav_msgs.msg import Odometry
     msg = Odometry()
     set_stamp(msg.header.stamp, values['stamp'])
-    msg.header.frame_id, msg.child_frame_id = 'odom', 'base_link'
+    msg.header.frame_id, msg.child_frame_id = frame_id, 'base_link'
     pose, twist = np.asarray(values['pose'], float), np.asarray(values['twist'], float)
     pp, o = msg.pose.pose.position, msg.pose.pose.orientation
     pp.x, pp.y, pp.z, o.x, o.y, o.z, o.w = pose[:7].tolist()
@@ -387,7 +387,8 @@ def wire(kind: str):
       - 'joint_commands': Float64MultiArray with the contract's layout.dim; slot data (COMMAND_LENGTH values);
       - 'clock': rosgraph_msgs/Clock; slot stamp;
       - 'odom': nav_msgs/Odometry odom -> base_link; slots stamp, pose (position, orientation xyzw, 36 covariance
-        values) and twist (linear, angular, 36 covariance values)."""
+        values) and twist (linear, angular, 36 covariance values);
+      - 'ground_truth': the same with world -> base_link."""
     if kind not in _WIRES:
         from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock
@@ -395,7 +396,9 @@ def wire(kind: str):
                                  {'stamp': 0, 'position': N_JOINTS, 'velocity': N_JOINTS, 'effort': N_JOINTS}),
                 'joint_commands': (Float64MultiArray, _command_from, {'data': COMMAND_LENGTH}),
                 'clock': (Clock, _clock_from, {'stamp': 0}),
-                'odom': (Odometry, _odometry_from, {'stamp': 0, 'pose': 43, 'twist': 42})}[kind]
+                'odom': (Odometry, _odometry_from, {'stamp': 0, 'pose': 43, 'twist': 42}),
+                'ground_truth': (Odometry, lambda values: _odometry_from(values, 'world'),
+                                 {'stamp': 0, 'pose': 43, 'twist': 42})}[kind]
         try:
             _WIRES[kind] = FixedWire(*make)
         except WireError:

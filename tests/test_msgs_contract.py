@@ -196,3 +196,5 @@ def test_fixed_wire_odometry_is_the_message():
     assert np.array_equal(m.pose.covariance, pose[7:]) and np.array_equal(m.twist.covariance, twist[6:])
     t = m.twist.twist
     assert [t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z] == twist[:6].tolist()
+    g = deserialize_message(R.wire('ground_truth').encode(stamp=1.0, pose=pose, twist=twist), Odometry)
+    assert (g.header.frame_id, g.child_frame_id) == ('world', 'base_link'), 'frames of ground_truth/odom changed'
