@@ -9,7 +9,7 @@ the raw PyBullet step of the same model measured in the same run (the ceiling), 
   - the full graph in one process and one executor (crawler_bringup.demo.InProcessGraph, lockstep, lossless).
 Targets: batch >= 3x real time, full graph in lockstep >= 1.2x real time.
 
-Usage: bench/graph_modes.py [--sim-s 4] [--graph-s 15] [--json FILE] [--skip-graph] [--priority nice|fifo]
+Usage: bench/graph_modes.py [--sim-s 4] [--graph-s 15] [--json FILE] [--skip-graph] [--modes lockstep] [--priority nice|fifo]
 """
 import argparse
 import os
@@ -117,7 +117,7 @@ def graph_processes(mode, seconds=15.0, warmup=3.0, priority=None):
         elif priority == 'fifo':
             raised = {n: set_fifo(p) for n, p in g.pids.items()}
         g.spin(warmup)
-        l0, w0 = g.latest('hw_sim: loop'), time.perf_counter()
+        l0, w0, cpu0 = g.latest('hw_sim: loop'), time.perf_counter(), g.cpu()
         g.spin(seconds)
         l1, w1 = g.latest('hw_sim: loop'), time.perf_counter()
         cpu = g.cpu()
@@ -132,7 +132,11 @@ def graph_processes(mode, seconds=15.0, warmup=3.0, priority=None):
             'walking_answers': int(walk['commands']) if walk else None,
             'odometry_updates': int(odo['updates']) if odo else None,
             'hw_steps': int(float(l1['sim_time_s']) / 1e-3),
-            'windows': len(wins), 'cpu_s': cpu}
+            'windows': len(wins), 'cpu_s': cpu,
+            # CPU time per simulated step of each process over the window: less sensitive to other jobs than the
+            # real-time factor (a loaded machine delays the hops between the processes, not their work)
+            'cpu_us_per_step': {n: (cpu[n] - cpu0[n]) / max(steps, 1) * 1e6 for n in cpu
+                                if cpu[n] is not None and cpu0[n] is not None}}
 
 
 def graph_in_process(sim_s=3.0):
@@ -167,11 +171,14 @@ def main(argv=None):
     ap.add_argument('--sim-s', type=float, default=4.0, help='sim seconds of the batch measurements')
     ap.add_argument('--graph-s', type=float, default=15.0, help='wall seconds per graph mode')
     ap.add_argument('--skip-graph', action='store_true', help='only the ROS-free figures')
+    ap.add_argument('--modes', default='paced,lockstep,fast',
+                    help='graph modes measured as processes (comma-separated, default paced,lockstep,fast)')
     ap.add_argument('--priority', choices=('nice', 'fifo'),
                     help='also measure lockstep with every graph thread at nice -10 or SCHED_FIFO 5 (needs '
                          'CAP_SYS_NICE; on a machine shared with other jobs)')
     ap.add_argument('--json')
     a = ap.parse_args(argv)
+    modes = [m for m in a.modes.split(',') if m]
     res = {'cpu_count': os.cpu_count(), 'load_avg_1min_start': os.getloadavg()[0]}
     raw_s, emu_s = raw_steps()
     res['raw_pybullet_step_us'], res['emulator_step_us'] = raw_s * 1e6, emu_s * 1e6
@@ -181,7 +188,7 @@ def main(argv=None):
     res['batch_runner'] = batch_runner(a.sim_s)
     if not a.skip_graph:
         res['graph_in_process_lockstep'] = graph_in_process(min(a.sim_s, 3.0))
-        for mode in ('paced', 'lockstep', 'fast'):
+        for mode in modes:
             res[f'graph_processes_{mode}'] = graph_processes(mode, a.graph_s)
         if a.priority:
             # lockstep only: its processes take turns (about one core in all); fast mode would hand SCHED_FIFO
@@ -209,13 +216,15 @@ def main(argv=None):
     if not a.skip_graph:
         gi = res['graph_in_process_lockstep']
         rows.append(row('graph, one process + executor, lockstep', gi['rtf'], f'   late {gi["late_commands"]}'))
-        for mode in ('paced', 'lockstep', 'fast'):
+        for mode in modes:
             g = res[f'graph_processes_{mode}']
             tgt = (f'   [target >= 1.5x: {"MET" if g["rtf"] >= 1.5 else "MISSED"}]' if mode == 'lockstep' else '')
             late = f'   late {g["late_command_pct"]:.1f} %' if mode != 'fast' else ''
             rows.append(row(f'graph, 3 processes, {mode}', g['rtf'], late + tgt))
             rows.append((f'  {mode}: walking answers / odometry updates / samples',
                          f'{g["walking_answers"]} / {g["odometry_updates"]} / {g["hw_steps"]}'))
+            rows.append((f'  {mode}: CPU per sim step', '  '.join(f'{n} {v:.0f} us'
+                                                                for n, v in g['cpu_us_per_step'].items())))
         if a.priority:
             g = res['graph_processes_lockstep_raised']
             rows.append(row(f'graph, 3 processes, lockstep, {a.priority}', g['rtf'],
