@@ -180,6 +180,16 @@ class LegOdometryNode(Node):
             self._publish_diagnostics(est)
 
     # ------------------------------------------------------------------ output
+    def _publish_odometry(self, pub, m: Odometry, est, position, quat, cov):
+        if self._odom_wire is not None and self.pub_tf is None and isinstance(pub, Publisher):
+            # as bytes of the fixed layout (crawler_msgs_py.ros.wire): no message conversion per sample
+            pub.publish(self._odom_wire.encode(
+                stamp=est.stamp_s, pose=np.concatenate((position, quat, cov.reshape(36))),
+                twist=np.concatenate((est.linear_velocity_body, est.angular_velocity_body,
+                                      est.twist_covariance.reshape(36)))))
+        else:
+            pub.publish(self._fill(m, est, position, quat, cov))
+
     def _fill(self, m: Odometry, est, position, quat, cov):
         # 1 kHz path: the message object is reused, the (fresh, float64) arrays of the estimate are assigned to
         # the fixed-size covariance fields as they are (rosidl takes ndarrays without a per-element copy).
@@ -197,19 +207,11 @@ class LegOdometryNode(Node):
         return m
 
     def _publish(self, est):
-        if self._odom_wire is not None and self.pub_tf is None and isinstance(self.pub_odom, Publisher):
-            # as bytes of the fixed layout (crawler_msgs_py.ros.wire): no message conversion per sample
-            self.pub_odom.publish(self._odom_wire.encode(
-                stamp=est.stamp_s,
-                pose=np.concatenate((est.position, est.quaternion_xyzw, est.pose_covariance.reshape(36))),
-                twist=np.concatenate((est.linear_velocity_body, est.angular_velocity_body,
-                                      est.twist_covariance.reshape(36)))))
-        else:
-            self.pub_odom.publish(self._fill(self._msg, est, est.position, est.quaternion_xyzw,
-                                             est.pose_covariance))
+        self._publish_odometry(self.pub_odom, self._msg, est, est.position, est.quaternion_xyzw,
+                               est.pose_covariance)
         if _has_subscribers(self.pub_stage1):    # comparison output: only built when someone listens
-            self.pub_stage1.publish(self._fill(self._msg1, est, est.stage1_position, est.stage1_quaternion_xyzw,
-                                               est.stage1_pose_covariance))
+            self._publish_odometry(self.pub_stage1, self._msg1, est, est.stage1_position,
+                                   est.stage1_quaternion_xyzw, est.stage1_pose_covariance)
         if self.pub_tf is not None:  # pragma: no cover - needs tf2_msgs
             if self._tf is None:
                 self._tf = TransformStamped()
