@@ -27,7 +27,9 @@ def qos_latched() -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-QOS_SENSOR_PUB = qos_stream(100)       # joint_states / ground_truth publisher (reliable matches every reader)
+# joint_states / ground_truth publisher (reliable matches every reader); 1 s of samples, like /clock: a recorder that
+# lags 0.1 s under load must not lose any (with 100 it lost single joint_states while /clock survived)
+QOS_SENSOR_PUB = qos_stream(1000)
 QOS_CONTROLLER = qos_stream(10)        # walking layer reading joint_states, emulator reading commands
 QOS_ESTIMATOR = qos_stream(2000)       # odometry and bag recorder: every sample
 QOS_COMMAND = qos_stream(100)        # 1 kHz command stream: a lagging recorder must not lose any
@@ -254,8 +256,8 @@ class FixedWire:
 
     ``make_msg(values)`` builds the message from ``{slot: value}`` (a stamp slot: seconds; an array slot: float64
     values); ``slots``: ``{name: n}`` with n the number of float64 values, 0 for a builtin_interfaces/Time stamp.
-    ``decode`` returns None for bytes of another layout (another name order, frame id, array length, or padding
-    written differently): the caller deserialises those into a message and takes its ordinary path.
+    ``decode`` returns None for bytes of another layout (another name order, frame id or array length; CDR padding
+    is not compared): the caller deserialises those into a message and takes its ordinary path.
     """
 
     def __init__(self, msg_type, make_msg, slots: dict):
