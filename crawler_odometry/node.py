@@ -10,18 +10,21 @@ settable at run time; there are no profiles to select, the estimator switches it
 """
 import math
 
+import numpy as np
+
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 
 from crawler_description.robot_params import ROBOT_SCHEMA, declare_robot_model
 from crawler_msgs_py.layout import LEGS, MessageError, Topics
 from crawler_msgs_py.node_utils import (Param, ParameterError, checked_arguments, declare_and_validate, process_specs,
                                         run_node)
 from crawler_msgs_py.params import Schema, flatten, unflatten
-from crawler_msgs_py.ros import QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state, make_diagnostics, set_stamp
+from crawler_msgs_py.ros import QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state, make_diagnostics, set_stamp, wire
 
 from . import config as cfgmod
 from .config import NODE_NAME
@@ -89,10 +92,12 @@ class LegOdometryNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, Topics.DIAGNOSTICS, QOS_DEFAULT)
         self.pub_tf = (self.create_publisher(TFMessage, Topics.TF, QOS_DEFAULT)
                        if TFMessage is not None and self.p['publish_tf'] else None)
+        # as bytes of the emulator's fixed layout: decode_joint_state reads them in place (crawler_msgs_py.ros.wire)
         self.sub = self.create_subscription(type(_joint_state_msg()), Topics.JOINT_STATES, self._on_joint_state,
-                                            QOS_ESTIMATOR)
+                                            QOS_ESTIMATOR, raw=wire('joint_states') is not None)
         self.sub_gait = self.create_subscription(Float64MultiArray, Topics.GAIT_STATE, self._on_gait_state,
                                                  QOS_DEFAULT)
+        self._odom_wire = wire('odom')
         self.rejected = 0
         self._last_reject_log = -math.inf
         self._last_reject_reason = ''
@@ -175,6 +180,16 @@ class LegOdometryNode(Node):
             self._publish_diagnostics(est)
 
     # ------------------------------------------------------------------ output
+    def _publish_odometry(self, pub, m: Odometry, est, position, quat, cov):
+        if self._odom_wire is not None and self.pub_tf is None and isinstance(pub, Publisher):
+            # as bytes of the fixed layout (crawler_msgs_py.ros.wire): no message conversion per sample
+            pub.publish(self._odom_wire.encode(
+                stamp=est.stamp_s, pose=np.concatenate((position, quat, cov.reshape(36))),
+                twist=np.concatenate((est.linear_velocity_body, est.angular_velocity_body,
+                                      est.twist_covariance.reshape(36)))))
+        else:
+            pub.publish(self._fill(m, est, position, quat, cov))
+
     def _fill(self, m: Odometry, est, position, quat, cov):
         # 1 kHz path: the message object is reused, the (fresh, float64) arrays of the estimate are assigned to
         # the fixed-size covariance fields as they are (rosidl takes ndarrays without a per-element copy).
@@ -192,10 +207,11 @@ class LegOdometryNode(Node):
         return m
 
     def _publish(self, est):
-        self.pub_odom.publish(self._fill(self._msg, est, est.position, est.quaternion_xyzw, est.pose_covariance))
+        self._publish_odometry(self.pub_odom, self._msg, est, est.position, est.quaternion_xyzw,
+                               est.pose_covariance)
         if _has_subscribers(self.pub_stage1):    # comparison output: only built when someone listens
-            self.pub_stage1.publish(self._fill(self._msg1, est, est.stage1_position, est.stage1_quaternion_xyzw,
-                                               est.stage1_pose_covariance))
+            self._publish_odometry(self.pub_stage1, self._msg1, est, est.stage1_position,
+                                   est.stage1_quaternion_xyzw, est.stage1_pose_covariance)
         if self.pub_tf is not None:  # pragma: no cover - needs tf2_msgs
             if self._tf is None:
                 self._tf = TransformStamped()
