@@ -6,7 +6,8 @@ Prints mean / median / 99th percentile / max of LegOdometry.update over a synthe
 log), and the share of the 1 ms budget. ``--node`` also times the node callback (``LegOdometryNode._on_joint_state``:
 decode + update + publish ``odom``, with and without a subscriber on ``odom/stage1``) on a private DDS domain.
 ``--repeat N`` runs the core timing N times and reports each (the machine is shared: note its load, printed
-first). The package is imported from the environment if it is importable there (so that
+first). Each run stands beside the raw PyBullet step of the Crawler model (``pybullet.stepSimulation``) measured
+in the same process right before and after it (``--no-raw``: skip), so that a loaded machine can be read off. The package is imported from the environment if it is importable there (so that
 ``PYTHONPATH=/some/other/checkout`` times that one), else from this checkout.
 """
 import argparse
@@ -36,6 +37,13 @@ def _time_core(samples, LegOdometry):
         odo.update(s)
         dt[k] = clock() - t0
     return dt * 1e6
+
+
+def _raw_step_us(n=1000):
+    """Raw PyBullet step [us] of the Crawler model in this process (best of interleaved blocks)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from graph_modes import raw_steps
+    return raw_steps(n, rounds=4)[0] * 1e6
 
 
 def _time_node(samples, n_max=3000):
@@ -88,6 +96,7 @@ def main(argv=None):
     ap.add_argument('--seconds', type=float, default=5.0, help='synthetic walk duration')
     ap.add_argument('--log', default=None, help='a log.npz (scenario output) instead of the synthetic walk')
     ap.add_argument('--repeat', type=int, default=1, help='core timing runs')
+    ap.add_argument('--no-raw', action='store_true', help='skip the raw PyBullet step beside each run')
     ap.add_argument('--node', action='store_true', help='also time the node callback (rclpy, private domain)')
     args = ap.parse_args(argv)
     log = dict(np.load(args.log)) if args.log else synth_walk(duration_s=args.seconds, vx=0.06,
@@ -99,11 +108,17 @@ def main(argv=None):
     print(f'package {Path(crawler_odometry.__file__).parent}; load average {load[0]:.2f} {load[1]:.2f} '
           f'{load[2]:.2f} on {os.cpu_count()} cores')
     print(f'LegOdometry.update over {n} samples ({"log " + args.log if args.log else "synthetic tripod walk"}):')
+    raw = None if args.no_raw else _raw_step_us
     for _ in range(max(1, args.repeat)):
+        before = raw() if raw else None
         us = _time_core(samples, LegOdometry)
+        after = raw() if raw else None
         print(f'  {_stats(us)}')
         print(f'  = {us.mean() / 10:.0f} % of the 1 ms period at 1 kHz (mean), '
               f'{np.percentile(us, 99) / 10:.0f} % (p99)')
+        if raw:
+            print(f'  raw PyBullet step before / after: {before:.0f} / {after:.0f} us; median update = '
+                  f'{np.median(us) / (0.5 * (before + after)):.3f} raw steps')
     if args.node:
         for label, us in _time_node(samples).items():
             print(f'node callback (decode + update + publish, {label}), {len(us)} samples: {_stats(us)}')

@@ -28,11 +28,11 @@ from .contact import ContactDetector
 from .kernel import LegKernel
 from .stage1 import STATUS_INIT, Stage1
 from .stage2 import LegGravity, Stage2, tilt_from_force
-from .stage3 import TiltESKF, euler_zyx, matrix_to_quat_xyzw, orthonormalize, rot_tilt, rot_z, rotvec
+from .stage3 import (ESTIMATE_LAYOUT, ESTIMATE_SIZE, TiltESKF, estimate_fill, euler_zyx, fuse_increment,
+                     orthonormalize, rot_tilt, rot_z)
 
 GRAVITY = 9.81
 _ORTHONORMALIZE_EVERY = 1000
-_ZEROS_6x6 = np.zeros((6, 6))
 _HEIGHT_EVERY = 20                 # samples between two checks of the stance-foot heights (50 Hz)
 _NF = len(GAIT_LEG_FIELDS)
 _PHASE, _SEARCH, _ELEVATOR = (GAIT_LEG_FIELDS.index(f) for f in ('phase', 'search', 'elevator'))
@@ -112,6 +112,7 @@ class LegOdometry:
         self.min_std = float(cv['min_translation_std_m'])
         self.k_yaw = float(cv['yaw_noise_rad_per_rad'])
         self.twist_tau = float(cfg['twist_time_constant_s'])
+        self._uncertainty_coeffs = np.array((self.k_trans, self.min_std, self.k_yaw, self.twist_tau))
         self.jump_back_s = float(cfg['clock_jump_back_s'])
         s1c = cfg['stage1']
         self.rolling_radius = (float(self.model.params.get('foot_radius_m', 0.0))
@@ -251,7 +252,7 @@ class LegOdometry:
     # ------------------------------------------------------------------ the update
     def update(self, sample) -> OdometryEstimate:
         t = float(sample.stamp_s)
-        q = np.asarray(sample.position, float).reshape(6, 3)
+        q = np.array(sample.position, float).reshape(6, 3)      # a copy: kept as the previous sample's angles
         tau = np.asarray(sample.effort, float).reshape(6, 3)
         if not (math.isfinite(t) and np.isfinite(q).all() and np.isfinite(tau).all()):
             self.rejected_samples += 1         # keep the last safe state
@@ -266,21 +267,22 @@ class LegOdometry:
         dt = None if self.last_stamp is None else t - self.last_stamp
         self.last_stamp = t
 
-        # One scalar pass over the legs (kernel.py): FK, rolling shift, link-gravity-compensated foot forces.
-        q_l = q.tolist()
-        up_R = self.R[2].tolist()
+        # One compiled pass over the legs (kernel.py): FK, rolling shift, link-gravity-compensated foot forces,
+        # into the kernel's own (6, 3) arrays (stage 1 copies the feet it keeps).
+        up_R = self.R[2]
         # the contact point of a rolling spherical foot lies along the ground's normal (a slope tilts it)
-        roll_up = self._ground_normal.tolist() if self._ground_normal is not None else up_R
+        roll_up = self._ground_normal if self._ground_normal is not None else up_R
         up = None
         if self.leg_gravity is not None:
             # World up in base_link: the estimate once initialised; before, the direction of the last total
             # support force (a fixed-point iteration over the init samples; first sample: no compensation).
-            up = up_R if self.initialised else (self._up_guess.tolist() if self._up_guess is not None else None)
+            up = up_R if self.initialised else self._up_guess
         roll = self.rolling_radius > 0.0 and self._q_prev is not None
-        feet, forces, shift = self._kernel.compute(q_l, tau.tolist(), up, self._q_prev if roll else None,
-                                                   roll_up if roll else None, self.rolling_radius)
-        self._q_prev = q_l
-        fz = [f[2] for f in forces]
+        feet, forces, shifted = self._kernel.compute_arrays(q, tau, up, self._q_prev if roll else None,
+                                                            roll_up if roll else None, self.rolling_radius)
+        shift = self._kernel.shift if shifted else None
+        self._q_prev = q
+        fz = forces[:, 2].tolist()
         contact = self.contact.update_fz(fz)
         lost = self.lost if self.exclude_lost else None
         if self._gait_seen:
@@ -333,27 +335,17 @@ class LegOdometry:
                     setattr(self, attr, rot_z(yaw) @ rot_tilt(beta, gamma))
                 self.initialised = True
 
-        R_odo = s1.R_f.T                       # body rotation during the step (feet moved by R_f)
-        # Stage 1 alone.
-        self.R1 = self.R1 @ R_odo
-        self.p1 = self.p1 - self.R1 @ s1.t_f
-        # Fused (eq. 6.22-6.27).
-        R_pred = self.R @ R_odo
-        self.filter.predict()
-        if meas is not None and self.initialised:
-            self.R, _, _ = self.filter.correct(R_pred, meas[0], meas[1])
-        else:
-            self.R = R_pred
-        d_world = -(self.R @ s1.t_f)
-        self.p = self.p + d_world
+        # Stage 1 alone, the fused pose (eq. 6.22-6.27) with the filter, the covariances and the twist: one
+        # compiled call (stage3.fuse_increment), the state arrays updated in place.
+        correct = meas is not None and self.initialised
+        self.yaw_var = fuse_increment(
+            self.R, self.R1, self.p, self.p1, self.filter.P, self.filter.Qp, self.filter.Qm, s1.R_f, s1.t_f,
+            correct, meas[0] if correct else 0.0, meas[1] if correct else 0.0, s1.applied, s1.n_used, s1.rms_m,
+            dt if dt is not None else 0.0, self._uncertainty_coeffs, self.pos_cov, self.pos_cov1,
+            float(self.yaw_var), self.tilt_var1, self.v_body, self.w_body, self.twist_var)
         self._n_updates += 1
         if self._n_updates % _ORTHONORMALIZE_EVERY == 0:
             self.R, self.R1 = orthonormalize(self.R), orthonormalize(self.R1)
-
-        if s1.applied:
-            w_odo = rotvec(R_odo)
-            self._propagate_covariance(s1, R_odo, d_world, w_odo)
-            self._update_twist(s1, R_odo, dt, w_odo)
         return self._estimate(t, s1, fit_contact, reinit, meas)
 
     def _rolling_correction(self, q, dq):
@@ -374,61 +366,12 @@ class LegOdometry:
                                            self.rolling_radius)
         return np.array(shift) if shift is not None else np.zeros((6, 3))   # radius 0: point feet
 
-    def _propagate_covariance(self, s1, R_odo, d_world, w_odo=None):
-        # Per-increment translation variance from the fit residual (shared by n feet) plus a path-proportional
-        # term; the yaw variance grows with the rotation and the residual over the cloud's lever arm.
-        dx, dy, dz = d_world.tolist()
-        step = math.sqrt(dx * dx + dy * dy + dz * dz)
-        dyaw = abs(float((rotvec(R_odo) if w_odo is None else w_odo)[2]))
-        n = max(s1.n_used, 1)
-        var_t = s1.rms_m ** 2 / n + self.min_std ** 2 + (self.k_trans * step) ** 2
-        var_yaw = (self.k_yaw * dyaw) ** 2 + (s1.rms_m ** 2 / n) / 0.1 ** 2
-        # Yaw uncertainty swings the increment sideways: J = d(Rz(dpsi) d)/d(dpsi) = (-d_y, d_x, 0).
-        jx, jy, yv = -dy, dx, self.yaw_var
-        sxy = yv * (jx * jy)
-        add = np.array(((var_t + yv * (jx * jx), sxy, 0.0), (sxy, var_t + yv * (jy * jy), 0.0), (0.0, 0.0, var_t)))
-        self.pos_cov += add
-        self.pos_cov1 += add
-        self.yaw_var += var_yaw
-        # Stage 1 has no absolute tilt: its pitch/roll variance grows like the yaw variance.
-        self.tilt_var1 += var_yaw
-
-    def _update_twist(self, s1, R_odo, dt, w_odo=None):
-        if dt is None or dt <= 0:
-            return
-        tx, ty, tz = s1.t_f.tolist()
-        wx, wy, wz = (rotvec(R_odo) if w_odo is None else w_odo).tolist()
-        a = dt / (self.twist_tau + dt) if self.twist_tau > 0 else 1.0
-        vb0, vb1, vb2 = self.v_body.tolist()
-        wb0, wb1, wb2 = self.w_body.tolist()
-        self.v_body = np.array((vb0 + a * (-tx / dt - vb0), vb1 + a * (-ty / dt - vb1), vb2 + a * (-tz / dt - vb2)))
-        self.w_body = np.array((wb0 + a * (wx / dt - wb0), wb1 + a * (wy / dt - wb1), wb2 + a * (wz / dt - wb2)))
-        n = max(s1.n_used, 1)
-        var_v = (s1.rms_m ** 2 / n + self.min_std ** 2) / dt ** 2
-        var_w = var_v / 0.1 ** 2
-        tv = self.twist_var.tolist()
-        raw = (var_v, var_v, var_v, var_w, var_w, var_w)
-        # Variance of a first-order low-pass of white noise: a / (2 - a) of the input variance.
-        if a < 1.0:
-            self.twist_var = np.array([x + a * (r * a / (2.0 - a) - x) for x, r in zip(tv, raw)])
-        else:
-            self.twist_var = np.array(raw)
-
     def _estimate(self, t, s1, contact, reinit, meas=None) -> OdometryEstimate:
-        R_l, R1_l = self.R.tolist(), self.R1.tolist()
-        yaw, pitch, roll = euler_zyx(R_l)
-        yaw1, pitch1, roll1 = euler_zyx(R1_l)
-        # Filter P is (pitch, roll); ROS orders rotations about x (roll), y (pitch), z (yaw).
-        (P00, P01), (_, P11) = self.filter.P.tolist()
-        yv = float(self.yaw_var)
-        pose_cov = _ZEROS_6x6.copy()         # a template copy + item writes: cheapest for a 6x6 at 1 kHz
-        pose_cov[:3, :3] = self.pos_cov
-        pose_cov[3, 3], pose_cov[4, 4], pose_cov[5, 5] = P11, P00, yv
-        pose_cov[3, 4] = pose_cov[4, 3] = P01
-        tp, tr = self.tilt_var1.tolist()
-        cov1 = _ZEROS_6x6.copy()
-        cov1[:3, :3] = self.pos_cov1
-        cov1[3, 3], cov1[4, 4], cov1[5, 5] = tr, tp, yv
+        # Every array of the estimate is a view into one buffer that one compiled call fills (stage3.estimate_fill).
+        buf = np.empty(ESTIMATE_SIZE)
+        estimate_fill(self.R, self.R1, self.p, self.p1, self.filter.P, self.pos_cov, self.pos_cov1,
+                      float(self.yaw_var), self.tilt_var1, self.v_body, self.w_body, self.twist_var, buf)
+        arrays = {name: buf[a:b].reshape(shape) for name, a, b, shape in ESTIMATE_LAYOUT}
         now = t if math.isfinite(t) else (self.last_stamp or 0.0)
         in_window = self.stage1.discards_in_window(now)
         too_many = in_window > self.stage1.invalid_after_discards
@@ -440,15 +383,11 @@ class LegOdometry:
         else:
             status = 'ok'
         est = OdometryEstimate(
-            stamp_s=t, position=self.p.copy(), quaternion_xyzw=matrix_to_quat_xyzw(R_l),
-            rpy=np.array([roll, pitch, yaw]), stage1_position=self.p1.copy(),
-            stage1_quaternion_xyzw=matrix_to_quat_xyzw(R1_l),
-            linear_velocity_body=self.v_body.copy(), angular_velocity_body=self.w_body.copy(),
-            pose_covariance=pose_cov, twist_covariance=np.diag(self.twist_var),
+            stamp_s=t, **arrays,
             contact=np.array(contact, bool), n_contact=int(sum(1 for c in contact if c)),
             valid=(status == 'ok'), discarded_increments=int(self.stage1.discarded_total),
             dropped_leg=(LEGS[s1.dropped_leg] if s1 is not None and s1.dropped_leg is not None else None),
-            reinitialised=bool(reinit), stage1_rpy=np.array([roll1, pitch1, yaw1]), stage1_pose_covariance=cov1,
+            reinitialised=bool(reinit),
             tilt_measured=(np.array([meas[0], meas[1]]) if meas is not None else np.full(2, np.nan)),
             stage1_status=(s1.status if s1 is not None else STATUS_INIT),
             fit_rms_m=(s1.rms_m if s1 is not None else 0.0), discards_in_window=in_window, status=status,

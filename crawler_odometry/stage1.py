@@ -1,7 +1,8 @@
 """Stage 1: joint-angles-based pose increment from the stance-foot point clouds at t-1 and t (thesis sec. 6.2.1).
 
-The weighted least-squares rigid fit (eq. 6.1-6.11, Haralick et al. 1989) is solved with numpy's SVD; a negative
-determinant is fixed by flipping the last column of V. Slip handling follows sec. 6.2.1 exactly: if the rms fit
+The weighted least-squares rigid fit (eq. 6.1-6.11, Haralick et al. 1989) gives R = V U^T from the SVD of the
+3x3 cross-covariance, a negative determinant fixed by flipping the last column of V; the compiled kernel
+(``rigid_fit_into``, numba) computes that same optimal rotation as Horn's unit quaternion in scalar code. Slip handling follows sec. 6.2.1 exactly: if the rms fit
 residual exceeds a first threshold and more than three legs are in contact, the leg with the largest change of its
 distances to all other stance legs is dropped (weight 0) and the fit repeated; if that does not suffice, or only
 three legs are in contact, the residual is compared to a second threshold and the increment is accepted or
@@ -17,6 +18,8 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+
+from crawler_description.jit import njit
 
 STATUS_OK = 'ok'
 STATUS_DROPPED = 'dropped_leg'        # accepted after removing the slipping leg
@@ -35,12 +38,14 @@ class FitResult:
     n: int
 
 
+@njit
 def _mid_eigenvalue(c00, c01, c02, c11, c12, c22):
-    """Middle eigenvalue of a symmetric 3x3 matrix (closed form, Smith 1961), instead of numpy's eigvalsh."""
+    """Middle eigenvalue of a symmetric 3x3 matrix (closed form, Smith 1961)."""
     p1 = c01 * c01 + c02 * c02 + c12 * c12
     q = (c00 + c11 + c22) / 3.0
     if p1 == 0.0:
-        return sorted((c00, c11, c22))[1]
+        lo, hi = min(c00, c11), max(c00, c11)
+        return lo if c22 < lo else (hi if c22 > hi else c22)
     d0, d1, d2 = c00 - q, c11 - q, c22 - q
     p = math.sqrt((d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * p1) / 6.0)
     if p == 0.0:
@@ -53,101 +58,220 @@ def _mid_eigenvalue(c00, c01, c02, c11, c12, c22):
     return 3.0 * q - e_max - e_min
 
 
-def _fit_lists(p_prev, p_curr, w):
-    """rigid_fit on lists of (x, y, z) rows and a list of weights -> (R (3, 3) ndarray, t (3,) tuple, rms,
-    spread, n). Scalar sums; numpy only for the one 3x3 SVD (eq. 6.11)."""
+@njit
+def _best_rotation(H, R):
+    """The rotation R maximising trace(R H^T)... i.e. sum w b . (R a) for H = sum w a b^T -> R (3, 3).
+
+    This is the solution of eq. 6.11 (R = V U^T from the SVD H = U S V^T, the last column of V flipped when that
+    would be a reflection, sec. 6.2.1) computed as Horn's unit quaternion (1987): the eigenvector of the largest
+    eigenvalue of the symmetric 4x4 matrix N(H), found by cyclic Jacobi rotations in scalar code. Both give the
+    optimal proper rotation, unique for non-collinear feet; this form needs no LAPACK call (3x3 SVD through
+    numpy costs more than the whole fit)."""
+    sxx, sxy, sxz = H[0, 0], H[0, 1], H[0, 2]
+    syx, syy, syz = H[1, 0], H[1, 1], H[1, 2]
+    szx, szy, szz = H[2, 0], H[2, 1], H[2, 2]
+    N = np.empty((4, 4))
+    V = np.eye(4)
+    N[0, 0], N[0, 1], N[0, 2], N[0, 3] = sxx + syy + szz, syz - szy, szx - sxz, sxy - syx
+    N[1, 1], N[1, 2], N[1, 3] = sxx - syy - szz, sxy + syx, szx + sxz
+    N[2, 2], N[2, 3] = -sxx + syy - szz, syz + szy
+    N[3, 3] = -sxx - syy + szz
+    for a in range(4):
+        for b in range(a):
+            N[a, b] = N[b, a]
+    for _ in range(60):
+        off = 0.0
+        scale = 0.0
+        for a in range(4):
+            scale += abs(N[a, a])
+            for b in range(a + 1, 4):
+                off += abs(N[a, b])
+        if off <= 1e-22 * scale or off == 0.0:
+            break
+        for a in range(3):
+            for b in range(a + 1, 4):
+                apq = N[a, b]
+                if apq == 0.0:
+                    continue
+                theta = (N[b, b] - N[a, a]) / (2.0 * apq)
+                tt = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    tt = -tt
+                c = 1.0 / math.sqrt(tt * tt + 1.0)
+                s = tt * c
+                for k in range(4):          # N <- N G (columns a, b)
+                    nka, nkb = N[k, a], N[k, b]
+                    N[k, a], N[k, b] = c * nka - s * nkb, s * nka + c * nkb
+                for k in range(4):          # N <- G^T N (rows a, b)
+                    nak, nbk = N[a, k], N[b, k]
+                    N[a, k], N[b, k] = c * nak - s * nbk, s * nak + c * nbk
+                for k in range(4):
+                    vka, vkb = V[k, a], V[k, b]
+                    V[k, a], V[k, b] = c * vka - s * vkb, s * vka + c * vkb
+    best = 0
+    for a in range(1, 4):
+        if N[a, a] > N[best, best]:
+            best = a
+    q0, qx, qy, qz = V[0, best], V[1, best], V[2, best], V[3, best]
+    n2 = q0 * q0 + qx * qx + qy * qy + qz * qz
+    q0, qx, qy, qz = q0 / math.sqrt(n2), qx / math.sqrt(n2), qy / math.sqrt(n2), qz / math.sqrt(n2)
+    R[0, 0] = q0 * q0 + qx * qx - qy * qy - qz * qz
+    R[0, 1] = 2.0 * (qx * qy - q0 * qz)
+    R[0, 2] = 2.0 * (qx * qz + q0 * qy)
+    R[1, 0] = 2.0 * (qx * qy + q0 * qz)
+    R[1, 1] = q0 * q0 - qx * qx + qy * qy - qz * qz
+    R[1, 2] = 2.0 * (qy * qz - q0 * qx)
+    R[2, 0] = 2.0 * (qx * qz - q0 * qy)
+    R[2, 1] = 2.0 * (qy * qz + q0 * qx)
+    R[2, 2] = q0 * q0 - qx * qx - qy * qy + qz * qz
+
+
+@njit
+def rigid_fit_into(p_prev, p_curr, w, R, t):
+    """Weighted rigid fit p_curr ~ R p_prev + t (eq. 6.2-6.11) of (m, 3) clouds with weights w (m,) into R (3, 3)
+    and t (3,) -> (rms, spread, n): rms = sqrt(sum w |residual|^2 / sum w), spread = square root of the middle
+    eigenvalue of the weighted scatter of the t-1 cloud (0 for collinear feet), n = number of weighted legs."""
     W = sx = sy = sz = cx = cy = cz = 0.0
-    idx = []
-    for i, wi in enumerate(w):
-        if wi != 0.0:
-            idx.append(i)
-            a, b = p_prev[i], p_curr[i]
-            W += wi
-            sx += wi * a[0]
-            sy += wi * a[1]
-            sz += wi * a[2]
-            cx += wi * b[0]
-            cy += wi * b[1]
-            cz += wi * b[2]
-    sx, sy, sz, cx, cy, cz = sx / W, sy / W, sz / W, cx / W, cy / W, cz / W
-    h00 = h01 = h02 = h10 = h11 = h12 = h20 = h21 = h22 = 0.0
-    c00 = c01 = c02 = c11 = c12 = c22 = 0.0
-    A, B = [], []
-    for i in idx:
+    n = 0
+    for i in range(w.shape[0]):
         wi = w[i]
-        a, b = p_prev[i], p_curr[i]
-        ax, ay, az = a[0] - sx, a[1] - sy, a[2] - sz
-        bx, by, bz = b[0] - cx, b[1] - cy, b[2] - cz
-        A.append((ax, ay, az))
-        B.append((bx, by, bz))
+        if wi != 0.0:
+            n += 1
+            W += wi
+            sx += wi * p_prev[i, 0]
+            sy += wi * p_prev[i, 1]
+            sz += wi * p_prev[i, 2]
+            cx += wi * p_curr[i, 0]
+            cy += wi * p_curr[i, 1]
+            cz += wi * p_curr[i, 2]
+    sx, sy, sz, cx, cy, cz = sx / W, sy / W, sz / W, cx / W, cy / W, cz / W
+    H = np.zeros((3, 3))
+    c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+    for i in range(w.shape[0]):
+        wi = w[i]
+        if wi == 0.0:
+            continue
+        ax, ay, az = p_prev[i, 0] - sx, p_prev[i, 1] - sy, p_prev[i, 2] - sz
+        bx, by, bz = p_curr[i, 0] - cx, p_curr[i, 1] - cy, p_curr[i, 2] - cz
         wx, wy, wz = wi * ax, wi * ay, wi * az
-        h00 += wx * bx; h01 += wx * by; h02 += wx * bz     # noqa: E702  H = sum w a b^T (eq. 6.5)
-        h10 += wy * bx; h11 += wy * by; h12 += wy * bz     # noqa: E702
-        h20 += wz * bx; h21 += wz * by; h22 += wz * bz     # noqa: E702
+        H[0, 0] += wx * bx; H[0, 1] += wx * by; H[0, 2] += wx * bz     # noqa: E702  H = sum w a b^T (eq. 6.5)
+        H[1, 0] += wy * bx; H[1, 1] += wy * by; H[1, 2] += wy * bz     # noqa: E702
+        H[2, 0] += wz * bx; H[2, 1] += wz * by; H[2, 2] += wz * bz     # noqa: E702
         c00 += wx * ax; c01 += wx * ay; c02 += wx * az     # noqa: E702  weighted scatter of the t-1 cloud
         c11 += wy * ay; c12 += wy * az; c22 += wz * az     # noqa: E702
-    U, S, Vt = _svd(np.array(((h00, h01, h02), (h10, h11, h12), (h20, h21, h22))))
-    R = (U @ Vt).T                       # = V U^T, eq. 6.11
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-    det = r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20)
-    if det < 0.0:                        # reflection: flip the last column of V (sec. 6.2.1)
-        Vt[2, :] = -Vt[2, :]
-        R = (U @ Vt).T
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-    t = (cx - (r00 * sx + r01 * sy + r02 * sz), cy - (r10 * sx + r11 * sy + r12 * sz),
-         cz - (r20 * sx + r21 * sy + r22 * sz))           # eq. 6.2
+    _best_rotation(H, R)
+    t[0] = cx - (R[0, 0] * sx + R[0, 1] * sy + R[0, 2] * sz)           # eq. 6.2
+    t[1] = cy - (R[1, 0] * sx + R[1, 1] * sy + R[1, 2] * sz)
+    t[2] = cz - (R[2, 0] * sx + R[2, 1] * sy + R[2, 2] * sz)
     ss = 0.0
-    for k, i in enumerate(idx):
-        ax, ay, az = A[k]
-        bx, by, bz = B[k]
-        ex = bx - (r00 * ax + r01 * ay + r02 * az)
-        ey = by - (r10 * ax + r11 * ay + r12 * az)
-        ez = bz - (r20 * ax + r21 * ay + r22 * az)
-        ss += w[i] * (ex * ex + ey * ey + ez * ez)
+    for i in range(w.shape[0]):
+        wi = w[i]
+        if wi == 0.0:
+            continue
+        ax, ay, az = p_prev[i, 0] - sx, p_prev[i, 1] - sy, p_prev[i, 2] - sz
+        ex = (p_curr[i, 0] - cx) - (R[0, 0] * ax + R[0, 1] * ay + R[0, 2] * az)
+        ey = (p_curr[i, 1] - cy) - (R[1, 0] * ax + R[1, 1] * ay + R[1, 2] * az)
+        ez = (p_curr[i, 2] - cz) - (R[2, 0] * ax + R[2, 1] * ay + R[2, 2] * az)
+        ss += wi * (ex * ex + ey * ey + ez * ez)
     rms = math.sqrt(max(ss, 0.0) / W)
     # Spread of the cloud perpendicular to its main axis: 0 for collinear feet.
     ev = _mid_eigenvalue(c00 / W, c01 / W, c02 / W, c11 / W, c12 / W, c22 / W)
-    spread = math.sqrt(max(ev, 0.0))
-    return R, t, rms, spread, len(idx)
-
-
-def _numpy_svd_gufunc():
-    """numpy's own LAPACK SVD gufunc (what np.linalg.svd calls, same results) without the ~4 us of argument
-    checks per call; np.linalg.svd where that private entry point is missing (other numpy versions)."""
-    try:
-        from numpy.linalg import _umath_linalg
-        gufunc = _umath_linalg.svd_f
-
-        def svd(H):
-            return gufunc(H, signature='d->ddd')
-        H = np.array([[1.0, 2.0, 0.0], [0.5, -1.0, 3.0], [2.0, 0.0, 1.0]])
-        if all(np.array_equal(a, b) for a, b in zip(svd(H), np.linalg.svd(H))):
-            return svd
-    except Exception:  # pragma: no cover - depends on the numpy version
-        pass
-    return np.linalg.svd  # pragma: no cover
-
-
-_svd = _numpy_svd_gufunc()
+    return rms, math.sqrt(max(ev, 0.0)), n
 
 
 def rigid_fit(p_prev: np.ndarray, p_curr: np.ndarray, w: np.ndarray) -> FitResult:
     """Weighted rigid fit p_curr ~ R p_prev + t (eq. 6.2-6.11). Needs sum(w > 0) >= 3 for a unique R."""
-    R, t, rms, spread, n = _fit_lists(np.asarray(p_prev, float).tolist(), np.asarray(p_curr, float).tolist(),
-                                      np.asarray(w, float).tolist())
-    return FitResult(R, np.array(t), rms, spread, n)
+    R, t = np.empty((3, 3)), np.empty(3)
+    rms, spread, n = rigid_fit_into(np.ascontiguousarray(p_prev, float), np.ascontiguousarray(p_curr, float),
+                                    np.ascontiguousarray(w, float), R, t)
+    return FitResult(R, t, rms, spread, n)
+
+
+@njit
+def distance_change_into(p_prev, p_curr, w, out):
+    """Per leg into out (m,): sum over the other weighted legs of |d_ij(t) - d_ij(t-1)|; legs with w = 0: -inf."""
+    m = w.shape[0]
+    for i in range(m):
+        if not w[i] > 0.0:
+            out[i] = -np.inf
+            continue
+        acc = 0.0
+        for j in range(m):
+            if w[j] > 0.0:
+                dx, dy, dz = p_prev[i, 0] - p_prev[j, 0], p_prev[i, 1] - p_prev[j, 1], p_prev[i, 2] - p_prev[j, 2]
+                ex, ey, ez = p_curr[i, 0] - p_curr[j, 0], p_curr[i, 1] - p_curr[j, 1], p_curr[i, 2] - p_curr[j, 2]
+                acc += abs(math.sqrt(ex * ex + ey * ey + ez * ez) - math.sqrt(dx * dx + dy * dy + dz * dz))
+        out[i] = acc
 
 
 def distance_change(p_prev: np.ndarray, p_curr: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Per leg: sum over the other weighted legs of |d_ij(t) - d_ij(t-1)|; legs with w = 0 get -inf."""
-    p_prev, p_curr = np.asarray(p_prev, float), np.asarray(p_curr, float)
-    m = np.asarray(w) > 0
-    d_prev = np.linalg.norm(p_prev[:, None, :] - p_prev[None, :, :], axis=-1)
-    d_curr = np.linalg.norm(p_curr[:, None, :] - p_curr[None, :, :], axis=-1)
-    change = np.abs(d_curr - d_prev) * (m[:, None] & m[None, :])
-    out = change.sum(axis=1)
-    out[~m] = -np.inf
+    w = np.ascontiguousarray(w, float)
+    out = np.empty(len(w))
+    distance_change_into(np.ascontiguousarray(p_prev, float), np.ascontiguousarray(p_curr, float), w, out)
     return out
+
+
+_OK, _DROPPED, _ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT = range(5)
+_STATUS = (STATUS_OK, STATUS_DROPPED, STATUS_ACCEPTED_SLIP, STATUS_DISCARDED, STATUS_INSUFFICIENT)
+
+
+@njit
+def _identity(R, t):
+    for a in range(3):
+        t[a] = 0.0
+        for b in range(3):
+            R[a, b] = 1.0 if a == b else 0.0
+
+
+@njit
+def stage1_fit(prev_feet, feet, shift, w, min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m,
+               R, t, fit_feet):
+    """The slip-handled fit of one step (sec. 6.2.1, see the module docstring) -> (status code, rms, n, dropped
+    leg or -1) with R (3, 3), t (3,) (identity when neglected) and w (6,) updated in place (the dropped leg's weight
+    0). The current feet enter the fit shifted by ``shift`` (6, 3), written to the scratch ``fit_feet``."""
+    m = w.shape[0]
+    n_w = 0
+    for i in range(m):
+        fit_feet[i, 0], fit_feet[i, 1], fit_feet[i, 2] = (feet[i, 0] + shift[i, 0], feet[i, 1] + shift[i, 1],
+                                                          feet[i, 2] + shift[i, 2])
+        if w[i] > 0.0:
+            n_w += 1
+    if n_w < min_contacts:
+        _identity(R, t)
+        return _INSUFFICIENT, 0.0, n_w, -1
+    rms, spread, n = rigid_fit_into(prev_feet, fit_feet, w, R, t)
+    if not (n >= min_contacts and spread >= min_spread_m / 2.0):
+        _identity(R, t)
+        return _INSUFFICIENT, rms, n, -1
+    if rms <= slip_threshold_m:
+        return _OK, rms, n, -1
+    dropped = -1
+    if n > 3:
+        # The leg whose distances to the other stance legs changed most is the slipping one.
+        change = np.empty(m)
+        distance_change_into(prev_feet, fit_feet, w, change)
+        dropped = 0
+        for i in range(1, m):
+            if change[i] > change[dropped]:
+                dropped = i
+        w2 = w.copy()
+        w2[dropped] = 0.0
+        R2, t2 = np.empty((3, 3)), np.empty(3)
+        rms2, spread2, n2 = rigid_fit_into(prev_feet, fit_feet, w2, R2, t2)
+        if n2 >= min_contacts and spread2 >= min_spread_m / 2.0:
+            R[:, :] = R2
+            t[:] = t2
+            rms, n = rms2, n2
+            w[dropped] = 0.0
+            if rms <= slip_threshold_m:
+                return _DROPPED, rms, n, dropped
+        else:
+            dropped = -1
+    if rms <= discard_threshold_m:
+        return _ACCEPTED_SLIP, rms, n, dropped
+    _identity(R, t)
+    return _DISCARDED, rms, n, dropped
 
 
 @dataclass
@@ -174,6 +298,9 @@ class Stage1:
         self.prev_contact = None
         self._discards = deque()
         self.discarded_total = 0
+        self._feet_buffers = (np.zeros((6, 3)), np.zeros((6, 3)))   # the feet at t-1 and t, alternately
+        self._fit_feet = np.zeros((6, 3))
+        self._no_shift = np.zeros((6, 3))
 
     def configure(self, cfg: dict):
         s = cfg['stage1']
@@ -197,59 +324,32 @@ class Stage1:
     def invalid(self, stamp_s: float) -> bool:
         return self.discards_in_window(stamp_s) > self.invalid_after_discards
 
-    def _usable(self, fit: FitResult) -> bool:
-        return fit.n >= self.min_contacts and fit.spread_m >= self.min_spread_m / 2.0
-
     def step(self, stamp_s: float, feet, contact, shift=None, load=None) -> Stage1Step:
         """feet (6, 3), contact (6,) bool; ``shift`` (6, 3), optional: added to the current feet for this step's
-        fit only (foot rolling). Arrays or lists of rows (the estimator passes lists: no numpy per call).
-        ``load`` (6,) optional, in (0, 1]: weight of each leg in contact at both steps instead of 1 (the
+        fit only (foot rolling). Arrays or lists of rows; ``feet`` is copied (the estimator passes its kernel's
+        buffer). ``load`` (6,) optional, in (0, 1]: weight of each leg in contact at both steps instead of 1 (the
         weighted fit of eq. 6.1 with load-dependent weights, see ``LegOdometry``)."""
-        feet = feet.tolist() if isinstance(feet, np.ndarray) else list(feet)
         contact = contact.tolist() if isinstance(contact, np.ndarray) else list(contact)
         prev_feet, prev_contact = self.prev_feet, self.prev_contact
-        self.prev_feet, self.prev_contact = feet, contact
-        if shift is not None:
-            if isinstance(shift, np.ndarray):
-                shift = shift.tolist()
-            feet = [(f[0] + s[0], f[1] + s[1], f[2] + s[2]) for f, s in zip(feet, shift)]
+        buf = self._feet_buffers[0] if prev_feet is not self._feet_buffers[0] else self._feet_buffers[1]
+        buf[:] = feet
+        self.prev_feet, self.prev_contact = buf, contact
         if prev_feet is None:
-            return Stage1Step(np.eye(3), np.zeros(3), STATUS_INIT, 0.0, 0, np.zeros(len(feet)))
+            return Stage1Step(np.eye(3), np.zeros(3), STATUS_INIT, 0.0, 0, np.zeros(len(contact)))
         if load is None:
             w = [1.0 if (c and pc) else 0.0 for c, pc in zip(contact, prev_contact)]   # contact at both steps
         else:
             w = [lw if (c and pc) else 0.0 for c, pc, lw in zip(contact, prev_contact, load)]
-        n_w = sum(1 for x in w if x > 0.0)
-        if n_w < self.min_contacts:
-            return self._neglect(stamp_s, STATUS_INSUFFICIENT, w, 0.0, n=n_w)
-        R, t, rms, spread, n = _fit_lists(prev_feet, feet, w)
-        if not self._usable_n(n, spread):
-            return self._neglect(stamp_s, STATUS_INSUFFICIENT, w, rms, n=n)
-        if rms <= self.slip_threshold_m:
-            return Stage1Step(R, np.array(t), STATUS_OK, rms, n, np.array(w))
-        dropped = None
-        if n > 3:
-            # The leg whose distances to the other stance legs changed most is the slipping one.
-            dropped = int(np.argmax(distance_change(prev_feet, feet, w)))
-            w2 = list(w)
-            w2[dropped] = 0.0
-            fit2 = _fit_lists(prev_feet, feet, w2)
-            if self._usable_n(fit2[4], fit2[3]):
-                (R, t, rms, spread, n), w = fit2, w2
-                if rms <= self.slip_threshold_m:
-                    return Stage1Step(R, np.array(t), STATUS_DROPPED, rms, n, np.array(w), dropped)
-            else:
-                dropped = None
-        if rms <= self.discard_threshold_m:
-            return Stage1Step(R, np.array(t), STATUS_ACCEPTED_SLIP, rms, n, np.array(w), dropped)
-        return self._neglect(stamp_s, STATUS_DISCARDED, w, rms, dropped, n=n)
-
-    def _usable_n(self, n: int, spread_m: float) -> bool:
-        return n >= self.min_contacts and spread_m >= self.min_spread_m / 2.0
-
-    def _neglect(self, stamp_s, status, w, rms, dropped=None, n=None) -> Stage1Step:
-        self._discards.append(stamp_s)
-        self.discarded_total += 1
-        w = np.asarray(w, float)
-        return Stage1Step(np.eye(3), np.zeros(3), status, rms, int(np.count_nonzero(w)) if n is None else n, w,
-                          dropped)
+        w = np.array(w)
+        if shift is None:
+            shift = self._no_shift
+        elif not isinstance(shift, np.ndarray):
+            shift = np.array(shift, float)
+        R, t = np.empty((3, 3)), np.empty(3)
+        code, rms, n, dropped = stage1_fit(prev_feet, buf, shift, w,
+                                           self.min_contacts, self.min_spread_m, self.slip_threshold_m,
+                                           self.discard_threshold_m, R, t, self._fit_feet)
+        if code >= _DISCARDED:
+            self._discards.append(stamp_s)
+            self.discarded_total += 1
+        return Stage1Step(R, t, _STATUS[code], rms, n, w, None if dropped < 0 else dropped)

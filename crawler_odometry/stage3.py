@@ -4,12 +4,16 @@ State: the 2 tilt errors [d_beta, d_gamma]. A = H = I; feedback form: the correc
 orientation at once, so the predicted error is always 0 (eq. 6.16) and only P is propagated (eq. 6.17).
 Rotations use the xyz convention of eq. 6.21: R = Rz(alpha) Ry(beta) Rx(gamma).
 
-Small math-based rotation helpers live here too: the estimator runs at 1 kHz in Python, where scipy's Rotation
-objects cost more than the whole filter step.
+Small math-based rotation helpers live here too: the estimator runs at 1 kHz, where scipy's Rotation objects cost
+more than the whole filter step. The filter correction, the pose composition with its uncertainty
+(``fuse_increment``) and the output arrays of an estimate (``estimate_fill``) are numba kernels (scalar code,
+``NUMBA_DISABLE_JIT=1`` runs them as Python).
 """
 import math
 
 import numpy as np
+
+from crawler_description.jit import njit
 
 
 def rot_x(g):
@@ -32,13 +36,16 @@ def rot_tilt(beta, gamma):
     return rot_y(beta) @ rot_x(gamma)
 
 
+@njit
+def _euler_of(R):
+    """R (3, 3) = Rz(yaw) Ry(pitch) Rx(roll) -> (yaw, pitch, roll)."""
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    return math.atan2(R[1, 0], R[0, 0]), pitch, math.atan2(R[2, 1], R[2, 2])
+
+
 def euler_zyx(R):
     """R = Rz(yaw) Ry(pitch) Rx(roll) -> (yaw, pitch, roll) [rad]. R: (3, 3) array or 3 rows (lists)."""
-    (r00, _, _), (r10, _, _), (r20, r21, r22) = R.tolist() if isinstance(R, np.ndarray) else R
-    pitch = math.asin(max(-1.0, min(1.0, -float(r20))))
-    roll = math.atan2(float(r21), float(r22))
-    yaw = math.atan2(float(r10), float(r00))
-    return yaw, pitch, roll
+    return tuple(float(v) for v in _euler_of(np.asarray(R, float)))
 
 
 def split_yaw_tilt(R):
@@ -48,37 +55,50 @@ def split_yaw_tilt(R):
     return Ra, Ra.T @ R
 
 
-def matrix_to_quat_xyzw(R):
-    """Rotation matrix -> unit quaternion (x, y, z, w), w >= 0 (Shepperd's method). R: array or 3 rows."""
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = R if isinstance(R, list) else np.asarray(R, float).tolist()
+@njit
+def _quat_into(R, out):
+    """Rotation matrix R (3, 3) -> unit quaternion (x, y, z, w), w >= 0, into out (4,) (Shepperd's method)."""
+    m00, m01, m02 = R[0, 0], R[0, 1], R[0, 2]
+    m10, m11, m12 = R[1, 0], R[1, 1], R[1, 2]
+    m20, m21, m22 = R[2, 0], R[2, 1], R[2, 2]
     tr = m00 + m11 + m22
     if tr > 0.0:
         s = 2.0 * math.sqrt(tr + 1.0)
-        q = ((m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s)
+        x, y, z, w = (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s
     elif m00 > m11 and m00 > m22:
         s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
-        q = (0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s)
+        x, y, z, w = 0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s
     elif m11 > m22:
         s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
-        q = ((m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s)
+        x, y, z, w = (m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s
     else:
         s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
-        q = ((m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s)
-    x, y, z, w = q
+        x, y, z, w = (m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s
     if w < 0:
         x, y, z, w = -x, -y, -z, -w
     n = math.sqrt(x * x + y * y + z * z + w * w)
-    return np.array((x / n, y / n, z / n, w / n))
+    out[0], out[1], out[2], out[3] = x / n, y / n, z / n, w / n
+
+
+def matrix_to_quat_xyzw(R):
+    """Rotation matrix -> unit quaternion (x, y, z, w), w >= 0 (Shepperd's method). R: array or 3 rows."""
+    out = np.empty(4)
+    _quat_into(np.ascontiguousarray(R, float), out)
+    return out
+
+
+@njit
+def _rotvec_of(R):
+    """Rotation vector (axis * angle) of R (3, 3) -> (x, y, z)."""
+    c = max(-1.0, min(1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0))
+    ang = math.acos(c)
+    k = 1.0 if ang < 1e-9 else ang / math.sin(ang)
+    return (R[2, 1] - R[1, 2]) / 2.0 * k, (R[0, 2] - R[2, 0]) / 2.0 * k, (R[1, 0] - R[0, 1]) / 2.0 * k
 
 
 def rotvec(R):
     """Rotation vector (axis * angle) of R, for the small per-step increments (twist)."""
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(R, float).tolist()
-    c = max(-1.0, min(1.0, (m00 + m11 + m22 - 1.0) / 2.0))
-    ang = math.acos(c)
-    v = ((m21 - m12) / 2.0, (m02 - m20) / 2.0, (m10 - m01) / 2.0)
-    k = 1.0 if ang < 1e-9 else ang / math.sin(ang)
-    return np.array((v[0] * k, v[1] * k, v[2] * k))
+    return np.array(_rotvec_of(np.ascontiguousarray(R, float)))
 
 
 def orthonormalize(R):
@@ -113,43 +133,173 @@ class TiltESKF:
 
     def correct(self, R_pred: np.ndarray, beta_meas: float, gamma_meas: float):
         """R_pred = wbR^-_t (eq. 6.22) -> (corrected wbR_t, innovation dz (2,), correction dx (2,))."""
-        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = R_pred.tolist()
-        # R_pred = R_alpha R_beta_gamma (split_yaw_tilt); the last row of R_beta_gamma = that of R_pred.
-        yaw = math.atan2(p10, p00)
-        ca, sa = math.cos(yaw), math.sin(yaw)
-        cb, sb = math.cos(beta_meas), math.sin(beta_meas)
-        cg, sg = math.cos(gamma_meas), math.sin(gamma_meas)
-        # Last row of R_delta = R_beta_gamma rot_tilt(beta_meas, gamma_meas)^T (eq. 6.23), rot_tilt = Ry Rx.
-        r20 = p20 * cb + p21 * (sb * sg) + p22 * (sb * cg)
-        r21 = p21 * cg - p22 * sg
-        r22 = p20 * -sb + p21 * (cb * sg) + p22 * (cb * cg)
-        d_beta = math.asin(max(-1.0, min(1.0, -r20)))                 # eq. 6.24
-        # eq. 6.25 as printed reads atan2(r21, r11), which is the z component of R_delta; the roll error of an
-        # Ry Rx factorisation (eq. 6.21) is atan2(r32, r33), used here.
-        d_gamma = math.atan2(r21, r22)
-        (P00, P01), (P10, P11) = self.P.tolist()
-        (Q00, Q01), (Q10, Q11) = self._Qm
-        S00, S01, S10, S11 = P00 + Q00, P01 + Q01, P10 + Q10, P11 + Q11   # H = I
-        det = S00 * S11 - S01 * S10
-        i00, i01, i10, i11 = S11 / det, -S01 / det, -S10 / det, S00 / det
-        K00, K01 = P00 * i00 + P01 * i10, P00 * i01 + P01 * i11         # eq. 6.18
-        K10, K11 = P10 * i00 + P11 * i10, P10 * i01 + P11 * i11
-        dx0, dx1 = K00 * d_beta + K01 * d_gamma, K10 * d_beta + K11 * d_gamma   # eq. 6.19
-        self.P = np.array((((1.0 - K00) * P00 - K01 * P10, (1.0 - K00) * P01 - K01 * P11),
-                           (-K10 * P00 + (1.0 - K11) * P10, -K10 * P01 + (1.0 - K11) * P11)))   # eq. 6.20
-        # eq. 6.26: R = R_alpha rot_tilt(dx)^T R_beta_gamma with R_beta_gamma = R_alpha^T R_pred, i.e.
-        # G R_pred with G = R_alpha rot_tilt(dx)^T R_alpha^T, written out (R_alpha = Rz(yaw)).
-        cb, sb, cg, sg = math.cos(dx0), math.sin(dx0), math.cos(dx1), math.sin(dx1)
-        # D^T = rot_tilt(dx)^T rows: (cb, 0, -sb), (sb sg, cg, cb sg), (sb cg, -sg, cb cg)
-        d00, d01, d02 = cb, 0.0, -sb
-        d10, d11, d12 = sb * sg, cg, cb * sg
-        d20, d21, d22 = sb * cg, -sg, cb * cg
-        # E = R_alpha D^T
-        e00, e01, e02 = ca * d00 - sa * d10, ca * d01 - sa * d11, ca * d02 - sa * d12
-        e10, e11, e12 = sa * d00 + ca * d10, sa * d01 + ca * d11, sa * d02 + ca * d12
-        # G = E R_alpha^T (R_alpha^T rows: (ca, sa, 0), (-sa, ca, 0), (0, 0, 1))
-        G = np.array(((e00 * ca - e01 * sa, e00 * sa + e01 * ca, e02),
-                      (e10 * ca - e11 * sa, e10 * sa + e11 * ca, e12),
-                      (d20 * ca - d21 * sa, d20 * sa + d21 * ca, d22)))
-        R_corr = G @ R_pred
-        return R_corr, np.array((d_beta, d_gamma)), np.array((dx0, dx1))
+        R_corr, dz, dx = np.empty((3, 3)), np.empty(2), np.empty(2)
+        tilt_correct(np.ascontiguousarray(R_pred, float), float(beta_meas), float(gamma_meas), self.P, self.Qm,
+                     R_corr, dz, dx)
+        return R_corr, dz, dx
+
+
+@njit
+def tilt_correct(R_pred, beta_meas, gamma_meas, P, Qm, R_corr, dz, dx):
+    """The correction of the filter (eq. 6.18-6.26): P (2, 2) updated in place, the corrected orientation into
+    R_corr (3, 3) (may be R_pred itself), the innovation into dz (2,) and the applied correction into dx (2,)."""
+    p00, p10 = R_pred[0, 0], R_pred[1, 0]
+    p20, p21, p22 = R_pred[2, 0], R_pred[2, 1], R_pred[2, 2]
+    # R_pred = R_alpha R_beta_gamma (split_yaw_tilt); the last row of R_beta_gamma = that of R_pred.
+    yaw = math.atan2(p10, p00)
+    ca, sa = math.cos(yaw), math.sin(yaw)
+    cb, sb = math.cos(beta_meas), math.sin(beta_meas)
+    cg, sg = math.cos(gamma_meas), math.sin(gamma_meas)
+    # Last row of R_delta = R_beta_gamma rot_tilt(beta_meas, gamma_meas)^T (eq. 6.23), rot_tilt = Ry Rx.
+    r20 = p20 * cb + p21 * (sb * sg) + p22 * (sb * cg)
+    r21 = p21 * cg - p22 * sg
+    r22 = p20 * -sb + p21 * (cb * sg) + p22 * (cb * cg)
+    d_beta = math.asin(max(-1.0, min(1.0, -r20)))                 # eq. 6.24
+    # eq. 6.25 as printed reads atan2(r21, r11), which is the z component of R_delta; the roll error of an
+    # Ry Rx factorisation (eq. 6.21) is atan2(r32, r33), used here.
+    d_gamma = math.atan2(r21, r22)
+    P00, P01, P10, P11 = P[0, 0], P[0, 1], P[1, 0], P[1, 1]
+    S00, S01, S10, S11 = P00 + Qm[0, 0], P01 + Qm[0, 1], P10 + Qm[1, 0], P11 + Qm[1, 1]   # H = I
+    det = S00 * S11 - S01 * S10
+    i00, i01, i10, i11 = S11 / det, -S01 / det, -S10 / det, S00 / det
+    K00, K01 = P00 * i00 + P01 * i10, P00 * i01 + P01 * i11         # eq. 6.18
+    K10, K11 = P10 * i00 + P11 * i10, P10 * i01 + P11 * i11
+    dx0, dx1 = K00 * d_beta + K01 * d_gamma, K10 * d_beta + K11 * d_gamma   # eq. 6.19
+    P[0, 0], P[0, 1] = (1.0 - K00) * P00 - K01 * P10, (1.0 - K00) * P01 - K01 * P11   # eq. 6.20
+    P[1, 0], P[1, 1] = -K10 * P00 + (1.0 - K11) * P10, -K10 * P01 + (1.0 - K11) * P11
+    # eq. 6.26: R = R_alpha rot_tilt(dx)^T R_beta_gamma with R_beta_gamma = R_alpha^T R_pred, i.e.
+    # G R_pred with G = R_alpha rot_tilt(dx)^T R_alpha^T, written out (R_alpha = Rz(yaw)).
+    cb, sb, cg, sg = math.cos(dx0), math.sin(dx0), math.cos(dx1), math.sin(dx1)
+    # D^T = rot_tilt(dx)^T rows: (cb, 0, -sb), (sb sg, cg, cb sg), (sb cg, -sg, cb cg)
+    d00, d01, d02 = cb, 0.0, -sb
+    d10, d11, d12 = sb * sg, cg, cb * sg
+    d20, d21, d22 = sb * cg, -sg, cb * cg
+    # E = R_alpha D^T
+    e00, e01, e02 = ca * d00 - sa * d10, ca * d01 - sa * d11, ca * d02 - sa * d12
+    e10, e11, e12 = sa * d00 + ca * d10, sa * d01 + ca * d11, sa * d02 + ca * d12
+    # G = E R_alpha^T (R_alpha^T rows: (ca, sa, 0), (-sa, ca, 0), (0, 0, 1))
+    g00, g01, g02 = e00 * ca - e01 * sa, e00 * sa + e01 * ca, e02
+    g10, g11, g12 = e10 * ca - e11 * sa, e10 * sa + e11 * ca, e12
+    g20, g21, g22 = d20 * ca - d21 * sa, d20 * sa + d21 * ca, d22
+    for b in range(3):
+        c0, c1, c2 = R_pred[0, b], R_pred[1, b], R_pred[2, b]
+        R_corr[0, b] = g00 * c0 + g01 * c1 + g02 * c2
+        R_corr[1, b] = g10 * c0 + g11 * c1 + g12 * c2
+        R_corr[2, b] = g20 * c0 + g21 * c1 + g22 * c2
+    dz[0], dz[1] = d_beta, d_gamma
+    dx[0], dx[1] = dx0, dx1
+
+
+@njit
+def _compose_transposed(A, B, out):
+    """out = A @ B^T for (3, 3) arrays (out may not alias A or B)."""
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = A[a, 0] * B[b, 0] + A[a, 1] * B[b, 1] + A[a, 2] * B[b, 2]
+
+
+@njit
+def fuse_increment(R, R1, p, p1, P, Qp, Qm, R_f, t_f, correct, beta_meas, gamma_meas, applied, n_used, rms_m,
+                   dt, coeffs, pos_cov, pos_cov1, yaw_var, tilt_var1, v_body, w_body, twist_var):
+    """One update of the poses and their uncertainty from the stage-1 increment (R_f, t_f) and, if ``correct``,
+    the stage-2 tilt (eq. 6.22-6.27), all arrays updated in place -> the new yaw variance.
+
+    Stage 1 alone: R1 <- R1 R_f^T, p1 <- p1 - R1 t_f. Fused: R <- correct(R R_f^T) (``tilt_correct``) or the
+    prediction, P <- P + Qp first (eq. 6.16/6.17), p <- p - R t_f. When the increment was ``applied`` (fit
+    accepted) the covariances and the low-passed twist follow, with ``coeffs`` = (translation_noise_per_m,
+    min_translation_std_m, yaw_noise_rad_per_rad, twist_time_constant_s) and ``dt`` <= 0 for no twist update:
+
+    - per-increment translation variance from the fit residual (shared by n feet) plus a path-proportional
+      term; the yaw variance grows with the rotation and the residual over the cloud's lever arm (0.1 m); yaw
+      uncertainty swings the increment sideways (J = d(Rz(dpsi) d)/d(dpsi) = (-d_y, d_x, 0)); stage 1 has no
+      absolute tilt, so its pitch/roll variance grows like the yaw variance;
+    - twist: first-order low-pass of the increment over dt; its variance is that of a low-pass of white noise,
+      a / (2 - a) of the input variance.
+    """
+    R_odo = R_f.T                        # body rotation during the step (feet moved by R_f)
+    tmp = np.empty((3, 3))
+    _compose_transposed(R1, R_f, tmp)
+    R1[:, :] = tmp
+    tx, ty, tz = t_f[0], t_f[1], t_f[2]
+    for a in range(3):
+        p1[a] = p1[a] - (R1[a, 0] * tx + R1[a, 1] * ty + R1[a, 2] * tz)
+    _compose_transposed(R, R_f, tmp)      # R_pred
+    for a in range(2):
+        for b in range(2):
+            P[a, b] = P[a, b] + Qp[a, b]
+    if correct:
+        dz, dx = np.empty(2), np.empty(2)
+        tilt_correct(tmp, beta_meas, gamma_meas, P, Qm, R, dz, dx)
+    else:
+        R[:, :] = tmp
+    dx_w = -(R[0, 0] * tx + R[0, 1] * ty + R[0, 2] * tz)
+    dy_w = -(R[1, 0] * tx + R[1, 1] * ty + R[1, 2] * tz)
+    dz_w = -(R[2, 0] * tx + R[2, 1] * ty + R[2, 2] * tz)
+    p[0], p[1], p[2] = p[0] + dx_w, p[1] + dy_w, p[2] + dz_w
+    if not applied:
+        return yaw_var
+    wx, wy, wz = _rotvec_of(R_odo)
+    k_trans, min_std, k_yaw, twist_tau = coeffs[0], coeffs[1], coeffs[2], coeffs[3]
+    step = math.sqrt(dx_w * dx_w + dy_w * dy_w + dz_w * dz_w)
+    n = max(n_used, 1)
+    var_t = rms_m ** 2 / n + min_std ** 2 + (k_trans * step) ** 2
+    var_yaw = (k_yaw * abs(wz)) ** 2 + (rms_m ** 2 / n) / 0.1 ** 2
+    jx, jy, yv = -dy_w, dx_w, yaw_var
+    sxy = yv * (jx * jy)
+    for C in (pos_cov, pos_cov1):
+        C[0, 0] += var_t + yv * (jx * jx)
+        C[0, 1] += sxy
+        C[1, 0] += sxy
+        C[1, 1] += var_t + yv * (jy * jy)
+        C[2, 2] += var_t
+    tilt_var1[0] += var_yaw
+    tilt_var1[1] += var_yaw
+    if dt > 0.0:
+        a = dt / (twist_tau + dt) if twist_tau > 0 else 1.0
+        v_body[0] = v_body[0] + a * (-tx / dt - v_body[0])
+        v_body[1] = v_body[1] + a * (-ty / dt - v_body[1])
+        v_body[2] = v_body[2] + a * (-tz / dt - v_body[2])
+        w_body[0] = w_body[0] + a * (wx / dt - w_body[0])
+        w_body[1] = w_body[1] + a * (wy / dt - w_body[1])
+        w_body[2] = w_body[2] + a * (wz / dt - w_body[2])
+        var_v = (rms_m ** 2 / n + min_std ** 2) / dt ** 2
+        var_w = var_v / 0.1 ** 2
+        for k in range(6):
+            raw = var_v if k < 3 else var_w
+            twist_var[k] = twist_var[k] + a * (raw * a / (2.0 - a) - twist_var[k]) if a < 1.0 else raw
+    return yaw_var + var_yaw
+
+
+# The output buffer of ``estimate_fill``: (field of OdometryEstimate, start, stop, shape) per array.
+ESTIMATE_LAYOUT = (('position', 0, 3, (3,)), ('quaternion_xyzw', 3, 7, (4,)), ('rpy', 7, 10, (3,)),
+                   ('stage1_position', 10, 13, (3,)), ('stage1_quaternion_xyzw', 13, 17, (4,)),
+                   ('stage1_rpy', 17, 20, (3,)), ('linear_velocity_body', 20, 23, (3,)),
+                   ('angular_velocity_body', 23, 26, (3,)), ('pose_covariance', 26, 62, (6, 6)),
+                   ('stage1_pose_covariance', 62, 98, (6, 6)), ('twist_covariance', 98, 134, (6, 6)))
+ESTIMATE_SIZE = 134
+
+
+@njit
+def estimate_fill(R, R1, p, p1, P, pos_cov, pos_cov1, yaw_var, tilt_var1, v_body, w_body, twist_var, out):
+    """The arrays of one ``OdometryEstimate`` into the flat buffer out (ESTIMATE_SIZE,) (``ESTIMATE_LAYOUT``):
+    quaternions and roll/pitch/yaw of R and R1, copies of the positions and velocities, and the 6x6 covariances
+    in ROS order (x y z, rot x y z; the filter's P is (pitch, roll))."""
+    out[:] = 0.0
+    for a in range(3):
+        out[a], out[10 + a], out[20 + a], out[23 + a] = p[a], p1[a], v_body[a], w_body[a]
+    _quat_into(R, out[3:7])
+    yaw, pitch, roll = _euler_of(R)
+    out[7], out[8], out[9] = roll, pitch, yaw
+    _quat_into(R1, out[13:17])
+    yaw, pitch, roll = _euler_of(R1)
+    out[17], out[18], out[19] = roll, pitch, yaw
+    pose, cov1, twist = out[26:62], out[62:98], out[98:134]
+    for a in range(3):
+        for b in range(3):
+            pose[6 * a + b] = pos_cov[a, b]
+            cov1[6 * a + b] = pos_cov1[a, b]
+    pose[21], pose[28], pose[35] = P[1, 1], P[0, 0], yaw_var
+    pose[22] = pose[27] = P[0, 1]
+    cov1[21], cov1[28], cov1[35] = tilt_var1[1], tilt_var1[0], yaw_var
+    for k in range(6):
+        twist[7 * k] = twist_var[k]
