@@ -28,8 +28,10 @@ from .contact import ContactDetector
 from .kernel import LegKernel
 from .stage1 import STATUS_INIT, Stage1
 from .stage2 import LegGravity, Stage2, tilt_from_force
-from .stage3 import (ESTIMATE_LAYOUT, ESTIMATE_SIZE, TiltESKF, estimate_fill, euler_zyx, fuse_increment,
-                     orthonormalize, rot_tilt, rot_z)
+from .kernel import finite_joints
+from .stage3 import (ESTIMATE_LAYOUT, ESTIMATE_MATRICES, ESTIMATE_MATRIX_FIELDS, ESTIMATE_SIZE, STATE_LAYOUT,
+                     STATE_SIZE, TiltESKF, estimate_fill, euler_zyx, fuse_increment, fusion_coeffs, orthonormalize,
+                     rot_tilt, rot_z)
 
 GRAVITY = 9.81
 _ORTHONORMALIZE_EVERY = 1000
@@ -71,6 +73,9 @@ class LegOdometry:
     """Three-stage leg odometry. ``params``: None (params/odometry.yaml) or a (partial) nested dict on top."""
 
     def __init__(self, model=None, params=None):
+        self._state = np.zeros(STATE_SIZE)     # R, R1, p, p1, covariances, twist: see _StateView
+        for view in _STATE_VIEWS:
+            view.attach(self)
         self.model = model if model is not None else default_model()
         self.cfg = cfgmod.resolve(params)
         self.mode = 'level'
@@ -112,7 +117,7 @@ class LegOdometry:
         self.min_std = float(cv['min_translation_std_m'])
         self.k_yaw = float(cv['yaw_noise_rad_per_rad'])
         self.twist_tau = float(cfg['twist_time_constant_s'])
-        self._uncertainty_coeffs = np.array((self.k_trans, self.min_std, self.k_yaw, self.twist_tau))
+        self._fusion_coeffs = fusion_coeffs(self.filter, self.k_trans, self.min_std, self.k_yaw, self.twist_tau)
         self.jump_back_s = float(cfg['clock_jump_back_s'])
         s1c = cfg['stage1']
         self.rolling_radius = (float(self.model.params.get('foot_radius_m', 0.0))
@@ -254,7 +259,7 @@ class LegOdometry:
         t = float(sample.stamp_s)
         q = np.array(sample.position, float).reshape(6, 3)      # a copy: kept as the previous sample's angles
         tau = np.asarray(sample.effort, float).reshape(6, 3)
-        if not (math.isfinite(t) and np.isfinite(q).all() and np.isfinite(tau).all()):
+        if not (math.isfinite(t) and finite_joints(q, tau)):
             self.rejected_samples += 1         # keep the last safe state
             return self.last if self.last is not None else self._estimate(t, None, np.zeros(6, bool), False)
         reinit = False
@@ -335,18 +340,17 @@ class LegOdometry:
                     setattr(self, attr, rot_z(yaw) @ rot_tilt(beta, gamma))
                 self.initialised = True
 
-        # Stage 1 alone, the fused pose (eq. 6.22-6.27) with the filter, the covariances and the twist: one
-        # compiled call (stage3.fuse_increment), the state arrays updated in place.
-        correct = meas is not None and self.initialised
-        self.yaw_var = fuse_increment(
-            self.R, self.R1, self.p, self.p1, self.filter.P, self.filter.Qp, self.filter.Qm, s1.R_f, s1.t_f,
-            correct, meas[0] if correct else 0.0, meas[1] if correct else 0.0, s1.applied, s1.n_used, s1.rms_m,
-            dt if dt is not None else 0.0, self._uncertainty_coeffs, self.pos_cov, self.pos_cov1,
-            float(self.yaw_var), self.tilt_var1, self.v_body, self.w_body, self.twist_var)
+        # Stage 1 alone, the fused pose (eq. 6.22-6.27) with the filter, the covariances, the twist and the
+        # arrays of the estimate: one compiled call (stage3.fuse_increment), the state updated in place.
+        arrays = np.empty(ESTIMATE_SIZE)
+        has_meas = meas is not None
+        fuse_increment(self._state, self.filter.P, self._fusion_coeffs, s1.R_f, s1.t_f, has_meas, self.initialised,
+                       meas[0] if has_meas else 0.0, meas[1] if has_meas else 0.0, s1.applied, s1.n_used, s1.rms_m,
+                       dt if dt is not None else 0.0, arrays)
         self._n_updates += 1
         if self._n_updates % _ORTHONORMALIZE_EVERY == 0:
             self.R, self.R1 = orthonormalize(self.R), orthonormalize(self.R1)
-        return self._estimate(t, s1, fit_contact, reinit, meas)
+        return self._estimate(t, s1, fit_contact, reinit, meas, arrays)
 
     def _rolling_correction(self, q, dq):
         """Per-foot shift that pairs the material contact point of each spherical foot over one step.
@@ -366,12 +370,17 @@ class LegOdometry:
                                            self.rolling_radius)
         return np.array(shift) if shift is not None else np.zeros((6, 3))   # radius 0: point feet
 
-    def _estimate(self, t, s1, contact, reinit, meas=None) -> OdometryEstimate:
-        # Every array of the estimate is a view into one buffer that one compiled call fills (stage3.estimate_fill).
-        buf = np.empty(ESTIMATE_SIZE)
-        estimate_fill(self.R, self.R1, self.p, self.p1, self.filter.P, self.pos_cov, self.pos_cov1,
-                      float(self.yaw_var), self.tilt_var1, self.v_body, self.w_body, self.twist_var, buf)
-        arrays = {name: buf[a:b].reshape(shape) for name, a, b, shape in ESTIMATE_LAYOUT}
+    def _estimate(self, t, s1, contact, reinit, meas=None, buf=None) -> OdometryEstimate:
+        # Every array of the estimate is a view into one buffer (ESTIMATE_SIZE,) that one compiled call fills
+        # (stage3.estimate_fill; in the update, fuse_increment has done it).
+        if buf is None:
+            buf = np.empty(ESTIMATE_SIZE)
+            estimate_fill(self._state, self.filter.P, meas is not None, meas[0] if meas is not None else 0.0,
+                          meas[1] if meas is not None else 0.0, buf)
+        arrays = {name: buf[a:b] for name, a, b in ESTIMATE_LAYOUT}
+        matrices = buf[ESTIMATE_MATRICES:].reshape(3, 6, 6)
+        for k, name in enumerate(ESTIMATE_MATRIX_FIELDS):
+            arrays[name] = matrices[k]
         now = t if math.isfinite(t) else (self.last_stamp or 0.0)
         in_window = self.stage1.discards_in_window(now)
         too_many = in_window > self.stage1.invalid_after_discards
@@ -388,12 +397,39 @@ class LegOdometry:
             valid=(status == 'ok'), discarded_increments=int(self.stage1.discarded_total),
             dropped_leg=(LEGS[s1.dropped_leg] if s1 is not None and s1.dropped_leg is not None else None),
             reinitialised=bool(reinit),
-            tilt_measured=(np.array([meas[0], meas[1]]) if meas is not None else np.full(2, np.nan)),
             stage1_status=(s1.status if s1 is not None else STATUS_INIT),
             fit_rms_m=(s1.rms_m if s1 is not None else 0.0), discards_in_window=in_window, status=status,
             mode=self.mode)
         self.last = est
         return est
+
+
+class _StateView:
+    """An attribute of ``LegOdometry`` (R, p, covariances, ...) that lives in its packed state vector
+    (``stage3.STATE_LAYOUT``: one argument for the compiled update): reading gives the view, which each update
+    changes in place (copy what you keep); assigning copies into it. ``yaw_var`` reads as a float."""
+
+    def __init__(self, name, start, shape):
+        self.name, self.key, self.start, self.shape = name, '_state_' + name, start, shape
+        self.stop = start + int(np.prod(shape, dtype=int))
+
+    def attach(self, obj):
+        v = obj._state[self.start:self.stop]
+        obj.__dict__[self.key] = v.reshape(self.shape) if self.shape else v
+
+    def __get__(self, obj, objtype=None):
+        if obj is None:
+            return self
+        v = obj.__dict__[self.key]
+        return v if self.shape else float(v[0])
+
+    def __set__(self, obj, value):
+        obj.__dict__[self.key][...] = value
+
+
+_STATE_VIEWS = tuple(_StateView(name, start, shape) for name, start, shape in STATE_LAYOUT)
+for _view in _STATE_VIEWS:
+    setattr(LegOdometry, _view.name, _view)
 
 
 def _plane_deviation(feet, contact):

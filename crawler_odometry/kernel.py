@@ -13,6 +13,8 @@ shift of the spherical feet. All of it shares the same sines/cosines per leg and
 
 Results equal the numpy implementation up to rounding (checked by tests/test_odometry_equivalence.py).
 """
+import math
+
 import numpy as np
 
 from crawler_description.fast import foot_and_planar_at, foot_force_planar
@@ -64,6 +66,16 @@ def leg_terms(frame0_to_body, hips, lengths, gravity_coeffs, q, tau, up_gravity,
             shift[i, 2] = -radius * (wx * ry - wy * rx)
         else:
             shift[i, 0] = shift[i, 1] = shift[i, 2] = 0.0
+
+
+@njit
+def finite_joints(q, tau):
+    """True when every joint angle and torque ((6, 3) arrays) is finite."""
+    for i in range(q.shape[0]):
+        for j in range(q.shape[1]):
+            if not (math.isfinite(q[i, j]) and math.isfinite(tau[i, j])):
+                return False
+    return True
 
 
 _NO_UP = np.zeros(3)

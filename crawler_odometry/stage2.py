@@ -7,13 +7,20 @@ import math
 
 import numpy as np
 
+from crawler_description.jit import njit
+
+
+@njit
+def _tilt_of(fx, fy, fz):
+    """Total support force (fx, fy, fz) in base_link -> (pitch beta, roll gamma) (eq. 6.14/6.15)."""
+    gamma = math.atan2(fy, fz)
+    return math.atan2(-fx, fy * math.sin(gamma) + fz * math.cos(gamma)), gamma
+
 
 def tilt_from_force(f: np.ndarray):
     """Total support force in base_link -> (pitch beta, roll gamma) [rad] (eq. 6.14/6.15)."""
-    fx, fy, fz = float(f[0]), float(f[1]), float(f[2])
-    gamma = math.atan2(fy, fz)
-    beta = math.atan2(-fx, fy * math.sin(gamma) + fz * math.cos(gamma))
-    return beta, gamma
+    beta, gamma = _tilt_of(float(f[0]), float(f[1]), float(f[2]))
+    return float(beta), float(gamma)
 
 
 class Stage2:
@@ -31,38 +38,50 @@ class Stage2:
     def measure(self, foot_forces, contact, exclude=None):
         """-> (pitch, roll, total force (3,)) or None when the force cannot be gravity (too few legs, impact).
 
-        foot_forces (6, 3) and contact (6,) bool, as arrays or lists (scalar sums: no numpy per call).
+        foot_forces (6, 3) and contact (6,) bool, as arrays or lists.
         With ``support_force_n`` > 0 the legs whose support force f_z exceeds it are summed instead of the
         stance legs of the contact detector: a leg loading or unloading below the (higher) contact thresholds
         still carries part of the weight, and its missing, partly horizontal, force would tilt the sum.
         ``exclude`` (6,) bool, optional: legs left out whatever their force (lost legs)."""
-        if isinstance(foot_forces, np.ndarray):
-            foot_forces = foot_forces.tolist()
-        if self.support_force_n > 0.0:
-            lim = self.support_force_n
-            contact = [f[2] > lim for f in foot_forces]    # NaN > lim is False
-        elif isinstance(contact, np.ndarray):
-            contact = contact.tolist()
-        if exclude is not None:
-            contact = [c and not x for c, x in zip(contact, exclude)]
-        if sum(1 for c in contact if c) < self.min_contacts:
-            return None
-        fx = fy = fz = 0.0
-        for c, f in zip(contact, foot_forces):
-            if c:                        # NaN entries count as 0 (numpy nansum)
-                x, y, z = f
-                if x == x:
-                    fx += x
-                if y == y:
-                    fy += y
-                if z == z:
-                    fz += z
-        ratio = math.sqrt(fx * fx + fy * fy + fz * fz) / self.weight_n
-        if not (self.min_force_ratio <= ratio <= self.max_force_ratio):
-            return None
-        gamma = math.atan2(fy, fz)       # eq. 6.14/6.15 (tilt_from_force)
-        beta = math.atan2(-fx, fy * math.sin(gamma) + fz * math.cos(gamma))
-        return beta, gamma, np.array((fx, fy, fz))
+        forces = foot_forces if isinstance(foot_forces, np.ndarray) else np.array(foot_forces, float)
+        contact = contact if isinstance(contact, np.ndarray) else np.array(contact, np.bool_)
+        exclude = _NO_LEG if exclude is None else (exclude if isinstance(exclude, np.ndarray)
+                                                    else np.array(exclude, np.bool_))
+        ok, beta, gamma, fx, fy, fz = support_tilt(forces, contact, exclude, self.support_force_n, self.min_contacts,
+                                                   self.weight_n, self.min_force_ratio, self.max_force_ratio)
+        return (beta, gamma, np.array((fx, fy, fz))) if ok else None
+
+
+_NO_LEG = np.zeros(6, np.bool_)
+
+
+@njit
+def support_tilt(forces, contact, exclude, support_force_n, min_contacts, weight_n, min_force_ratio,
+                 max_force_ratio):
+    """``Stage2.measure`` as a kernel -> (ok, pitch, roll, fx, fy, fz): the sum of the forces (6, 3) of the legs in
+    ``contact`` (or, with ``support_force_n`` > 0, of those whose f_z exceeds it) not in ``exclude``, NaN entries
+    counted as 0 (numpy nansum); ok = at least ``min_contacts`` legs and |f| / weight within the ratio bounds."""
+    fx = fy = fz = 0.0
+    n = 0
+    for i in range(forces.shape[0]):
+        use = forces[i, 2] > support_force_n if support_force_n > 0.0 else contact[i]    # NaN > x is False
+        if not use or exclude[i]:
+            continue
+        n += 1
+        x, y, z = forces[i, 0], forces[i, 1], forces[i, 2]
+        if x == x:
+            fx += x
+        if y == y:
+            fy += y
+        if z == z:
+            fz += z
+    if n < min_contacts:
+        return False, 0.0, 0.0, fx, fy, fz
+    ratio = math.sqrt(fx * fx + fy * fy + fz * fz) / weight_n
+    if not (min_force_ratio <= ratio <= max_force_ratio):
+        return False, 0.0, 0.0, fx, fy, fz
+    beta, gamma = _tilt_of(fx, fy, fz)
+    return True, beta, gamma, fx, fy, fz
 
 
 class LegGravity:

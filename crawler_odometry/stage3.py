@@ -198,16 +198,32 @@ def _compose_transposed(A, B, out):
             out[a, b] = A[a, 0] * B[b, 0] + A[a, 1] * B[b, 1] + A[a, 2] * B[b, 2]
 
 
+# The estimator's pose state as one float vector (one argument for the compiled update):
+# (name, start, shape); ``yaw_var`` is a scalar.
+STATE_LAYOUT = (('R', 0, (3, 3)), ('R1', 9, (3, 3)), ('p', 18, (3,)), ('p1', 21, (3,)), ('pos_cov', 24, (3, 3)),
+                ('pos_cov1', 33, (3, 3)), ('tilt_var1', 42, (2,)), ('v_body', 44, (3,)), ('w_body', 47, (3,)),
+                ('twist_var', 50, (6,)), ('yaw_var', 56, ()))
+STATE_SIZE = 57
+
+
+def fusion_coeffs(filter_, translation_noise_per_m, min_translation_std_m, yaw_noise_rad_per_rad,
+                  twist_time_constant_s):
+    """The constants of ``fuse_increment`` as one array: the four uncertainty parameters, Qp and Qm (row-major)."""
+    return np.concatenate([[translation_noise_per_m, min_translation_std_m, yaw_noise_rad_per_rad,
+                            twist_time_constant_s], np.ravel(filter_.Qp), np.ravel(filter_.Qm)]).astype(float)
+
+
 @njit
-def fuse_increment(R, R1, p, p1, P, Qp, Qm, R_f, t_f, correct, beta_meas, gamma_meas, applied, n_used, rms_m,
-                   dt, coeffs, pos_cov, pos_cov1, yaw_var, tilt_var1, v_body, w_body, twist_var):
-    """One update of the poses and their uncertainty from the stage-1 increment (R_f, t_f) and, if ``correct``,
-    the stage-2 tilt (eq. 6.22-6.27), all arrays updated in place -> the new yaw variance.
+def fuse_increment(state, P, coeffs, R_f, t_f, has_meas, initialised, beta_meas, gamma_meas, applied, n_used,
+                   rms_m, dt, out):
+    """One update of the poses and their uncertainty (``state``, ``STATE_LAYOUT``, and the filter's P, in place)
+    from the stage-1 increment (R_f, t_f) and, when ``has_meas`` and ``initialised``, the stage-2 tilt
+    (eq. 6.22-6.27); then the arrays of the estimate into ``out`` (``estimate_fill``).
 
     Stage 1 alone: R1 <- R1 R_f^T, p1 <- p1 - R1 t_f. Fused: R <- correct(R R_f^T) (``tilt_correct``) or the
     prediction, P <- P + Qp first (eq. 6.16/6.17), p <- p - R t_f. When the increment was ``applied`` (fit
-    accepted) the covariances and the low-passed twist follow, with ``coeffs`` = (translation_noise_per_m,
-    min_translation_std_m, yaw_noise_rad_per_rad, twist_time_constant_s) and ``dt`` <= 0 for no twist update:
+    accepted) the covariances and the low-passed twist follow, with ``coeffs`` (``fusion_coeffs``) and ``dt`` <= 0
+    for no twist update:
 
     - per-increment translation variance from the fit residual (shared by n feet) plus a path-proportional
       term; the yaw variance grows with the rotation and the residual over the cloud's lever arm (0.1 m); yaw
@@ -216,6 +232,10 @@ def fuse_increment(R, R1, p, p1, P, Qp, Qm, R_f, t_f, correct, beta_meas, gamma_
     - twist: first-order low-pass of the increment over dt; its variance is that of a low-pass of white noise,
       a / (2 - a) of the input variance.
     """
+    R, R1 = state[0:9].reshape((3, 3)), state[9:18].reshape((3, 3))
+    p, p1 = state[18:21], state[21:24]
+    pos_cov, pos_cov1 = state[24:33].reshape((3, 3)), state[33:42].reshape((3, 3))
+    tilt_var1, v_body, w_body, twist_var = state[42:44], state[44:47], state[47:50], state[50:56]
     R_odo = R_f.T                        # body rotation during the step (feet moved by R_f)
     tmp = np.empty((3, 3))
     _compose_transposed(R1, R_f, tmp)
@@ -226,80 +246,85 @@ def fuse_increment(R, R1, p, p1, P, Qp, Qm, R_f, t_f, correct, beta_meas, gamma_
     _compose_transposed(R, R_f, tmp)      # R_pred
     for a in range(2):
         for b in range(2):
-            P[a, b] = P[a, b] + Qp[a, b]
-    if correct:
+            P[a, b] = P[a, b] + coeffs[4 + 2 * a + b]
+    if has_meas and initialised:
         dz, dx = np.empty(2), np.empty(2)
-        tilt_correct(tmp, beta_meas, gamma_meas, P, Qm, R, dz, dx)
+        tilt_correct(tmp, beta_meas, gamma_meas, P, coeffs[8:12].reshape((2, 2)), R, dz, dx)
     else:
         R[:, :] = tmp
     dx_w = -(R[0, 0] * tx + R[0, 1] * ty + R[0, 2] * tz)
     dy_w = -(R[1, 0] * tx + R[1, 1] * ty + R[1, 2] * tz)
     dz_w = -(R[2, 0] * tx + R[2, 1] * ty + R[2, 2] * tz)
     p[0], p[1], p[2] = p[0] + dx_w, p[1] + dy_w, p[2] + dz_w
-    if not applied:
-        return yaw_var
-    wx, wy, wz = _rotvec_of(R_odo)
-    k_trans, min_std, k_yaw, twist_tau = coeffs[0], coeffs[1], coeffs[2], coeffs[3]
-    step = math.sqrt(dx_w * dx_w + dy_w * dy_w + dz_w * dz_w)
-    n = max(n_used, 1)
-    var_t = rms_m ** 2 / n + min_std ** 2 + (k_trans * step) ** 2
-    var_yaw = (k_yaw * abs(wz)) ** 2 + (rms_m ** 2 / n) / 0.1 ** 2
-    jx, jy, yv = -dy_w, dx_w, yaw_var
-    sxy = yv * (jx * jy)
-    for C in (pos_cov, pos_cov1):
-        C[0, 0] += var_t + yv * (jx * jx)
-        C[0, 1] += sxy
-        C[1, 0] += sxy
-        C[1, 1] += var_t + yv * (jy * jy)
-        C[2, 2] += var_t
-    tilt_var1[0] += var_yaw
-    tilt_var1[1] += var_yaw
-    if dt > 0.0:
-        a = dt / (twist_tau + dt) if twist_tau > 0 else 1.0
-        v_body[0] = v_body[0] + a * (-tx / dt - v_body[0])
-        v_body[1] = v_body[1] + a * (-ty / dt - v_body[1])
-        v_body[2] = v_body[2] + a * (-tz / dt - v_body[2])
-        w_body[0] = w_body[0] + a * (wx / dt - w_body[0])
-        w_body[1] = w_body[1] + a * (wy / dt - w_body[1])
-        w_body[2] = w_body[2] + a * (wz / dt - w_body[2])
-        var_v = (rms_m ** 2 / n + min_std ** 2) / dt ** 2
-        var_w = var_v / 0.1 ** 2
-        for k in range(6):
-            raw = var_v if k < 3 else var_w
-            twist_var[k] = twist_var[k] + a * (raw * a / (2.0 - a) - twist_var[k]) if a < 1.0 else raw
-    return yaw_var + var_yaw
+    if applied:
+        wx, wy, wz = _rotvec_of(R_odo)
+        k_trans, min_std, k_yaw, twist_tau = coeffs[0], coeffs[1], coeffs[2], coeffs[3]
+        step = math.sqrt(dx_w * dx_w + dy_w * dy_w + dz_w * dz_w)
+        n = max(n_used, 1)
+        var_t = rms_m ** 2 / n + min_std ** 2 + (k_trans * step) ** 2
+        var_yaw = (k_yaw * abs(wz)) ** 2 + (rms_m ** 2 / n) / 0.1 ** 2
+        jx, jy, yv = -dy_w, dx_w, state[56]
+        sxy = yv * (jx * jy)
+        for C in (pos_cov, pos_cov1):
+            C[0, 0] += var_t + yv * (jx * jx)
+            C[0, 1] += sxy
+            C[1, 0] += sxy
+            C[1, 1] += var_t + yv * (jy * jy)
+            C[2, 2] += var_t
+        state[56] = yv + var_yaw
+        tilt_var1[0] += var_yaw
+        tilt_var1[1] += var_yaw
+        if dt > 0.0:
+            a = dt / (twist_tau + dt) if twist_tau > 0 else 1.0
+            v_body[0] = v_body[0] + a * (-tx / dt - v_body[0])
+            v_body[1] = v_body[1] + a * (-ty / dt - v_body[1])
+            v_body[2] = v_body[2] + a * (-tz / dt - v_body[2])
+            w_body[0] = w_body[0] + a * (wx / dt - w_body[0])
+            w_body[1] = w_body[1] + a * (wy / dt - w_body[1])
+            w_body[2] = w_body[2] + a * (wz / dt - w_body[2])
+            var_v = (rms_m ** 2 / n + min_std ** 2) / dt ** 2
+            var_w = var_v / 0.1 ** 2
+            for k in range(6):
+                raw = var_v if k < 3 else var_w
+                twist_var[k] = twist_var[k] + a * (raw * a / (2.0 - a) - twist_var[k]) if a < 1.0 else raw
+    estimate_fill(state, P, has_meas, beta_meas, gamma_meas, out)
 
 
-# The output buffer of ``estimate_fill``: (field of OdometryEstimate, start, stop, shape) per array.
-ESTIMATE_LAYOUT = (('position', 0, 3, (3,)), ('quaternion_xyzw', 3, 7, (4,)), ('rpy', 7, 10, (3,)),
-                   ('stage1_position', 10, 13, (3,)), ('stage1_quaternion_xyzw', 13, 17, (4,)),
-                   ('stage1_rpy', 17, 20, (3,)), ('linear_velocity_body', 20, 23, (3,)),
-                   ('angular_velocity_body', 23, 26, (3,)), ('pose_covariance', 26, 62, (6, 6)),
-                   ('stage1_pose_covariance', 62, 98, (6, 6)), ('twist_covariance', 98, 134, (6, 6)))
-ESTIMATE_SIZE = 134
+# The output buffer of ``estimate_fill``: (field of OdometryEstimate, start, stop) of its vectors; the three 6x6
+# covariances follow from ESTIMATE_MATRICES on, in ESTIMATE_MATRIX_FIELDS order.
+ESTIMATE_LAYOUT = (('position', 0, 3), ('quaternion_xyzw', 3, 7), ('rpy', 7, 10), ('stage1_position', 10, 13),
+                   ('stage1_quaternion_xyzw', 13, 17), ('stage1_rpy', 17, 20), ('linear_velocity_body', 20, 23),
+                   ('angular_velocity_body', 23, 26), ('tilt_measured', 26, 28))
+ESTIMATE_MATRICES = 28
+ESTIMATE_MATRIX_FIELDS = ('pose_covariance', 'stage1_pose_covariance', 'twist_covariance')
+ESTIMATE_SIZE = ESTIMATE_MATRICES + 3 * 36
 
 
 @njit
-def estimate_fill(R, R1, p, p1, P, pos_cov, pos_cov1, yaw_var, tilt_var1, v_body, w_body, twist_var, out):
+def estimate_fill(state, P, has_meas, beta_meas, gamma_meas, out):
     """The arrays of one ``OdometryEstimate`` into the flat buffer out (ESTIMATE_SIZE,) (``ESTIMATE_LAYOUT``):
-    quaternions and roll/pitch/yaw of R and R1, copies of the positions and velocities, and the 6x6 covariances
-    in ROS order (x y z, rot x y z; the filter's P is (pitch, roll))."""
+    positions, quaternions and roll/pitch/yaw of R and R1, velocities, the measured tilt (NaN without one), and
+    the 6x6 covariances in ROS order (x y z, rot x y z; the filter's P is (pitch, roll))."""
+    R, R1 = state[0:9].reshape((3, 3)), state[9:18].reshape((3, 3))
     out[:] = 0.0
     for a in range(3):
-        out[a], out[10 + a], out[20 + a], out[23 + a] = p[a], p1[a], v_body[a], w_body[a]
+        out[a], out[10 + a], out[20 + a], out[23 + a] = state[18 + a], state[21 + a], state[44 + a], state[47 + a]
     _quat_into(R, out[3:7])
     yaw, pitch, roll = _euler_of(R)
     out[7], out[8], out[9] = roll, pitch, yaw
     _quat_into(R1, out[13:17])
     yaw, pitch, roll = _euler_of(R1)
     out[17], out[18], out[19] = roll, pitch, yaw
-    pose, cov1, twist = out[26:62], out[62:98], out[98:134]
+    out[26], out[27] = (beta_meas, gamma_meas) if has_meas else (np.nan, np.nan)
+    m = ESTIMATE_MATRICES
+    pose, cov1, twist = out[m:m + 36], out[m + 36:m + 72], out[m + 72:m + 108]
     for a in range(3):
         for b in range(3):
-            pose[6 * a + b] = pos_cov[a, b]
-            cov1[6 * a + b] = pos_cov1[a, b]
+            pose[6 * a + b] = state[24 + 3 * a + b]
+            cov1[6 * a + b] = state[33 + 3 * a + b]
+    yaw_var = state[56]
     pose[21], pose[28], pose[35] = P[1, 1], P[0, 0], yaw_var
     pose[22] = pose[27] = P[0, 1]
-    cov1[21], cov1[28], cov1[35] = tilt_var1[1], tilt_var1[0], yaw_var
+    cov1[21], cov1[28], cov1[35] = state[43], state[42], yaw_var
     for k in range(6):
-        twist[7 * k] = twist_var[k]
+        twist[7 * k] = state[50 + k]
