@@ -6,7 +6,7 @@ Prints mean / median / 99th percentile / max of LegOdometry.update over a synthe
 log), and the share of the 1 ms budget. ``--node`` also times the node callback (``LegOdometryNode._on_joint_state``:
 decode + update + publish ``odom``, with and without a subscriber on ``odom/stage1``) on a private DDS domain.
 ``--repeat N`` runs the core timing N times and reports each (the machine is shared: note its load, printed
-first). Each run stands beside the raw PyBullet step of the Crawler model (``pybullet.stepSimulation``) measured
+first; ``--cpu`` adds a run timed in thread CPU time). Each run stands beside the raw PyBullet step of the Crawler model (``pybullet.stepSimulation``) measured
 in the same process right before and after it (``--no-raw``: skip), so that a loaded machine can be read off. The package is imported from the environment if it is importable there (so that
 ``PYTHONPATH=/some/other/checkout`` times that one), else from this checkout.
 """
@@ -25,13 +25,12 @@ def _stats(us):
             f'max {us.max():.0f} us')
 
 
-def _time_core(samples, LegOdometry):
+def _time_core(samples, LegOdometry, clock=time.perf_counter):
     odo = LegOdometry()
     for s in samples[:200]:        # warm-up (imports, caches)
         odo.update(s)
     odo.reset()
     dt = np.empty(len(samples))
-    clock = time.perf_counter
     for k, s in enumerate(samples):
         t0 = clock()
         odo.update(s)
@@ -39,11 +38,11 @@ def _time_core(samples, LegOdometry):
     return dt * 1e6
 
 
-def _raw_step_us(n=1000):
+def _raw_step_us(n=1000, clock=time.perf_counter):
     """Raw PyBullet step [us] of the Crawler model in this process (best of interleaved blocks)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from graph_modes import raw_steps
-    return raw_steps(n, rounds=4)[0] * 1e6
+    return raw_steps(n, rounds=4, clock=clock)[0] * 1e6
 
 
 def _time_node(samples, n_max=3000):
@@ -96,6 +95,7 @@ def main(argv=None):
     ap.add_argument('--seconds', type=float, default=5.0, help='synthetic walk duration')
     ap.add_argument('--log', default=None, help='a log.npz (scenario output) instead of the synthetic walk')
     ap.add_argument('--repeat', type=int, default=1, help='core timing runs')
+    ap.add_argument('--cpu', action='store_true', help='also time in thread CPU time (update and raw step)')
     ap.add_argument('--no-raw', action='store_true', help='skip the raw PyBullet step beside each run')
     ap.add_argument('--node', action='store_true', help='also time the node callback (rclpy, private domain)')
     args = ap.parse_args(argv)
@@ -119,6 +119,13 @@ def main(argv=None):
         if raw:
             print(f'  raw PyBullet step before / after: {before:.0f} / {after:.0f} us; median update = '
                   f'{np.median(us) / (0.5 * (before + after)):.3f} raw steps')
+        if args.cpu:
+            # thread CPU time leaves out the time other jobs hold the core (a loaded, shared machine)
+            cpu = _time_core(samples, LegOdometry, clock=time.thread_time)
+            raw_cpu = raw(clock=time.thread_time) if raw else None
+            print(f'  thread CPU time: update median {np.median(cpu):.1f} us'
+                  + (f', raw PyBullet step {raw_cpu:.0f} us = {np.median(cpu) / raw_cpu:.3f} raw steps'
+                     if raw else ''))
     if args.node:
         for label, us in _time_node(samples).items():
             print(f'node callback (decode + update + publish, {label}), {len(us)} samples: {_stats(us)}')

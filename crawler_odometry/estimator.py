@@ -29,8 +29,7 @@ from .kernel import LegKernel
 from .stage1 import STATUS_INIT, Stage1
 from .stage2 import LegGravity, Stage2, tilt_from_force
 from .kernel import finite_joints
-from .stage3 import (ESTIMATE_LAYOUT, ESTIMATE_MATRICES, ESTIMATE_MATRIX_FIELDS, ESTIMATE_SIZE, STATE_LAYOUT,
-                     STATE_SIZE, TiltESKF, estimate_fill, euler_zyx, fuse_increment, fusion_coeffs, orthonormalize,
+from .stage3 import (ESTIMATE_MATRICES, ESTIMATE_SIZE, STATE_LAYOUT, STATE_SIZE, TiltESKF, estimate_fill, euler_zyx, fuse_increment, fusion_coeffs, orthonormalize,
                      rot_tilt, rot_z)
 
 GRAVITY = 9.81
@@ -321,7 +320,7 @@ class LegOdometry:
             load = [min(1.0, min(a, b) * inv) for a, b in zip(fz, prev)]
         self._fz_prev = fz
         s1 = self.stage1.step(t, feet, fit_contact, shift, load)
-        meas = self.stage2.measure(forces, contact, lost)
+        meas = self.stage2.measure(forces, self.contact.state, lost)    # state: ``contact`` as an array
         if meas is not None and self.exclude_reflex and self._gait_seen and any(
                 rx and f > self.stage2.support_force_n for rx, f in zip(self.in_reflex, fz)):
             meas = None                          # a reflex leg pushing on an obstacle: not gravity
@@ -372,15 +371,12 @@ class LegOdometry:
 
     def _estimate(self, t, s1, contact, reinit, meas=None, buf=None) -> OdometryEstimate:
         # Every array of the estimate is a view into one buffer (ESTIMATE_SIZE,) that one compiled call fills
-        # (stage3.estimate_fill; in the update, fuse_increment has done it).
+        # (stage3.estimate_fill, layout beside it; in the update, fuse_increment has done it).
         if buf is None:
             buf = np.empty(ESTIMATE_SIZE)
             estimate_fill(self._state, self.filter.P, meas is not None, meas[0] if meas is not None else 0.0,
                           meas[1] if meas is not None else 0.0, buf)
-        arrays = {name: buf[a:b] for name, a, b in ESTIMATE_LAYOUT}
-        matrices = buf[ESTIMATE_MATRICES:].reshape(3, 6, 6)
-        for k, name in enumerate(ESTIMATE_MATRIX_FIELDS):
-            arrays[name] = matrices[k]
+        cov = buf[ESTIMATE_MATRICES:].reshape(3, 6, 6)
         now = t if math.isfinite(t) else (self.last_stamp or 0.0)
         in_window = self.stage1.discards_in_window(now)
         too_many = in_window > self.stage1.invalid_after_discards
@@ -391,9 +387,13 @@ class LegOdometry:
             status = 'initialising'
         else:
             status = 'ok'
+        contact = np.array(contact, bool)
         est = OdometryEstimate(
-            stamp_s=t, **arrays,
-            contact=np.array(contact, bool), n_contact=int(sum(1 for c in contact if c)),
+            stamp_s=t, position=buf[0:3], quaternion_xyzw=buf[3:7], rpy=buf[7:10], stage1_position=buf[10:13],
+            stage1_quaternion_xyzw=buf[13:17], stage1_rpy=buf[17:20], linear_velocity_body=buf[20:23],
+            angular_velocity_body=buf[23:26], tilt_measured=buf[26:28], pose_covariance=cov[0],
+            stage1_pose_covariance=cov[1], twist_covariance=cov[2],
+            contact=contact, n_contact=int(np.count_nonzero(contact)),
             valid=(status == 'ok'), discarded_increments=int(self.stage1.discarded_total),
             dropped_leg=(LEGS[s1.dropped_leg] if s1 is not None and s1.dropped_leg is not None else None),
             reinitialised=bool(reinit),

@@ -290,19 +290,17 @@ def fuse_increment(state, P, coeffs, R_f, t_f, has_meas, initialised, beta_meas,
     estimate_fill(state, P, has_meas, beta_meas, gamma_meas, out)
 
 
-# The output buffer of ``estimate_fill``: (field of OdometryEstimate, start, stop) of its vectors; the three 6x6
-# covariances follow from ESTIMATE_MATRICES on, in ESTIMATE_MATRIX_FIELDS order.
-ESTIMATE_LAYOUT = (('position', 0, 3), ('quaternion_xyzw', 3, 7), ('rpy', 7, 10), ('stage1_position', 10, 13),
-                   ('stage1_quaternion_xyzw', 13, 17), ('stage1_rpy', 17, 20), ('linear_velocity_body', 20, 23),
-                   ('angular_velocity_body', 23, 26), ('tilt_measured', 26, 28))
+# The output buffer of ``estimate_fill`` (fields of OdometryEstimate): position 0:3,
+# quaternion_xyzw 3:7, rpy 7:10, stage1_position 10:13, stage1_quaternion_xyzw 13:17, stage1_rpy 17:20,
+# linear_velocity_body 20:23, angular_velocity_body 23:26, tilt_measured 26:28, then from ESTIMATE_MATRICES on the
+# 6x6 pose_covariance, stage1_pose_covariance and twist_covariance (row-major).
 ESTIMATE_MATRICES = 28
-ESTIMATE_MATRIX_FIELDS = ('pose_covariance', 'stage1_pose_covariance', 'twist_covariance')
 ESTIMATE_SIZE = ESTIMATE_MATRICES + 3 * 36
 
 
 @njit
 def estimate_fill(state, P, has_meas, beta_meas, gamma_meas, out):
-    """The arrays of one ``OdometryEstimate`` into the flat buffer out (ESTIMATE_SIZE,) (``ESTIMATE_LAYOUT``):
+    """The arrays of one ``OdometryEstimate`` into the flat buffer out (ESTIMATE_SIZE,) (layout above):
     positions, quaternions and roll/pitch/yaw of R and R1, velocities, the measured tilt (NaN without one), and
     the 6x6 covariances in ROS order (x y z, rot x y z; the filter's P is (pitch, roll))."""
     R, R1 = state[0:9].reshape((3, 3)), state[9:18].reshape((3, 3))
