@@ -31,7 +31,7 @@ def probe():
     import numpy as np
 
     from crawler_hw_sim.emulator import Emulator
-    from crawler_odometry.estimator import LegOdometry
+    from crawler_odometry.estimator import compile_kernels as compile_odometry
     from crawler_walking.gait_sim import simulate
     t['import'] = time.perf_counter() - t0
     a = time.perf_counter()
@@ -45,8 +45,7 @@ def probe():
     wc.step(sample)
     t['walking'] = time.perf_counter() - a
     a = time.perf_counter()
-    odo = LegOdometry()
-    odo.update(sample)
+    compile_odometry()          # a throwaway estimator's first samples: every odometry kernel (stage 1 from the 2nd)
     t['odometry'] = time.perf_counter() - a
     a = time.perf_counter()
     simulate(np.array([[0.04, 0.0, 0.0]]), duration_s=0.2, dt_s=0.01, transient_s=0.0)

@@ -6,7 +6,7 @@ Prints mean / median / 99th percentile / max of LegOdometry.update over a synthe
 log), and the share of the 1 ms budget. ``--node`` also times the node callback (``LegOdometryNode._on_joint_state``:
 decode + update + publish ``odom``, with and without a subscriber on ``odom/stage1``) on a private DDS domain.
 ``--repeat N`` runs the core timing N times and reports each (the machine is shared: note its load, printed
-first; ``--cpu`` adds a run timed in thread CPU time). Each run stands beside the raw PyBullet step of the Crawler model (``pybullet.stepSimulation``) measured
+first; ``--cpu`` adds a run timed in thread CPU time, ``--stages`` the time of each stage). Each run stands beside the raw PyBullet step of the Crawler model (``pybullet.stepSimulation``) measured
 in the same process right before and after it (``--no-raw``: skip), so that a loaded machine can be read off. The package is imported from the environment if it is importable there (so that
 ``PYTHONPATH=/some/other/checkout`` times that one), else from this checkout.
 """
@@ -36,6 +36,50 @@ def _time_core(samples, LegOdometry, clock=time.perf_counter):
         odo.update(s)
         dt[k] = clock() - t0
     return dt * 1e6
+
+
+def _time_stages(samples, LegOdometry, clock=time.perf_counter):
+    """Median wall time per update of each stage, by wrapping each stage's entry point (about 0.1-0.2 us of
+    wrapper per call, charged to the stage) -> (median update us, [(stage, us per update)]), the rest of the
+    update being the Python glue between the stages. Works on this checkout and on the code before the kernels
+    (``PYTHONPATH=<old checkout>``: there stage 3 is ``TiltESKF.correct`` plus the covariance and twist methods)."""
+    from crawler_odometry import estimator as est_module
+    odo = LegOdometry()
+    for s in samples[:200]:
+        odo.update(s)
+    odo.reset()
+    spent = {}
+
+    def wrap(owner, name, label):
+        f = getattr(owner, name)
+
+        def timed(*a, **k):
+            t0 = clock()
+            r = f(*a, **k)
+            spent.setdefault(label, []).append(clock() - t0)
+            return r
+        setattr(owner, name, timed)
+    kernel = odo._kernel
+    wrap(kernel, 'compute_arrays' if hasattr(kernel, 'compute_arrays') else 'compute', 'legs: FK, forces, shift')
+    wrap(odo.contact, 'update_fz', 'contact hysteresis')
+    wrap(odo, '_adapt', 'parameter-set switch (_adapt)')
+    wrap(odo.stage1, 'step', 'stage 1: fit + slip handling')
+    wrap(odo.stage2, 'measure', 'stage 2: tilt from the forces')
+    label3 = 'stage 3: filter, poses, covariance, twist'
+    if hasattr(est_module, 'fuse_increment'):
+        wrap(est_module, 'fuse_increment', label3)
+    else:
+        for owner, name in ((odo.filter, 'correct'), (odo, '_propagate_covariance'), (odo, '_update_twist')):
+            wrap(owner, name, label3)
+    wrap(odo, '_estimate', 'estimate output (_estimate)')
+    total = np.empty(len(samples))
+    for k, s in enumerate(samples):
+        t0 = clock()
+        odo.update(s)
+        total[k] = clock() - t0
+    med = float(np.median(total)) * 1e6
+    rows = [(label, float(np.median(v)) * 1e6 * len(v) / len(samples)) for label, v in spent.items()]
+    return med, rows + [('glue in update (the rest)', med - sum(us for _, us in rows))]
 
 
 def _raw_step_us(n=1000, clock=time.perf_counter):
@@ -95,6 +139,7 @@ def main(argv=None):
     ap.add_argument('--seconds', type=float, default=5.0, help='synthetic walk duration')
     ap.add_argument('--log', default=None, help='a log.npz (scenario output) instead of the synthetic walk')
     ap.add_argument('--repeat', type=int, default=1, help='core timing runs')
+    ap.add_argument('--stages', action='store_true', help='also the median time of each stage (wrapped calls)')
     ap.add_argument('--cpu', action='store_true', help='also time in thread CPU time (update and raw step)')
     ap.add_argument('--no-raw', action='store_true', help='skip the raw PyBullet step beside each run')
     ap.add_argument('--node', action='store_true', help='also time the node callback (rclpy, private domain)')
@@ -126,6 +171,14 @@ def main(argv=None):
             print(f'  thread CPU time: update median {np.median(cpu):.1f} us'
                   + (f', raw PyBullet step {raw_cpu:.0f} us = {np.median(cpu) / raw_cpu:.3f} raw steps'
                      if raw else ''))
+    if args.stages:
+        before = raw() if raw else None
+        med, rows = _time_stages(samples, LegOdometry)
+        after = raw() if raw else None
+        print(f'per stage (medians x calls per update; the wrappers add ~0.2 us each), update median {med:.1f} us'
+              + (f', raw PyBullet step {before:.0f} / {after:.0f} us' if raw else '') + ':')
+        for label, us in rows:
+            print(f'  {label:45s} {us:6.1f} us  {100 * us / med:3.0f} %')
     if args.node:
         for label, us in _time_node(samples).items():
             print(f'node callback (decode + update + publish, {label}), {len(us)} samples: {_stats(us)}')

@@ -8,18 +8,15 @@ import time
 def main() -> int:
     t0 = time.monotonic()
     from crawler_hw_sim.emulator import Emulator
-    from crawler_odometry.estimator import LegOdometry
-    from crawler_walking.controller import WalkingController, compile_kernels
-    compile_kernels()
-    emu = Emulator(terrain={'type': 'flat'})
+    from crawler_odometry.estimator import compile_kernels as compile_odometry
+    from crawler_walking.controller import compile_kernels as compile_walking
+    compile_walking()
+    compile_odometry()
+    emu = Emulator(terrain={'type': 'flat'})     # the description kernels the emulator calls
     try:
-        sample = emu.reset()
-        wc = WalkingController()
-        wc.reset(sample)
-        odometry = LegOdometry()
+        emu.reset()
         for _ in range(3):
-            sample = emu.step(wc.step(sample))
-            odometry.update(sample)
+            emu.step()
     finally:
         emu.close()
     print(f'compile_kernels: numba kernels compiled or loaded from the cache in {time.monotonic() - t0:.1f} s')

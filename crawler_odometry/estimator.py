@@ -21,7 +21,7 @@ from typing import Optional
 import numpy as np
 
 from crawler_description.model import LEGS, default_model
-from crawler_msgs_py.layout import GAIT_LEG_FIELDS, GAIT_STATE_LENGTH
+from crawler_msgs_py.layout import GAIT_LEG_FIELDS, GAIT_STATE_LENGTH, JointSample
 
 from . import config as cfgmod
 from .contact import ContactDetector
@@ -257,7 +257,7 @@ class LegOdometry:
     def update(self, sample) -> OdometryEstimate:
         t = float(sample.stamp_s)
         q = np.array(sample.position, float).reshape(6, 3)      # a copy: kept as the previous sample's angles
-        tau = np.asarray(sample.effort, float).reshape(6, 3)
+        tau = np.ascontiguousarray(sample.effort, float).reshape(6, 3)    # the layout the kernels compiled for
         if not (math.isfinite(t) and finite_joints(q, tau)):
             self.rejected_samples += 1         # keep the last safe state
             return self.last if self.last is not None else self._estimate(t, None, np.zeros(6, bool), False)
@@ -445,3 +445,16 @@ def _plane_deviation(feet, contact):
     a -= a.mean(axis=0)
     normal = np.linalg.svd(a, full_matrices=False)[2][2]
     return float(np.abs(a @ normal).max()), normal
+
+
+def compile_kernels(model=None, params=None, steps: int = 5):
+    """Compile (or load from numba's cache) every kernel of the update before the first real sample: a throwaway
+    estimator takes a few samples of a standing robot (kernel.py, stage1-3: the same argument types as in use).
+    A fresh install compiles for seconds; ``python -m crawler_bringup.compile_kernels`` fills the cache then."""
+    from .synthetic import static_torques
+    odo = LegOdometry(model=model, params=params)
+    q = odo.model.nominal_joint_angles()
+    tau = static_torques(odo.model, q, np.eye(3))
+    for k in range(steps):
+        odo.update(JointSample(0.001 * (k + 1), q, np.zeros_like(q), tau))
+    odo._estimate(0.0, None, [False] * 6, False)      # the path without an update (rejected first sample)

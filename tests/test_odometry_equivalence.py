@@ -296,3 +296,24 @@ def test_scalar_kernels_match_the_numpy_model_on_random_postures():
         assert np.allclose(fit.R, ref[0], atol=1e-13) and np.allclose(fit.t, ref[1], atol=1e-15), 'rigid fit R, t'
         assert abs(fit.rms_m - ref[2]) < 1e-15 and abs(fit.spread_m - ref[3]) < 1e-12 and fit.n == ref[4], \
             f'rigid fit rms/spread: {fit.rms_m, fit.spread_m} vs {ref[2:4]}'
+
+
+def test_an_estimate_kept_by_the_caller_does_not_change_with_later_updates():
+    # The compiled update changes the estimator's state arrays in place; every estimate must own its arrays.
+    log = synth_walk(duration_s=0.8, vx=0.05)
+    odo = LegOdometry()
+    kept, copies = [], []
+    for k in range(len(log['t'])):
+        e = odo.update(JointSample(float(log['t'][k]), log['position'][k].reshape(6, 3), np.zeros((6, 3)),
+                                   log['effort'][k].reshape(6, 3)))
+        if k in (300, 500):
+            kept.append(e)
+            copies.append({f: np.array(getattr(e, f)) for f in ('position', 'quaternion_xyzw', 'pose_covariance',
+                                                                  'linear_velocity_body', 'twist_covariance')})
+    assert np.linalg.norm(odo.p - copies[0]['position']) > 1e-3, 'the walk did not move the estimate'
+    for e, c in zip(kept, copies):
+        for f, v in c.items():
+            assert np.array_equal(getattr(e, f), v, equal_nan=True), f'a kept estimate changed its {f}'
+    R = odo.R.copy()
+    odo.R = np.eye(3)
+    assert np.array_equal(odo.R, np.eye(3)) and not np.array_equal(R, np.eye(3)), 'assigning the orientation failed'
