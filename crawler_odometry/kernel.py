@@ -21,14 +21,22 @@ from crawler_description.fast import foot_and_planar_at, foot_force_planar
 from crawler_description.jit import njit
 
 
+# The constants of ``leg_terms`` as one array (one argument): frame0_to_body (6, 3, 3), hips (6, 3), lengths (3,),
+# the link-gravity lever arms (3,), the foot radius.
+_GEOMETRY_SIZE = 54 + 18 + 3 + 3 + 1
+
+
 @njit
-def leg_terms(frame0_to_body, hips, lengths, gravity_coeffs, q, tau, up_gravity, q_prev, up_roll, radius,
-              flags, feet, forces, shift):
-    """Six legs at joint angles ``q`` and torques ``tau`` (6, 3) -> ``feet``, ``forces``, ``shift`` (6, 3), in
-    base_link. ``flags`` (2,) bool: [0] subtract the link-gravity torques for world up ``up_gravity`` (3,) with the
-    mass-weighted lever arms ``gravity_coeffs`` (``LegGravity.A``); [1] the rolling shift -r (w x up_roll) of each
-    foot from the distal-link rotation w since ``q_prev`` (``LegOdometry._rolling_correction``), else 0."""
-    A0, A1, A2 = gravity_coeffs[0], gravity_coeffs[1], gravity_coeffs[2]
+def leg_terms(geometry, q, tau, up_gravity, q_prev, up_roll, flags, out):
+    """Six legs at joint angles ``q`` and torques ``tau`` (6, 3) -> out[0] feet, out[1] forces, out[2] shift, each
+    (6, 3) in base_link. ``geometry``: see ``_GEOMETRY_SIZE``. ``flags`` (2,) bool: [0] subtract the link-gravity
+    torques for world up ``up_gravity`` (3,) with the mass-weighted lever arms (``LegGravity.A``); [1] the rolling
+    shift -r (w x up_roll) of each foot from the distal-link rotation w since ``q_prev``
+    (``LegOdometry._rolling_correction``), else 0."""
+    frame0_to_body, hips = geometry[0:54].reshape((6, 3, 3)), geometry[54:72].reshape((6, 3))
+    lengths, radius = geometry[72:75], geometry[78]
+    feet, forces, shift = out[0], out[1], out[2]
+    A0, A1, A2 = geometry[75], geometry[76], geometry[77]
     A2c = A2 * 2.0
     ux, uy, uz = up_gravity[0], up_gravity[1], up_gravity[2]
     rx, ry, rz = up_roll[0], up_roll[1], up_roll[2]
@@ -87,10 +95,12 @@ class LegKernel:
     def __init__(self, model, gravity_coeffs=None):
         """``gravity_coeffs``: ``LegGravity.A`` (mass-weighted lever arms times g) or None (no compensation)."""
         g = model.geometry
-        self._geometry = (g.frame0_to_body, g.hips, g.lengths)
         self.has_gravity = gravity_coeffs is not None
         self.A = np.array(gravity_coeffs if gravity_coeffs is not None else (0.0, 0.0, 0.0), float)
-        self.feet, self.forces, self.shift = np.zeros((6, 3)), np.zeros((6, 3)), np.zeros((6, 3))
+        self._geometry = np.concatenate([g.frame0_to_body.ravel(), g.hips.ravel(), g.lengths, self.A, [0.0]])
+        assert self._geometry.shape == (_GEOMETRY_SIZE,)
+        self._out = np.zeros((3, 6, 3))
+        self.feet, self.forces, self.shift = self._out
         self._flags = np.zeros(2, np.bool_)
 
     def compute_arrays(self, q, tau, up_gravity=None, q_prev=None, up_roll=None, radius=0.0):
@@ -100,10 +110,10 @@ class LegKernel:
         flags = self._flags
         flags[0] = gravity = self.has_gravity and up_gravity is not None
         flags[1] = roll = q_prev is not None and up_roll is not None and radius > 0.0
-        f0b, hips, lengths = self._geometry
-        leg_terms(f0b, hips, lengths, self.A, q, tau, up_gravity if gravity else _NO_UP,
-                  q_prev if roll else q, up_roll if roll else _NO_UP, float(radius), flags,
-                  self.feet, self.forces, self.shift)
+        geometry = self._geometry
+        geometry[-1] = radius
+        leg_terms(geometry, q, tau, up_gravity if gravity else _NO_UP, q_prev if roll else q,
+                  up_roll if roll else _NO_UP, flags, self._out)
         return self.feet, self.forces, roll
 
     def compute(self, q, tau, up_gravity=None, q_prev=None, up_roll=None, radius=0.0):

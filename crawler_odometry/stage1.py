@@ -225,11 +225,12 @@ def _identity(R, t):
 
 
 @njit
-def stage1_fit(prev_feet, feet, shift, w, min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m,
-               R, t, fit_feet):
+def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet):
     """The slip-handled fit of one step (sec. 6.2.1, see the module docstring) -> (status code, rms, n, dropped
     leg or -1) with R (3, 3), t (3,) (identity when neglected) and w (6,) updated in place (the dropped leg's weight
-    0). The current feet enter the fit shifted by ``shift`` (6, 3), written to the scratch ``fit_feet``."""
+    0). The current feet enter the fit shifted by ``shift`` (6, 3), written to the scratch ``fit_feet``.
+    ``limits``: (min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m)."""
+    min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m = limits[0], limits[1], limits[2], limits[3]
     m = w.shape[0]
     n_w = 0
     for i in range(m):
@@ -310,6 +311,8 @@ class Stage1:
         self.discard_threshold_m = float(s['discard_threshold_m'])
         self.invalid_window_s = float(s['invalid_window_s'])
         self.invalid_after_discards = int(s['invalid_after_discards'])
+        self._limits = np.array((self.min_contacts, self.min_spread_m, self.slip_threshold_m,
+                                 self.discard_threshold_m), float)
 
     def reset(self):
         self.prev_feet = None
@@ -346,9 +349,7 @@ class Stage1:
         elif not isinstance(shift, np.ndarray):
             shift = np.array(shift, float)
         R, t = np.empty((3, 3)), np.empty(3)
-        code, rms, n, dropped = stage1_fit(prev_feet, buf, shift, w,
-                                           self.min_contacts, self.min_spread_m, self.slip_threshold_m,
-                                           self.discard_threshold_m, R, t, self._fit_feet)
+        code, rms, n, dropped = stage1_fit(prev_feet, buf, shift, w, self._limits, R, t, self._fit_feet)
         if code >= _DISCARDED:
             self._discards.append(stamp_s)
             self.discarded_total += 1
