@@ -225,15 +225,17 @@ def _identity(R, t):
 
 
 @njit
-def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet):
+def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet):
     """The slip-handled fit of one step (sec. 6.2.1, see the module docstring) -> (status code, rms, n, dropped
     leg or -1) with R (3, 3), t (3,) (identity when neglected) and w (6,) updated in place (the dropped leg's weight
-    0). The current feet enter the fit shifted by ``shift`` (6, 3), written to the scratch ``fit_feet``.
+    0). The current feet enter the fit shifted by ``shift`` (6, 3), written to the scratch ``fit_feet``, and are
+    copied to ``kept_feet`` (the next step's previous feet).
     ``limits``: (min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m)."""
     min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m = limits[0], limits[1], limits[2], limits[3]
     m = w.shape[0]
     n_w = 0
     for i in range(m):
+        kept_feet[i, 0], kept_feet[i, 1], kept_feet[i, 2] = feet[i, 0], feet[i, 1], feet[i, 2]
         fit_feet[i, 0], fit_feet[i, 1], fit_feet[i, 2] = (feet[i, 0] + shift[i, 0], feet[i, 1] + shift[i, 1],
                                                           feet[i, 2] + shift[i, 2])
         if w[i] > 0.0:
@@ -335,9 +337,11 @@ class Stage1:
         contact = contact.tolist() if isinstance(contact, np.ndarray) else list(contact)
         prev_feet, prev_contact = self.prev_feet, self.prev_contact
         buf = self._feet_buffers[0] if prev_feet is not self._feet_buffers[0] else self._feet_buffers[1]
-        buf[:] = feet
         self.prev_feet, self.prev_contact = buf, contact
+        if not isinstance(feet, np.ndarray) or feet.dtype != np.float64:
+            feet = np.array(feet, float)
         if prev_feet is None:
+            buf[:] = feet
             return Stage1Step(np.eye(3), np.zeros(3), STATUS_INIT, 0.0, 0, np.zeros(len(contact)))
         if load is None:
             w = [1.0 if (c and pc) else 0.0 for c, pc in zip(contact, prev_contact)]   # contact at both steps
@@ -349,7 +353,7 @@ class Stage1:
         elif not isinstance(shift, np.ndarray):
             shift = np.array(shift, float)
         R, t = np.empty((3, 3)), np.empty(3)
-        code, rms, n, dropped = stage1_fit(prev_feet, buf, shift, w, self._limits, R, t, self._fit_feet)
+        code, rms, n, dropped = stage1_fit(prev_feet, feet, shift, w, self._limits, R, t, self._fit_feet, buf)
         if code >= _DISCARDED:
             self._discards.append(stamp_s)
             self.discarded_total += 1
