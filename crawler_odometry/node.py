@@ -28,7 +28,7 @@ from crawler_msgs_py.ros import QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state, 
 
 from . import config as cfgmod
 from .config import NODE_NAME
-from .estimator import LegOdometry
+from .estimator import LegOdometry, compile_kernels
 
 try:  # not on the PyPI wheels; the same transform always travels as Odometry
     from geometry_msgs.msg import TransformStamped
@@ -81,6 +81,8 @@ class LegOdometryNode(Node):
         self.p = declare_and_validate(self, node_specs())
         model = declare_robot_model(self)
         try:
+            # compile (or load from numba's cache) before "ready", so the first sample does not wait for it
+            compile_kernels(model=model, params=self._estimator_params(self.p))
             self.odo = LegOdometry(model=model, params=self._estimator_params(self.p))
         except cfgmod.ParameterError as e:
             raise ParameterError(str(e)) from None
