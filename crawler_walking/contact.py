@@ -73,15 +73,17 @@ class ContactState:
 
 @njit
 def contact_step(frame0_to_body, hips, lengths, q, tau, phase, dt, thresholds, joint_thresholds, filtered,
-                 first, prev_support, prev_phase, quiet_t, swing_t, armed, support, collision, high_load, force):
+                 first, prev_support, prev_phase, timers, armed, support, collision, high_load, force):
     """One detection step of the six legs (see the module docstring). ``thresholds`` = (support_enter_n,
     support_stay_n, high_load_n, collision_force_n, filter_time_s, arm_time_s, loaded_swing_arm_s),
     ``joint_thresholds`` (3,) the collision torques. State arrays: ``filtered`` torques (6, 3), ``prev_support``,
-    ``prev_phase``, ``quiet_t``, ``swing_t`` (time since lift-off), ``armed`` (6,), updated in place; results into ``support``, ``collision``, ``high_load`` (6,)
+    ``prev_phase``, ``armed`` (6,), ``timers`` (2, 6) (quiet time, time since lift-off), updated in place;
+    results into ``support``, ``collision``, ``high_load`` (6,)
     and ``force`` (6, 3) (foot forces, 0 where singular or not finite)."""
     enter, stay, high_n, collision_force, filter_time, arm_time = (thresholds[0], thresholds[1], thresholds[2],
                                                                    thresholds[3], thresholds[4], thresholds[5])
     loaded_arm = thresholds[6]
+    quiet_t, swing_t = timers[0], timers[1]
     a = 1.0 if (first or filter_time <= 0) else min(1.0, dt / filter_time)
     for i in range(6):
         finite = True
@@ -144,29 +146,41 @@ class ContactDetector:
         self.reset()
 
     def reset(self):
-        self._filtered = np.zeros((6, 3))
-        self._first = True
-        self._prev_support = np.zeros(6, bool)
+        # state and results in few arrays (each array a compiled call takes costs its unboxing): rows (6, 3)
+        # filtered torques, foot forces; flags (6,) previous support, armed; results (6,) support, collision,
+        # high load
+        self._rows = np.zeros((2, 6, 3))
+        self._flags = np.zeros((2, 6), bool)
+        self._results = np.zeros((3, 6), bool)
+        self._first = np.ones(1, bool)
         self._prev_phase = np.full(6, STANCE, np.int64)
-        self._quiet_t = np.zeros(6)
-        self._swing_t = np.zeros(6)
-        self._armed = np.zeros(6, bool)
-        self.support = np.zeros(6, bool)
-        self.state = ContactState(np.zeros(6, bool), np.zeros(6, bool), np.zeros(6, bool), np.zeros((6, 3)))
+        self._timers = np.zeros((2, 6))      # quiet time, time since lift-off
+        self._filtered, self.force = self._rows
+        self._prev_support, self._armed = self._flags
+        # results of the last step, written in place by the kernel
+        self.support, self.collision, self.high_load = self._results
+
+    def kernel_arrays(self) -> tuple:
+        """(thresholds, joint_thresholds, rows (filtered, force), first (1,), flags (prev_support, armed),
+        prev_phase, timers (quiet time, time since lift-off), results (support, collision, high_load)): this
+        detector's state for ``contact_step``
+        (``first[0]`` as the scalar), for a caller that runs the kernel inside its own."""
+        return (self._thresholds, self._joint_thresholds, self._rows, self._first, self._flags, self._prev_phase,
+                self._timers, self._results)
+
+    @property
+    def state(self) -> ContactState:
+        """The results of the last step (copies)."""
+        return ContactState(self.support.copy(), self.collision.copy(), self.high_load.copy(), self.force.copy())
 
     def update(self, q: np.ndarray, tau: np.ndarray, phase: np.ndarray, dt_s: float) -> ContactState:
         """q, tau (6, 3) measured; phase (6,) 0 stance / 1 swing / 2 lost (the walking layer's own state)."""
         g = self.model.geometry
-        support, collision, high = np.empty(6, bool), np.empty(6, bool), np.empty(6, bool)
-        force = np.empty((6, 3))
         contact_step(g.frame0_to_body, g.hips, g.lengths, np.asarray(q, float), np.asarray(tau, float),
                      np.asarray(phase, np.int64), float(dt_s), self._thresholds, self._joint_thresholds,
-                     self._filtered, self._first, self._prev_support, self._prev_phase, self._quiet_t, self._swing_t,
-                     self._armed,
-                     support, collision, high, force)
-        self._first = False
-        self.support = support
-        self.state = ContactState(support, collision, high, force)
+                     self._filtered, bool(self._first[0]), self._prev_support, self._prev_phase, self._timers,
+                     self._armed, self.support, self.collision, self.high_load, self.force)
+        self._first[0] = False
         return self.state
 
     @property
