@@ -29,19 +29,21 @@ SUITE_SEED = 20261217
 HALVES = ('tuning', 'held-out')
 
 # name: {'kind': ..., fixed settings, ranges (lo, hi) drawn uniformly, choices [..] drawn from}
+# Durations: long enough for about 0.5 m of path or more where the family has a relative-error target (flat_slow,
+# omni, curve and limp_leg walk 10-25 mm/s of net motion), so the 0.5 m relative error is measured.
 FAMILIES = {
-    'flat_slow': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.010, 0.025), 'duration_s': 16.0},
+    'flat_slow': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.010, 0.025), 'duration_s': 40.0},
     'flat_fast': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.060, 0.080), 'duration_s': 16.0},
     'flat_stiff': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.030, 0.060),
                    'joint_stiffness_factor': 2.0, 'duration_s': 16.0},
     'sideways': {'kind': 'sideways', 'terrain': {'type': 'flat'}, 'speed_mps': (0.020, 0.040), 'sign': [-1, 1],
                  'duration_s': 16.0},
     'omni': {'kind': 'omni', 'terrain': {'type': 'flat'}, 'speed_mps': (0.020, 0.040), 'lateral_mps': (0.010, 0.025),
-             'yaw_rate_dps': (3.0, 6.0), 'sign': [-1, 1], 'duration_s': 16.0},
+             'yaw_rate_dps': (3.0, 6.0), 'sign': [-1, 1], 'duration_s': 40.0},
     'turn_spot': {'kind': 'turn', 'terrain': {'type': 'flat'}, 'yaw_rate_dps': (8.0, 14.0), 'sign': [-1, 1],
                   'duration_s': 10.0},
     'curve': {'kind': 'curve', 'terrain': {'type': 'flat'}, 'speed_mps': (0.030, 0.050), 'yaw_rate_dps': (4.0, 8.0),
-              'sign': [-1, 1], 'duration_s': 16.0},
+              'sign': [-1, 1], 'duration_s': 50.0},
     'gravel': {'kind': 'forward', 'terrain': {'type': 'gravel'}, 'speed_mps': (0.030, 0.050),
                'amplitude_m': (0.005, 0.020), 'cell_size_m': (0.02, 0.04), 'gravel_seed': (1, 10 ** 6),
                'duration_s': 16.0},
@@ -59,7 +61,7 @@ FAMILIES = {
                  'lost_leg': ['L1', 'L2', 'L3', 'R1', 'R2', 'R3'], 'loss_s': 6.0, 'recovery_s': 22.0,
                  'duration_s': 32.0},
     'limp_leg': {'kind': 'forward', 'terrain': {'type': 'flat'}, 'speed_mps': (0.020, 0.035),
-                 'limp_leg': ['L1', 'L2', 'L3', 'R1', 'R2', 'R3'], 'fault_s': 5.0, 'duration_s': 20.0},
+                 'limp_leg': ['L1', 'L2', 'L3', 'R1', 'R2', 'R3'], 'fault_s': 5.0, 'duration_s': 32.0},
     # duration: the scenario fig6_12_course's timeline stretched to the drawn speed (_fig_6_12_course)
     'fig_6_12': {'kind': 'fig_6_12', 'speed_mps': (0.030, 0.040), 'duration_s': None},
 }
@@ -156,6 +158,35 @@ def make_course(family: str, seed: int) -> dict:
     return sc
 
 
+DEMO_SEGMENT_S = 5.0      # the demo report's fixed-length segments (issue target: every one <= 5 % of path)
+
+
+def demo_course(name='demo_course') -> dict:
+    """The demo's course (``make demo``: the timeline params/commands/<name>.yaml on the demo's default terrain) as
+    a scenario for the batch runner, which behaves like the node graph (tests/test_batch_parallel.py): its log is
+    evaluated with the suite's measures per named segment and per ``DEMO_SEGMENT_S``. -> scenario dict with
+    'course' facts ('segments': [(name, t0, t1)])."""
+    from crawler_bringup.command_script import CommandTimeline
+    from crawler_bringup.demo import DEFAULT_TERRAIN, parse_terrain
+    tl = CommandTimeline.load(name)
+    cmds, loss, safety = [], [], 1
+    for e in tl.events:
+        if e.kind == 'cmd_vel':
+            vx, vy, wz = e.value
+            cmds.append({'t_s': e.t_s, 'vx_mps': float(vx), 'vy_mps': float(vy), 'wz_dps': math.degrees(wz)})
+        elif e.kind == 'leg_loss' and (e.value or loss):      # the timeline's initial 'none lost' is no event
+            loss.append({'t_s': e.t_s, 'lost': list(e.value)})
+        elif e.kind == 'safety_value' and e.t_s == 0.0:
+            safety = int(bool(e.value))
+    sc = {'name': 'demo', 'duration_s': float(tl.end_s), 'terrain': parse_terrain(DEFAULT_TERRAIN),
+          'commands': cmds, 'safety_value': safety, 'reflexes': True}
+    if loss:
+        sc['leg_loss'] = loss
+    sc['course'] = {'family': 'demo', 'seed': 0, 'half': 'demo', 'drawn': {},
+                    'segments': [list(x) for x in tl.segments]}
+    return sc
+
+
 def courses(seed: int = 0) -> list:
     """All courses: for every family the tuning instance (seed 2 seed) and the held-out one (2 seed + 1)."""
     out = []
@@ -218,10 +249,24 @@ def simulate_course(sc, out: Path, reuse=False) -> Path:
     return d
 
 
+def cached_foot_slip(log, d: Path) -> dict:
+    """The ground-truth foot slip of a course (``metrics.foot_slip``), cached in ``foot_slip.npz`` beside its log:
+    it depends on the log only, so re-running the estimator with other parameters does not recompute it."""
+    from crawler_odometry.metrics import foot_slip
+    f = d / 'foot_slip.npz'
+    log_mtime = (d / 'log.npz').stat().st_mtime if (d / 'log.npz').is_file() else 0.0
+    if f.is_file() and f.stat().st_mtime >= log_mtime:
+        return dict(np.load(f))
+    sl = foot_slip(log)
+    np.savez_compressed(f, **sl)
+    return sl
+
+
 def evaluate_course(sc, d: Path, params=None) -> dict:
     from crawler_odometry.metrics import evaluate_course_log
     log = dict(np.load(d / 'log.npz'))
-    res = evaluate_course_log(log, params=params)
+    slip = cached_foot_slip(log, d) if 'contact_gt' in log else False
+    res = evaluate_course_log(log, params=params, slip=slip)
     res['course'] = sc['name']
     res['family'] = sc['course']['family']
     res['half'] = sc['course']['half']
@@ -453,6 +498,42 @@ def plot_suite(results, img: Path, prefix='odometry_suite') -> list:
     return files
 
 
+def demo_lines(res) -> list:
+    """The demo course per named segment and per DEMO_SEGMENT_S (fused; each in the frame of its own start), with
+    what each error is made of (``metrics.error_parts``) and the ground-truth slip beside it."""
+    lines = [f'Course `{res["description"]}`; target: every {DEMO_SEGMENT_S:g} s segment <= 5 % of its path.', '',
+             '| segment | path m | net m | fused error mm | % of path | along / across mm | from yaw error (along '
+             '/ across) mm | lost increments mm | yaw err deg | GT slip net mm | <= 5 % |',
+             '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+    for row in res['segments']:
+        m = row['fused']
+        pa = m['parts']
+        lost = pa.get('lost_m', (float('nan'),) * 2)
+        sl = (m.get('slip') or {}).get('net_m', float('nan'))
+        ok = m['endpoint_pct'] <= 5.0 if m['endpoint_pct'] == m['endpoint_pct'] else None
+        lines.append(f'| {row["name"]} | {m["path_m"]:.3f} | {m["net_motion_m"]:.3f} | {1000 * m["endpoint_error_m"]:.1f}'
+                     f' | {_fmt(m["endpoint_pct"])} | {1000 * pa["along_m"]:+.1f} / {1000 * pa["across_m"]:+.1f} | '
+                     f'{1000 * pa["yaw_part_m"][0]:+.1f} / {1000 * pa["yaw_part_m"][1]:+.1f} | '
+                     f'{1000 * lost[0]:+.1f} | {m["yaw_error_deg"]:+.1f} | {1000 * sl:.1f} | '
+                     f'{"-" if ok is None else ("yes" if ok else "**no**")} |')
+    return lines
+
+
+def evaluate_demo(out: Path, params=None, simulate=True) -> dict:
+    """Simulate (or reuse) the demo course in ``out``/demo and measure it per segment (``demo_lines``)."""
+    from crawler_odometry.metrics import evaluate_course_log
+    sc = demo_course()
+    d = Path(out) / sc['name']
+    if simulate:
+        simulate_course(sc, Path(out), reuse=True)
+    log = dict(np.load(d / 'log.npz'))
+    named = [tuple(x) for x in sc['course']['segments']]
+    res = evaluate_course_log(log, params=params, segment_s=DEMO_SEGMENT_S, slip=cached_foot_slip(log, d),
+                              named_segments=named)
+    res['description'] = describe(sc)
+    return res
+
+
 def _evo_version():
     try:
         import evo
@@ -461,7 +542,7 @@ def _evo_version():
         return '(absent)'
 
 
-def write_suite_report(results, docs: Path, out: Path, command='', wall_s=None) -> Path:
+def write_suite_report(results, docs: Path, out: Path, command='', wall_s=None, demo=None) -> Path:
     docs = Path(docs)
     img = docs / 'img'
     img.mkdir(parents=True, exist_ok=True)
@@ -499,6 +580,12 @@ def write_suite_report(results, docs: Path, out: Path, command='', wall_s=None) 
                          f'{1000 * e["own_ape_rmse_m"]:.2f} | {1000 * e["ape_rmse_m"]:.2f} | '
                          f'{_fmt(f["rpe_median_pct"], 2)} | {_fmt(e["rpe_median_pct"], 2)} |')
         lines.append('')
+    if demo is not None:
+        lines += ['## The demo course per segment', ''] + demo_lines(demo) + [
+            '', '"along / across": the error along / across the ground-truth motion of the segment (along < 0: the '
+            'estimate is short); "from yaw error": the part the heading error inside the segment makes; "lost '
+            'increments": ground-truth motion over the samples whose increment the estimator neglected (a part '
+            'of "along" when not bridged); "GT slip": net ground-truth slip of the stance feet.', '']
     lines += ['## Pictures', ''] + [f'![{p}](img/{p})' for p in pics] + ['']
     md = docs / 'odometry_suite.md'
     md.write_text('\n'.join(lines))
@@ -516,6 +603,11 @@ def main(argv=None) -> int:
     ap.add_argument('--list', action='store_true', help='print the courses and exit')
     ap.add_argument('--simulate-only', action='store_true', help='run the missing courses, evaluate nothing')
     ap.add_argument('--evaluate-only', action='store_true', help='evaluate the existing logs, simulate nothing')
+    ap.add_argument('--demo', action='store_true', help='also simulate (once) and measure the demo course per '
+                    'segment (DIR/demo)')
+    ap.add_argument('--half', choices=HALVES, default=None, help='only the courses of one half (tune on tuning)')
+    ap.add_argument('--params', default='', help='odometry parameter overrides as JSON (nested, e.g. '
+                    '\'{"stage1": {"bridge_insufficient": true}}\'), for tuning runs over the recorded logs')
     args = ap.parse_args(argv)
     if args.list:
         for c in courses(args.seed):
@@ -525,15 +617,25 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     only = set(filter(None, args.only.split(',')))
+    if args.half:
+        only = only or {c['course']['family'] for c in courses(args.seed)}
+        only = {c['name'] for c in courses(args.seed)
+                if c['course']['half'] == args.half and (c['name'] in only or c['course']['family'] in only)}
     results = run_suite(out, jobs=args.jobs, reuse=args.reuse, only=only, seed=args.seed,
+                        params=json.loads(args.params) if args.params else None,
                         evaluate=not args.simulate_only, simulate=not args.evaluate_only)
     if args.simulate_only:
         return 0
     from crawler_odometry.metrics import json_safe
     (out / 'suite_results.json').write_text(json.dumps(json_safe(results), indent=1))
+    demo = None
+    if args.demo:
+        demo = evaluate_demo(out, params=json.loads(args.params) if args.params else None,
+                             simulate=not args.evaluate_only)
+        (out / 'demo_results.json').write_text(json.dumps(json_safe(demo), indent=1))
     md = write_suite_report(results, Path(args.docs) if args.docs else out, out,
                             command=' '.join(['python -m crawler_bringup.odometry_suite'] + list(argv or sys.argv[1:])),
-                            wall_s=time.time() - t0)
+                            wall_s=time.time() - t0, demo=demo)
     print(md.read_text())
     return 0
 

@@ -56,6 +56,14 @@ SPECS = (
        100.0),
     _p('stage1.full_weight_force_n', 15.0, 'fit weight of a foot = min(1, f_z / this) (0 = binary weights)', 0.0,
        1000.0),
+    Param(PREFIX + 'stage1.bridge_insufficient', True, 'an increment lost for want of three stance feet (a leg '
+          'lost or lifting) is bridged by the mean body velocity of the last applied increments'),
+    Param(PREFIX + 'stage1.bridge_discarded', False, 'an increment discarded at the 2nd threshold is bridged the '
+          'same way'),
+    _p('stage1.bridge_max_s', 1.0, 'no bridging once the last applied increment is this old (0 = never bridge)',
+       0.0, 60.0),
+    _p('stage1.bridge_time_constant_s', 1.0, 'low-pass of the applied increments giving the bridging velocity '
+       '(about one gait cycle: the sway averages out)', 0.001, 60.0),
     # stage 2 (sec. 6.2.2)
     Param(PREFIX + 'stage2.min_contacts', 3, 'legs needed for a gravity measurement', 1, 6),
     _p('stage2.min_force_ratio', 0.5, '|sum f| / (m g) accepted range for a gravity measurement: low end', 0.01,
@@ -91,8 +99,8 @@ SPECS = (
     _p('adaptation.rough.contact.stay_force_n', 2.5, 'rough set: stay threshold', 0.0, 100.0),
     _p('adaptation.rough.stage1.discard_threshold_m', 2.0e-5, 'rough set: 2nd slip threshold (sliding feet on '
        'stones and slopes: drop their increments)', 1e-9, 0.01),
-    Param(PREFIX + 'adaptation.rough.stage1.foot_contact_point', False, 'rough set: rolling-foot pairing (feet '
-          'slide rather than roll on stones)'),
+    Param(PREFIX + 'adaptation.rough.stage1.foot_contact_point', True, 'rough set: rolling-foot pairing (false: '
+          'the sphere centres, for feet that slide rather than roll)'),
     _pair('adaptation.rough.stage3.qp_rad2', [1.0e-8, 1.0e-8], 'rough set: process noise (pitch, roll)', 1e-15,
           1.0),
 )

@@ -26,7 +26,7 @@ from crawler_msgs_py.layout import GAIT_LEG_FIELDS, GAIT_STATE_LENGTH
 from . import config as cfgmod
 from .contact import ContactDetector
 from .kernel import LegKernel
-from .stage1 import STATUS_INIT, Stage1
+from .stage1 import STATUS_DISCARDED, STATUS_INIT, STATUS_INSUFFICIENT, Stage1, Stage1Step
 from .stage2 import LegGravity, Stage2, tilt_from_force
 from .stage3 import TiltESKF, euler_zyx, matrix_to_quat_xyzw, orthonormalize, rot_tilt, rot_z, rotvec
 
@@ -128,6 +128,10 @@ class LegOdometry:
         if not self.normal_from_feet:
             self._ground_normal = None
         self.min_contacts = int(s1c['min_contacts'])
+        self.bridged_statuses = tuple(st for st, on in ((STATUS_INSUFFICIENT, s1c['bridge_insufficient']),
+                                                        (STATUS_DISCARDED, s1c['bridge_discarded'])) if on)
+        self.bridge_max_s = float(s1c['bridge_max_s'])
+        self.bridge_tau_s = float(s1c['bridge_time_constant_s'])
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
         self.init_samples = max(1, int(s2['init_samples']))
 
@@ -201,6 +205,9 @@ class LegOdometry:
         self._heights = deque()
         self._last_rough_trigger = -math.inf
         self._ground_normal = None
+        self._v_bridge = np.zeros(3)
+        self._last_applied_s = -math.inf
+        self.bridged_increments = 0
         self.mode_switches = 0
         if self.mode != 'level':
             self._set_mode('level')
@@ -236,6 +243,27 @@ class LegOdometry:
         if trig:
             self._last_rough_trigger = t
         self._set_mode('rough' if t - self._last_rough_trigger <= self.rough_hold else 'level')
+
+    def _bridge(self, t, dt, s1):
+        """Bridge a lost increment with the body's recent mean velocity (``bridged_statuses``).
+
+        The robot keeps walking while it has fewer than three stance feet for a moment (a lost leg leaves two feet
+        carrying the body around its loss, a limp leg sags) or while a residual is discarded: neglecting those
+        increments loses the motion (measured on the tuning half: nearly all of the leg-loss error). The velocity
+        is a low-pass of the applied increments over about one gait cycle; bridging stops after ``bridge_max_s``
+        without an applied increment (the robot may have stopped). Translation only; the increment still counts
+        as neglected (status, discard window)."""
+        if s1.applied:
+            if dt is not None and dt > 0.0:
+                a = dt / (self.bridge_tau_s + dt)
+                self._v_bridge = self._v_bridge + a * (-s1.t_f / dt - self._v_bridge)
+            self._last_applied_s = t
+            return s1
+        if (s1.status not in self.bridged_statuses or dt is None or dt <= 0.0
+                or t - self._last_applied_s > self.bridge_max_s):
+            return s1
+        self.bridged_increments += 1
+        return Stage1Step(s1.R_f, -self._v_bridge * dt, s1.status, s1.rms_m, s1.n_used, s1.weights, s1.dropped_leg)
 
     def _reinitialise(self):
         """Emulator restart (clock jumped back): new contact history, same pose (odom stays continuous)."""
@@ -314,6 +342,8 @@ class LegOdometry:
             load = [min(1.0, min(a, b) * inv) for a, b in zip(fz, prev)]
         self._fz_prev = fz
         s1 = self.stage1.step(t, feet, fit_contact, shift, load)
+        if self.bridged_statuses:
+            s1 = self._bridge(t, dt, s1)
         meas = self.stage2.measure(forces, contact, lost)
         if meas is not None and self.exclude_reflex and self._gait_seen and any(
                 rx and f > self.stage2.support_force_n for rx, f in zip(self.in_reflex, fz)):
@@ -470,3 +500,4 @@ def _plane_deviation(feet, contact):
     a -= a.mean(axis=0)
     normal = np.linalg.svd(a, full_matrices=False)[2][2]
     return float(np.abs(a @ normal).max()), normal
+

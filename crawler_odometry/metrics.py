@@ -18,6 +18,11 @@ cannot cancel):
 - ``slip``: ground-truth slip of the stance feet in the world (``foot_slip``): the mean displacement of the feet in
   ground contact, summed over the segment. A proprioceptive estimator assumes stance feet fixed, so the net slip
   is an error it cannot see: the floor of the endpoint error.
+
+What an endpoint error is made of (``error_parts``): its components along and across the ground-truth motion of
+the segment (``along_m`` < 0: the estimate is short), the part the heading error alone makes (``yaw_part_m``: the
+ground-truth increments turned by the estimate's heading error accumulated inside the segment), and, given the
+samples whose increment the estimator neglected, the ground-truth motion over them (``lost_m``, along the motion).
 """
 import math
 
@@ -111,9 +116,35 @@ def rpe(p_est, yaw_est, p_gt, yaw_gt, s_path, i0, i1, piece=RPE_PIECE_M, stride=
     return np.asarray(errs)
 
 
+def error_parts(p_est, yaw_est, p_gt, yaw_gt, i0, i1, neglected=None) -> dict:
+    """The parts of the endpoint error over samples [i0, i1] (module docstring), in m, in the heading frame of the
+    segment start: 'along_m', 'across_m' (error components along / across the ground truth's net motion, across
+    positive to the left), 'yaw_part_m' (along, across: what the heading error alone makes), 'lost_m' (along,
+    across: the ground-truth motion over the ``neglected`` samples, missing from the estimate)."""
+    d = _relative(p_est, yaw_est, i0, i1) - _relative(p_gt, yaw_gt, i0, i1)
+    g = _relative(p_gt, yaw_gt, i0, i1)
+    n = float(np.hypot(g[0], g[1]))
+    u = np.array((g[0], g[1])) / n if n > 1e-9 else np.array((1.0, 0.0))
+    v = np.array((-u[1], u[0]))
+    c, s_ = math.cos(yaw_gt[i0]), math.sin(yaw_gt[i0])
+    inc = np.diff(p_gt[i0:i1 + 1, :2], axis=0)
+    inc = np.stack([c * inc[:, 0] + s_ * inc[:, 1], -s_ * inc[:, 0] + c * inc[:, 1]], axis=1)
+    dyaw = (yaw_est[i0 + 1:i1 + 1] - yaw_est[i0]) - (yaw_gt[i0 + 1:i1 + 1] - yaw_gt[i0])
+    cy, sy = np.cos(dyaw), np.sin(dyaw)
+    turned_inc = np.stack([cy * inc[:, 0] - sy * inc[:, 1], sy * inc[:, 0] + cy * inc[:, 1]], axis=1)
+    yaw_part = (turned_inc - inc).sum(axis=0)
+    out = {'along_m': float(d[:2] @ u), 'across_m': float(d[:2] @ v),
+           'yaw_part_m': (float(yaw_part @ u), float(yaw_part @ v))}
+    if neglected is not None:
+        lost = inc[np.asarray(neglected[i0 + 1:i1 + 1], bool)].sum(axis=0)
+        out['lost_m'] = (float(lost @ u), float(lost @ v))
+    return out
+
+
 def segment_errors(t, p_est, R_est: Rotation, p_gt, R_gt: Rotation, t0=None, t1=None, s_path=None, turned=None,
-                   slip=None, yaw_est=None, yaw_gt=None) -> dict:
-    """The measures of the module docstring for one estimate over [t0, t1] (default: the whole run)."""
+                   slip=None, yaw_est=None, yaw_gt=None, neglected=None) -> dict:
+    """The measures of the module docstring for one estimate over [t0, t1] (default: the whole run);
+    ``neglected`` (N,) bool: the samples whose increment the estimator neglected (for ``error_parts``)."""
     t = np.asarray(t, float)
     s_path = smoothed_path(t, p_gt) if s_path is None else s_path
     yaw_gt = _yaw(R_gt) if yaw_gt is None else yaw_gt
@@ -153,6 +184,7 @@ def segment_errors(t, p_est, R_est: Rotation, p_gt, R_gt: Rotation, t0=None, t1=
            'yaw_per_90_deg': abs(dyaw) * 90.0 / turned_deg if turned_deg >= MIN_TURN_DEG else float('nan'),
            'pitch_rms_deg': float(np.sqrt(np.mean(tilt[:, 0] ** 2))),
            'roll_rms_deg': float(np.sqrt(np.mean(tilt[:, 1] ** 2)))}
+    out['parts'] = error_parts(p_est, yaw_est, p_gt, yaw_gt, i0, i1, neglected)
     if slip is not None:
         # feet that roll (material point) or slide (sphere centre): the smaller net slip is the floor
         nets = [float(np.linalg.norm((slip[k][i1] - slip[k][i0])[:2])) for k in ('cum', 'cum_centre') if k in slip]
@@ -251,13 +283,13 @@ def ground_truth_in_start_frame(log):
     return R0.inv().apply(p - p[0]), R0.inv() * R
 
 
-def trajectory_errors(t, est: dict, p_gt, R_gt, segments=(), slip=None) -> dict:
+def trajectory_errors(t, est: dict, p_gt, R_gt, segments=(), slip=None, neglected=None) -> dict:
     """``est``: {stage: (positions, Rotation)} -> {'whole': {stage: measures}, 'segments': [{'name', stage: ...}]}."""
     s_path = smoothed_path(t, p_gt)
     yaw_gt = _yaw(R_gt)
     turned = turned_angle(t, yaw_gt)
     yaws = {st: _yaw(R) for st, (_, R) in est.items()}
-    kw = dict(s_path=s_path, turned=turned, slip=slip, yaw_gt=yaw_gt)
+    kw = dict(s_path=s_path, turned=turned, slip=slip, yaw_gt=yaw_gt, neglected=neglected)
     res = {'whole': {st: segment_errors(t, p, R, p_gt, R_gt, yaw_est=yaws[st], **kw)
                      for st, (p, R) in est.items()}, 'segments': []}
     for name, t0, t1 in segments:
@@ -268,9 +300,11 @@ def trajectory_errors(t, est: dict, p_gt, R_gt, segments=(), slip=None) -> dict:
     return res
 
 
-def evaluate_course_log(log, params=None, run=None, segment_s=None, slip=True) -> dict:
+def evaluate_course_log(log, params=None, run=None, segment_s=None, slip=True, named_segments=()) -> dict:
     """Run the estimator over a course log (joint states + the walking layer's gait state) and measure both stages
-    over the whole course and over ``segment_s``-long segments (None: 10 s)."""
+    over the whole course and over ``segment_s``-long segments (None: 10 s). ``slip``: True (measure the
+    ground-truth foot slip), False, or the output of ``foot_slip`` computed beforehand (it does not depend on the
+    estimator: the suite caches it per course)."""
     from .evaluation import run_estimator
     if run is None:
         run = run_estimator(log, params=params)
@@ -284,9 +318,13 @@ def evaluate_course_log(log, params=None, run=None, segment_s=None, slip=True) -
         edges = np.append(edges, t[-1])
     else:
         edges[-1] = t[-1]
-    segments = [(f'{a:.0f}-{b:.0f} s', a, b) for a, b in zip(edges[:-1], edges[1:])]
-    sl = foot_slip(log) if slip and 'contact_gt' in log else None
-    res = trajectory_errors(t, est, p_gt, R_gt, segments, sl)
+    segments = [(f'{a:.0f}-{b:.0f} s', a, b) for a, b in zip(edges[:-1], edges[1:])] + list(named_segments)
+    if isinstance(slip, dict):
+        sl = slip
+    else:
+        sl = foot_slip(log) if slip and 'contact_gt' in log else None
+    neglected = np.diff(run['discarded'], prepend=run['discarded'][:1]) > 0 if 'discarded' in run else None
+    res = trajectory_errors(t, est, p_gt, R_gt, segments, sl, neglected)
     out = dict(res['whole'])
     out['segments'] = res['segments']
     out['update_time_us'] = float(run['update_time_us'])
@@ -294,7 +332,12 @@ def evaluate_course_log(log, params=None, run=None, segment_s=None, slip=True) -
     out['mean_contacts'] = float(np.mean(run['n_contact'])) if len(t) else 0.0
     out['discarded_increments'] = int(run['discarded'][-1]) if len(t) else 0
     if 'contact_gt' in log:
-        out['contact_agreement'] = float(np.mean(run['contact'] == (np.asarray(log['contact_gt']) > 0.5)))
+        c_gt = np.asarray(log['contact_gt']) > 0.5
+        out['contact_agreement'] = float(np.mean(run['contact'] == c_gt))
+        # the estimator's stance set (its fit) vs ground-truth contact, per leg and sample: stance it assumed
+        # where the foot was off the ground / feet on the ground it left out (touch-down, lost or reflex legs)
+        out['contact_false_stance'] = float(np.mean(run['contact'] & ~c_gt))
+        out['contact_missed_stance'] = float(np.mean(~run['contact'] & c_gt))
     if sl is not None:
         out['slip_per_leg_m'] = sl['per_leg_m'].tolist()
     if 'mode' in run:

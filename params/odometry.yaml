@@ -34,6 +34,14 @@ leg_odometry:
                                           # thesis' binary weights. Lightly loaded feet (touch-down, lift-off)
                                           # slide and roll: weighting them by load cut the emulator yaw drift
                                           # by ~25 % (flat_30_low 3.9 -> 3.0 deg)
+        bridge_insufficient: true         # < 3 stance feet at both steps (a lost leg leaves two feet carrying
+                                          # the body around its loss): the increment is the mean body velocity
+                                          # of the applied ones x dt instead of nothing (leg_loss_0, tuning:
+                                          # the lost increments were 3.0 of its 3.3 % shortfall)
+        bridge_discarded: false           # residual above the 2nd threshold: not bridged (feet sliding on a
+                                          # slope carry the body back: bridging doubled slope_up_0's error)
+        bridge_max_s: 1.0                 # no bridging after this long without an applied increment
+        bridge_time_constant_s: 1.0       # low-pass of the applied increments: about one gait cycle
       stage2:
         min_contacts: 3
         min_force_ratio: 0.5              # |sum f| / (m g) accepted range for a gravity measurement
@@ -70,6 +78,12 @@ leg_odometry:
         rough_hold_s: 6.0                 # the rough set stays this long after the last trigger
         rough:                            # overrides of the rough set (gravel, steps)
           contact: {stay_force_n: 2.5}
-          stage1: {foot_contact_point: false,     # feet slide rather than roll on stones and slopes
+          stage1: {foot_contact_point: true,      # the rolling pairing here too (tuning half, ground-truth
+                                                  # foot slip: the material point stays put on the floor, steps
+                                                  # and downhill, the sphere centre slides back on gravel and
+                                                  # uphill; false made sideways_0 6.2 %, true 2.0 %, step_down_0
+                                                  # 4.9 -> 2.4, slope_down_0 9.2 -> 5.6, fig_6_12_0 5.0 -> 2.9,
+                                                  # gravel_0 10.3 -> 7.7, slope_up_0 5.2 -> 10.7 %). The rough set
+                                                  # was chosen on flat ground by stretch reflexes (sideways, curve)
                    discard_threshold_m: 2.0e-5}   # slope_up_0: 6.6 % with 8e-5, 4.6 % with 2e-5
           stage3: {qp_rad2: [1.0e-8, 1.0e-8]}
