@@ -238,9 +238,10 @@ def _compare(log, params=None):
     return worst, statuses, contact_mismatch
 
 
-# the reference has one parameter set: the automatic switch (tested in test_odometry_core) stays off here
+# the reference has one parameter set: the automatic switch (tested in test_odometry_core) stays off here, and
+# none of the later additions (fallback feet, ground normal from the feet, bridged increments)
 FIXED_SET = {'adaptation': {'rough_height_deviation_m': 0.0, 'rough_reflex_rate_per_s': 0.0},
-             'stage1': {'fallback_force_n': 0.0, 'contact_normal_from_feet': False}}
+             'stage1': {'fallback_force_n': 0.0, 'contact_normal_from_feet': False, 'bridge_insufficient': False}}
 
 
 @pytest.mark.parametrize('name,kwargs,params', [
