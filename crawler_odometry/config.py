@@ -60,6 +60,9 @@ SPECS = (
           'lost or lifting) is bridged by the mean body velocity of the last applied increments'),
     Param(PREFIX + 'stage1.bridge_discarded', False, 'an increment discarded at the 2nd threshold is bridged the '
           'same way'),
+    Param(PREFIX + 'stage1.bridge_discarded_with_lost_leg', False, 'while the walking layer reports a leg lost '
+          '(gait_state), an increment discarded at the 2nd threshold is bridged too: five legs leave no spare foot '
+          'for the slip handling to drop'),
     _p('stage1.bridge_max_s', 1.0, 'no bridging once the last applied increment is this old (0 = never bridge)',
        0.0, 60.0),
     _p('stage1.bridge_time_constant_s', 1.0, 'low-pass of the applied increments giving the bridging velocity '

@@ -130,6 +130,7 @@ class LegOdometry:
         self.min_contacts = int(s1c['min_contacts'])
         self.bridged_statuses = tuple(st for st, on in ((STATUS_INSUFFICIENT, s1c['bridge_insufficient']),
                                                         (STATUS_DISCARDED, s1c['bridge_discarded'])) if on)
+        self.bridge_lost_leg = bool(s1c['bridge_discarded_with_lost_leg'])
         self.bridge_max_s = float(s1c['bridge_max_s'])
         self.bridge_tau_s = float(s1c['bridge_time_constant_s'])
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
@@ -259,8 +260,9 @@ class LegOdometry:
                 self._v_bridge = self._v_bridge + a * (-s1.t_f / dt - self._v_bridge)
             self._last_applied_s = t
             return s1
-        if (s1.status not in self.bridged_statuses or dt is None or dt <= 0.0
-                or t - self._last_applied_s > self.bridge_max_s):
+        bridged = s1.status in self.bridged_statuses or (
+            self.bridge_lost_leg and s1.status == STATUS_DISCARDED and any(self.lost))
+        if not bridged or dt is None or dt <= 0.0 or t - self._last_applied_s > self.bridge_max_s:
             return s1
         self.bridged_increments += 1
         return Stage1Step(s1.R_f, -self._v_bridge * dt, s1.status, s1.rms_m, s1.n_used, s1.weights, s1.dropped_leg)
@@ -342,7 +344,7 @@ class LegOdometry:
             load = [min(1.0, min(a, b) * inv) for a, b in zip(fz, prev)]
         self._fz_prev = fz
         s1 = self.stage1.step(t, feet, fit_contact, shift, load)
-        if self.bridged_statuses:
+        if self.bridged_statuses or self.bridge_lost_leg:
             s1 = self._bridge(t, dt, s1)
         meas = self.stage2.measure(forces, contact, lost)
         if meas is not None and self.exclude_reflex and self._gait_seen and any(

@@ -40,6 +40,9 @@ leg_odometry:
                                           # the lost increments were 3.0 of its 3.3 % shortfall)
         bridge_discarded: false           # residual above the 2nd threshold: not bridged (feet sliding on a
                                           # slope carry the body back: bridging doubled slope_up_0's error)
+        bridge_discarded_with_lost_leg: false  # with a leg lost (gait_state) bridge them too? limp_leg_0
+                                          # (tuning) 21.5 -> 18.0 %, leg_loss_0 2.04 -> 1.97 %, but the demo's
+                                          # leg-loss 5 s segment 23 -> 47 %: off
         bridge_max_s: 1.0                 # no bridging after this long without an applied increment
         bridge_time_constant_s: 1.0       # low-pass of the applied increments: about one gait cycle
       stage2:

@@ -140,7 +140,7 @@ def test_the_fig_6_12_courses_walk_the_real_course_at_their_drawn_speed():
         assert np.allclose(np.array(got)[:, 1], np.array(expected)[:, 1], atol=0.5), f'{c["name"]}: {got} (deg)'
 
 
-@pytest.mark.parametrize('family,duration_s', [('flat_fast', 8.0), ('turn_spot', 7.0)])
+@pytest.mark.parametrize('family,duration_s', [('flat_fast', 8.0), ('turn_spot', 7.0), ('sideways', 10.0)])
 def test_a_short_course_of_the_suite_meets_its_bounds(tmp_path, family, duration_s):
     """Two short courses through the closed loop (emulator + walking layer), the odometry as in the node."""
     from crawler_bringup import odometry_suite as su
@@ -155,6 +155,67 @@ def test_a_short_course_of_the_suite_meets_its_bounds(tmp_path, family, duration
         assert f['endpoint_pct'] <= 4.0, f'flat floor: {f["endpoint_pct"]:.2f} % of the path'
         assert f['endpoint_pct'] <= s1['endpoint_pct'] + 1.5, \
             f'fused {f["endpoint_pct"]:.2f} % vs stage 1 {s1["endpoint_pct"]:.2f} % of the path'
+    elif family == 'sideways':
+        # stretch reflexes select the rough set here; its rolling-foot pairing keeps the sideways lever right
+        # (sphere-centre pairing made 6 % of the path on the suite's sideways courses)
+        assert f['path_m'] > 0.2, f'the robot should have walked sideways: {f["path_m"]:.2f} m'
+        assert f['endpoint_pct'] <= 3.0, f'sideways on the floor: {f["endpoint_pct"]:.2f} % of the path'
     else:
         assert f['turned_deg'] > 40.0, f
         assert f['yaw_per_90_deg'] <= 4.0, f'turning: {f["yaw_per_90_deg"]:.2f} deg per 90 deg'
+
+
+def test_error_parts_split_a_short_estimate_and_a_heading_error():
+    """A 3 % short estimate is an error along the motion; a heading error turns the path: the part 'from yaw'."""
+    t, p = _line(duration_s=20.0, sway_m=0.0)
+    R = _yaw_rot(np.zeros(len(t)))
+    e = metrics.segment_errors(t, 0.97 * p, R, p, R)
+    assert e['parts']['along_m'] == pytest.approx(-0.03 * 0.6, abs=1e-4), e['parts']
+    assert abs(e['parts']['across_m']) < 1e-6 and abs(e['parts']['yaw_part_m'][1]) < 1e-9, e['parts']
+    yaw_err = np.radians(2.0) * np.clip(t / 0.5, 0.0, 1.0)
+    R_est = _yaw_rot(yaw_err)
+    v = np.gradient(p, t, axis=0)
+    p_est = np.concatenate([[p[0]], p[0] + np.cumsum(R_est.apply(v)[1:] * np.diff(t)[:, None], axis=0)])
+    neglected = np.zeros(len(t), bool)
+    neglected[5000:6000] = True                    # 1 s at 30 mm/s
+    e = metrics.segment_errors(t, p_est, R_est, p, R, yaw_est=yaw_err, neglected=neglected)
+    assert e['parts']['yaw_part_m'][1] == pytest.approx(e['parts']['across_m'], rel=0.02), e['parts']
+    assert e['parts']['lost_m'][0] == pytest.approx(0.03, rel=0.01), e['parts']
+
+
+def test_increments_lost_for_want_of_three_stance_feet_are_bridged():
+    """Four legs reported lost for 0.3 s while walking at 30 mm/s: the two that remain cannot make a fit. The
+    increments are bridged by the recent mean velocity instead of being lost (leg-loss courses); off, the estimate
+    stands still over the gap."""
+    from crawler_msgs_py.layout import GaitState, JointSample
+    from crawler_odometry.estimator import LegOdometry
+    from crawler_odometry.synthetic import synth_walk
+    log = synth_walk(duration_s=4.0, vx=0.03, stand_s=0.2)
+    gap = (3.0, 3.3)
+    moved = {}
+    for bridge in (True, False):
+        odo = LegOdometry(params={'stage1': {'bridge_insufficient': bridge}})
+        x = {}
+        for k in range(len(log['t'])):
+            tk = float(log['t'][k])
+            g = GaitState()
+            if gap[0] <= tk < gap[1]:
+                for leg in ('L1', 'L2', 'R1', 'R2'):
+                    g.legs[leg]['phase'] = 2.0
+            odo.set_gait_state(g)
+            e = odo.update(JointSample(tk, log['position'][k].reshape(6, 3), log['velocity'][k].reshape(6, 3),
+                                       log['effort'][k].reshape(6, 3)))
+            x[round(tk, 3)] = e.position[0]
+        moved[bridge] = x[gap[1]] - x[gap[0]]
+    assert moved[True] == pytest.approx(0.03 * 0.3, rel=0.25), f'bridged: {1000 * moved[True]:.1f} mm over the gap'
+    assert abs(moved[False]) < 1e-4, f'not bridged: the estimate should stand still ({1000 * moved[False]:.2f} mm)'
+
+
+def test_the_demo_course_is_a_valid_scenario_with_its_segments():
+    from crawler_bringup import odometry_suite as su
+    from crawler_bringup.scenario_file import check_scenario
+    sc = su.demo_course()
+    check_scenario({k: v for k, v in sc.items() if k != 'course'}, 'demo')
+    assert [s[0] for s in sc['course']['segments']] == ['flat walk', 'turn', 'step', 'leg loss', 'recovery']
+    assert sc['leg_loss'][0] == {'t_s': 20.0, 'lost': ['L1']}, sc['leg_loss']
+    assert sc['terrain']['type'] == 'step' and sc['duration_s'] == 31.0
