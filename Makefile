@@ -38,7 +38,7 @@ leg-loss-study: $(STAMP)
 # Leg odometry course suite: 30 courses (tuning + held-out halves), closed loop + odometry, 2 processes at nice 10;
 # writes docs/odometry_suite.md and docs/img/odometry_suite_*.png (evo figures where the 'eval' extra is installed)
 odometry-suite: $(STAMP)
-	nice -n 10 $(BIN)/python -m crawler_bringup.odometry_suite --jobs 2 --out odometry_suite_output --docs docs
+	nice -n 10 $(BIN)/python -m crawler_bringup.odometry_suite --jobs 2 --demo --out odometry_suite_output --docs docs
 
 sweep: $(STAMP)
 	$(BIN)/crawler-gait-sim sweep --out sweep_output
