@@ -32,7 +32,7 @@ _SECTIONS = {
     'leg_loss': ('loss_k1_mm', 'loss_k2_mm', 'apply_cog_shift', 'cog_shift_lateral_m',
                  'cog_shift_longitudinal_m', 'stiffness_factor', 'disable_reflexes', 'rest_lift_m',
                  'rest_transition_s'),
-    'trajectory': ('step_height_m',),
+    'trajectory': ('step_height_m', 'lift_fraction', 'lower_fraction'),
     'body': ('height_m', 'reach_m', 'adjust_rate_m_s'),
 }
 _FILE_NAME = {'loss_k1_mm': 'k1_mm', 'loss_k2_mm': 'k2_mm'}   # leg_loss.k1_mm in the file
@@ -67,6 +67,8 @@ class CoordinationParams:
     rest_transition_s: float = 0.5
     # trajectory (sec. 4.3)
     step_height_m: float = 0.030
+    lift_fraction: float = 0.0         # share of the swing spent lifting before the foot moves (0: thesis)
+    lower_fraction: float = 0.0        # share of the swing spent lowering after it arrived (0: thesis)
     # body
     height_m: float = 0.085            # body (hip plane) height above the feet; robot.yaml nominal
     reach_m: float = 0.072             # workspace centre: foot reach along -y of B (robot.yaml nominal)
@@ -78,7 +80,8 @@ class CoordinationParams:
                     'stiffness_factor': (0.1, 10.0), 'rest_transition_s': (1e-3, 10.0),
                     'height_m': (1e-3, 1.0), 'reach_m': (1e-3, 1.0), 'adjust_rate_m_s': (1e-4, 1.0),
                     'cog_shift_lateral_m': (0.0, 0.2), 'cog_shift_longitudinal_m': (0.0, 0.2),
-                    'step_height_m': (0.0, 0.2), 'rest_lift_m': (0.0, 0.2), 'k1_mm': (0.0, 100.0),
+                    'step_height_m': (0.0, 0.2), 'lift_fraction': (0.0, 0.45),
+                    'lower_fraction': (0.0, 0.45), 'rest_lift_m': (0.0, 0.2), 'k1_mm': (0.0, 100.0),
                     'k2_mm': (0.0, 100.0), 'k3_mm': (0.0, 100.0), 'rearward_k2_mm': (0.0, 100.0),
                     'loss_k1_mm': (0.0, 100.0), 'loss_k2_mm': (0.0, 100.0)}
     PARAM_CHOICES = {'waves': ('forward', 'rearward')}

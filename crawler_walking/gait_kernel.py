@@ -25,7 +25,7 @@ import numpy as np
 from crawler_description.jit import njit
 from crawler_msgs_py.layout import LEGS, LOST, NEIGHBOUR_PAIRS, STANCE, SWING
 
-from .trajectory import aep_target_at, stance_velocity_at, swing_height_at
+from .trajectory import aep_target_at, stance_velocity_at, swing_height_at, swing_progress_xy_at
 
 NEIGHBOUR_PAIR_INDICES = np.array([(LEGS.index(a), LEGS.index(b)) for a, b in NEIGHBOUR_PAIRS], np.int64)
 
@@ -44,8 +44,8 @@ BODY_COLUMNS = 9
 CENTRAL_STOP, INTERNAL_STOP = range(2)
 # parameter vector
 (P_R_PEP_NOM, P_R_PEP_MAX, P_R_AEP_NOM, P_V_SWING, P_T_M1, P_MIN_SWING_TIME, P_STEP_HEIGHT, P_ADJUST_RATE,
- P_REST_TRANSITION, P_REST_LIFT) = range(10)
-PARAM_COUNT = 10
+ P_REST_TRANSITION, P_REST_LIFT, P_LIFT_FRACTION, P_LOWER_FRACTION) = range(12)
+PARAM_COUNT = 12
 
 
 def param_vector(p) -> np.ndarray:
@@ -55,6 +55,7 @@ def param_vector(p) -> np.ndarray:
     v[P_V_SWING], v[P_T_M1], v[P_MIN_SWING_TIME] = p.v_swing_m_s, p.t_m1_s, p.min_swing_time_s
     v[P_STEP_HEIGHT], v[P_ADJUST_RATE] = p.step_height_m, p.adjust_rate_m_s
     v[P_REST_TRANSITION], v[P_REST_LIFT] = p.rest_transition_s, p.rest_lift_m
+    v[P_LIFT_FRACTION], v[P_LOWER_FRACTION] = p.lift_fraction, p.lower_fraction
     return v
 
 
@@ -84,7 +85,8 @@ def body_pose_step(body, r, dt, prm):
 def swing_step(legs, flags, r, dt, height, prm, contact, require_support, paused, use_contact, use_require):
     """Swings progress at their rate (unless paused, waiting or recovering); at their end they touch down,
     or wait for detected support when it is required (safety value 1, sec. 4.4). Swing feet follow the
-    straight return stroke and the height profile (sec. 4.3); stance feet are at the body height."""
+    straight return stroke (lifted first, lowered last: ``swing_progress_xy_at``) and the height profile
+    (sec. 4.3); stance feet are at the body height."""
     any_ended = False
     for i in range(6):
         flags[r, i, SWING_STARTED] = 0
@@ -120,8 +122,9 @@ def swing_step(legs, flags, r, dt, height, prm, contact, require_support, paused
     for i in range(6):
         if was_swing[i] and flags[r, i, RECOVERING] == 0:
             s = legs[r, i, S]
-            legs[r, i, FX] = legs[r, i, START_X] + s * (legs[r, i, TARGET_X] - legs[r, i, START_X])
-            legs[r, i, FY] = legs[r, i, START_Y] + s * (legs[r, i, TARGET_Y] - legs[r, i, START_Y])
+            sh = swing_progress_xy_at(s, prm[P_LIFT_FRACTION], prm[P_LOWER_FRACTION])
+            legs[r, i, FX] = legs[r, i, START_X] + sh * (legs[r, i, TARGET_X] - legs[r, i, START_X])
+            legs[r, i, FY] = legs[r, i, START_Y] + sh * (legs[r, i, TARGET_Y] - legs[r, i, START_Y])
             if flags[r, i, PHASE] == SWING:
                 legs[r, i, Z] = swing_height_at(s, legs[r, i, Z_LIFTOFF], z_stance, prm[P_STEP_HEIGHT])
         if flags[r, i, PHASE] == STANCE:

@@ -37,13 +37,18 @@ class PostureParams:
     max_angle_deg: float = 10.0         # largest target rotation (leg workspace: front legs shorten, hind extend)
     filter_time_s: float = 0.5          # low-pass of the gravity direction (averages the gait's load shifts)
     min_support_force_n: float = 10.0   # summed support force below which the estimate is not updated
+    # landing hold (independent of ``enabled``)
+    landing_hold_enabled: bool = False
+    landing_press_m: float = 0.01               # a foot that lands high is pressed this far below its landing point
+    landing_release_mps: float = 0.1            # the hold is taken back at this speed once support is lost
 
     @classmethod
     def from_dict(cls, d):
         p = from_section(cls, d, 'posture')
         p.enabled = bool(p.enabled)
+        p.landing_hold_enabled = bool(p.landing_hold_enabled)
         for n in ('dead_band_deg', 'gain_per_s', 'max_rate_dps', 'max_angle_deg', 'filter_time_s',
-                  'min_support_force_n'):
+                  'min_support_force_n', 'landing_press_m', 'landing_release_mps'):
             v = getattr(p, n)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f'posture.{n} = {v!r}: must be finite and >= 0')
@@ -62,6 +67,30 @@ class PostureControl:
     def reset(self):
         self.up = np.array([0.0, 0.0, 1.0])
         self.delta = 0.0
+        self.landing_z = np.zeros(6)
+        self.hold_z = np.zeros(6)
+        self.prev_support = np.zeros(6, bool)
+
+    def _landing_hold(self, offset, feet_body, contact_state, dt):
+        """Landing hold: a foot that finds support above the stance plane (on a step face or its top) keeps its
+        target ``landing_press_m`` below the point where it landed instead of being driven down to the stance
+        plane; the compliant leg would otherwise press it into the ground with a force along the body's -z,
+        which on a pitched body and a slanted face points outside the friction cone. The stretch reflex is the
+        mirror (support missing: extend); on the flat a foot lands within the press depth, so nothing changes."""
+        p = self.p
+        sup = np.asarray(contact_state.support, bool)
+        z = feet_body[:, 2] + offset[:, 2]
+        landed = sup & ~self.prev_support
+        self.landing_z[landed] = z[landed]
+        self.prev_support = sup.copy()
+        keep = np.maximum(0.0, self.landing_z - p.landing_press_m - z)
+        step = p.landing_release_mps * dt
+        self.hold_z = np.where(sup, keep, np.maximum(0.0, self.hold_z - step))
+        if not self.hold_z.any():
+            return offset
+        out = offset.copy()
+        out[:, 2] += self.hold_z
+        return out
 
     @property
     def pitch_deg(self) -> float:
@@ -73,6 +102,8 @@ class PostureControl:
 
     def offsets(self, offset: np.ndarray, feet_body: np.ndarray, contact_state, dt: float) -> np.ndarray:
         p = self.p
+        if p.landing_hold_enabled:
+            offset = self._landing_hold(offset, feet_body, contact_state, dt)
         if not p.enabled:
             return offset
         sup = contact_state.support

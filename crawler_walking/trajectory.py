@@ -5,8 +5,16 @@ Swing (return stroke): the projection of the foot onto the common plane moves al
 position at lift-off (on or beyond the PEP circle) to a target on the AEP circle at the constant v_swing. The
 target is fixed at lift-off: the intersection of the AEP circle with the ray from its centre opposite to the
 stance velocity a foot at the centre would have (i.e. along the walking direction at that leg).
-Height: two second-order polynomials in the horizontal progress s (0..1), lift-off height -> apex at s = 0.5
+Height: two second-order polynomials in the swing progress s (0..1), lift-off height -> apex at s = 0.5
 with zero slope -> touch-down height; apex = the higher end + step height.
+Lift first, lower last (beyond the thesis, which moves the foot along the line from s = 0): the horizontal
+progress stays 0 for the first ``lift_fraction`` of the swing and is 1 for the last ``lower_fraction``, linear in
+s between, so the foot leaves the ground before it moves forward and comes down vertically. Why: a compliant
+stance leg carries its load with the foot target sagged below the ground by several mm, so the foot stays on the
+ground until the target has risen that far; moving it forward meanwhile drags the loaded foot (measured on the
+flat: 300-440 mm/s for the first 60 ms of each swing), and a foot that meets the ground before its swing ends
+skids in at the swing speed (docs/fidelity.md). The swing duration is unchanged (the gait timing, mechanisms and
+envelopes do not see it); the horizontal speed between is v_swing / (1 - lift - lower).
 
 The per-leg functions (``*_at``) are the one implementation, compiled with numba and called by the gait kernel
 (``gait_kernel.py``); the array functions below apply them elementwise for plots, tests and tools.
@@ -44,6 +52,17 @@ def swing_height_at(s, z0, z1, step_height):
     u = 2.0 * sc - 1.0
     z_end = z0 if sc <= 0.5 else z1
     return z_end + (top - z_end) * (1.0 - u * u)
+
+
+@njit
+def swing_progress_xy_at(s, lift_fraction, lower_fraction):
+    """Horizontal progress (0..1) of the return stroke at swing progress s: 0 while the foot lifts, 1 while it
+    lowers, linear between."""
+    span = 1.0 - lift_fraction - lower_fraction
+    if span <= 1e-9:
+        return 0.0 if s < 0.5 else 1.0
+    u = (s - lift_fraction) / span
+    return 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
 
 
 @njit

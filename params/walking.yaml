@@ -37,6 +37,10 @@ walking_layer:
     # Leg reference trajectories (sec. 4.3): swing height from two second-order polynomials.
     trajectory:
       step_height_m: 0.030
+      # Beyond the thesis: the foot lifts before it moves forward and lowers vertically (same swing duration),
+      # so a loaded foot is not dragged at lift-off nor skids in at touch-down (docs/fidelity.md).
+      lift_fraction: 0.12           # share of the swing spent lifting before the horizontal stroke starts
+      lower_fraction: 0.12          # share of the swing spent lowering after the horizontal stroke ended
     # Body posture relative to the feet.
     body:
       height_m: 0.085               # hip plane above the feet (robot.yaml nominal_body_height_m)
@@ -107,6 +111,11 @@ walking_layer:
       max_angle_deg: 10.0
       filter_time_s: 0.5            # low-pass of the gravity direction
       min_support_force_n: 10.0
+      # Landing hold (beyond the thesis, independent of enabled): a foot finding support above the stance plane
+      # is held landing_press_m below its landing point instead of being pressed down to the stance plane
+      landing_hold_enabled: false
+      landing_press_m: 0.01
+      landing_release_mps: 0.1
     # Safety value (sec. 4.4); the leg-loss responses are in section leg_loss
     safety:
       safety_value: true            # start value; 1 = careful mode (a leg needs support to enter stance)

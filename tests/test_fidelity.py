@@ -185,3 +185,69 @@ def test_step_up_8cm_on_the_thesis_contact_model_climbs_only_with_reflexes(tmp_p
         assert s['distance_m'] > 0.42, f'with reflexes the climb must go on: {s["distance_m"]:.3f} m in 20 s'
     else:
         assert s['distance_m'] < 0.2, f'without reflexes the robot stays at the step: {s["distance_m"]:.3f} m'
+
+
+def test_swing_lifts_before_it_moves_and_lowers_vertically():
+    """The return stroke with lift_fraction / lower_fraction (walking.yaml trajectory): the foot target stays over
+    the lift-off point while it rises, then runs straight to the AEP target and comes down vertically; the swing
+    duration (gait timing) is the same as without."""
+    from crawler_description import default_model
+    from crawler_walking.coordination import Coordinator, CoordinationParams
+
+    def first_swing(params):
+        c = Coordinator(default_model(), params)
+        c.set_command(0.04, 0.0, 0.0)
+        for _ in range(20000):
+            out = c.step(0.001)
+            if out.swing_started.any():
+                break
+        k = int(np.flatnonzero(out.swing_started)[0])
+        track = [out.foot_targets_body[k].copy()]
+        while True:
+            out = c.step(0.001)
+            if c.phase[k] != 1:
+                return np.array(track)        # up to the last swing step
+            track.append(out.foot_targets_body[k].copy())
+
+    thesis = first_swing(CoordinationParams())
+    lifted = first_swing(CoordinationParams(lift_fraction=0.15, lower_fraction=0.1))
+    assert len(lifted) == len(thesis), 'the swing duration must not change'
+    n = len(lifted)
+    horizontal = np.linalg.norm(lifted[:, :2] - lifted[0, :2], axis=1)
+    rise = lifted[:, 2] - lifted[0, 2]
+    lift_end = int(0.15 * n) - 2
+    assert horizontal[:lift_end].max() < 1e-9 and rise[lift_end] > 0.01, \
+        f'foot must rise (by {rise[lift_end] * 1e3:.1f} mm) over its lift-off point first'
+    assert np.linalg.norm(lifted[int(0.9 * n) + 2:, :2] - lifted[-1, :2], axis=1).max() < 1e-9, \
+        'the last tenth of the swing comes down vertically'
+    np.testing.assert_allclose(lifted[-1], thesis[-1], atol=1e-9, err_msg='same touch-down point')
+    assert np.ptp(thesis[1:lift_end, 0]) > 1e-3, 'the thesis profile moves from the start (the contrast)'
+
+
+def test_landing_hold_keeps_a_high_foothold_and_leaves_the_flat_alone():
+    """posture.landing_hold_enabled: a foot finding support 30 mm above the stance plane (a step face) is held
+    landing_press_m below that point while the gait drives its target down to the stance plane; a foot landing
+    within the press depth (the flat) is not changed; once support is lost the hold is released."""
+    from crawler_walking.posture import PostureControl, PostureParams
+
+    class Contact:
+        support = np.zeros(6, bool)
+        force = np.zeros((6, 3))
+
+    pc = PostureControl(PostureParams(landing_hold_enabled=True, landing_press_m=0.01))
+    feet = np.tile([0.1, 0.15, -0.085], (6, 1))
+    zero = np.zeros((6, 3))
+    c = Contact()
+    feet[0, 2] = -0.055          # L1 lands on the face, 30 mm above the stance plane
+    feet[1, 2] = -0.080          # L2 lands on the flat, 5 mm above it (compliance)
+    c.support = np.array([True, True, False, False, False, False])
+    pc.offsets(zero, feet, c, 0.001)
+    feet[:2, 2] = -0.085         # the swings end on the stance plane
+    off = pc.offsets(zero, feet, c, 0.001)
+    assert off[0, 2] == pytest.approx(0.02), f'held 10 mm below the landing point: {off[0, 2] * 1e3:.1f} mm'
+    assert off[1, 2] == 0.0 and not off[2:].any(), 'a foot landing within the press depth keeps its target'
+    c.support = np.zeros(6, bool)
+    for _ in range(300):
+        off = pc.offsets(zero, feet, c, 0.001)
+    assert not off.any(), 'released after support is lost'
+    assert PostureControl(PostureParams()).offsets(zero, feet, c, 0.001) is zero, 'disabled: no change'
