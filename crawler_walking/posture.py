@@ -15,10 +15,14 @@ body origin (the stance feet stay put in the world, so the body turns the other 
 
     d(delta)/dt = clip(gain * e, -rate, rate),  e = pitch - clip(pitch, -dead_band, dead_band),  |delta| <= max
 
-Parameters: section ``posture`` of params/walking.yaml, ``enabled`` false by default. Measured on step_up_8cm
-(full contact model, 40 s, ``--set walking.posture.enabled=true``): the body pitch stays below 9.6 deg (16-19 deg
-without), but the climb still stalls at 0.31 m (0.30 m without), so levelling alone is not what the climb lacks
+Parameters: section ``posture`` of params/walking.yaml. Measured on step_up_8cm (full contact model, 40 s):
+levelling alone keeps the pitch below 9.6 deg (16-19 deg without) but the climb stalls at 0.31 m; with the landing
+hold and step mode below (and the swing's lift-first profile, trajectory.py) the step is crossed, 1.38 m in 40 s
 (docs/fidelity.md).
+
+Landing hold and step mode (``_landing_hold``, independent of ``enabled``): a foot landing above the stance plane is
+held near its landing point rather than pressed down to the plane, and after a landing on a step the swings lift
+higher for a while.
 """
 import math
 from dataclasses import dataclass
@@ -41,6 +45,9 @@ class PostureParams:
     landing_hold_enabled: bool = False
     landing_press_m: float = 0.01               # a foot that lands high is pressed this far below its landing point
     landing_release_mps: float = 0.1            # the hold is taken back at this speed once support is lost
+    step_mode_rise_m: float = 0.025             # a landing this far above the stance plane starts the step mode
+    step_mode_time_s: float = 3.0               # a high landing keeps the step mode on this long
+    step_height_gain: float = 1.5               # swing elevation above the stance plane x this in step mode
 
     @classmethod
     def from_dict(cls, d):
@@ -48,7 +55,8 @@ class PostureParams:
         p.enabled = bool(p.enabled)
         p.landing_hold_enabled = bool(p.landing_hold_enabled)
         for n in ('dead_band_deg', 'gain_per_s', 'max_rate_dps', 'max_angle_deg', 'filter_time_s',
-                  'min_support_force_n', 'landing_press_m', 'landing_release_mps'):
+                  'min_support_force_n', 'landing_press_m', 'landing_release_mps', 'step_mode_rise_m', 'step_mode_time_s',
+                  'step_height_gain'):
             v = getattr(p, n)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f'posture.{n} = {v!r}: must be finite and >= 0')
@@ -70,26 +78,38 @@ class PostureControl:
         self.landing_z = np.zeros(6)
         self.hold_z = np.zeros(6)
         self.prev_support = np.zeros(6, bool)
+        self.step_mode_s = 0.0
 
     def _landing_hold(self, offset, feet_body, contact_state, dt):
         """Landing hold: a foot that finds support above the stance plane (on a step face or its top) keeps its
         target ``landing_press_m`` below the point where it landed instead of being driven down to the stance
         plane; the compliant leg would otherwise press it into the ground with a force along the body's -z,
         which on a pitched body and a slanted face points outside the friction cone. The stretch reflex is the
-        mirror (support missing: extend); on the flat a foot lands within the press depth, so nothing changes."""
+        mirror (support missing: extend); on the flat a foot lands within the press depth, so nothing changes.
+
+        Step mode: for ``step_mode_time_s`` after a high landing (more than ``step_mode_rise_m`` above the
+        stance plane: a step, not the compliance of the flat) every swing's elevation above the stance plane is scaled by ``step_height_gain``, so that the
+        feet clear the upper edge of the face they stand on (30 -> 45 mm step height)."""
         p = self.p
         sup = np.asarray(contact_state.support, bool)
         z = feet_body[:, 2] + offset[:, 2]
+        plane = float(feet_body[:, 2].min())          # the stance plane (stance targets sit on it)
+        lift = (p.step_height_gain - 1.0) * (feet_body[:, 2] - plane) if self.step_mode_s > 0.0 else 0.0
+        z = z + lift                                  # where the foot is sent before the hold
         landed = sup & ~self.prev_support
         self.landing_z[landed] = z[landed]
         self.prev_support = sup.copy()
+        if (landed & (z - plane > p.step_mode_rise_m)).any():
+            self.step_mode_s = p.step_mode_time_s
+        else:
+            self.step_mode_s = max(0.0, self.step_mode_s - dt)
         keep = np.maximum(0.0, self.landing_z - p.landing_press_m - z)
         step = p.landing_release_mps * dt
         self.hold_z = np.where(sup, keep, np.maximum(0.0, self.hold_z - step))
-        if not self.hold_z.any():
+        if not self.hold_z.any() and self.step_mode_s == 0.0:
             return offset
         out = offset.copy()
-        out[:, 2] += self.hold_z
+        out[:, 2] += self.hold_z + lift
         return out
 
     @property

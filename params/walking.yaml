@@ -104,7 +104,7 @@ walking_layer:
     # Body posture from the torque-based gravity vector (beyond the thesis, crawler_walking.posture): rotate the
     # foot targets about the body y axis so that the body pitch returns into the dead band
     posture:
-      enabled: false                # off: on step_up_8cm it levels the body (9.6 vs 16-19 deg) but the climb still stalls
+      enabled: true                 # with the landing hold, step_up_8cm is crossed (docs/fidelity.md)
       dead_band_deg: 4.0
       gain_per_s: 1.0               # rad/s of target rotation per rad of pitch error
       max_rate_dps: 4.0
@@ -113,9 +113,12 @@ walking_layer:
       min_support_force_n: 10.0
       # Landing hold (beyond the thesis, independent of enabled): a foot finding support above the stance plane
       # is held landing_press_m below its landing point instead of being pressed down to the stance plane
-      landing_hold_enabled: false
+      landing_hold_enabled: true
       landing_press_m: 0.01
       landing_release_mps: 0.1
+      step_mode_rise_m: 0.025       # step mode: after a landing this far above the stance plane, swings ...
+      step_mode_time_s: 3.0         # ... this long ...
+      step_height_gain: 1.5         # ... with their elevation above the stance plane x this
     # Safety value (sec. 4.4); the leg-loss responses are in section leg_loss
     safety:
       safety_value: true            # start value; 1 = careful mode (a leg needs support to enter stance)

@@ -246,8 +246,19 @@ def test_landing_hold_keeps_a_high_foothold_and_leaves_the_flat_alone():
     off = pc.offsets(zero, feet, c, 0.001)
     assert off[0, 2] == pytest.approx(0.02), f'held 10 mm below the landing point: {off[0, 2] * 1e3:.1f} mm'
     assert off[1, 2] == 0.0 and not off[2:].any(), 'a foot landing within the press depth keeps its target'
+    feet[3, 2] = -0.065          # R1 swings 20 mm above the stance plane: step mode lifts it 1.5x as high
+    off = pc.offsets(zero, feet, c, 0.001)
+    assert off[3, 2] == pytest.approx(0.01), f'step mode: swing elevation x 1.5, got {off[3, 2] * 1e3:.1f} mm'
+    feet[3, 2] = -0.085
     c.support = np.zeros(6, bool)
     for _ in range(300):
         off = pc.offsets(zero, feet, c, 0.001)
     assert not off.any(), 'released after support is lost'
     assert PostureControl(PostureParams()).offsets(zero, feet, c, 0.001) is zero, 'disabled: no change'
+    flat = PostureControl(PostureParams(landing_hold_enabled=True))
+    feet = np.tile([0.1, 0.15, -0.085], (6, 1))
+    feet[0, 2] = -0.080
+    c.support = np.array([True, False, False, False, False, False])
+    flat.offsets(zero, feet, c, 0.001)
+    feet[1, 2] = -0.065
+    assert not flat.offsets(zero, feet, c, 0.001).any(), 'a landing 5 mm high starts no step mode'
