@@ -393,7 +393,9 @@ class WalkingController:
             self.set_command(*self._requested)
 
     def _apply_reflex_enable(self):
-        self.reflexes.set_enabled(*self.leg_loss.reflexes_enabled(self.reflexes_configured))
+        stretch, search, elevator = self.leg_loss.reflexes_enabled(self.reflexes_configured)
+        self.reflexes.set_enabled(stretch, search, elevator)
+        self.posture.set_reflexes_enabled(stretch, elevator)
 
     def _clear_higher_level(self, why):
         self.reflexes.clear_higher_level()

@@ -70,7 +70,14 @@ class PostureControl:
 
     def __init__(self, params: PostureParams):
         self.p = params
+        self.hold_allowed = self.step_mode_allowed = True
         self.reset()
+
+    def set_reflexes_enabled(self, stretch: bool, elevator: bool):
+        """The landing hold belongs with the stretch reflex (its mirror), the step mode with the elevator reflex
+        (a higher swing over an edge): each acts only while that reflex is enabled, so that "reflexes off" keeps
+        the thesis' contrast (Fig. 4.16-4.19)."""
+        self.hold_allowed, self.step_mode_allowed = bool(stretch), bool(elevator)
 
     def reset(self):
         self.up = np.array([0.0, 0.0, 1.0])
@@ -99,13 +106,14 @@ class PostureControl:
         landed = sup & ~self.prev_support
         self.landing_z[landed] = z[landed]
         self.prev_support = sup.copy()
-        if (landed & (z - plane > p.step_mode_rise_m)).any():
+        if self.step_mode_allowed and (landed & (z - plane > p.step_mode_rise_m)).any():
             self.step_mode_s = p.step_mode_time_s
         else:
             self.step_mode_s = max(0.0, self.step_mode_s - dt)
         keep = np.maximum(0.0, self.landing_z - p.landing_press_m - z)
         step = p.landing_release_mps * dt
-        self.hold_z = np.where(sup, keep, np.maximum(0.0, self.hold_z - step))
+        held = sup & self.hold_allowed
+        self.hold_z = np.where(held, keep, np.maximum(0.0, self.hold_z - step))
         if not self.hold_z.any() and self.step_mode_s == 0.0:
             return offset
         out = offset.copy()

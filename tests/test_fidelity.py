@@ -262,3 +262,14 @@ def test_landing_hold_keeps_a_high_foothold_and_leaves_the_flat_alone():
     flat.offsets(zero, feet, c, 0.001)
     feet[1, 2] = -0.065
     assert not flat.offsets(zero, feet, c, 0.001).any(), 'a landing 5 mm high starts no step mode'
+
+
+@pytest.mark.slow
+def test_step_up_8cm_crossed_on_the_full_contact_model(tmp_path):
+    """Fig. 4.16-4.19 on the default emulator with the behaviour beyond the thesis (posture section: landing hold,
+    step mode, body levelling; the lift-first swing): crossed at about 20 s (24 s here; the full 40 s run ends at
+    x 1.38 m). With the thesis' walking layer alone it stalls at 0.31 m."""
+    s = run_scenario(load_scenario('step_up_8cm'), tmp_path, overrides={'duration_s': 24.0}, progress=False,
+                     plots=False, save_log=False, odometry=False)
+    assert not s['fell']
+    assert s['crossed'], f'the whole robot must be on the upper plane: x {s["final_pose"]["x"]:.3f} m'

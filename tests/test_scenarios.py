@@ -59,21 +59,22 @@ def test_step_down_8cm_crossed_only_with_reflexes(tmp_path, reflexes):
 @pytest.mark.parametrize('reflexes', [True, False])
 def test_step_up_8cm_reflexes_get_the_front_legs_onto_the_upper_plane(tmp_path, reflexes):
     """Thesis Fig. 4.16-4.19 (slanted 8 cm step up, safety value 0, 40 mm/s), first 14 s: with the reflexes the
-    front legs climb the face and stand on the upper plane, the body climbs and tilts upwards; without them the
-    robot stays at the foot of the face. (The complete crossing is not reached yet: the middle legs slide back down
-    the face under the upward-tilted body; see the scenario table.)"""
+    front legs climb the face and stand on the upper plane and the body climbs past where the thesis' walking layer
+    alone stalls (0.31 m), levelled (posture); without them the robot stays at the foot of the face. (The crossing
+    itself, at about 20 s: tests/test_fidelity.py.)"""
     s = run_scenario(load_scenario('step_up_8cm'), tmp_path, overrides={'duration_s': 14.0, 'reflexes': reflexes},
                      progress=False, plots=False, save_log=False, odometry=False)
     x, z = s['final_pose']['x'], s['final_pose']['z']
     assert not s['fell'] and not s['crossed']
     if reflexes:
-        assert x > 0.22 and z > 0.110, \
-            f'with reflexes the front of the robot must get up the face: x {x:.3f} m, body z {z:.3f} m'
-        assert s['final_pose']['pitch'] < -5.0, \
-            f'the body tilts upwards (thesis: negative pitch): {s["final_pose"]["pitch"]:.1f} deg'
+        assert x > 0.33 and z > 0.120, \
+            f'with reflexes the robot must get up the face beyond the 0.31 m stall: x {x:.3f} m, body z {z:.3f} m'
+        assert s['max_abs_pitch_deg'] < 15.0, \
+            f'the body is levelled on the face (16-19 deg without): {s["max_abs_pitch_deg"]:.1f} deg'
         assert s['reflex_activations']['stretch'] > 0
     else:
-        assert x < 0.19 and z < 0.107, f'without reflexes the robot stays at the face: x {x:.3f} m, z {z:.3f} m'
+        # z: the levelled body stands up to ~2 mm higher at the foot of the face than the pitched one did
+        assert x < 0.19 and z < 0.112, f'without reflexes the robot stays at the face: x {x:.3f} m, z {z:.3f} m'
         assert s['reflex_activations'] == {'stretch': 0, 'search': 0, 'elevator': 0}
 
 
