@@ -136,27 +136,40 @@ class ContactDetector:
         self.reset()
 
     def reset(self):
-        self._filtered = np.zeros((6, 3))
-        self._first = True
-        self._prev_support = np.zeros(6, bool)
+        # state and results in few arrays (each array a compiled call takes costs its unboxing): rows (6, 3)
+        # filtered torques, foot forces; flags (6,) previous support, armed; results (6,) support, collision,
+        # high load
+        self._rows = np.zeros((2, 6, 3))
+        self._flags = np.zeros((2, 6), bool)
+        self._results = np.zeros((3, 6), bool)
+        self._first = np.ones(1, bool)
         self._prev_phase = np.full(6, STANCE, np.int64)
         self._quiet_t = np.zeros(6)
-        self._armed = np.zeros(6, bool)
-        self.support = np.zeros(6, bool)
-        self.state = ContactState(np.zeros(6, bool), np.zeros(6, bool), np.zeros(6, bool), np.zeros((6, 3)))
+        self._filtered, self.force = self._rows
+        self._prev_support, self._armed = self._flags
+        # results of the last step, written in place by the kernel
+        self.support, self.collision, self.high_load = self._results
+
+    def kernel_arrays(self) -> tuple:
+        """(thresholds, joint_thresholds, rows (filtered, force), first (1,), flags (prev_support, armed),
+        prev_phase, quiet_t, results (support, collision, high_load)): this detector's state for ``contact_step``
+        (``first[0]`` as the scalar), for a caller that runs the kernel inside its own."""
+        return (self._thresholds, self._joint_thresholds, self._rows, self._first, self._flags, self._prev_phase,
+                self._quiet_t, self._results)
+
+    @property
+    def state(self) -> ContactState:
+        """The results of the last step (copies)."""
+        return ContactState(self.support.copy(), self.collision.copy(), self.high_load.copy(), self.force.copy())
 
     def update(self, q: np.ndarray, tau: np.ndarray, phase: np.ndarray, dt_s: float) -> ContactState:
         """q, tau (6, 3) measured; phase (6,) 0 stance / 1 swing / 2 lost (the walking layer's own state)."""
         g = self.model.geometry
-        support, collision, high = np.empty(6, bool), np.empty(6, bool), np.empty(6, bool)
-        force = np.empty((6, 3))
         contact_step(g.frame0_to_body, g.hips, g.lengths, np.asarray(q, float), np.asarray(tau, float),
                      np.asarray(phase, np.int64), float(dt_s), self._thresholds, self._joint_thresholds,
-                     self._filtered, self._first, self._prev_support, self._prev_phase, self._quiet_t, self._armed,
-                     support, collision, high, force)
-        self._first = False
-        self.support = support
-        self.state = ContactState(support, collision, high, force)
+                     self._filtered, bool(self._first[0]), self._prev_support, self._prev_phase, self._quiet_t,
+                     self._armed, self.support, self.collision, self.high_load, self.force)
+        self._first[0] = False
         return self.state
 
     @property

@@ -73,6 +73,11 @@ class PostureControl:
         self.hold_allowed = self.step_mode_allowed = True
         self.reset()
 
+    @property
+    def active(self) -> bool:
+        """Whether ``offsets`` can change anything (levelling, or the landing hold / step mode, enabled)."""
+        return bool(self.p.enabled or self.p.landing_hold_enabled)
+
     def set_reflexes_enabled(self, stretch: bool, elevator: bool):
         """The landing hold belongs with the stretch reflex (its mirror), the step mode with the elevator reflex
         (a higher swing over an edge): each acts only while that reflex is enabled, so that "reflexes off" keeps
