@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 FIXTURE = Path(__file__).resolve().parent / 'data' / 'walking_reference.npz'
-N_STEPS = 3000
+N_STEPS = 3500
 DECIMATE = 5
 
 
@@ -37,9 +37,10 @@ def timeline():
     tl.append((2300, 'safety', False))
     cmd(2000, 2700, (0.04, 0.0, 0.1))
     tl.append((2700, 'safety', True))
-    cmd(2700, 2900, (0.04, 0.02, 0.0))
+    # long enough that every leg swings (the elevator at 1.07 s holds the gait for a while)
+    cmd(2700, 3400, (0.04, 0.02, 0.0))
     # the last 100 ms without a new command and a stop: the legs finish their swings
-    tl.append((2900, 'cmd', (0.0, 0.0, 0.0)))
+    tl.append((3400, 'cmd', (0.0, 0.0, 0.0)))
     tl.sort(key=lambda e: e[0])
     return tl
 
