@@ -13,9 +13,9 @@ measurement is skipped while a reflex leg carries load. The estimator selects it
 ``rough`` set while reflexes fire often or its stance feet do not lie in one plane (gravel, steps), the level set
 otherwise ("initiated automatically by stronger reflex activations and height differences within the legs").
 """
+import bisect
 from collections import deque
 import math
-from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
@@ -40,32 +40,77 @@ _PHASE, _SEARCH, _ELEVATOR = (GAIT_LEG_FIELDS.index(f) for f in ('phase', 'searc
 _REFLEX_FIELDS = tuple(GAIT_LEG_FIELDS.index(f) for f in ('stretch', 'search', 'elevator'))
 
 
-@dataclass
+# The arrays of an estimate: (name, start in the buffer of stage3.estimate_fill, shape).
+_ESTIMATE_ARRAYS = (
+    ('position', 0, (3,)),                   # fused, odom frame
+    ('quaternion_xyzw', 3, (4,)),            # fused
+    ('rpy', 7, (3,)),                        # roll, pitch, yaw [rad] (R = Rz Ry Rx)
+    ('stage1_position', 10, (3,)),           # joint-angles-only estimate (stage 1 alone)
+    ('stage1_quaternion_xyzw', 13, (4,)),
+    ('stage1_rpy', 17, (3,)),
+    ('linear_velocity_body', 20, (3,)),      # base_link, low-passed
+    ('angular_velocity_body', 23, (3,)),
+    ('tilt_measured', 26, (2,)),             # stage 2 (pitch, roll), NaN without a measurement
+    ('pose_covariance', ESTIMATE_MATRICES, (6, 6)),        # x y z, rot x y z (ROS order)
+    ('stage1_pose_covariance', ESTIMATE_MATRICES + 36, (6, 6)),
+    ('twist_covariance', ESTIMATE_MATRICES + 72, (6, 6)),
+)
+
+
 class OdometryEstimate:
-    stamp_s: float
-    position: np.ndarray                     # (3,) fused, odom frame
-    quaternion_xyzw: np.ndarray              # (4,) fused
-    rpy: np.ndarray                          # (3,) roll, pitch, yaw [rad] (R = Rz Ry Rx)
-    stage1_position: np.ndarray              # (3,) joint-angles-only estimate (stage 1 alone)
-    stage1_quaternion_xyzw: np.ndarray       # (4,)
-    linear_velocity_body: np.ndarray         # (3,) base_link, low-passed
-    angular_velocity_body: np.ndarray        # (3,)
-    pose_covariance: np.ndarray              # (6, 6) x y z, rot x y z (ROS order)
-    twist_covariance: np.ndarray             # (6, 6)
-    contact: np.ndarray                      # (6,) bool, LEGS order
-    n_contact: int
-    valid: bool
-    discarded_increments: int                # total since the start (or reset)
-    dropped_leg: Optional[str]               # leg dropped by the slip handling in this step
-    reinitialised: bool                      # this sample re-initialised the estimator (clock jump back)
-    stage1_rpy: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    stage1_pose_covariance: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
-    tilt_measured: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))   # stage 2 (pitch, roll)
-    stage1_status: str = STATUS_INIT
-    fit_rms_m: float = 0.0
-    discards_in_window: int = 0
-    status: str = 'initialising'             # 'ok' | 'initialising' | 'invalid: ...'
-    mode: str = 'level'                      # the parameter set in use: 'level' | 'rough'
+    """One update's result. The arrays (``_ESTIMATE_ARRAYS``: position, quaternion_xyzw, rpy, the stage-1 pose,
+    the twist, tilt_measured, the three 6x6 covariances) are views of the estimate's own buffer, made when read
+    (at 1 kHz most estimates are never read field by field); the stage-1 fields come from that step's result.
+    Scalars: stamp_s, valid, discarded_increments (total since the start or reset), reinitialised (this sample
+    re-initialised the estimator: clock jump back), discards_in_window, status ('ok' | 'initialising' |
+    'invalid: ...'), mode (the parameter set in use: 'level' | 'rough'); contact (6,) bool in LEGS order,
+    n_contact; stage1_status, fit_rms_m, dropped_leg (leg dropped by the slip handling in this step or None)."""
+
+    __slots__ = ('stamp_s', 'valid', 'discarded_increments', 'reinitialised', 'discards_in_window', 'status',
+                 'mode', '_buf', '_s1', '_contact_in', '_contact')
+
+    def __init__(self, stamp_s, buf, contact, s1, valid, discarded_increments, reinitialised, discards_in_window,
+                 status, mode):
+        self.stamp_s, self._buf, self._contact_in, self._contact, self._s1 = stamp_s, buf, contact, None, s1
+        self.valid, self.discarded_increments, self.reinitialised = valid, discarded_increments, reinitialised
+        self.discards_in_window, self.status, self.mode = discards_in_window, status, mode
+
+    @property
+    def contact(self) -> np.ndarray:
+        if self._contact is None:
+            self._contact = np.array(self._contact_in, bool)
+        return self._contact
+
+    @property
+    def n_contact(self) -> int:
+        return int(np.count_nonzero(self.contact))
+
+    @property
+    def stage1_status(self) -> str:
+        return self._s1.status if self._s1 is not None else STATUS_INIT
+
+    @property
+    def fit_rms_m(self) -> float:
+        return self._s1.rms_m if self._s1 is not None else 0.0
+
+    @property
+    def dropped_leg(self) -> Optional[str]:
+        return LEGS[self._s1.dropped_leg] if self._s1 is not None and self._s1.dropped_leg is not None else None
+
+    def __repr__(self):
+        return (f'OdometryEstimate(stamp_s={self.stamp_s}, position={self.position}, rpy={self.rpy}, '
+                f'status={self.status!r}, mode={self.mode!r}, n_contact={self.n_contact})')
+
+
+def _array_field(start, shape):
+    stop = start + int(np.prod(shape))
+    if len(shape) == 1:
+        return property(lambda self: self._buf[start:stop])
+    return property(lambda self: self._buf[start:stop].reshape(shape))
+
+
+for _name, _start, _shape in _ESTIMATE_ARRAYS:
+    setattr(OdometryEstimate, _name, _array_field(_start, _shape))
 
 
 class LegOdometry:
@@ -204,6 +249,7 @@ class LegOdometry:
         self._reflex_prev = None
         self._reflex_times = deque()
         self._heights = deque()
+        self._heights_sorted = []
         self._last_rough_trigger = -math.inf
         self._ground_normal = None
         self.mode_switches = 0
@@ -218,6 +264,7 @@ class LegOdometry:
             if plane is not None:
                 dev, normal = plane
                 self._heights.append((t, dev))
+                bisect.insort(self._heights_sorted, dev)
                 if self.normal_from_feet and dev <= max(self.rough_dev, 0.002):
                     # the ground's normal (base_link) where the stance feet lie in one plane, low-passed
                     up = self.R[2]
@@ -228,13 +275,15 @@ class LegOdometry:
                     self._ground_normal = g / np.linalg.norm(g)
         w0 = t - self.rough_window
         while self._heights and self._heights[0][0] < w0:
-            self._heights.popleft()
+            gone = self._heights.popleft()[1]
+            del self._heights_sorted[bisect.bisect_left(self._heights_sorted, gone)]
         while self._reflex_times and self._reflex_times[0][0] < w0:
             self._reflex_times.popleft()
         trig = False
         if self.rough_dev > 0.0 and self._heights:
             # the median over the window: one foot touching a stone edge for a moment is not rough ground
-            devs = sorted(d for _, d in self._heights)
+            # (the window's values kept sorted as they come and go: finite floats, so the same median as sorting)
+            devs = self._heights_sorted
             trig = devs[len(devs) // 2] > self.rough_dev
         if not trig and self.rough_rate > 0.0 and self._reflex_times:
             trig = sum(n for _, n in self._reflex_times) / self.rough_window > self.rough_rate
@@ -370,13 +419,12 @@ class LegOdometry:
         return np.array(shift) if shift is not None else np.zeros((6, 3))   # radius 0: point feet
 
     def _estimate(self, t, s1, contact, reinit, meas=None, buf=None) -> OdometryEstimate:
-        # Every array of the estimate is a view into one buffer (ESTIMATE_SIZE,) that one compiled call fills
-        # (stage3.estimate_fill, layout beside it; in the update, fuse_increment has done it).
+        # Every array of the estimate is a view into its own buffer (ESTIMATE_SIZE,) that one compiled call fills
+        # (stage3.estimate_fill, layout beside it; in the update, fuse_increment has done it), made when read.
         if buf is None:
             buf = np.empty(ESTIMATE_SIZE)
             estimate_fill(self._state, self.filter.P, meas is not None, meas[0] if meas is not None else 0.0,
                           meas[1] if meas is not None else 0.0, buf)
-        cov = buf[ESTIMATE_MATRICES:].reshape(3, 6, 6)
         now = t if math.isfinite(t) else (self.last_stamp or 0.0)
         in_window = self.stage1.discards_in_window(now)
         too_many = in_window > self.stage1.invalid_after_discards
@@ -387,19 +435,9 @@ class LegOdometry:
             status = 'initialising'
         else:
             status = 'ok'
-        contact = np.array(contact, bool)
-        est = OdometryEstimate(
-            stamp_s=t, position=buf[0:3], quaternion_xyzw=buf[3:7], rpy=buf[7:10], stage1_position=buf[10:13],
-            stage1_quaternion_xyzw=buf[13:17], stage1_rpy=buf[17:20], linear_velocity_body=buf[20:23],
-            angular_velocity_body=buf[23:26], tilt_measured=buf[26:28], pose_covariance=cov[0],
-            stage1_pose_covariance=cov[1], twist_covariance=cov[2],
-            contact=contact, n_contact=int(np.count_nonzero(contact)),
-            valid=(status == 'ok'), discarded_increments=int(self.stage1.discarded_total),
-            dropped_leg=(LEGS[s1.dropped_leg] if s1 is not None and s1.dropped_leg is not None else None),
-            reinitialised=bool(reinit),
-            stage1_status=(s1.status if s1 is not None else STATUS_INIT),
-            fit_rms_m=(s1.rms_m if s1 is not None else 0.0), discards_in_window=in_window, status=status,
-            mode=self.mode)
+        # ``contact`` is this update's own list (or array), never changed afterwards
+        est = OdometryEstimate(t, buf, contact, s1, status == 'ok', self.stage1.discarded_total, reinit, in_window,
+                               status, self.mode)
         self.last = est
         return est
 
