@@ -304,6 +304,7 @@ class Stage1:
         self._feet_buffers = (np.zeros((6, 3)), np.zeros((6, 3)))   # the feet at t-1 and t, alternately
         self._fit_feet = np.zeros((6, 3))
         self._no_shift = np.zeros((6, 3))
+        self._R_f, self._t_f = np.empty((3, 3)), np.empty(3)   # the fit of the latest step
 
     def configure(self, cfg: dict):
         s = cfg['stage1']
@@ -333,7 +334,8 @@ class Stage1:
         """feet (6, 3), contact (6,) bool; ``shift`` (6, 3), optional: added to the current feet for this step's
         fit only (foot rolling). Arrays or lists of rows; ``feet`` is copied (the estimator passes its kernel's
         buffer). ``load`` (6,) optional, in (0, 1]: weight of each leg in contact at both steps instead of 1 (the
-        weighted fit of eq. 6.1 with load-dependent weights, see ``LegOdometry``)."""
+        weighted fit of eq. 6.1 with load-dependent weights, see ``LegOdometry``). The result's ``R_f`` and ``t_f``
+        are this stage's arrays, overwritten by the next step (copy what you keep)."""
         contact = contact.tolist() if isinstance(contact, np.ndarray) else list(contact)
         prev_feet, prev_contact = self.prev_feet, self.prev_contact
         buf = self._feet_buffers[0] if prev_feet is not self._feet_buffers[0] else self._feet_buffers[1]
@@ -352,7 +354,7 @@ class Stage1:
             shift = self._no_shift
         elif not isinstance(shift, np.ndarray):
             shift = np.array(shift, float)
-        R, t = np.empty((3, 3)), np.empty(3)
+        R, t = self._R_f, self._t_f
         code, rms, n, dropped = stage1_fit(prev_feet, feet, shift, w, self._limits, R, t, self._fit_feet, buf)
         if code >= _DISCARDED:
             self._discards.append(stamp_s)
