@@ -24,8 +24,10 @@ class ContactDetector:
         """Support forces f_z of the six feet (floats, NaN = singular leg = no contact) -> contact list of bool.
         The same hysteresis as :meth:`update`, in scalars (the estimator's 1 kHz path)."""
         enter, stay = self.enter_force_n, self.stay_force_n
-        out = [f > (stay if s else enter) for f, s in zip(fz, self.state.tolist())]   # NaN > x is False
-        self.state = np.array(out, bool)
+        before = self.state.tolist()
+        out = [f > (stay if s else enter) for f, s in zip(fz, before)]   # NaN > x is False
+        if out != before:             # a new array only on a touch-down or lift-off (a list -> array costs 2 us)
+            self.state = np.array(out, bool)
         return out
 
     def update(self, foot_forces: np.ndarray) -> np.ndarray:

@@ -212,6 +212,7 @@ def distance_change(p_prev: np.ndarray, p_curr: np.ndarray, w: np.ndarray) -> np
     return out
 
 
+_FLOAT64 = np.dtype(np.float64)
 _OK, _DROPPED, _ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT = range(5)
 _STATUS = (STATUS_OK, STATUS_DROPPED, STATUS_ACCEPTED_SLIP, STATUS_DISCARDED, STATUS_INSUFFICIENT)
 
@@ -340,7 +341,7 @@ class Stage1:
         prev_feet, prev_contact = self.prev_feet, self.prev_contact
         buf = self._feet_buffers[0] if prev_feet is not self._feet_buffers[0] else self._feet_buffers[1]
         self.prev_feet, self.prev_contact = buf, contact
-        if not isinstance(feet, np.ndarray) or feet.dtype != np.float64:
+        if not isinstance(feet, np.ndarray) or feet.dtype is not _FLOAT64:   # (``is``: dtype == costs 0.3 us)
             feet = np.array(feet, float)
         if prev_feet is None:
             buf[:] = feet

@@ -26,6 +26,7 @@ def tilt_from_force(f: np.ndarray):
 class Stage2:
     def __init__(self, cfg: dict, weight_n: float):
         self.weight_n = float(weight_n)
+        self._exclude_key, self._exclude = (), _NO_LEG    # the last ``exclude`` list and its array
         self.configure(cfg)
 
     def configure(self, cfg: dict):
@@ -45,8 +46,13 @@ class Stage2:
         ``exclude`` (6,) bool, optional: legs left out whatever their force (lost legs)."""
         forces = foot_forces if isinstance(foot_forces, np.ndarray) else np.array(foot_forces, float)
         contact = contact if isinstance(contact, np.ndarray) else np.array(contact, np.bool_)
-        exclude = _NO_LEG if exclude is None else (exclude if isinstance(exclude, np.ndarray)
-                                                    else np.array(exclude, np.bool_))
+        if exclude is None:
+            exclude = _NO_LEG
+        elif not isinstance(exclude, np.ndarray):
+            key = tuple(exclude)      # the lost legs rarely change: convert the list only when it does
+            if key != self._exclude_key:
+                self._exclude_key, self._exclude = key, np.array(key, np.bool_)
+            exclude = self._exclude
         ok, beta, gamma, fx, fy, fz = support_tilt(forces, contact, exclude, self.support_force_n, self.min_contacts,
                                                    self.weight_n, self.min_force_ratio, self.max_force_ratio)
         return (beta, gamma, np.array((fx, fy, fz))) if ok else None
