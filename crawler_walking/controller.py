@@ -242,7 +242,7 @@ class WalkingController:
                  *reflex_state, *reflex_results, *self.history.kernel_arrays(), *self.coord.core.kernel_arrays(),
                  self.coord.require_support, self.coord.paused_swings, self._rows, self._flags, self._previous,
                  self._record, self.leg_loss.gains(self.coord.lost_mask)))
-            self._inputs[SK.IN_POSTURE] = float(self.posture.p.enabled)
+            self._inputs[SK.IN_POSTURE] = float(self.posture.active)
             self._inputs[SK.IN_DETECTION] = float(self.detector.p.enabled)
         return self._stage_arrays
 
@@ -427,7 +427,9 @@ class WalkingController:
             self.set_command(*self._requested)
 
     def _apply_reflex_enable(self):
-        self.reflexes.set_enabled(*self.leg_loss.reflexes_enabled(self.reflexes_configured))
+        stretch, search, elevator = self.leg_loss.reflexes_enabled(self.reflexes_configured)
+        self.reflexes.set_enabled(stretch, search, elevator)
+        self.posture.set_reflexes_enabled(stretch, elevator)
         self._stage_arrays = None
 
     def _clear_higher_level(self, why):
