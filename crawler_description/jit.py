@@ -1,14 +1,25 @@
-"""``njit``: numba's ``njit(cache=True)`` for the kernels of every package, with a writable cache location.
+"""``njit``: numba's ``njit(cache=True)`` for the kernels of every package, with a cache that cannot go stale.
 
-numba caches compiled kernels in ``__pycache__`` beside each source file, falling back to the user-wide
-``~/.cache/numba`` when that is not writable (a system-wide install). When neither is writable (read-only home,
-containers), ``NUMBA_CACHE_DIR`` is pointed at the temporary directory, so a cold start compiles once per machine
-boot instead of once per process. ``NUMBA_DISABLE_JIT=1`` runs every kernel as plain Python (debugging).
+numba keys a cached kernel on its own source file only: a kernel that calls kernels of other files (the fused
+walking step calls the contact, reflex, gait and IK kernels) is loaded from the cache after one of those files
+changed, with the old callees compiled into it. So the cache lives in a directory named after a hash of the
+sources of every kernel package (``crawler-<hash>`` under ``NUMBA_CACHE_DIR``, else ``~/.cache/numba``, else the
+temporary directory when neither is writable): any change of any kernel source starts a fresh cache, and
+unchanged sources share one (``python -m crawler_bringup.compile_kernels`` fills it after an install).
+Directories of other source versions unused for a week are removed. ``NUMBA_DISABLE_JIT=1`` runs every kernel
+as plain Python (debugging).
 """
+import hashlib
 import os
+import shutil
 import tempfile
+import time
 
 import numba
+
+KERNEL_PACKAGES = ('crawler_description', 'crawler_walking', 'crawler_odometry', 'crawler_hw_sim',
+                   'crawler_msgs_py')
+STALE_AFTER_S = 7 * 24 * 3600.0
 
 
 def _writable(path):
@@ -18,13 +29,56 @@ def _writable(path):
     return bool(probe) and os.access(probe, os.W_OK)
 
 
-def _ensure_cache_location():
-    if os.environ.get('NUMBA_CACHE_DIR'):
+def sources_hash() -> str:
+    """Hash of the Python sources of the kernel packages (names and contents)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    digest = hashlib.sha1(numba.__version__.encode())
+    for package in KERNEL_PACKAGES:
+        folder = os.path.join(root, package)
+        if not os.path.isdir(folder):
+            continue
+        for name in sorted(os.listdir(folder)):
+            if name.endswith('.py'):
+                digest.update(name.encode())
+                with open(os.path.join(folder, name), 'rb') as f:
+                    digest.update(f.read())
+    return digest.hexdigest()[:16]
+
+
+def _remove_stale(base, keep):
+    now = time.time()
+    try:
+        names = os.listdir(base)
+    except OSError:
         return
-    here = os.path.dirname(os.path.abspath(__file__))
-    user = os.path.join(os.environ.get('XDG_CACHE_HOME') or os.path.expanduser('~/.cache'), 'numba')
-    if not (_writable(here) or _writable(user)):
-        numba.config.CACHE_DIR = os.path.join(tempfile.gettempdir(), f'numba-cache-{os.getuid()}')
+    for name in names:
+        path = os.path.join(base, name)
+        try:
+            if name.startswith('crawler-') and name != keep and now - os.path.getmtime(path) > STALE_AFTER_S:
+                shutil.rmtree(path, ignore_errors=True)
+        except OSError:
+            pass
+
+
+def cache_directory() -> str:
+    """Where numba caches the kernels of these sources."""
+    base = os.environ.get('NUMBA_CACHE_DIR')
+    if not base:
+        base = os.path.join(os.environ.get('XDG_CACHE_HOME') or os.path.expanduser('~/.cache'), 'numba')
+        if not _writable(base):
+            base = os.path.join(tempfile.gettempdir(), f'numba-cache-{os.getuid()}')
+    return os.path.join(base, 'crawler-' + sources_hash())
+
+
+def _ensure_cache_location():
+    path = cache_directory()
+    try:
+        os.makedirs(path, exist_ok=True)
+        os.utime(path)                       # in use: not stale
+    except OSError:
+        pass
+    _remove_stale(os.path.dirname(path), os.path.basename(path))
+    numba.config.CACHE_DIR = path
 
 
 _ensure_cache_location()

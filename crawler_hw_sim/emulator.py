@@ -31,7 +31,7 @@ import tempfile
 
 import numpy as np
 import pybullet as p
-from numba import njit
+from crawler_description.jit import njit
 
 from crawler_msgs_py.layout import (COMMAND_FIELDS, COMMAND_LENGTH, COMMAND_STAMP_INDEX, LEGS, JointCommand,
                                     JointSample, MAX_ABS_POSITION_RAD, MAX_ABS_TORQUE_FF_NM,
@@ -53,7 +53,7 @@ _BOUND = np.array([MAX_ABS_POSITION_RAD, MAX_ABS_VELOCITY_RAD_S, MAX_STIFFNESS_N
 _NONNEG = np.array([False, False, True, True, False])
 
 
-@njit(cache=True)
+@njit
 def compliance_torque(block, q, qd, q_min, q_max, tau_max, meas_factor, inv_k_drive, v_nl, inv_fade, out):
     """The joint firmware's law for one step, per joint (numpy order of operations, bit for bit):
     q_d = clip(position, q_min, q_max); tau = (K (q_d - q) + D (qd_d - qd) + tau_ff) / (m + K / k), with m the
@@ -72,7 +72,7 @@ def compliance_torque(block, q, qd, q_min, q_max, tau_max, meas_factor, inv_k_dr
     return out
 
 
-@njit(cache=True)
+@njit
 def max_coupling_error(q_all, out):
     """Distal minus medial angle per leg (``q_all``: 18 actuated joints, then the 6 distal ones) into ``out``;
     returns the largest magnitude."""
@@ -85,7 +85,7 @@ def max_coupling_error(q_all, out):
     return worst
 
 
-@njit(cache=True)
+@njit
 def _block_within(block, bound, nonneg) -> bool:
     for f in range(block.shape[0]):
         for j in range(block.shape[1]):

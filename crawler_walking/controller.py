@@ -240,7 +240,8 @@ class WalkingController:
             self._stage_arrays = (
                 (g.frame0_to_body, g.hips, g.lengths, g.limits, prm, *detector_state, *self.contact.kernel_arrays(),
                  *reflex_state, *reflex_results, *self.history.kernel_arrays(), *self.coord.core.kernel_arrays(),
-                 self.coord.require_support, self.coord.paused_swings, self._rows, self._flags, self._previous,
+                 self.coord.require_support, self.coord.paused_swings, *self.posture.kernel_arrays(), self._rows,
+                 self._flags, self._previous,
                  self._record, self.leg_loss.gains(self.coord.lost_mask)))
             self._inputs[SK.IN_POSTURE] = float(self.posture.active)
             self._inputs[SK.IN_DETECTION] = float(self.detector.p.enabled)
@@ -468,8 +469,7 @@ class WalkingController:
         trajectories (foot targets + reflex offsets) -> one IK -> joint command with the leg-loss gains.
 
         The pipeline is ``step_kernel.walking_step``, one compiled call; it returns here only where Python acts
-        before the next stage (rare: a leg declared failed or a command timing out, a body raise, the posture
-        control when enabled)."""
+        before the next stage (rare: a leg declared failed or a command timing out, a body raise)."""
         dt = self._advance_clock(sample)
         stop_after_sense = self._timeout_fires()
         self._set_inputs(dt, stop_after_sense)
@@ -487,8 +487,6 @@ class WalkingController:
             self._reflex_requests(dt, body_raise=True)
             self._set_inputs(dt, False)
             code = self._run(SK.COORDINATION, sample_rows, answered, command)
-        if code == SK.STOPPED_POSTURE:
-            self._posture_command(dt, command)
         if not reflex_requests_done:
             self._reflex_requests(dt, body_raise=False)
         central_stop = self._record[SK.REC_CENTRAL_STOP] != 0
@@ -587,14 +585,6 @@ class WalkingController:
             self._central_stop_sources.add('search')
         if body_raise:
             self._body_raise(self.reflexes.body_raise_m, dt)
-
-    def _posture_command(self, dt, command):
-        """Posture control (posture.py) on the foot targets, then the one IK and the joint command."""
-        g = self.model.geometry
-        feet = self.coord.core.feet[0]
-        offset = self.posture.offsets(self.reflex_output.offset, feet.copy(), self.contact_state, dt)
-        SK.command_step(g.frame0_to_body, g.hips, g.lengths, g.limits, feet, np.ascontiguousarray(offset, float), dt,
-                        self._rows, self._flags, self._record, self.leg_loss.gains(self.coord.lost_mask), command)
 
     def _body_raise(self, requested, dt):
         if requested > self._body_raise_applied + 1e-9:

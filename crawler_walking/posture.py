@@ -20,7 +20,7 @@ levelling alone keeps the pitch below 9.6 deg (16-19 deg without) but the climb 
 hold and step mode below (and the swing's lift-first profile, trajectory.py) the step is crossed, 1.38 m in 40 s
 (docs/fidelity.md).
 
-Landing hold and step mode (``_landing_hold``, independent of ``enabled``): a foot landing above the stance plane is
+Landing hold and step mode (independent of ``enabled``): a foot landing above the stance plane is
 held near its landing point rather than pressed down to the plane, and after a landing on a step the swings lift
 higher for a while.
 """
@@ -28,6 +28,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from crawler_description.jit import njit
 
 from .params_section import from_section
 
@@ -63,14 +65,118 @@ class PostureParams:
         return p
 
 
+# the parameter vector of ``posture_step`` (flags as 0/1)
+(P_ENABLED, P_HOLD_ENABLED, P_HOLD_ALLOWED, P_STEP_MODE_ALLOWED, P_DEAD_BAND_DEG, P_GAIN_PER_S, P_MAX_RATE_DPS,
+ P_MAX_ANGLE_DEG, P_FILTER_TIME_S, P_MIN_SUPPORT_FORCE_N, P_LANDING_PRESS_M, P_LANDING_RELEASE_MPS,
+ P_STEP_MODE_RISE_M, P_STEP_MODE_TIME_S, P_STEP_HEIGHT_GAIN) = range(15)
+PARAMETER_COUNT = 15
+# its scalar state: the filtered up direction in base_link (3), the target rotation (rad), step mode time left (s)
+S_UP, S_DELTA, S_STEP_MODE_S = 0, 3, 4
+SCALAR_COUNT = 5
+# its per-leg state rows: landing height, hold height, support in the previous step (0/1)
+L_LANDING_Z, L_HOLD_Z, L_PREVIOUS_SUPPORT = range(3)
+
+
+@njit
+def posture_step(prm, scalars, legs, offset, feet, support, force, dt, out):
+    """One step of the posture control on the foot targets ``feet`` (6, 3) and the reflex offsets ``offset``
+    (6, 3), with the support and foot forces (6, 3) of this step: the landing hold and step mode, then the
+    levelling (see the module docstring). Writes the new offsets into ``out`` and returns True, or returns False
+    when they equal ``offset``. State ``scalars`` (SCALAR_COUNT,) and ``legs`` (3, 6) updated in place."""
+    changed = False
+    if prm[P_HOLD_ENABLED] != 0.0:
+        landing_z, hold_z, previous = legs[L_LANDING_Z], legs[L_HOLD_Z], legs[L_PREVIOUS_SUPPORT]
+        plane = feet[0, 2]                             # the stance plane (stance targets sit on it)
+        for i in range(1, 6):
+            plane = min(plane, feet[i, 2])
+        in_step_mode = scalars[S_STEP_MODE_S] > 0.0
+        lift = np.zeros(6)
+        z = np.empty(6)
+        high_landing = False
+        for i in range(6):
+            if in_step_mode:
+                lift[i] = (prm[P_STEP_HEIGHT_GAIN] - 1.0) * (feet[i, 2] - plane)
+            z[i] = feet[i, 2] + offset[i, 2] + lift[i]   # where the foot is sent before the hold
+            if support[i] and previous[i] == 0.0:       # landed in this step
+                landing_z[i] = z[i]
+                high_landing = high_landing or z[i] - plane > prm[P_STEP_MODE_RISE_M]
+            previous[i] = 1.0 if support[i] else 0.0
+        if prm[P_STEP_MODE_ALLOWED] != 0.0 and high_landing:
+            scalars[S_STEP_MODE_S] = prm[P_STEP_MODE_TIME_S]
+        else:
+            scalars[S_STEP_MODE_S] = max(0.0, scalars[S_STEP_MODE_S] - dt)
+        release = prm[P_LANDING_RELEASE_MPS] * dt
+        any_hold = False
+        for i in range(6):
+            if support[i] and prm[P_HOLD_ALLOWED] != 0.0:
+                hold_z[i] = max(0.0, landing_z[i] - prm[P_LANDING_PRESS_M] - z[i])
+            else:
+                hold_z[i] = max(0.0, hold_z[i] - release)
+            any_hold = any_hold or hold_z[i] != 0.0
+        if any_hold or scalars[S_STEP_MODE_S] != 0.0:
+            for i in range(6):
+                out[i, 0], out[i, 1] = offset[i, 0], offset[i, 1]
+                out[i, 2] = offset[i, 2] + (hold_z[i] + lift[i])
+            changed = True
+    if prm[P_ENABLED] == 0.0:
+        return changed
+    fx = fy = fz = 0.0
+    n_support = 0
+    for i in range(6):
+        if support[i]:
+            fx, fy, fz = fx + force[i, 0], fy + force[i, 1], fz + force[i, 2]
+            n_support += 1
+    if n_support > 0:
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if norm > prm[P_MIN_SUPPORT_FORCE_N] and fz > 0.0:
+            a = min(1.0, dt / max(prm[P_FILTER_TIME_S], dt))
+            scalars[S_UP] += a * (fx / norm - scalars[S_UP])
+            scalars[S_UP + 1] += a * (fy / norm - scalars[S_UP + 1])
+            scalars[S_UP + 2] += a * (fz / norm - scalars[S_UP + 2])
+    pitch = math.atan2(-scalars[S_UP], scalars[S_UP + 2])     # rotation about y: > 0 nose down
+    dead_band = math.radians(prm[P_DEAD_BAND_DEG])
+    error = pitch - min(max(pitch, -dead_band), dead_band)
+    rate = math.radians(prm[P_MAX_RATE_DPS])
+    limit = math.radians(prm[P_MAX_ANGLE_DEG])
+    # feet fixed in the world: rotating the targets by delta turns the body by -delta
+    delta = min(max(scalars[S_DELTA] + min(max(prm[P_GAIN_PER_S] * error, -rate), rate) * dt, -limit), limit)
+    scalars[S_DELTA] = delta
+    if delta == 0.0:
+        return changed
+    if not changed:
+        for i in range(6):
+            for k in range(3):
+                out[i, k] = offset[i, k]
+    c, s = math.cos(delta), math.sin(delta)
+    for i in range(6):
+        x, z = feet[i, 0], feet[i, 2]
+        out[i, 0] += c * x + s * z - x
+        out[i, 2] += -s * x + c * z - z
+    return True
+
+
 class PostureControl:
     """``offsets(offset, feet_body, contact_state, dt)`` -> the reflex offsets plus the posture rotation of the
     foot targets (``offset`` itself while disabled or levelled). ``pitch_deg``: the filtered body pitch
-    (positive nose down, the rotation about base_link y), ``angle_deg`` the applied target rotation."""
+    (positive nose down, the rotation about base_link y), ``angle_deg`` the applied target rotation. The state
+    lives in the arrays of ``kernel_arrays()``, which the walking layer's fused step (step_kernel.py) runs
+    ``posture_step`` on; ``offsets`` runs the same kernel."""
 
     def __init__(self, params: PostureParams):
-        self.p = params
-        self.hold_allowed = self.step_mode_allowed = True
+        self.p = p = params
+        self.prm = np.zeros(PARAMETER_COUNT)
+        for index, value in ((P_ENABLED, p.enabled), (P_HOLD_ENABLED, p.landing_hold_enabled),
+                             (P_DEAD_BAND_DEG, p.dead_band_deg), (P_GAIN_PER_S, p.gain_per_s),
+                             (P_MAX_RATE_DPS, p.max_rate_dps), (P_MAX_ANGLE_DEG, p.max_angle_deg),
+                             (P_FILTER_TIME_S, p.filter_time_s), (P_MIN_SUPPORT_FORCE_N, p.min_support_force_n),
+                             (P_LANDING_PRESS_M, p.landing_press_m), (P_LANDING_RELEASE_MPS, p.landing_release_mps),
+                             (P_STEP_MODE_RISE_M, p.step_mode_rise_m), (P_STEP_MODE_TIME_S, p.step_mode_time_s),
+                             (P_STEP_HEIGHT_GAIN, p.step_height_gain)):
+            self.prm[index] = float(value)
+        self.scalars = np.zeros(SCALAR_COUNT)
+        self.legs = np.zeros((3, 6))
+        self.out = np.zeros((6, 3))
+        self.set_reflexes_enabled(True, True)
         self.reset()
 
     @property
@@ -82,82 +188,43 @@ class PostureControl:
         """The landing hold belongs with the stretch reflex (its mirror), the step mode with the elevator reflex
         (a higher swing over an edge): each acts only while that reflex is enabled, so that "reflexes off" keeps
         the thesis' contrast (Fig. 4.16-4.19)."""
-        self.hold_allowed, self.step_mode_allowed = bool(stretch), bool(elevator)
+        self.prm[P_HOLD_ALLOWED], self.prm[P_STEP_MODE_ALLOWED] = float(bool(stretch)), float(bool(elevator))
 
     def reset(self):
-        self.up = np.array([0.0, 0.0, 1.0])
-        self.delta = 0.0
-        self.landing_z = np.zeros(6)
-        self.hold_z = np.zeros(6)
-        self.prev_support = np.zeros(6, bool)
-        self.step_mode_s = 0.0
+        self.scalars[:] = 0.0
+        self.scalars[S_UP + 2] = 1.0
+        self.legs[:] = 0.0
 
-    def _landing_hold(self, offset, feet_body, contact_state, dt):
-        """Landing hold: a foot that finds support above the stance plane (on a step face or its top) keeps its
-        target ``landing_press_m`` below the point where it landed instead of being driven down to the stance
-        plane; the compliant leg would otherwise press it into the ground with a force along the body's -z,
-        which on a pitched body and a slanted face points outside the friction cone. The stretch reflex is the
-        mirror (support missing: extend); on the flat a foot lands within the press depth, so nothing changes.
+    def kernel_arrays(self) -> tuple:
+        """(parameters, scalar state, per-leg state, output offsets) in ``posture_step``'s order."""
+        return self.prm, self.scalars, self.legs, self.out
 
-        Step mode: for ``step_mode_time_s`` after a high landing (more than ``step_mode_rise_m`` above the
-        stance plane: a step, not the compliance of the flat) every swing's elevation above the stance plane is scaled by ``step_height_gain``, so that the
-        feet clear the upper edge of the face they stand on (30 -> 45 mm step height)."""
-        p = self.p
-        sup = np.asarray(contact_state.support, bool)
-        z = feet_body[:, 2] + offset[:, 2]
-        plane = float(feet_body[:, 2].min())          # the stance plane (stance targets sit on it)
-        lift = (p.step_height_gain - 1.0) * (feet_body[:, 2] - plane) if self.step_mode_s > 0.0 else 0.0
-        z = z + lift                                  # where the foot is sent before the hold
-        landed = sup & ~self.prev_support
-        self.landing_z[landed] = z[landed]
-        self.prev_support = sup.copy()
-        if self.step_mode_allowed and (landed & (z - plane > p.step_mode_rise_m)).any():
-            self.step_mode_s = p.step_mode_time_s
-        else:
-            self.step_mode_s = max(0.0, self.step_mode_s - dt)
-        keep = np.maximum(0.0, self.landing_z - p.landing_press_m - z)
-        step = p.landing_release_mps * dt
-        held = sup & self.hold_allowed
-        self.hold_z = np.where(held, keep, np.maximum(0.0, self.hold_z - step))
-        if not self.hold_z.any() and self.step_mode_s == 0.0:
-            return offset
-        out = offset.copy()
-        out[:, 2] += self.hold_z + lift
-        return out
+    @property
+    def up(self) -> np.ndarray:
+        """The filtered up direction in base_link (from the summed support forces)."""
+        return self.scalars[S_UP:S_UP + 3].copy()
+
+    @property
+    def delta(self) -> float:
+        """The applied target rotation about base_link y (rad)."""
+        return float(self.scalars[S_DELTA])
+
+    @property
+    def step_mode_s(self) -> float:
+        return float(self.scalars[S_STEP_MODE_S])
 
     @property
     def pitch_deg(self) -> float:
-        return math.degrees(math.atan2(-self.up[0], self.up[2]))
+        return math.degrees(math.atan2(-self.scalars[S_UP], self.scalars[S_UP + 2]))
 
     @property
     def angle_deg(self) -> float:
         return math.degrees(self.delta)
 
     def offsets(self, offset: np.ndarray, feet_body: np.ndarray, contact_state, dt: float) -> np.ndarray:
-        p = self.p
-        if p.landing_hold_enabled:
-            offset = self._landing_hold(offset, feet_body, contact_state, dt)
-        if not p.enabled:
-            return offset
-        sup = contact_state.support
-        if sup.any():
-            f = contact_state.force[sup].sum(axis=0)
-            n = float(np.linalg.norm(f))
-            if n > p.min_support_force_n and f[2] > 0.0:
-                a = min(1.0, dt / max(p.filter_time_s, dt))
-                self.up += a * (f / n - self.up)
-        pitch = math.atan2(-self.up[0], self.up[2])     # rotation about y: > 0 nose down
-        db = math.radians(p.dead_band_deg)
-        err = pitch - min(max(pitch, -db), db)
-        rate = math.radians(p.max_rate_dps)
-        lim = math.radians(p.max_angle_deg)
-        # feet fixed in the world: rotating the targets by delta turns the body by -delta
-        self.delta = min(max(self.delta + min(max(p.gain_per_s * err, -rate), rate) * dt, -lim), lim)
-        if self.delta == 0.0:
-            return offset
-        c, s = math.cos(self.delta), math.sin(self.delta)
-        x, z = feet_body[:, 0], feet_body[:, 2]
-        rot = np.zeros_like(feet_body)
-        rot[:, 0] = c * x + s * z - x
-        rot[:, 2] = -s * x + c * z - z
-        return offset + rot
+        support = np.ascontiguousarray(contact_state.support, dtype=np.bool_)
+        force = np.ascontiguousarray(contact_state.force, dtype=float)
+        if posture_step(self.prm, self.scalars, self.legs, np.ascontiguousarray(offset, float),
+                        np.ascontiguousarray(feet_body, float), support, force, float(dt), self.out):
+            return self.out.copy()
+        return offset

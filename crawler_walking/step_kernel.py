@@ -11,7 +11,7 @@ a stage's work, so the six stages are entered once per step instead of once each
 
 The step returns to Python where Python must act before the next stage (``STOPPED_*``): legs newly declared
 failed (the leg-loss switch rewires the coordinator), reflex requests the coordinator must see first (a body
-raise), and the posture control (a numpy stage, when enabled). Python then resumes the step at the next stage
+raise). Python then resumes the step at the next stage
 (``from_stage``). ``NUMBA_DISABLE_JIT=1`` runs the same functions as Python.
 """
 import math
@@ -25,12 +25,13 @@ from crawler_msgs_py.layout import STANCE, SWING
 from . import gait_kernel as K
 from .contact import contact_step
 from .failure_detection import failure_step
+from .posture import posture_step
 from .reflexes import SEARCH_FAILED, reflex_step
 from .trajectory import stance_velocity_at
 
 # stages (where a step starts) and the codes of where it stopped
 SENSE, REFLEXES, COORDINATION, COMMAND = range(4)
-DONE, STOPPED_DETECTED, STOPPED_REFLEX_REQUEST, STOPPED_POSTURE = range(4)
+DONE, STOPPED_DETECTED, STOPPED_REFLEX_REQUEST = range(3)
 # inputs (float): time, dt, the applied command, external central stop, body raise applied, posture on,
 # failure detection on, stop after the detector (Python acts on the command timeout before the contacts),
 # a command answered the previous sample
@@ -93,11 +94,11 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
                  r_x, r_k, r_body_raise, r_prm, r_offset, r_pause, r_search_active, r_events,
                  h_liftoff, h_drift, h_stance_distance, h_recovering, h_phase, h_feet, h_has_feet, h_overlap, pairs,
                  g_prm, g_weights, g_adjacency, g_lost_mask, g_centres, g_legs, g_flags, g_body, g_stops, g_feet,
-                 g_require, g_paused,
+                 g_require, g_paused, p_prm, p_scalars, p_legs, p_out,
                  rows, flags, previous, record, gains, command):
     """One step from ``from_stage`` (SENSE .. COMMAND) to the end or to the first point where Python must act;
     returns DONE or the STOPPED_* code. Arrays are the stages' state (prefix: fd_ failure detector, c_ contact,
-    r_ reflexes, h_ leg history, g_ gait coordination) and the controller's: ``answered`` (5, 6, 3) the command
+    r_ reflexes, h_ leg history, g_ gait coordination, p_ posture control) and the controller's: ``answered`` (5, 6, 3) the command
     that answered the previous sample (used when ``inputs[IN_HAVE_COMMAND]``), ``rows`` (CONTROLLER_ROWS, 6, 3)
     (the angles the step used, the previous foot targets, the previous joint targets, IK scratch), ``flags``
     (2, 6) bool (the support the step used, IK reachable), ``previous`` (6, PREVIOUS_COLUMNS), ``record``
@@ -206,9 +207,13 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
             previous[i, PREV_PROGRESS] = g_legs[0, i, K.S] if phase[i] == SWING else 0.0
             previous[i, PREV_WAITING] = g_flags[0, i, K.WAITING]
         record[REC_HAVE_PREVIOUS] = 1
-        if inputs[IN_POSTURE] != 0.0:
-            return STOPPED_POSTURE
-    command_step(frame0_to_body, hips, lengths, limits, g_feet[0], r_offset, dt, rows, flags, record, gains, command)
+    # posture control (beyond the thesis, posture.py) on the foot targets and reflex offsets, then the one IK
+    if inputs[IN_POSTURE] != 0.0 and posture_step(p_prm, p_scalars, p_legs, r_offset, g_feet[0], support,
+                                                  c_rows[1], dt, p_out):
+        command_step(frame0_to_body, hips, lengths, limits, g_feet[0], p_out, dt, rows, flags, record, gains, command)
+    else:
+        command_step(frame0_to_body, hips, lengths, limits, g_feet[0], r_offset, dt, rows, flags, record, gains,
+                     command)
     return DONE
 
 
