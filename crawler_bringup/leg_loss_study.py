@@ -30,19 +30,28 @@ SETTINGS = {            # label: scenario overrides (the variants of the leg_los
     'stiffness only': ['cog_shift=off'],
     'neither': ['cog_shift=off', 'stiffness_factor=1'],
 }
+SHORT_LOSS_S, SHORT_RECOVERY_S = 5.0, 35.0     # --short: the loss and recovery times (s)
 THESIS = ('disabling reflexes, increasing the joint stiffness and shifting the COG always reduces the pitch and roll '
           'oscillations as well as the associated yaw drift (sec. 5.3, Fig. 5.11-5.13)')
 
 
-def study_runs(legs, speeds, phases):
-    """[(leg, speed m/s, phase s, setting label)] of the study, in run order."""
-    return [(leg, v, ph, s) for leg in legs for v in speeds for s in SETTINGS for ph in phases]
+def study_runs(legs, speeds, phases, settings=None):
+    """[(leg, speed m/s, phase s, setting label)] of the study, in run order (``settings``: labels of SETTINGS,
+    default all)."""
+    return [(leg, v, ph, s) for leg in legs for v in speeds for s in (settings or SETTINGS) for ph in phases]
 
 
-def shifted_scenario(leg: str, speed_mps: float, phase_s: float) -> dict:
-    """The leg_loss_<leg> scenario with every command at ``speed_mps`` and the loss/recovery ``phase_s`` later."""
+def shifted_scenario(leg: str, speed_mps: float, phase_s: float, short: bool = False) -> dict:
+    """The leg_loss_<leg> scenario with every command at ``speed_mps`` and the loss/recovery ``phase_s`` later.
+    ``short``: the leg is lost at 5 s and recovered at 35 s, the run ends there (the interval of the figures is
+    10-35 s instead of 25-60 s of an 80 s run: about 2.3x less CPU time)."""
     from .batch import load_scenario
     sc = load_scenario(f'leg_loss_{leg}')
+    if short:
+        sc['leg_loss'] = [{'t_s': SHORT_LOSS_S, 'lost': [leg]}, {'t_s': SHORT_RECOVERY_S, 'lost': []}]
+        sc['duration_s'] = SHORT_RECOVERY_S
+        sc.pop('expect', None)
+        sc.pop('variants', None)
     for c in sc.get('commands') or []:
         if float(c.get('vx_mps', 0.0)) != 0.0:
             c['vx_mps'] = float(speed_mps)
@@ -54,9 +63,9 @@ def shifted_scenario(leg: str, speed_mps: float, phase_s: float) -> dict:
 
 def run_one(job):
     """One run (a module-level function so a process pool can call it); returns the interval figures."""
-    leg, v, ph, setting, out, extra = job
+    leg, v, ph, setting, out, extra, short = job
     from .batch import run_scenario
-    sc = shifted_scenario(leg, v, ph)
+    sc = shifted_scenario(leg, v, ph, short)
     d = Path(out) / 'runs' / f'{leg}_v{v * 1000:.0f}_{setting.replace(" ", "_").replace("+", "_")}_p{ph:.2f}'
     t0 = time.time()
     s = run_scenario(sc, d, overrides=list(extra) + list(SETTINGS[setting]), progress=False, plots=False,
@@ -179,17 +188,27 @@ def main(argv=None):
                     help='comma-separated shifts of the loss/recovery times in s (default 0)')
     ap.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
                     help='extra scenario override for every run (as crawler-scenario --set), repeatable')
+    ap.add_argument('--settings', default=None,
+                    help=f'comma-separated settings (default all: {", ".join(SETTINGS)})')
+    ap.add_argument('--short', action='store_true',
+                    help=f'lose the leg at {SHORT_LOSS_S:.0f} s, recover and stop at {SHORT_RECOVERY_S:.0f} s '
+                         f'(interval {SHORT_LOSS_S + 5:.0f}-{SHORT_RECOVERY_S:.0f} s; the default is the thesis\' 80 s run)')
     ap.add_argument('--jobs', type=int, default=1, help='runs in parallel (processes; one per core at most)')
     args = ap.parse_args(argv)
+    settings = [x.strip() for x in args.settings.split(',')] if args.settings else None
+    for s in settings or ():
+        if s not in SETTINGS:
+            ap.error(f'--settings: unknown setting {s!r} (known: {", ".join(SETTINGS)})')
     legs = [x.strip() for x in args.legs.split(',') if x.strip()]
     speeds = [float(x) for x in args.speeds_mps.split(',')]
     phases = [float(x) for x in args.phases_s.split(',')]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(*r, str(out), tuple(args.overrides)) for r in study_runs(legs, speeds, phases)]
+    jobs = [(*r, str(out), tuple(args.overrides), args.short) for r in study_runs(legs, speeds, phases, settings)]
     rows = []
     t0 = time.time()
-    print(f'{len(jobs)} runs of 80 s sim each ({args.jobs} in parallel)', file=sys.stderr, flush=True)
+    print(f'{len(jobs)} runs of {SHORT_RECOVERY_S if args.short else 80:.0f} s sim each ({args.jobs} in parallel)',
+          file=sys.stderr, flush=True)
 
     def report(r):
         rows.append(r)

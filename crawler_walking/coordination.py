@@ -29,7 +29,7 @@ _SECTIONS = {
     'coordination': ('r_pep_nom_m', 'r_pep_max_m', 'r_aep_nom_m', 'v_swing_m_s', 't_m1_s', 'min_swing_time_s',
                      'mechanisms_enabled', 'waves'),
     'weights': ('k1_mm', 'k2_mm', 'k3_mm', 'rearward_k2_mm'),
-    'leg_loss': ('loss_k1_mm', 'loss_k2_mm', 'apply_cog_shift', 'cog_shift_lateral_m',
+    'leg_loss': ('loss_k1_mm', 'loss_k2_mm', 'mechanism0_bridges', 'apply_cog_shift', 'cog_shift_lateral_m',
                  'cog_shift_longitudinal_m', 'stiffness_factor', 'disable_reflexes', 'rest_lift_m',
                  'rest_transition_s'),
     'trajectory': ('step_height_m',),
@@ -58,12 +58,14 @@ class CoordinationParams:
     # leg_loss (Table 5.1, sec. 5.3)
     loss_k1_mm: Dict[str, float] = field(default_factory=lambda: dict(net.LOSS_K1_MM))
     loss_k2_mm: Dict[str, float] = field(default_factory=lambda: dict(net.LOSS_K2_MM))
+    mechanism0_bridges: Dict[str, list] = field(    # per lost leg: the bridges that also inhibit swings
+        default_factory=lambda: {k: list(v) for k, v in net.MECHANISM0_BRIDGES.items()})
     apply_cog_shift: bool = True
     cog_shift_lateral_m: float = 0.020
     cog_shift_longitudinal_m: float = 0.020
     stiffness_factor: float = 2.0      # applied by the walking node to the joint stiffness while a leg is lost
     disable_reflexes: bool = False     # idem, for the reflexes of the remaining legs
-    rest_lift_m: float = 0.035         # resting pose of a lost leg: lifted this much above the stance height
+    rest_lift_m: float = 0.060         # resting pose of a lost leg: lifted this much above the stance height
     rest_transition_s: float = 0.5
     # trajectory (sec. 4.3)
     step_height_m: float = 0.030
@@ -119,7 +121,7 @@ class CoordinationParams:
             for n in names:
                 v = getattr(self, n)
                 if isinstance(v, dict):
-                    v = {k: float(x) for k, x in v.items()}
+                    v = {k: list(x) if isinstance(x, (list, tuple)) else float(x) for k, x in v.items()}
                 elif isinstance(v, (tuple, list)):
                     v = [bool(x) for x in v]
                 sec[_FILE_NAME.get(n, n)] = v
@@ -139,6 +141,10 @@ class CoordinationParams:
                                  list(self.mechanisms_enabled))
         for n in ('k1_mm', 'k2_mm', 'k3_mm', 'rearward_k2_mm', 'loss_k1_mm', 'loss_k2_mm'):
             net.table_to_matrix(getattr(self, n))   # raises on bad keys / values
+        try:
+            net.check_mechanism0_bridges(self.mechanism0_bridges)
+        except ValueError as e:
+            raise ParameterError(str(e), 'leg_loss.mechanism0_bridges', self.mechanism0_bridges) from None
 
     # ------------------------------------------------------------------ derived
     def k2_effective(self) -> dict:
@@ -150,7 +156,8 @@ class CoordinationParams:
     def weights(self, lost: Sequence[str] = ()):
         """(W (4, 6, 6), A (6, 6)) for this set of lost legs (see network.build_weights)."""
         return net.build_weights(self.k1_mm, self.k2_effective(), self.k3_mm, lost,
-                                 self.loss_k1_mm, self.loss_k2_mm, self.mechanisms_enabled)
+                                 self.loss_k1_mm, self.loss_k2_mm, self.mechanisms_enabled,
+                                 mechanism0_bridges=self.mechanism0_bridges)
 
     def cog_shift(self, lost: Iterable[str]) -> np.ndarray:
         """Body (COG) offset in base_link for a set of lost legs (sec. 5.3): away from each lost leg, laterally

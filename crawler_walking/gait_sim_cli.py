@@ -111,6 +111,15 @@ def cmd_run(a):
     return 0
 
 
+def _sweep_legs(text):
+    """--legs of the sweep: comma-separated among none, L1, L2, L3 (the right side is the mirror image)."""
+    legs = [x.strip() for x in str(text).split(',') if x.strip()]
+    bad = [x for x in legs if x not in ('none', 'L1', 'L2', 'L3')]
+    if not legs or bad:
+        raise argparse.ArgumentTypeError(f'{text!r}: expected a comma-separated list of none, L1, L2, L3')
+    return legs
+
+
 def cmd_sweep(a):
     from .sweep import run_sweep
     from crawler_description.paths import params_dir
@@ -121,7 +130,8 @@ def cmd_sweep(a):
     if env_dir in ('', 'none'):
         env_dir = None
     s = run_sweep(a.out, quick=a.quick, duration_s=a.duration, dt_s=a.dt, processes=a.processes,
-                  envelope_dir=env_dir, docs_img=a.docs_img, params=params)
+                  envelope_dir=env_dir, docs_img=a.docs_img, params=params,
+                  legs=a.legs)
     c = s['configurations']
     for name, v in c.items():
         print(f"{name:8s} max vx {v['max_vx_forward_m_s'] * 1e3:5.1f} mm/s "
@@ -164,6 +174,9 @@ def build_parser():
     s.add_argument('--duration', type=_number(0.0, 1e5), default=None, help='simulated time per command in s (180)')
     s.add_argument('--dt', type=_number(0.0, 0.1), default=None, help='time step in s (0.01)')
     s.add_argument('--processes', type=_count, default=2, help='worker processes (default 2)')
+    s.add_argument('--legs', default=None, type=_sweep_legs,
+                   help="only these configurations, comma-separated among none,L1,L2,L3 (e.g. L2: the L2 and "
+                        "R2 envelopes); default all")
     s.add_argument('--envelope-dir', default=None, help="where to write the envelope YAMLs (default "
                    "params/envelopes; 'none' = only OUT/envelopes)")
     s.add_argument('--docs-img', default=None, help='also copy the maps and margin plots here (docs/img)')

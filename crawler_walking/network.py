@@ -6,7 +6,13 @@ arrays ``W[n, i, j]`` (mechanism n = 0..3, sender i -> receiver j, metres), so t
 adjacency (1 = the two legs inhibit each other's swing onset).
 
 Leg loss (Table 5.1): a lost leg is removed (its rows and columns are zeroed) and the extra couplings between
-two legs that were both neighbours of the lost leg are activated, for mechanisms 0, 1 and 2 (no mechanism 3).
+two legs that were both neighbours of the lost leg (the bridges) are activated with the Table 5.1 weights
+(mechanisms 1 and 2; no mechanism 3). Mechanism 0 (swing inhibition) joins a bridge only where
+``mechanism0_bridges`` lists it for that lost leg (with two legs lost, on every bridge). The thesis does not say
+which bridges inhibit; with all of them a lost middle leg makes the contralateral middle leg a neighbour of four
+legs that can only swing alone, which caps the duty factor at 2/3 and forward speed at 50 mm/s (the same as a
+lost front or hind leg, not a third below the intact 90 mm/s, sec. 5.2). Inhibition on the ipsilateral bridge
+only (L1-L3) leaves the five-leg ring L1-R1-R2-R3-L3, in which two legs swing at once: 62 mm/s (gait sweep).
 """
 from typing import Iterable, Mapping, Sequence, Tuple
 
@@ -28,6 +34,10 @@ REARWARD_K2_MM = {'R1L1': 5.0, 'L1R1': 5.0, 'R3L3': 10.0, 'L3R3': 10.0}
 LOSS_K1_MM = {'L3L1': 5.0, 'R3R1': 5.0}
 LOSS_K2_MM = {'L3L1': 5.0, 'R3R1': 5.0, 'L2R1': 10.0, 'R1L2': 5.0, 'L1R2': 5.0, 'R2L1': 10.0,
               'L3R2': 10.0, 'R2L3': 10.0, 'L2R3': 10.0, 'R3L2': 10.0}
+# Bridges that also get mechanism 0, per single lost leg (see the module docstring): a lost front or hind leg has
+# one bridge; a lost middle leg only the ipsilateral one.
+MECHANISM0_BRIDGES = {'L1': ['L2R1'], 'L2': ['L1L3'], 'L3': ['L2R3'],
+                      'R1': ['R2L1'], 'R2': ['R1R3'], 'R3': ['R2L3']}
 
 
 def parse_pair(key: str) -> Tuple[int, int]:
@@ -73,15 +83,42 @@ def bridge_pairs(lost: Iterable[str]) -> set:
     return out
 
 
+def check_mechanism0_bridges(table: Mapping[str, Sequence[str]]) -> dict:
+    """{lost leg: [pair keys]} checked: every key a leg, every pair two neighbours of it -> {leg: {(a, b)}}."""
+    out = {}
+    for leg, pairs in (table or {}).items():
+        if leg not in IDX:
+            raise ValueError(f'mechanism-0 bridges: {leg!r} is no leg of {LEGS}')
+        out[leg] = set()
+        for key in pairs or ():
+            i, j = parse_pair(key)
+            a, b = sorted((LEGS[i], LEGS[j]))
+            if a not in NEIGHBOURS[leg] or b not in NEIGHBOURS[leg]:
+                raise ValueError(f'mechanism-0 bridge {key} for lost {leg}: both legs must be neighbours of {leg} '
+                                 f'({", ".join(NEIGHBOURS[leg])})')
+            out[leg].add((a, b))
+    return out
+
+
+def inhibiting_bridges(lost: Sequence[str], mechanism0_bridges: Mapping = None) -> set:
+    """The bridge pairs of ``lost`` that get mechanism 0: those listed for a single lost leg, every bridge when
+    two legs are lost (four legs need every inhibition), every bridge when no table is given (Table 5.1)."""
+    bridges = bridge_pairs(lost)
+    if mechanism0_bridges is None or len(tuple(lost)) != 1:
+        return bridges
+    return bridges & check_mechanism0_bridges(mechanism0_bridges).get(tuple(lost)[0], set())
+
+
 def build_weights(k1: Mapping, k2: Mapping, k3: Mapping, lost: Sequence[str] = (),
                   loss_k1: Mapping = None, loss_k2: Mapping = None,
                   mechanisms_enabled: Sequence[bool] = (True, True, True, True),
-                  scale: float = 1e-3) -> Tuple[np.ndarray, np.ndarray]:
+                  scale: float = 1e-3, mechanism0_bridges: Mapping = None) -> Tuple[np.ndarray, np.ndarray]:
     """Return (W (4, 6, 6) float, A (6, 6) bool) for the given set of lost legs.
 
     W[0] is the mechanism-0 adjacency as 0/1 (kept in the stack so all four layers index alike), W[1..3]
     the weights in metres. A lost leg neither sends nor receives; the bridging couplings of Table 5.1 become
-    active in the same call, so the caller can switch networks within one control step.
+    active in the same call, so the caller can switch networks within one control step. ``mechanism0_bridges``
+    ({lost leg: ['L1L3', ...]}): the bridges with swing inhibition (``inhibiting_bridges``).
     """
     lost = tuple(lost)
     for l in lost:
@@ -94,11 +131,13 @@ def build_weights(k1: Mapping, k2: Mapping, k3: Mapping, lost: Sequence[str] = (
     A = adjacency()
     if lost:
         bridges = bridge_pairs(lost)
+        inhibiting = inhibiting_bridges(lost, mechanism0_bridges)
         L1m = table_to_matrix(loss_k1 or {}, scale)
         L2m = table_to_matrix(loss_k2 or {}, scale)
         for a, b in bridges:
             i, j = IDX[a], IDX[b]
-            A[i, j] = A[j, i] = True
+            if (a, b) in inhibiting:
+                A[i, j] = A[j, i] = True
             for (s, r) in ((i, j), (j, i)):
                 # Table 5.1 entries are new couplings; the pairs are no neighbours in the intact network.
                 if L1m[s, r] != 0:

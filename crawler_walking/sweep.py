@@ -96,17 +96,23 @@ def margin_study(params, speeds, duration_s, dt_s, lost=(), cog_shift=False, wav
 
 
 def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, envelope_dir=None, docs_img=None,
-              params: CoordinationParams = None, log=sys.stderr):
+              params: CoordinationParams = None, log=sys.stderr, legs=None, axes=None):
+    """The sweep of every configuration, or with ``legs`` (e.g. ('L2',)) only the loss of those left-side legs
+    (with and without the COG shift; their envelopes and mirror images are written, the intact robot is kept
+    only as the reference of the speed ratios when it is in ``legs`` as 'none'). ``axes``: the grid (default
+    ``grid(quick)``)."""
     from . import plots
     t_start = time.time()
+    configs = CONFIGS if legs is None else tuple(c for c in CONFIGS if config_name(c[0]) in set(legs))
+    lost_legs = tuple(dict.fromkeys(c[0][0] for c in configs if c[0]))
     params = params or CoordinationParams()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     duration_s = duration_s or (60.0 if quick else 180.0)
     dt_s = dt_s or (0.02 if quick else 0.01)
-    axes = grid(quick)
+    axes = axes or grid(quick)
     maps, walls = {}, {}
-    for lost, cog in CONFIGS:
+    for lost, cog in configs:
         name = config_name(lost) + ('_cog' if cog else '')
         log.write(f'[sweep] {name}: {sum(len(a) * len(b) for a, b in axes.values())} commands, '
                   f'{duration_s:.0f} s at dt {dt_s * 1e3:.0f} ms\n')
@@ -121,7 +127,7 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
                          round(float(axes[p][1][1] - axes[p][1][0]), 6)]}
                for p in PLANES}
     envs = {}
-    for lost, cog in CONFIGS:
+    for lost, cog in configs:
         if cog:
             continue
         name = config_name(lost)
@@ -136,7 +142,7 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
                            criterion='no neighbouring legs in swing together and no central stop after '
                                      f'{max(20.0, duration_s / 3):.0f} s of transient')
         envs[name] = VelocityEnvelope(polys, lost, md)
-    for leg in ('L1', 'L2', 'L3'):
+    for leg in lost_legs:
         m = envs[leg].mirrored()
         envs[m.lost[0]] = m
     env_dirs = [out / 'envelopes'] + ([Path(envelope_dir)] if envelope_dir else [])
@@ -145,7 +151,7 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
             e.save(Path(d) / f'{name}.yaml')
     # ---------------------------------------------------------------- maps
     deg = np.rad2deg(1.0)
-    for lost, cog in CONFIGS:
+    for lost, cog in configs:
         name = config_name(lost) + ('_cog' if cog else '')
         fig, axs = plots.plt.subplots(1, 3, figsize=(12, 3.8))
         env = envs[config_name(lost)]
@@ -160,11 +166,11 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
         plots.plt.close(fig)
     # ---------------------------------------------------------------- margins (Fig. 4.9, 5.8)
     speeds = np.round(np.arange(0.01 if quick else 0.005, 0.0951, 0.02 if quick else 0.005), 4)
-    log.write(f'[sweep] stability margins: {len(speeds)} speeds x 8 configurations\n')
+    log.write(f'[sweep] stability margins: {len(speeds)} speeds x {2 + 2 * len(lost_legs)} configurations\n')
     t0 = time.time()
     studies = {'forward': margin_study(params, speeds, duration_s, dt_s),
                'rearward': margin_study(params, speeds, duration_s, dt_s, waves='rearward')}
-    for leg in ('L1', 'L2', 'L3'):
+    for leg in lost_legs:
         for cog in (False, True):
             studies[leg + ('_cog' if cog else '')] = margin_study(params, speeds, duration_s, dt_s, (leg,), cog)
     walls['margins'] = time.time() - t0
@@ -178,13 +184,13 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
     plots.margin_vs_speed(out / 'margin_leg_loss.png',
                           [(f'{leg}{" + COG shift" if cog else ""}', speeds,
                             stable_minima(studies[leg + ('_cog' if cog else '')]), 'o' if cog else 'x')
-                           for leg in ('L1', 'L2', 'L3') for cog in (False, True)],
+                           for leg in lost_legs for cog in (False, True)],
                           title='Minimum stability margin with a lost leg (Fig. 5.8)')
     # ---------------------------------------------------------------- summary
     summary = {'duration_s': duration_s, 'dt_s': dt_s, 'quick': bool(quick), 'processes': processes,
                'grid_points': {p: int(len(a) * len(b)) for p, (a, b) in axes.items()},
                'wall_time_s': {}, 'configurations': {}}
-    for lost, cog in CONFIGS:
+    for lost, cog in configs:
         name = config_name(lost) + ('_cog' if cog else '')
         m = maps[name]
         vv, vw = axes['vx_vy'], axes['vx_wz']
@@ -199,7 +205,7 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
             'stable_fraction': {p: float(np.mean(m[p])) for p in PLANES},
             'stable_points_vx_ge_0_vx_vy': int(m['vx_vy'][vv[0] >= -1e-9].sum()),
         }
-    base = summary['configurations']['none']['max_vx_forward_m_s']
+    base = (summary['configurations'].get('none') or {}).get('max_vx_forward_m_s')
     for name, c in summary['configurations'].items():
         c['max_vx_forward_ratio_to_intact'] = round(c['max_vx_forward_m_s'] / base, 3) if base else None
     summary['margins'] = {
@@ -226,7 +232,8 @@ def run_sweep(out_dir, quick=False, duration_s=None, dt_s=None, processes=2, env
     if docs_img:
         d = Path(docs_img)
         d.mkdir(parents=True, exist_ok=True)
-        for name in ('none', 'L1', 'L2', 'L3', 'L1_cog', 'L2_cog', 'L3_cog'):
+        for lost, cog in configs:
+            name = config_name(lost) + ('_cog' if cog else '')
             shutil.copy(out / f'envelope_{name}.png', d / f'envelope_{name}.png')
         shutil.copy(out / 'margin_waves.png', d / 'margin_waves.png')
         shutil.copy(out / 'margin_leg_loss.png', d / 'margin_leg_loss.png')

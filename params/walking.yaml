@@ -21,18 +21,24 @@ walking_layer:
       k3_mm: {L2L3: 5.0, L1L2: 5.0, L3R3: 5.0, L2R2: 5.0, L1R1: 5.0,
               R2R3: 5.0, R1R2: 5.0, R3L3: 5.0, R2L2: 5.0, R1L1: 5.0}
       rearward_k2_mm: {R1L1: 5.0, L1R1: 5.0, R3L3: 10.0, L3R3: 10.0}   # used when coordination.waves = rearward
-    # Leg loss (sec. 5.2, Table 5.1; sec. 5.3). A coupling is activated when both legs were neighbours of a lost
-    # leg (also for mechanism 0); the lost leg leaves the network and rests lifted.
+    # Leg loss (sec. 5.2, Table 5.1; sec. 5.3). A coupling (bridge) is activated when both legs were neighbours of
+    # a lost leg; the lost leg leaves the network and rests lifted.
     leg_loss:
       k1_mm: {L3L1: 5.0, R3R1: 5.0}
       k2_mm: {L3L1: 5.0, R3R1: 5.0, L2R1: 10.0, R1L2: 5.0, L1R2: 5.0, R2L1: 10.0,
               L3R2: 10.0, R2L3: 10.0, L2R3: 10.0, R3L2: 10.0}
+      # Bridges that also get mechanism 0 (swing inhibition), per single lost leg (two lost: every bridge).
+      # A lost middle leg: the ipsilateral bridge only; mechanism 0 on its diagonals too makes the other middle
+      # leg a neighbour of four that swings alone (50 mm/s instead of the thesis' ~60 mm/s, docs/fidelity.md).
+      mechanism0_bridges: {L1: [L2R1], L2: [L1L3], L3: [L2R3], R1: [R2L1], R2: [R1R3], R3: [R2L3]}
       apply_cog_shift: true         # shift the body away from the lost leg (Fig. 5.7)
       cog_shift_lateral_m: 0.020
       cog_shift_longitudinal_m: 0.020   # front/hind leg lost only
       stiffness_factor: 2.0         # joint stiffness multiplier while a leg is lost (applied by the node)
       disable_reflexes: false       # disable the reflexes of the remaining legs on loss (applied by the node)
-      rest_lift_m: 0.035            # resting pose: foot this far above the stance height, at the workspace centre
+      rest_lift_m: 0.060            # resting pose: foot this far above the stance height, at the workspace centre;
+                                    # at 35 mm a lost hind leg's foot dragged on the ground while the body tilted
+                                    # towards the missing corner (yaw drift, docs/fidelity.md)
       rest_transition_s: 0.5
     # Leg reference trajectories (sec. 4.3): swing height from two second-order polynomials.
     trajectory:

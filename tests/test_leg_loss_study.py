@@ -3,7 +3,7 @@ from crawler_bringup import leg_loss_study as st
 
 
 def test_runs_cover_every_setting_phase_and_leg():
-    runs = st.study_runs(['L1', 'L3'], [0.03], [0.0, 0.5])
+    runs = st.study_runs(["L1", "L3"], [0.03], [0.0, 0.5])
     assert len(runs) == 2 * 1 * 4 * 2, f'expected 16 runs (2 legs x 4 settings x 2 phases), got {len(runs)}'
     assert {r[3] for r in runs} == set(st.SETTINGS), 'every setting of Fig. 5.11-5.13 must be in the study'
 

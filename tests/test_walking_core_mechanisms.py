@@ -177,8 +177,7 @@ def test_rewiring_happens_in_the_same_step_as_the_loss():
     np.testing.assert_array_equal(c.core.A, A0)
 
 
-@pytest.mark.parametrize('lost, pairs', [('L2', [('L1', 'L3'), ('L1', 'R2'), ('L3', 'R2')]),
-                                         ('L3', [('L2', 'R3')]), ('R1', [('R2', 'L1')])])
+@pytest.mark.parametrize('lost, pairs', [('L2', [('L1', 'L3')]), ('L3', [('L2', 'R3')]), ('R1', [('R2', 'L1')])])
 def test_bridging_couplings_per_lost_leg(lost, pairs):
     p = CoordinationParams()
     W, A = p.weights((lost,))
@@ -186,7 +185,9 @@ def test_bridging_couplings_per_lost_leg(lost, pairs):
         assert A[IDX[a], IDX[b]], f'{a}-{b} must become neighbours when {lost} is lost'
     if lost == 'L2':
         assert W[1, L3, L1] == pytest.approx(0.005) and W[2, L3, L1] == pytest.approx(0.005)
+        # the diagonal bridges keep their Table 5.1 weights but no swing inhibition (leg_loss.mechanism0_bridges)
         assert W[2, R2, L1] == pytest.approx(0.010) and W[2, L1, R2] == pytest.approx(0.005)
+        assert not A[IDX['L1'], IDX['R2']] and not A[IDX['L3'], IDX['R2']], 'R2 must keep two swing inhibitors'
 
 
 def test_unknown_parameter_is_rejected_with_its_name():
