@@ -7,6 +7,10 @@ ORIGINAL WalkingController with the same command timeline; its joint commands (e
 phase of every step and the event list are the reference. The test replays the same float32 samples through
 the current controller: joint command positions must agree to 1e-9 rad, phases and events exactly.
 
+The reference was recorded before two leg-loss parameters changed; both runs use the values of that time
+(``ORIGINAL_LEG_LOSS``: the lost L2 rests 35 mm up, mechanism 0 on every bridge), so the comparison stays one of
+the same walking layer; the new values are tested on their own (test_envelopes_leg_sets, test_leg_loss_study).
+
 Re-record (only with the original code on the path, e.g. a frozen copy of crawler_walking/):
     PYTHONPATH=/tmp/orig_pkg .venv/bin/python tests/test_walking_equivalence.py --record
 """
@@ -19,6 +23,17 @@ import pytest
 FIXTURE = Path(__file__).resolve().parent / 'data' / 'walking_reference.npz'
 N_STEPS = 3000
 DECIMATE = 5
+ORIGINAL_LEG_LOSS = {'rest_lift_m': 0.035,
+                     'mechanism0_bridges': {'L1': ['L2R1'], 'L2': ['L1L3', 'L1R2', 'L3R2'], 'L3': ['L2R3'],
+                                            'R1': ['R2L1'], 'R2': ['R1R3', 'R1L2', 'R3L2'], 'R3': ['R2L3']}}
+
+
+def reference_controller():
+    """The walking controller with the parameters of the recording (see the module docstring)."""
+    from crawler_walking.controller import WalkingController, load_walking_params
+    params = load_walking_params()
+    params['leg_loss'].update(ORIGINAL_LEG_LOSS)
+    return WalkingController(params=params)
 
 
 def timeline():
@@ -61,12 +76,11 @@ def _event_key(ev):
 def replay(samples_arr, stamps):
     """Run the current WalkingController over the stored samples; -> (positions (N,6,3), phases, events)."""
     from crawler_msgs_py.layout import JointSample
-    from crawler_walking.controller import WalkingController
     tl = timeline()
     by_step = {}
     for e in tl:
         by_step.setdefault(e[0], []).append(e)
-    wc = WalkingController()
+    wc = reference_controller()
     pos = np.empty((len(stamps), 6, 3))
     phases = np.empty((len(stamps), 6), np.int8)
     events = []
@@ -86,7 +100,6 @@ def replay(samples_arr, stamps):
 def record():
     """Closed-loop emulator run -> float32 samples -> open-loop replay -> reference (see module doc)."""
     from crawler_hw_sim.emulator import Emulator
-    from crawler_walking.controller import WalkingController
     import crawler_walking
     print('recording with', crawler_walking.__file__)
     tl = timeline()
@@ -94,7 +107,7 @@ def record():
     for e in tl:
         by_step.setdefault(e[0], []).append(e)
     emu = Emulator(terrain={'type': 'flat'})
-    wc = WalkingController()
+    wc = reference_controller()
     s = emu.reset()
     wc.reset(s)
     arr = np.empty((N_STEPS, 3, 6, 3), np.float32)
