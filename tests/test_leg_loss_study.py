@@ -39,3 +39,47 @@ def test_aggregate_uses_absolute_yaw_drift_and_compares_both_against_neither(tmp
     assert 'NOT smaller' not in md and 'cog+stiffness' in md
     st.plot_study(agg, tmp_path / 'p.png')
     assert (tmp_path / 'p.png').stat().st_size > 5000, 'the study figure was not written'
+
+
+def test_short_study_scenario_loses_at_5_s_and_stops_at_the_recovery():
+    sc = st.shifted_scenario('L3', 0.03, 0.0, short=True)
+    assert [e['t_s'] for e in sc['leg_loss']] == [st.SHORT_LOSS_S, st.SHORT_RECOVERY_S]
+    assert sc['duration_s'] == st.SHORT_RECOVERY_S and 'expect' not in sc
+
+
+def test_lost_hind_leg_rests_clear_of_the_ground_while_the_body_tilts_towards_it():
+    """The mechanism behind the L3 yaw drift (docs/fidelity.md sec. 6): with the lost leg resting 35 mm up, the
+    body tilting towards the missing corner put its foot on the ground 12-21 % of the time (dragged at about
+    55 mm/s: a yaw moment to the left, larger with the stiffer remaining legs: stiffness x2 alone drifted
+    +0.55 deg/s). At the 60 mm rest it never touches. Stiffness x2 and no COG shift: the worst case."""
+    from crawler_bringup.closed_loop import event_queues, apply_event
+    from crawler_bringup.scenario_file import apply_overrides, check_scenario, scenario_walking_params
+    from crawler_hw_sim.emulator import DT_S, Emulator
+    from crawler_msgs_py.layout import LEGS
+    from crawler_walking.controller import WalkingController
+    sc = st.shifted_scenario('L3', 0.03, 0.0)
+    sc['leg_loss'] = [{'t_s': 2.0, 'lost': ['L3']}]
+    sc = check_scenario(apply_overrides(sc, ['cog_shift=off']))
+    emu = Emulator(params=dict(sc.get('hw_sim') or {}), terrain={'type': 'flat'})
+    try:
+        params = scenario_walking_params(sc)
+        wc = WalkingController(params=params)
+        wc.set_safety_value(bool(params['safety']['safety_value']))
+        sample = emu.reset()
+        wc.reset(sample)
+        queues = event_queues(sc)
+        heads = [0] * len(queues)
+        touching, steps = 0, 0
+        for _ in range(int(12.0 / DT_S)):
+            for qi, (kind, q) in enumerate(queues):
+                while heads[qi] < len(q) and float(q[heads[qi]].get('t_s', 0.0)) <= sample.stamp_s + 1e-9:
+                    apply_event(kind, q[heads[qi]], wc, emu)
+                    heads[qi] += 1
+            sample = emu.step(wc.step(sample))
+            if sample.stamp_s > 3.0:          # after the rest transition (0.5 s)
+                steps += 1
+                touching += bool(emu.foot_contacts()[LEGS.index('L3')])
+    finally:
+        emu.close()
+    assert wc.lost == ('L3',), wc.lost
+    assert touching == 0, f'the lost L3 foot touched the ground in {touching} of {steps} steps (dragging turns the robot)'
