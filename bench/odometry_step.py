@@ -6,7 +6,8 @@ Prints mean / median / 99th percentile / max of LegOdometry.update over a synthe
 log), and the share of the 1 ms budget. ``--node`` also times the node callback (``LegOdometryNode._on_joint_state``:
 decode + update + publish ``odom``, with and without a subscriber on ``odom/stage1``) on a private DDS domain.
 ``--repeat N`` runs the core timing N times and reports each (the machine is shared: note its load, printed
-first). The package is imported from the environment if it is importable there (so that
+first; ``--cpu`` adds a run timed in thread CPU time, ``--stages`` the time of each stage). Each run stands beside the raw PyBullet step of the Crawler model (``pybullet.stepSimulation``) measured
+in the same process right before and after it (``--no-raw``: skip), so that a loaded machine can be read off. The package is imported from the environment if it is importable there (so that
 ``PYTHONPATH=/some/other/checkout`` times that one), else from this checkout.
 """
 import argparse
@@ -24,18 +25,68 @@ def _stats(us):
             f'max {us.max():.0f} us')
 
 
-def _time_core(samples, LegOdometry):
+def _time_core(samples, LegOdometry, clock=time.perf_counter):
     odo = LegOdometry()
     for s in samples[:200]:        # warm-up (imports, caches)
         odo.update(s)
     odo.reset()
     dt = np.empty(len(samples))
-    clock = time.perf_counter
     for k, s in enumerate(samples):
         t0 = clock()
         odo.update(s)
         dt[k] = clock() - t0
     return dt * 1e6
+
+
+def _time_stages(samples, LegOdometry, clock=time.perf_counter):
+    """Median wall time per update of each stage, by wrapping each stage's entry point (about 0.1-0.2 us of
+    wrapper per call, charged to the stage) -> (median update us, [(stage, us per update)]), the rest of the
+    update being the Python glue between the stages. Works on this checkout and on the code before the kernels
+    (``PYTHONPATH=<old checkout>``: there stage 3 is ``TiltESKF.correct`` plus the covariance and twist methods)."""
+    from crawler_odometry import estimator as est_module
+    odo = LegOdometry()
+    for s in samples[:200]:
+        odo.update(s)
+    odo.reset()
+    spent = {}
+
+    def wrap(owner, name, label):
+        f = getattr(owner, name)
+
+        def timed(*a, **k):
+            t0 = clock()
+            r = f(*a, **k)
+            spent.setdefault(label, []).append(clock() - t0)
+            return r
+        setattr(owner, name, timed)
+    kernel = odo._kernel
+    wrap(kernel, 'compute_arrays' if hasattr(kernel, 'compute_arrays') else 'compute', 'legs: FK, forces, shift')
+    wrap(odo.contact, 'update_fz', 'contact hysteresis')
+    wrap(odo, '_adapt', 'parameter-set switch (_adapt)')
+    wrap(odo.stage1, 'step', 'stage 1: fit + slip handling')
+    wrap(odo.stage2, 'measure', 'stage 2: tilt from the forces')
+    label3 = 'stage 3: filter, poses, covariance, twist'
+    if hasattr(est_module, 'fuse_increment'):
+        wrap(est_module, 'fuse_increment', label3)
+    else:
+        for owner, name in ((odo.filter, 'correct'), (odo, '_propagate_covariance'), (odo, '_update_twist')):
+            wrap(owner, name, label3)
+    wrap(odo, '_estimate', 'estimate output (_estimate)')
+    total = np.empty(len(samples))
+    for k, s in enumerate(samples):
+        t0 = clock()
+        odo.update(s)
+        total[k] = clock() - t0
+    med = float(np.median(total)) * 1e6
+    rows = [(label, float(np.median(v)) * 1e6 * len(v) / len(samples)) for label, v in spent.items()]
+    return med, rows + [('glue in update (the rest)', med - sum(us for _, us in rows))]
+
+
+def _raw_step_us(n=1000, clock=time.perf_counter):
+    """Raw PyBullet step [us] of the Crawler model in this process (best of interleaved blocks)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from graph_modes import raw_steps
+    return raw_steps(n, rounds=4, clock=clock)[0] * 1e6
 
 
 def _time_node(samples, n_max=3000):
@@ -88,6 +139,9 @@ def main(argv=None):
     ap.add_argument('--seconds', type=float, default=5.0, help='synthetic walk duration')
     ap.add_argument('--log', default=None, help='a log.npz (scenario output) instead of the synthetic walk')
     ap.add_argument('--repeat', type=int, default=1, help='core timing runs')
+    ap.add_argument('--stages', action='store_true', help='also the median time of each stage (wrapped calls)')
+    ap.add_argument('--cpu', action='store_true', help='also time in thread CPU time (update and raw step)')
+    ap.add_argument('--no-raw', action='store_true', help='skip the raw PyBullet step beside each run')
     ap.add_argument('--node', action='store_true', help='also time the node callback (rclpy, private domain)')
     args = ap.parse_args(argv)
     log = dict(np.load(args.log)) if args.log else synth_walk(duration_s=args.seconds, vx=0.06,
@@ -99,11 +153,32 @@ def main(argv=None):
     print(f'package {Path(crawler_odometry.__file__).parent}; load average {load[0]:.2f} {load[1]:.2f} '
           f'{load[2]:.2f} on {os.cpu_count()} cores')
     print(f'LegOdometry.update over {n} samples ({"log " + args.log if args.log else "synthetic tripod walk"}):')
+    raw = None if args.no_raw else _raw_step_us
     for _ in range(max(1, args.repeat)):
+        before = raw() if raw else None
         us = _time_core(samples, LegOdometry)
+        after = raw() if raw else None
         print(f'  {_stats(us)}')
         print(f'  = {us.mean() / 10:.0f} % of the 1 ms period at 1 kHz (mean), '
               f'{np.percentile(us, 99) / 10:.0f} % (p99)')
+        if raw:
+            print(f'  raw PyBullet step before / after: {before:.0f} / {after:.0f} us; median update = '
+                  f'{np.median(us) / (0.5 * (before + after)):.3f} raw steps')
+        if args.cpu:
+            # thread CPU time leaves out the time other jobs hold the core (a loaded, shared machine)
+            cpu = _time_core(samples, LegOdometry, clock=time.thread_time)
+            raw_cpu = raw(clock=time.thread_time) if raw else None
+            print(f'  thread CPU time: update median {np.median(cpu):.1f} us'
+                  + (f', raw PyBullet step {raw_cpu:.0f} us = {np.median(cpu) / raw_cpu:.3f} raw steps'
+                     if raw else ''))
+    if args.stages:
+        before = raw() if raw else None
+        med, rows = _time_stages(samples, LegOdometry)
+        after = raw() if raw else None
+        print(f'per stage (medians x calls per update; the wrappers add ~0.2 us each), update median {med:.1f} us'
+              + (f', raw PyBullet step {before:.0f} / {after:.0f} us' if raw else '') + ':')
+        for label, us in rows:
+            print(f'  {label:45s} {us:6.1f} us  {100 * us / med:3.0f} %')
     if args.node:
         for label, us in _time_node(samples).items():
             print(f'node callback (decode + update + publish, {label}), {len(us)} samples: {_stats(us)}')
