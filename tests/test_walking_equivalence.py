@@ -7,10 +7,6 @@ ORIGINAL WalkingController with the same command timeline; its joint commands (e
 phase of every step and the event list are the reference. The test replays the same float32 samples through
 the current controller: joint command positions must agree to 1e-9 rad, phases and events exactly.
 
-The reference was recorded before two leg-loss parameters changed; both runs use the values of that time
-(``ORIGINAL_LEG_LOSS``: the lost L2 rests 35 mm up, mechanism 0 on every bridge), so the comparison stays one of
-the same walking layer; the new values are tested on their own (test_envelopes_leg_sets, test_leg_loss_study).
-
 Re-record (only with the original code on the path, e.g. a frozen copy of crawler_walking/):
     PYTHONPATH=/tmp/orig_pkg .venv/bin/python tests/test_walking_equivalence.py --record
 """
@@ -23,17 +19,10 @@ import pytest
 FIXTURE = Path(__file__).resolve().parent / 'data' / 'walking_reference.npz'
 N_STEPS = 3500
 DECIMATE = 5
-ORIGINAL_LEG_LOSS = {'rest_lift_m': 0.035,
-                     'mechanism0_bridges': {'L1': ['L2R1'], 'L2': ['L1L3', 'L1R2', 'L3R2'], 'L3': ['L2R3'],
-                                            'R1': ['R2L1'], 'R2': ['R1R3', 'R1L2', 'R3L2'], 'R3': ['R2L3']}}
-
-
 def reference_controller():
-    """The walking controller with the parameters of the recording (see the module docstring)."""
-    from crawler_walking.controller import WalkingController, load_walking_params
-    params = load_walking_params()
-    params['leg_loss'].update(ORIGINAL_LEG_LOSS)
-    return WalkingController(params=params)
+    """The walking controller the reference was recorded with (the defaults of params/walking.yaml)."""
+    from crawler_walking.controller import WalkingController
+    return WalkingController()
 
 
 def timeline():
