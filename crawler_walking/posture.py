@@ -65,6 +65,14 @@ class PostureParams:
         return p
 
 
+# The step-climbing profile (beyond the thesis, off by default): landing hold, step mode and body levelling with the
+# lift-first swing. With it the default emulator crosses the 8 cm step up (1.38 m in 40 s); without it the walking
+# layer stalls at 0.31 m. It is not the default because the Fig. 6.12 course then stalls on its second slope
+# (docs/fidelity.md). Pass it as walking parameters (e.g. ``--set walking.posture.enabled=true ...``).
+STEP_CLIMBING_PROFILE = {'posture': {'enabled': True, 'landing_hold_enabled': True},
+                         'trajectory': {'lift_fraction': 0.12, 'lower_fraction': 0.12}}
+
+
 # the parameter vector of ``posture_step`` (flags as 0/1)
 (P_ENABLED, P_HOLD_ENABLED, P_HOLD_ALLOWED, P_STEP_MODE_ALLOWED, P_DEAD_BAND_DEG, P_GAIN_PER_S, P_MAX_RATE_DPS,
  P_MAX_ANGLE_DEG, P_FILTER_TIME_S, P_MIN_SUPPORT_FORCE_N, P_LANDING_PRESS_M, P_LANDING_RELEASE_MPS,

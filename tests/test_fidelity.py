@@ -7,6 +7,10 @@ import pytest
 from crawler_bringup.batch import load_scenario, run_scenario
 from crawler_bringup.foot_slip import summarize_slip
 from crawler_hw_sim.terrain import course_completed, course_layout, resolve_terrain
+from crawler_msgs_py.params import flatten
+from crawler_walking.posture import STEP_CLIMBING_PROFILE
+
+STEP_CLIMBING = flatten(STEP_CLIMBING_PROFILE, 'walking.')
 
 COURSE = {'type': 'fig6_12_course', 'distance_m': 0.25, 'angle_deg': 15.0, 'height_m': -0.05}
 
@@ -266,10 +270,11 @@ def test_landing_hold_keeps_a_high_foothold_and_leaves_the_flat_alone():
 
 @pytest.mark.slow
 def test_step_up_8cm_crossed_on_the_full_contact_model(tmp_path):
-    """Fig. 4.16-4.19 on the default emulator with the behaviour beyond the thesis (posture section: landing hold,
-    step mode, body levelling; the lift-first swing): crossed at about 20 s (24 s here; the full 40 s run ends at
+    """Fig. 4.16-4.19 on the default emulator with the behaviour beyond the thesis (the step-climbing profile of
+    posture.py: landing hold, step mode, body levelling, the lift-first swing): crossed at about 20 s (24 s here; the full 40 s run ends at
     x 1.38 m). With the thesis' walking layer alone it stalls at 0.31 m."""
-    s = run_scenario(load_scenario('step_up_8cm'), tmp_path, overrides={'duration_s': 24.0}, progress=False,
+    s = run_scenario(load_scenario('step_up_8cm'), tmp_path, overrides={'duration_s': 24.0, **STEP_CLIMBING},
+                     progress=False,
                      plots=False, save_log=False, odometry=False)
     assert not s['fell']
     assert s['crossed'], f'the whole robot must be on the upper plane: x {s["final_pose"]["x"]:.3f} m'
