@@ -276,7 +276,11 @@ class ProcessGroup:
 
 
 def _die_with_parent():
-    """Linux: the node gets SIGTERM if bringup itself is killed (SIGKILL leaves no chance to stop them)."""
+    """In the node's process before it starts: SIGINT back to its default (a shell starts background jobs, e.g.
+    ``crawler-bringup &`` or a CI script, with SIGINT ignored, and the nodes would inherit that and ignore the stop
+    request); and, on Linux, SIGTERM to the node if bringup itself is killed (SIGKILL leaves no chance to stop
+    them)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
     try:
         import ctypes
         ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG = 1
