@@ -147,14 +147,25 @@ def part_emulator(z):
                                          'overhead_us': (emu_w - raw_w) * 1e6}}
 
 
-def part_batch(z, raw_us):
+def part_batch(z, raw_before_us):
+    """run_scenario's loop real-time factor (the scenario's steps, wall clock) against the ceiling 1 ms / raw step,
+    the raw step (wall clock, as the factor) the mean of the one right before and the one right after the runs;
+    then the same run profiled (bench/batch_profile.py: thread CPU per part, load-insensitive), whose in-loop
+    physics share is the CPU-time form of the same ratio."""
+    from batch_profile import LOOP_PARTS, profile
     from graph_modes import batch_runner
     batch_runner(0.05)       # kernels loaded from the numba cache first (a per-process cost: the compile rows)
     r = batch_runner(z['batch_sim_s'])
-    ceiling = 1e3 / raw_us
+    raw_after_us = raw_step_us(z['raw_n'])
+    ceiling = 1e3 / statistics.mean((raw_before_us, raw_after_us))
+    prof = profile(z['batch_sim_s'], 'inline')
+    parts = prof['parts_cpu_us_per_step']
+    loop_cpu = sum(parts.get(k, 0.0) for k in LOOP_PARTS)
     return {'batch_rtf': r['loop_rtf'], 'batch_ceiling_pct': 100.0 * r['loop_rtf'] / ceiling}, {
-        **r, 'figure': "run_scenario's real_time_factor (the walking loop), odometry in a second process",
-        'ceiling_rtf': ceiling}
+        **r, 'figure': "run_scenario's real_time_factor (the scenario's steps), odometry in a second process",
+        'ceiling_rtf': ceiling, 'raw_step_us': {'before': raw_before_us, 'after': raw_after_us},
+        'profile': prof, 'loop_cpu_us_per_step': loop_cpu,
+        'physics_share_of_loop_cpu_pct': 100.0 * parts.get('physics', 0.0) / loop_cpu if loop_cpu else None}
 
 
 def part_demo(z):
@@ -253,10 +264,18 @@ def describe(results, sizes):
                      f'{e["wall"]["raw_pybullet_step_us"]:.0f} us.')
     if 'batch' in d:
         b = d['batch']
-        lines.append(f'- batch: crawler_bringup.batch.run_scenario flat_forward, {b["sim_s"]:g} sim s: walking-loop '
-                     f'real-time factor {b["loop_rtf"]:.2f} x (odometry process), whole call incl. the odometry '
-                     f'evaluation {b["total_rtf"]:.2f} x (inline: {b["inline"]["total_rtf"]:.2f} x); ceiling = '
-                     f'1 ms / raw step before the part = {b["ceiling_rtf"]:.2f} x.')
+        pr = b['profile']
+        parts = pr['parts_cpu_us_per_step']
+        per = ', '.join(f'{k} {parts[k]:.0f}' for k in ('physics', 'emulator', 'walking', 'ground truth', 'loop')
+                        if k in parts)
+        lines.append(f'- batch: crawler_bringup.batch.run_scenario flat_forward, {b["sim_s"]:g} sim s: loop real-time '
+                     f'factor {b["loop_rtf"]:.2f} x over the scenario\'s steps (odometry process; the emulator\'s '
+                     f'reset before them is set-up), whole call incl. set-up and the odometry evaluation '
+                     f'{b["total_rtf"]:.2f} x (inline: {b["inline"]["total_rtf"]:.2f} x); ceiling = 1 ms / mean raw '
+                     f'step before and after the runs ({b["raw_step_us"]["before"]:.0f} / '
+                     f'{b["raw_step_us"]["after"]:.0f} us) = {b["ceiling_rtf"]:.2f} x. Profiled run (thread CPU us '
+                     f'per step, bench/batch_profile.py): {per}; physics = {b["physics_share_of_loop_cpu_pct"]:.0f} % '
+                     f'of the loop\'s CPU; whole call {pr["cpu_us_per_step"]:.0f} us/step.')
     if 'demo' in d:
         m = d['demo']
         length = f'--duration {m["duration_arg_s"]:g}' if m['duration_arg_s'] else 'the whole course'

@@ -69,7 +69,7 @@ def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=T
         odometry_mode = choose_odometry_mode()
     if evaluate and odometry_mode == 'process' and n > 0:
         try:
-            odo_proc = OdometryProcess(log)
+            odo_proc = OdometryProcess(log, plots=plots)
         except (AssertionError, OSError, RuntimeError):   # e.g. inside a daemonic pool worker: no children
             odo_proc = None
     emu = None
@@ -79,8 +79,8 @@ def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=T
         wc = WalkingController(params=wparams)
         wc.set_safety_value(bool(wparams.get('safety', {}).get('safety_value', True)))
         queues = event_queues(sc)
-        wall, fell_at, yaw0, p0, emu_stats = run_loop(emu, wc, queues, log, n, name, duration, progress, odo_proc,
-                                                      float(sc.get('joint_stiffness_factor', 1.0)))
+        wall, reset_wall, fell_at, yaw0, p0, emu_stats = run_loop(emu, wc, queues, log, n, name, duration, progress,
+                                                                  odo_proc, float(sc.get('joint_stiffness_factor', 1.0)))
     except BaseException:
         if odo_proc is not None:
             odo_proc.close()
@@ -91,6 +91,7 @@ def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=T
     if odo_proc is not None:
         odo_proc.finish(out)        # the evaluation runs while this process summarizes, writes and plots
     summary = summarize(sc, log, wc, yaw0, p0, fell_at, wall)
+    summary['reset_wall_time_s'] = reset_wall
     summary['emulator'] = {k: (float(v) if isinstance(v, (float, np.floating)) else int(v))
                            for k, v in emu_stats.items()}
     if save_log:
@@ -102,7 +103,7 @@ def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=T
     elif evaluate:
         try:
             from crawler_odometry.evaluation import evaluate_log
-            summary['odometry'] = json_safe(evaluate_log(log, out_dir=str(out)))
+            summary['odometry'] = json_safe(evaluate_log(log, out_dir=str(out), plots=plots))
         except Exception as e:      # the walking result stays valid; say why odometry is missing
             summary['odometry'] = {'error': f'{type(e).__name__}: {e}'}
     with open(out / 'summary.json', 'w') as f:

@@ -60,24 +60,22 @@ def run_loop(emu, wc, queues, log, n, name, duration, progress, odo_proc, stiffn
     """The 1 ms lockstep loop: timeline events, walking step, log row, emulator step. ``stiffness_factor``
     scales every commanded joint stiffness (scenario key ``joint_stiffness_factor``: the thesis' medium and
     doubled stiffness settings of ch. 6).
-    -> (wall time s, fall time or None, start yaw rad, start position, emulator statistics)."""
+    -> (wall time s of the scenario's n steps, wall time s of the emulator's reset before them (world build and
+    settling), fall time or None, start yaw rad, start position, emulator statistics)."""
     t0_wall = time.time()
     sample = emu.reset()
     wc.reset(sample)
     gt0 = emu.ground_truth()
     yaw0 = math.radians(rpy_deg(gt0['quaternion_xyzw'])[2])
     p0 = np.asarray(gt0['position'], float)
-    base_pose = emu.base_pose
     # row views of the preallocated log (no reshape, no dict look-up per step)
     log_t = log['t']
     log_position, log_velocity, log_effort = (log[k].reshape(n, 6, 3) for k in ('position', 'velocity', 'effort'))
     log_base_position, log_base_quaternion = log['gt_position'], log['gt_quaternion_xyzw']
     log_phase, log_applied, log_requested = log['phase'], log['cmd'], log['cmd_requested']
     log_contact_true, log_contact_estimated, log_reflex = log['contact_gt'], log['contact_est'], log['reflex']
-    foot_contacts = emu.foot_contacts
-    foot_states, log_foot_position, log_foot_velocity = (emu.foot_states_world, log['foot_position'],
-                                                         log['foot_velocity'])
-    reflexes = wc.reflexes
+    log_foot_position, log_foot_velocity = log['foot_position'], log['foot_velocity']
+    ground_truth_into = emu.ground_truth_into
     heads = [0] * len(queues)        # next entry of each queue
 
     def next_due():
@@ -86,6 +84,7 @@ def run_loop(emu, wc, queues, log, n, name, duration, progress, odo_proc, stiffn
     next_event_s = next_due()
     requested = (0.0, 0.0, 0.0)
     next_report = 5.0
+    t0_steps = time.time()             # after the emulator's reset (world build, settling): the scenario's steps
     for k in range(n):
         t = sample.stamp_s
         if next_event_s <= t + 1e-9:          # the queues are only looked at when an entry is due
@@ -103,18 +102,19 @@ def run_loop(emu, wc, queues, log, n, name, duration, progress, odo_proc, stiffn
         log_position[k] = sample.position
         log_velocity[k] = sample.velocity
         log_effort[k] = sample.effort
-        log_base_position[k], log_base_quaternion[k] = base_pose()
-        log_phase[k] = wc.out.phase
+        ground_truth_into(log_base_position[k], log_base_quaternion[k], log_contact_true[k], log_foot_position[k],
+                          log_foot_velocity[k])
+        # the walking layer's state after its step, read from its state arrays (the lazily built result objects
+        # wc.out / wc.reflex_output would cost 30-50 us per step to build)
+        log_phase[k] = wc.coord.phase
         log_applied[k] = wc.applied
         log_requested[k] = requested
-        log_contact_true[k] = foot_contacts()
-        log_foot_position[k], log_foot_velocity[k] = foot_states()
         log_contact_estimated[k] = wc.contact.support
-        reflex = wc.reflex_output
+        reflexes = wc.reflexes
         row = log_reflex[k]
-        row[:, 0] = reflex.stretch_active | (reflexes.ext > 1e-4)
-        row[:, 1] = reflex.search_active
-        row[:, 2] = reflex.elevator_active
+        row[:, 0] = reflexes.stretch_active | (reflexes.ext > 1e-4)    # active or still extended
+        row[:, 1] = reflexes.kernel_arrays()[1][2]                     # search active
+        row[:, 2] = reflexes.elevator_active
         sample = emu.step(cmd)
         if odo_proc is not None:
             odo_proc.feed(k + 1)
@@ -123,8 +123,8 @@ def run_loop(emu, wc, queues, log, n, name, duration, progress, odo_proc, stiffn
             d = float(np.dot(log_base_position[k, :2] - p0[:2], [math.cos(yaw0), math.sin(yaw0)]))
             print(f'[{name}] t = {t:5.1f}/{duration:.0f} s  distance {d:+.3f} m  '
                   f'(wall {time.time() - t0_wall:.1f} s)', file=sys.stderr, flush=True)
-    wall = time.time() - t0_wall
-    return wall, fell_at(log), yaw0, p0, dict(emu.stats)
+    wall = time.time() - t0_steps
+    return wall, t0_steps - t0_wall, fell_at(log), yaw0, p0, dict(emu.stats)
 
 
 def fell_at(log):

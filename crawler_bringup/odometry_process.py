@@ -32,10 +32,10 @@ def concat_runs(parts):
     return out
 
 
-def _evaluate_with_run(log, run, out_dir):
+def _evaluate_with_run(log, run, out_dir, plots):
     """``crawler_odometry.evaluation.evaluate_log`` on an estimator run computed beforehand (block by block)."""
     from crawler_odometry.evaluation import evaluate_log
-    return evaluate_log(log, out_dir=out_dir, run=run)
+    return evaluate_log(log, out_dir=out_dir, run=run, plots=plots)
 
 
 def _preload_plotting():
@@ -51,16 +51,18 @@ def _preload_plotting():
         pass
 
 
-def _odometry_process_main(blocks, results):
+def _odometry_process_main(blocks, results, plots=True):
     """Entry point of the odometry process: ('block', {STREAMED columns}) messages are run through one LegOdometry
     as they arrive, the gait state replayed at the walking node's publishing rate over the block boundaries as in
-    one pass (``GaitStateReplay``); ('finish', rest of the log, out_dir) evaluates and answers."""
+    one pass (``GaitStateReplay``); ('finish', rest of the log, out_dir) evaluates (with the plots when
+    ``plots``) and answers."""
     try:
         from crawler_odometry.estimator import LegOdometry
         from crawler_odometry.evaluation import GaitStateReplay, run_estimator
         odo = LegOdometry()
         replay = GaitStateReplay()
-        _preload_plotting()
+        if plots:
+            _preload_plotting()
         parts, streamed = [], []
         while True:
             msg = blocks.get()
@@ -75,7 +77,7 @@ def _odometry_process_main(blocks, results):
                 for key in streamed[0]:
                     log[key] = np.concatenate([b[key] for b in streamed])
                 run = concat_runs(parts)
-                results.put(('ok', json_safe(_evaluate_with_run(log, run, out_dir))))
+                results.put(('ok', json_safe(_evaluate_with_run(log, run, out_dir, plots))))
                 return
             else:
                 return                      # 'stop': the run was abandoned
@@ -101,9 +103,10 @@ class OdometryProcess:
     """The leg odometry evaluation of a batch run in a second process (2 cores: it runs while the emulator
     and the walking layer step). The odometry only consumes joint samples and the gait state, so it is fed blocks of
     ``block_steps`` samples through a queue (no per-step message, sending never blocks the loop) and gives
-    the same result as ``evaluate_log`` on the whole log afterwards (tests/test_batch_parallel.py)."""
+    the same result as ``evaluate_log`` on the whole log afterwards (tests/test_batch_parallel.py). ``plots``: the
+    evaluation draws its figures."""
 
-    def __init__(self, log, block_steps=ODOMETRY_BLOCK_STEPS):
+    def __init__(self, log, block_steps=ODOMETRY_BLOCK_STEPS, plots=True):
         import multiprocessing as mp
         import threading
         # fork: the child starts at once and needs no re-import of the caller's __main__ (spawn re-runs an
@@ -115,7 +118,7 @@ class OdometryProcess:
         self._sent = 0
         self._blocks = ctx.Queue()
         self._results = ctx.Queue()
-        self._proc = ctx.Process(target=_odometry_process_main, args=(self._blocks, self._results),
+        self._proc = ctx.Process(target=_odometry_process_main, args=(self._blocks, self._results, bool(plots)),
                                  name='crawler-batch-odometry', daemon=True)
         self._proc.start()
 

@@ -478,11 +478,15 @@ class Emulator:
                 'linear_velocity': np.array(lin), 'angular_velocity': np.array(ang),
                 'rpy': np.array(p.getEulerFromQuaternion(orn))}
 
+    def _feet_touching(self) -> list:
+        """[6 bool]: foot sphere touches the terrain (from the last physics step)."""
+        body = self.body
+        touching = {c[3] for c in p.getContactPoints(bodyA=body, physicsClientId=self._cid) if c[2] != body}
+        return [lk in touching for lk in self._foot_links]
+
     def foot_contacts(self) -> np.ndarray:
         """(6,) bool: foot sphere touches the terrain (from the last physics step)."""
-        pts = p.getContactPoints(bodyA=self.body, physicsClientId=self._cid)
-        touching = {c[3] for c in pts if c[2] != self.body}
-        return np.array([lk in touching for lk in self._foot_links])
+        return np.array(self._feet_touching())
 
     def link_contacts(self) -> dict:
         """{link name: True} for every robot link touching the terrain (leg-obstacle collisions)."""
@@ -507,8 +511,24 @@ class Emulator:
     def foot_states_world(self):
         """((6, 3) positions, (6, 3) linear velocities) of the foot sphere centres in the world frame (ground
         truth for the foot-slip evaluation)."""
-        st = p.getLinkStates(self.body, self._foot_links, computeLinkVelocity=1, physicsClientId=self._cid)
+        st = self._foot_link_states()
         return np.array([s[4] for s in st]), np.array([s[6] for s in st])
+
+    def _foot_link_states(self):
+        # link state [4]: world position of the link frame (the foot sphere centre), [6]: its linear velocity
+        return p.getLinkStates(self.body, self._foot_links, computeLinkVelocity=1, physicsClientId=self._cid)
+
+    def ground_truth_into(self, position, quaternion_xyzw, foot_contact, foot_position, foot_velocity):
+        """Write the ground truth of the last physics step into the given arrays (rows of a log): base position
+        (3,) and quaternion (4,) (``base_pose``), foot contacts (6,) (``foot_contacts``), foot sphere centres and
+        their velocities (6, 3) (``foot_states_world``). The batch runner logs these every step: written in
+        place, without the intermediate arrays of the accessors (about 25 us per step less)."""
+        cid = self._cid
+        position[:], quaternion_xyzw[:] = p.getBasePositionAndOrientation(self.body, physicsClientId=cid)
+        foot_contact[:] = self._feet_touching()
+        st = self._foot_link_states()
+        foot_position[:] = [s[4] for s in st]
+        foot_velocity[:] = [s[6] for s in st]
 
     def coupling_error(self) -> np.ndarray:
         """(6,) distal minus medial joint angle (should stay ~0: the 1:1 coupling)."""

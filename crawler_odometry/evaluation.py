@@ -124,11 +124,14 @@ def write_tum(path, t, p, quat_xyzw, rate_hz=100.0):
     np.savetxt(path, data, fmt='%.6f')
 
 
-def evaluate_log(log, out_dir=None, params=None, model=None, label: str = None, run: dict = None) -> dict:
+def evaluate_log(log, out_dir=None, params=None, model=None, label: str = None, run: dict = None,
+                 plots: bool = True) -> dict:
     """Run the estimator over ``log`` and compare both stages with the ground truth (see module docstring).
 
     ``run``: the output of :func:`run_estimator` on this log computed beforehand (the batch runner's odometry
-    process runs it block by block while the simulation goes on); ``params``/``model`` are then not used."""
+    process runs it block by block while the simulation goes on); ``params``/``model`` are then not used.
+    ``plots``: with ``out_dir``, also draw the two figures (about 1.5 s of matplotlib per call; the batch runner
+    leaves them out when asked for no plots)."""
     if run is None:
         run = run_estimator(log, params=params, model=model)
     t = run['t']
@@ -168,7 +171,7 @@ def evaluate_log(log, out_dir=None, params=None, model=None, label: str = None, 
                                 **{n: measures(n, t[k]) for n in STAGES}})
     result['checkpoints'] = checkpoints
     if out_dir is not None:
-        result['files'] = write_outputs(Path(out_dir), t, run, p_gt, R_gt, e_gt, est, e_est, result)
+        result['files'] = write_outputs(Path(out_dir), t, run, p_gt, R_gt, e_gt, est, e_est, result, plots)
     return result
 
 
@@ -188,7 +191,7 @@ def format_table(result) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def write_outputs(out: Path, t, run, p_gt, R_gt, e_gt, est, e_est, result) -> list:
+def write_outputs(out: Path, t, run, p_gt, R_gt, e_gt, est, e_est, result, plots=True) -> list:
     out.mkdir(parents=True, exist_ok=True)
     files = []
     write_tum(out / 'ground_truth.tum', t, p_gt, R_gt.as_quat())
@@ -204,7 +207,8 @@ def write_outputs(out: Path, t, run, p_gt, R_gt, e_gt, est, e_est, result) -> li
     with open(out / 'odometry_metrics.json', 'w') as f:
         json.dump(json_safe({k: v for k, v in result.items() if k != 'files'}), f, indent=2)
     files.append('odometry_metrics.json')
-    files += plot_run(out, t, p_gt, e_gt, est, e_est, run, result.get('label'))
+    if plots:
+        files += plot_run(out, t, p_gt, e_gt, est, e_est, run, result.get('label'))
     return files
 
 

@@ -11,7 +11,7 @@ import pytest
 
 DURATION_S = 2.5
 
-_SKIP_KEYS = {'wall_time_s', 'real_time_factor', 'update_time_us'}    # wall-clock figures differ by nature
+_SKIP_KEYS = {'wall_time_s', 'reset_wall_time_s', 'real_time_factor', 'update_time_us'}    # wall-clock figures differ by nature
 
 
 def _differences(a, b, path=''):
@@ -106,7 +106,7 @@ def test_in_loop_odometry_gets_the_gait_state_and_equals_the_offline_evaluation(
                      odometry_mode='process')
     assert 'error' not in s['odometry'], f'odometry process failed: {s["odometry"]}'
     log = dict(np.load(tmp_path / 'run' / 'log.npz'))
-    offline = json_safe(evaluate_log(log, out_dir=str(tmp_path / 'offline')))
+    offline = json_safe(evaluate_log(log, out_dir=str(tmp_path / 'offline'), plots=False))   # as the run: no plots
     diff = _differences(s['odometry'], offline)
     assert not diff, 'in-loop odometry differs from the offline evaluation:\n' + '\n'.join(diff[:20])
     with_gait = run_estimator(log)['fused_position']
