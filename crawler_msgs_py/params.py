@@ -262,7 +262,9 @@ def read_yaml(path, what: str = 'params file'):
     import yaml
     try:
         with open(path) as f:
-            return yaml.safe_load(f)
+            # libyaml's parser where PyYAML has it: the same documents, 8-10x faster than the pure-Python one
+            # (walking.yaml 19 -> 2 ms; every node start and batch run reads several files)
+            return yaml.load(f, Loader=getattr(yaml, 'CSafeLoader', yaml.SafeLoader))
     except OSError as e:
         raise ParameterError(f'cannot read {what}: {e.strerror or e}', source=str(path)) from None
     except yaml.YAMLError as e:
