@@ -7,7 +7,9 @@ commands, safety value, leg-loss reports, emulator faults) and writes to ``out_d
 * ``summary.json``: distance_m (ground-truth displacement along the start heading), final_pose {x, y, z, roll,
   pitch, yaw} (m, deg), max_abs_roll_deg, max_abs_pitch_deg, fell, central_stops, neighbour_overlap_steps,
   reflex_activations {stretch, search, elevator}, mean_speed_mps, plus crossing, leg-loss and detector figures,
-  and ``odometry`` (crawler_odometry.evaluation.evaluate_log) when that module is installed;
+  ``real_time_factor`` (sim s over the wall time of the scenario's steps, ``wall_time_s``), ``reset_wall_time_s``
+  (the emulator's reset before them: world build, settling) and ``odometry``
+  (crawler_odometry.evaluation.evaluate_log; its figures only with ``plots``) when that module is installed;
 * ``log.npz``: t (N,), position/velocity/effort (N, 18, JOINT_NAMES order), gt_position (N, 3),
   gt_quaternion_xyzw (N, 4), phase (N, 6), cmd (N, 3), contact_gt (N, 6), contact_est (N, 6), reflex (N, 6, 3);
 * ``gait.png`` (gait diagram + attitude) and ``trajectory.png`` (xy path, height).

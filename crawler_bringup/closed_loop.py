@@ -51,6 +51,15 @@ LOG_FIELDS = (('t', ()), ('position', (18,)), ('velocity', (18,)), ('effort', (1
               ('foot_position', (6, 3)), ('foot_velocity', (6, 3)))     # PyBullet foot ground truth (foot_slip.py)
 
 
+def reflex_row(reflexes, row):
+    """Write the log's reflex flags of the last step, (6, 3) stretch / search / elevator, into ``row``: the
+    ``ReflexOutput`` flags (the stretch one also while the leg is still extended), read from the reflexes' state
+    arrays instead of building that object (10-15 us per step). tests/test_batch_log.py holds both equal."""
+    row[:, 0] = reflexes.stretch_active | (reflexes.ext > 1e-4)
+    row[:, 1] = reflexes.kernel_arrays()[1][2]          # the kernel's search_active result
+    row[:, 2] = reflexes.elevator_active
+
+
 def new_log(n: int) -> dict:
     """The preallocated log of n steps (zeros)."""
     return {k: np.zeros((n,) + shape) for k, shape in LOG_FIELDS}
@@ -110,11 +119,7 @@ def run_loop(emu, wc, queues, log, n, name, duration, progress, odo_proc, stiffn
         log_applied[k] = wc.applied
         log_requested[k] = requested
         log_contact_estimated[k] = wc.contact.support
-        reflexes = wc.reflexes
-        row = log_reflex[k]
-        row[:, 0] = reflexes.stretch_active | (reflexes.ext > 1e-4)    # active or still extended
-        row[:, 1] = reflexes.kernel_arrays()[1][2]                     # search active
-        row[:, 2] = reflexes.elevator_active
+        reflex_row(wc.reflexes, log_reflex[k])
         sample = emu.step(cmd)
         if odo_proc is not None:
             odo_proc.feed(k + 1)
