@@ -59,18 +59,25 @@ def _time_stages(samples, LegOdometry, clock=time.perf_counter):
             spent.setdefault(label, []).append(clock() - t0)
             return r
         setattr(owner, name, timed)
-    kernel = odo._kernel
-    wrap(kernel, 'compute_arrays' if hasattr(kernel, 'compute_arrays') else 'compute', 'legs: FK, forces, shift')
-    wrap(odo.contact, 'update_fz', 'contact hysteresis')
-    wrap(odo, '_adapt', 'parameter-set switch (_adapt)')
-    wrap(odo.stage1, 'step', 'stage 1: fit + slip handling')
-    wrap(odo.stage2, 'measure', 'stage 2: tilt from the forces')
-    label3 = 'stage 3: filter, poses, covariance, twist'
-    if hasattr(est_module, 'fuse_increment'):
-        wrap(est_module, 'fuse_increment', label3)
+    from crawler_odometry import kernel as kernel_module
+    if hasattr(kernel_module, 'odometry_step'):
+        # one compiled call per update: time it whole (the Python around it is the glue)
+        wrap(kernel_module, 'odometry_step', 'compiled update (kernel.odometry_step)')
+        wrap(odo, '_adapt_before_legs', 'parameter-set switch, decided before')
+        wrap(odo, '_adapt', 'parameter-set switch (_adapt, every 20th)')
     else:
-        for owner, name in ((odo.filter, 'correct'), (odo, '_propagate_covariance'), (odo, '_update_twist')):
-            wrap(owner, name, label3)
+        kernel = odo._kernel
+        wrap(kernel, 'compute_arrays' if hasattr(kernel, 'compute_arrays') else 'compute', 'legs: FK, forces, shift')
+        wrap(odo.contact, 'update_fz', 'contact hysteresis')
+        wrap(odo, '_adapt', 'parameter-set switch (_adapt)')
+        wrap(odo.stage1, 'step', 'stage 1: fit + slip handling')
+        wrap(odo.stage2, 'measure', 'stage 2: tilt from the forces')
+        label3 = 'stage 3: filter, poses, covariance, twist'
+        if hasattr(est_module, 'fuse_increment'):
+            wrap(est_module, 'fuse_increment', label3)
+        else:
+            for owner, name in ((odo.filter, 'correct'), (odo, '_propagate_covariance'), (odo, '_update_twist')):
+                wrap(owner, name, label3)
     wrap(odo, '_estimate', 'estimate output (_estimate)')
     total = np.empty(len(samples))
     for k, s in enumerate(samples):

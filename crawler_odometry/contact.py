@@ -7,32 +7,42 @@ expressed in one number per leg, independent of the leg posture.
 """
 import numpy as np
 
+from crawler_description.jit import njit
+
+
+@njit
+def contact_hysteresis(forces, thresholds, state):
+    """Contact state (6,) bool in place from the foot forces (6, 3): a leg out of contact touches down when its
+    f_z exceeds ``thresholds[0]`` (enter), a leg in contact lifts off when it falls to ``thresholds[1]`` (stay) or
+    below; NaN (singular leg) = no contact."""
+    for i in range(state.shape[0]):
+        state[i] = forces[i, 2] > (thresholds[1] if state[i] else thresholds[0])   # NaN > x is False
+
 
 class ContactDetector:
+    """The hysteresis of ``contact_hysteresis`` on its own arrays: ``thresholds`` (enter, stay) [N] and
+    ``state`` (changed in place; the estimator's compiled update runs the same kernel on them)."""
+
     def __init__(self, enter_force_n: float, stay_force_n: float, n_legs: int = 6):
-        self.enter_force_n = float(enter_force_n)
-        self.stay_force_n = float(stay_force_n)
+        self.thresholds = np.zeros(2)
+        self.set_thresholds(enter_force_n, stay_force_n)
         self.state = np.zeros(n_legs, bool)
 
+    @property
+    def enter_force_n(self) -> float:
+        return float(self.thresholds[0])
+
+    @property
+    def stay_force_n(self) -> float:
+        return float(self.thresholds[1])
+
     def set_thresholds(self, enter_force_n: float, stay_force_n: float):
-        self.enter_force_n, self.stay_force_n = float(enter_force_n), float(stay_force_n)
+        self.thresholds[0], self.thresholds[1] = float(enter_force_n), float(stay_force_n)
 
     def reset(self):
         self.state[:] = False
 
-    def update_fz(self, fz) -> list:
-        """Support forces f_z of the six feet (floats, NaN = singular leg = no contact) -> contact list of bool.
-        The same hysteresis as :meth:`update`, in scalars (the estimator's 1 kHz path)."""
-        enter, stay = self.enter_force_n, self.stay_force_n
-        before = self.state.tolist()
-        out = [f > (stay if s else enter) for f, s in zip(fz, before)]   # NaN > x is False
-        if out != before:             # a new array only on a touch-down or lift-off (a list -> array costs 2 us)
-            self.state = np.array(out, bool)
-        return out
-
-    def update(self, foot_forces: np.ndarray) -> np.ndarray:
-        """foot_forces (6, 3) in base_link -> contact (6,) bool. NaN rows (singular leg) = no contact."""
-        fz = np.nan_to_num(np.asarray(foot_forces, float)[:, 2], nan=-np.inf)
-        threshold = np.where(self.state, self.stay_force_n, self.enter_force_n)
-        self.state = fz > threshold
+    def update(self, foot_forces) -> np.ndarray:
+        """foot_forces (6, 3) in base_link -> contact (6,) bool (a copy). NaN rows (singular leg) = no contact."""
+        contact_hysteresis(np.ascontiguousarray(foot_forces, float), self.thresholds, self.state)
         return self.state.copy()

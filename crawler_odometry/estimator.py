@@ -16,7 +16,6 @@ otherwise ("initiated automatically by stronger reflex activations and height di
 import bisect
 from collections import deque
 import math
-import operator
 from typing import Optional
 
 import numpy as np
@@ -25,13 +24,13 @@ from crawler_description.model import LEGS, default_model
 from crawler_msgs_py.layout import GAIT_LEG_FIELDS, GAIT_STATE_LENGTH, JointSample
 
 from . import config as cfgmod
+from . import kernel as K
 from .contact import ContactDetector
-from .kernel import LegKernel
-from .stage1 import STATUS_DISCARDED, STATUS_INIT, STATUS_INSUFFICIENT, Stage1, Stage1Step
+from .kernel import LegKernel, finite_joints
+from .stage1 import _DISCARDED, _INIT, _INSUFFICIENT, Stage1, status_name
 from .stage2 import LegGravity, Stage2, tilt_from_force
-from .kernel import finite_joints
-from .stage3 import (ESTIMATE_MATRICES, ESTIMATE_SIZE, STATE_LAYOUT, STATE_SIZE, TiltESKF, estimate_fill, euler_zyx, fuse_increment, fusion_coeffs, orthonormalize,
-                     rot_tilt, rot_z)
+from .stage3 import (ESTIMATE_MATRICES, ESTIMATE_SIZE, STATE_LAYOUT, STATE_SIZE, TiltESKF, estimate_fill, euler_zyx,
+                     fusion_coeffs, orthonormalize, rot_tilt, rot_z)
 
 GRAVITY = 9.81
 _ORTHONORMALIZE_EVERY = 1000
@@ -60,26 +59,26 @@ _ESTIMATE_ARRAYS = (
 
 class OdometryEstimate:
     """One update's result. The arrays (``_ESTIMATE_ARRAYS``: position, quaternion_xyzw, rpy, the stage-1 pose,
-    the twist, tilt_measured, the three 6x6 covariances) are views of the estimate's own buffer, made when read
-    (at 1 kHz most estimates are never read field by field); the stage-1 fields come from that step's result.
+    the twist, tilt_measured, the three 6x6 covariances), the contacts and the stage-1 fields are read from the
+    estimate's own buffer (``kernel.ESTIMATE_BUFFER_SIZE``) when read (at 1 kHz most estimates are never read
+    field by field).
     Scalars: stamp_s, valid, discarded_increments (total since the start or reset), reinitialised (this sample
     re-initialised the estimator: clock jump back), discards_in_window, status ('ok' | 'initialising' |
     'invalid: ...'), mode (the parameter set in use: 'level' | 'rough'); contact (6,) bool in LEGS order,
     n_contact; stage1_status, fit_rms_m, dropped_leg (leg dropped by the slip handling in this step or None)."""
 
     __slots__ = ('stamp_s', 'valid', 'discarded_increments', 'reinitialised', 'discards_in_window', 'status',
-                 'mode', '_buf', '_s1', '_contact_in', '_contact')
+                 'mode', '_buf', '_contact')
 
-    def __init__(self, stamp_s, buf, contact, s1, valid, discarded_increments, reinitialised, discards_in_window,
-                 status, mode):
-        self.stamp_s, self._buf, self._contact_in, self._contact, self._s1 = stamp_s, buf, contact, None, s1
+    def __init__(self, stamp_s, buf, valid, discarded_increments, reinitialised, discards_in_window, status, mode):
+        self.stamp_s, self._buf, self._contact = stamp_s, buf, None
         self.valid, self.discarded_increments, self.reinitialised = valid, discarded_increments, reinitialised
         self.discards_in_window, self.status, self.mode = discards_in_window, status, mode
 
     @property
     def contact(self) -> np.ndarray:
         if self._contact is None:
-            self._contact = np.array(self._contact_in, bool)
+            self._contact = self._buf[K.ESTIMATE_CONTACT:K.ESTIMATE_CONTACT + 6] > 0.5
         return self._contact
 
     @property
@@ -88,15 +87,16 @@ class OdometryEstimate:
 
     @property
     def stage1_status(self) -> str:
-        return self._s1.status if self._s1 is not None else STATUS_INIT
+        return status_name(int(self._buf[K.ESTIMATE_STAGE1_CODE]))
 
     @property
     def fit_rms_m(self) -> float:
-        return self._s1.rms_m if self._s1 is not None else 0.0
+        return float(self._buf[K.ESTIMATE_STAGE1_RMS])
 
     @property
     def dropped_leg(self) -> Optional[str]:
-        return LEGS[self._s1.dropped_leg] if self._s1 is not None and self._s1.dropped_leg is not None else None
+        leg = int(self._buf[K.ESTIMATE_STAGE1_DROPPED])
+        return LEGS[leg] if leg >= 0 else None
 
     def __repr__(self):
         return (f'OdometryEstimate(stamp_s={self.stamp_s}, position={self.position}, rpy={self.rpy}, '
@@ -121,6 +121,16 @@ class LegOdometry:
         self._state = np.zeros(STATE_SIZE)     # R, R1, p, p1, covariances, twist: see _StateView
         for view in _STATE_VIEWS:
             view.attach(self)
+        # the estimator's own arrays of the compiled update (kernel.odometry_step: the layouts beside it)
+        self._inputs = np.zeros(K.INPUT_COUNT)
+        self._settings = np.zeros(K.SETTING_COUNT)
+        self._legs = np.zeros((3, 6, 3))       # feet, forces, rolling shift (base_link)
+        self._q_previous = np.zeros((6, 3))
+        self._values = np.zeros((K.VALUE_ROWS, 6))
+        self._flags = np.zeros((K.FLAG_ROWS, 6), np.bool_)
+        self._vectors = np.zeros((K.VECTOR_ROWS, 3))
+        self._scalars = np.zeros(K.SCALAR_COUNT)
+        self._record = np.zeros(K.RECORD_COUNT, np.int64)
         self.model = model if model is not None else default_model()
         self.cfg = cfgmod.resolve(params)
         self.mode = 'level'
@@ -169,7 +179,8 @@ class LegOdometry:
                                if s1c.get('foot_contact_point', True) else 0.0)
         s2 = cfg['stage2']
         self.leg_gravity = LegGravity(self.model, GRAVITY) if s2.get('compensate_leg_gravity', True) else None
-        self._kernel = LegKernel(self.model, self.leg_gravity.A if self.leg_gravity is not None else None)
+        self._kernel = LegKernel(self.model, self.leg_gravity.A if self.leg_gravity is not None else None,
+                                 self.rolling_radius)
         # Load-dependent fit weights (0 = the thesis' binary weights): a foot carrying less than this support
         # force (at either step) weighs f_z / this. Lightly loaded feet, just touched down or about to lift
         # off, are the ones that slide and roll, so they pull the fit less.
@@ -177,15 +188,27 @@ class LegOdometry:
         self.fallback_force_n = float(s1c['fallback_force_n'])
         self.normal_from_feet = bool(s1c['contact_normal_from_feet'])
         if not self.normal_from_feet:
-            self._ground_normal = None
+            self._record[K.REC_HAVE_NORMAL] = 0
         self.min_contacts = int(s1c['min_contacts'])
-        self.bridged_statuses = tuple(st for st, on in ((STATUS_INSUFFICIENT, s1c['bridge_insufficient']),
-                                                        (STATUS_DISCARDED, s1c['bridge_discarded'])) if on)
+        self.bridge_insufficient = bool(s1c['bridge_insufficient'])
+        self.bridge_discarded = bool(s1c['bridge_discarded'])
         self.bridge_lost_leg = bool(s1c['bridge_discarded_with_lost_leg'])
         self.bridge_max_s = float(s1c['bridge_max_s'])
         self.bridge_tau_s = float(s1c['bridge_time_constant_s'])
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
         self.init_samples = max(1, int(s2['init_samples']))
+        settings = self._settings             # the same values for the compiled update
+        settings[K.SET_EXCLUDE_LOST] = self.exclude_lost
+        settings[K.SET_EXCLUDE_REFLEX] = self.exclude_reflex
+        settings[K.SET_EXCLUDE_SWING] = self.exclude_swing
+        settings[K.SET_LEG_GRAVITY] = self.leg_gravity is not None
+        settings[K.SET_FALLBACK_FORCE_N] = self.fallback_force_n
+        settings[K.SET_FULL_WEIGHT_FORCE_N] = self.full_weight_force_n
+        settings[K.SET_BRIDGE_INSUFFICIENT] = self.bridge_insufficient
+        settings[K.SET_BRIDGE_DISCARDED] = self.bridge_discarded
+        settings[K.SET_BRIDGE_LOST_LEG] = self.bridge_lost_leg
+        settings[K.SET_BRIDGE_MAX_S] = self.bridge_max_s
+        settings[K.SET_BRIDGE_TIME_CONSTANT_S] = self.bridge_tau_s
 
     def set_config(self, cfg: dict):
         """Replace the configuration at run time (e.g. from node parameters), without touching the pose."""
@@ -208,9 +231,10 @@ class LegOdometry:
         if len(a) != GAIT_STATE_LENGTH:
             return                              # malformed: keep the last one
         legs = [a[i * _NF:(i + 1) * _NF] for i in range(6)]
-        self.lost = [row[_PHASE] == 2.0 for row in legs]
-        self.swing = [row[_PHASE] == 1.0 for row in legs]
-        self.in_reflex = [row[_SEARCH] > 0.5 or row[_ELEVATOR] > 0.5 for row in legs]
+        flags = self._flags
+        flags[K.FLAG_LOST] = [row[_PHASE] == 2.0 for row in legs]
+        flags[K.FLAG_SWING] = [row[_PHASE] == 1.0 for row in legs]
+        flags[K.FLAG_REFLEX] = [row[_SEARCH] > 0.5 or row[_ELEVATOR] > 0.5 for row in legs]
         t = float(a[6 * _NF])                   # stamp_s
         active = [[row[f] > 0.5 for f in _REFLEX_FIELDS] for row in legs]
         if self._reflex_prev is not None:
@@ -218,7 +242,26 @@ class LegOdometry:
             if n:
                 self._reflex_times.append((t, n))
         self._reflex_prev = active
-        self._gait_seen = True
+        self._record[K.REC_GAIT_SEEN] = 1
+
+    @property
+    def initialised(self) -> bool:
+        """Whether the start frame is set (the gravity-aligned body frame at the start, sec. 6.2.1)."""
+        return bool(self._record[K.REC_INITIALISED])
+
+    @initialised.setter
+    def initialised(self, value):
+        self._record[K.REC_INITIALISED] = bool(value)
+
+    @property
+    def bridged_increments(self) -> int:
+        """Increments bridged with the recent mean velocity since the start or reset (``kernel.bridge_increment``)."""
+        return int(self._record[K.REC_BRIDGED])
+
+    @property
+    def lost(self) -> list:
+        """The legs the walking layer reports lost (gait_state), in LEGS order."""
+        return self._flags[K.FLAG_LOST].tolist()
 
     # ------------------------------------------------------------------ state
     def reset(self):
@@ -242,25 +285,18 @@ class LegOdometry:
         self.twist_var = np.zeros(6)
         self._init_force = np.zeros(3)
         self._init_n = 0
+        self._record[:] = 0                    # no previous angles, forces, ground normal, up guess, gait_state
+        self._flags[:] = False
+        self._vectors[:] = 0.0
+        self._scalars[K.SCALAR_LAST_APPLIED_S] = -math.inf
         self.initialised = not self.init_from_torques
         self._n_updates = 0
         self.last = None
-        self._q_prev = None
-        self._fz_prev = None
-        self._up_guess = None
-        self.lost = [False] * 6
-        self.swing = [False] * 6
-        self.in_reflex = [False] * 6
-        self._gait_seen = False
         self._reflex_prev = None
         self._reflex_times = deque()
         self._heights = deque()
         self._heights_sorted = []
         self._last_rough_trigger = -math.inf
-        self._ground_normal = None
-        self._v_bridge = np.zeros(3)
-        self._last_applied_s = -math.inf
-        self.bridged_increments = 0
         self.mode_switches = 0
         if self.mode != 'level':
             self._set_mode('level')
@@ -279,15 +315,23 @@ class LegOdometry:
                     up = self.R[2]
                     if float(normal @ up) < 0.0:
                         normal = -normal
-                    g = self._ground_normal
-                    g = normal if g is None else g + 0.2 * (normal - g)
-                    self._ground_normal = g / np.linalg.norm(g)
+                    have = self._record[K.REC_HAVE_NORMAL] != 0
+                    g = self._vectors[K.VECTOR_NORMAL]
+                    g = g + 0.2 * (normal - g) if have else normal
+                    self._vectors[K.VECTOR_NORMAL] = g / np.linalg.norm(g)
+                    self._record[K.REC_HAVE_NORMAL] = 1
         w0 = t - self.rough_window
         while self._heights and self._heights[0][0] < w0:
             gone = self._heights.popleft()[1]
             del self._heights_sorted[bisect.bisect_left(self._heights_sorted, gone)]
         while self._reflex_times and self._reflex_times[0][0] < w0:
             self._reflex_times.popleft()
+        if self._rough_trigger():
+            self._last_rough_trigger = t
+        self._set_mode('rough' if t - self._last_rough_trigger <= self.rough_hold else 'level')
+
+    def _rough_trigger(self) -> bool:
+        """Whether the windows (foot-height deviation, reflex activations) call for the rough parameter set."""
         trig = False
         if self.rough_dev > 0.0 and self._heights:
             # the median over the window: one foot touching a stone edge for a moment is not rough ground
@@ -296,144 +340,111 @@ class LegOdometry:
             trig = devs[len(devs) // 2] > self.rough_dev
         if not trig and self.rough_rate > 0.0 and self._reflex_times:
             trig = sum(n for _, n in self._reflex_times) / self.rough_window > self.rough_rate
-        if trig:
-            self._last_rough_trigger = t
-        self._set_mode('rough' if t - self._last_rough_trigger <= self.rough_hold else 'level')
+        return trig
 
-    def _bridge(self, t, dt, s1):
-        """Bridge a lost increment with the body's recent mean velocity (``bridged_statuses``).
-
-        The robot keeps walking while it has fewer than three stance feet for a moment (a lost leg leaves two feet
-        carrying the body around its loss, a limp leg sags) or while a residual is discarded: neglecting those
-        increments loses the motion (measured on the tuning half: nearly all of the leg-loss error). The velocity
-        is a low-pass of the applied increments over about one gait cycle; bridging stops after ``bridge_max_s``
-        without an applied increment (the robot may have stopped). Translation only; the increment still counts
-        as neglected (status, discard window)."""
-        if s1.applied:
-            if dt is not None and dt > 0.0:
-                a = dt / (self.bridge_tau_s + dt)
-                self._v_bridge = self._v_bridge + a * (-s1.t_f / dt - self._v_bridge)
-            self._last_applied_s = t
-            return s1
-        bridged = s1.status in self.bridged_statuses or (
-            self.bridge_lost_leg and s1.status == STATUS_DISCARDED and any(self.lost))
-        if not bridged or dt is None or dt <= 0.0 or t - self._last_applied_s > self.bridge_max_s:
-            return s1
-        self.bridged_increments += 1
-        return Stage1Step(s1.R_f, -self._v_bridge * dt, s1.status, s1.rms_m, s1.n_used, s1.weights, s1.dropped_leg)
+    def _adapt_before_legs(self, t):
+        """``_adapt`` decided before the leg terms, where it does not need them -> whether the rough-set trigger
+        fires (to note once the sample is accepted), or None: foot heights are due or a window entry expires
+        (``_adapt`` runs after the leg terms) or the parameter set changes (the leg terms still use the old one)."""
+        if self._n_updates % _HEIGHT_EVERY == 0:
+            return None
+        w0 = t - self.rough_window
+        if (self._heights and self._heights[0][0] < w0) or (self._reflex_times and self._reflex_times[0][0] < w0):
+            return None
+        trig = self._rough_trigger()
+        last = t if trig else self._last_rough_trigger
+        if ('rough' if t - last <= self.rough_hold else 'level') != self.mode:
+            return None
+        return trig
 
     def _reinitialise(self):
         """Emulator restart (clock jumped back): new contact history, same pose (odom stays continuous)."""
         self.stage1.reset()
         self.contact.reset()
         self.last_stamp = None
-        self._q_prev = None
-        self._fz_prev = None
+        self._record[K.REC_HAVE_Q_PREVIOUS] = self._record[K.REC_HAVE_FZ_PREVIOUS] = 0
         self.v_body[:] = 0.0
         self.w_body[:] = 0.0
         self.reinit_count += 1
 
     # ------------------------------------------------------------------ the update
     def update(self, sample) -> OdometryEstimate:
+        """One joint_states sample -> the estimate. The pipeline (leg terms -> contacts -> stage 1 -> stage 2 ->
+        stage 3) is ``kernel.odometry_step``, one compiled call on the arrays of the estimator and its stages; it
+        returns here only where Python acts: the parameter-set switch, the start frame."""
         t = float(sample.stamp_s)
-        q = np.array(sample.position, float).reshape(6, 3)      # a copy: kept as the previous sample's angles
-        tau = np.ascontiguousarray(sample.effort, float).reshape(6, 3)    # the layout the kernels compiled for
-        if not (math.isfinite(t) and finite_joints(q, tau)):
-            self.rejected_samples += 1         # keep the last safe state
-            return self.last if self.last is not None else self._estimate(t, None, np.zeros(6, bool), False)
+        q = np.ascontiguousarray(sample.position, float).reshape(6, 3)   # the layout the kernels compiled for
+        tau = np.ascontiguousarray(sample.effort, float).reshape(6, 3)
+        if not math.isfinite(t):
+            return self._reject(t)
         reinit = False
-        if self.last_stamp is not None:
-            if t < self.last_stamp - self.jump_back_s:
-                self._reinitialise()
-                reinit = True
-            elif t <= self.last_stamp:         # duplicate or slightly out of order: nothing new
-                return self.last
-        dt = None if self.last_stamp is None else t - self.last_stamp
+        last_stamp = self.last_stamp
+        if last_stamp is not None and (t <= last_stamp or t < last_stamp - self.jump_back_s):
+            if not finite_joints(q, tau):
+                return self._reject(t)
+            if t >= last_stamp - self.jump_back_s:
+                return self.last                   # duplicate or slightly out of order: nothing new
+            self._reinitialise()                   # the clock jumped back
+            reinit = True
+        inputs = self._inputs
+        inputs[K.IN_T] = t
+        inputs[K.IN_DT] = 0.0 if self.last_stamp is None else t - self.last_stamp
+        # The parameter-set switch (sec. 6.3.2) comes between the leg terms and stage 1: decided here when it
+        # can be, else the compiled update stops after the leg terms for it.
+        trig = self._adapt_before_legs(t)
+        inputs[K.IN_STOP_AFTER_LEGS] = trig is None
+        buf = np.empty(K.ESTIMATE_BUFFER_SIZE)
+        # leg terms (FK, forces, rolling shift) -> contacts, the fit's stance feet, load weights -> stage 1 ->
+        # stage 2 -> stage 3 (kernel.odometry_step)
+        code = self._step(K.LEGS, q, tau, buf)
+        if code == K.REJECTED:
+            return self._reject(t)
         self.last_stamp = t
-
-        # One compiled pass over the legs (kernel.py): FK, rolling shift, link-gravity-compensated foot forces,
-        # into the kernel's own (6, 3) arrays (stage 1 copies the feet it keeps).
-        up_R = self.R[2]
-        # the contact point of a rolling spherical foot lies along the ground's normal (a slope tilts it)
-        roll_up = self._ground_normal if self._ground_normal is not None else up_R
-        up = None
-        if self.leg_gravity is not None:
-            # World up in base_link: the estimate once initialised; before, the direction of the last total
-            # support force (a fixed-point iteration over the init samples; first sample: no compensation).
-            up = up_R if self.initialised else self._up_guess
-        roll = self.rolling_radius > 0.0 and self._q_prev is not None
-        feet, forces, shifted = self._kernel.compute_arrays(q, tau, up, self._q_prev if roll else None,
-                                                            roll_up if roll else None, self.rolling_radius)
-        shift = self._kernel.shift if shifted else None
-        self._q_prev = q
-        fz = forces[:, 2].tolist()
-        contact = self.contact.update_fz(fz)
-        lost = self.lost if self.exclude_lost else None
-        if self._gait_seen:
-            # legs the walking layer knows are not standing still on the ground leave the fit
-            fit_contact = [c and not ((lost is not None and lo) or (self.exclude_reflex and rx)
-                                      or (self.exclude_swing and sw))
-                           for c, lo, rx, sw in zip(contact, self.lost, self.in_reflex, self.swing)]
-        else:
-            fit_contact = contact
-        prev_fz = self._fz_prev
-        if self.fallback_force_n > 0.0 and prev_fz is not None:
-            prev_c = self.stage1.prev_contact
-            if prev_c is None or sum(map(operator.and_, fit_contact, prev_c)) < self.min_contacts:   # both steps
-                # Too few stance feet at both steps (a foot loading or unloading below the thresholds): the
-                # feet carrying more than the fallback force at both steps make the fit, load-weighted, rather
-                # than losing the increment.
-                lim = self.fallback_force_n
-                keep = [c or (a > lim and b > lim) for c, a, b in zip(fit_contact, fz, prev_fz)]
-                if self._gait_seen:
-                    keep = [k and not ((lost is not None and lo) or (self.exclude_reflex and rx))
-                            for k, lo, rx in zip(keep, self.lost, self.in_reflex)]
-                fit_contact = keep
-                if prev_c is not None:
-                    self.stage1.prev_contact = [pc or (b > lim and k) for pc, b, k in zip(prev_c, prev_fz, keep)]
-        self._adapt(t, feet, fit_contact)
-        load = None
-        if self.full_weight_force_n > 0.0:
-            inv = 1.0 / self.full_weight_force_n
-            prev = self._fz_prev if self._fz_prev is not None else fz
-            # NaN (singular leg) never has contact, so its weight is never used; min(1, min(a, b) * inv) with
-            # conditionals, the same values as the builtin (NaN included) at a third of its cost
-            low = [b if b < a else a for a, b in zip(fz, prev)]
-            load = [x * inv if x * inv < 1.0 else 1.0 for x in low]
-        self._fz_prev = fz
-        s1 = self.stage1.step(t, feet, fit_contact, shift, load)
-        if self.bridged_statuses or self.bridge_lost_leg:
-            s1 = self._bridge(t, dt, s1)
-        meas = self.stage2.measure(forces, self.contact.state, lost)    # state: ``contact`` as an array
-        if meas is not None and self.exclude_reflex and self._gait_seen and any(
-                rx and f > self.stage2.support_force_n for rx, f in zip(self.in_reflex, fz)):
-            meas = None                          # a reflex leg pushing on an obstacle: not gravity
-
-        if not self.initialised and meas is not None:
-            # Start frame = gravity-aligned body frame at the start: average the first torque tilts.
-            first = self._up_guess is None and self.leg_gravity is not None
-            self._up_guess = meas[2] / np.linalg.norm(meas[2])
-            if not first:    # the first (uncompensated) one only starts the fixed-point iteration
-                self._init_force += meas[2]
-                self._init_n += 1
-            if self._init_n >= self.init_samples:
-                beta, gamma = tilt_from_force(self._init_force / self._init_n)
-                for attr in ('R', 'R1'):
-                    yaw = euler_zyx(getattr(self, attr))[0]
-                    setattr(self, attr, rot_z(yaw) @ rot_tilt(beta, gamma))
-                self.initialised = True
-
-        # Stage 1 alone, the fused pose (eq. 6.22-6.27) with the filter, the covariances, the twist and the
-        # arrays of the estimate: one compiled call (stage3.fuse_increment), the state updated in place.
-        arrays = np.empty(ESTIMATE_SIZE)
-        has_meas = meas is not None
-        fuse_increment(self._state, self.filter.P, self._fusion_coeffs, s1.R_f, s1.t_f, has_meas, self.initialised,
-                       meas[0] if has_meas else 0.0, meas[1] if has_meas else 0.0, s1.applied, s1.n_used, s1.rms_m,
-                       dt if dt is not None else 0.0, arrays)
+        if code == K.STOPPED_ADAPT:
+            self._adapt(t, self._legs[0], self._flags[K.FLAG_FIT])
+            code = self._step(K.STAGE1, q, tau, buf)
+        elif trig:
+            self._last_rough_trigger = t
+        if code == K.STOPPED_INIT:
+            self._start_frame()
+            code = self._step(K.STAGE3, q, tau, buf)
+        s1_code = self._record[K.REC_STAGE1_CODE]
+        if s1_code == _DISCARDED or s1_code == _INSUFFICIENT:
+            self.stage1.count_discard(t)
         self._n_updates += 1
         if self._n_updates % _ORTHONORMALIZE_EVERY == 0:
             self.R, self.R1 = orthonormalize(self.R), orthonormalize(self.R1)
-        return self._estimate(t, s1, fit_contact, reinit, meas, arrays)
+        return self._estimate(t, reinit, buf)
+
+    def _step(self, from_stage, q, tau, buf):
+        """``kernel.odometry_step`` on this estimator's arrays (read now: a parameter-set switch replaces some)."""
+        s1, contact = self.stage1, self.contact
+        return K.odometry_step(from_stage, self._inputs, q, tau, self._kernel.geometry, self._legs, self._q_previous,
+                               self._values, self._flags, self._vectors, self._scalars, self._record, self._settings,
+                               contact.thresholds, contact.state, s1.limits, s1.feet_buffers, s1.record,
+                               s1.prev_contact, s1.R_f, s1.t_f, s1.fit_feet, s1.weights, self.stage2.params,
+                               self._state, self.filter.P, self._fusion_coeffs, buf)
+
+    def _start_frame(self):
+        """Start frame = gravity-aligned body frame at the start: average the first torque tilts (stage 2)."""
+        force = self._vectors[K.VECTOR_FORCE].copy()
+        first = self._record[K.REC_HAVE_UP_GUESS] == 0 and self.leg_gravity is not None
+        self._vectors[K.VECTOR_UP_GUESS] = force / np.linalg.norm(force)
+        self._record[K.REC_HAVE_UP_GUESS] = 1
+        if not first:    # the first (uncompensated) one only starts the fixed-point iteration
+            self._init_force += force
+            self._init_n += 1
+        if self._init_n >= self.init_samples:
+            beta, gamma = tilt_from_force(self._init_force / self._init_n)
+            for attr in ('R', 'R1'):
+                yaw = euler_zyx(getattr(self, attr))[0]
+                setattr(self, attr, rot_z(yaw) @ rot_tilt(beta, gamma))
+            self.initialised = True
+
+    def _reject(self, t):
+        """A sample with a non-finite value: keep the last safe state."""
+        self.rejected_samples += 1
+        return self.last if self.last is not None else self._estimate(t, False)
 
     def _rolling_correction(self, q, dq):
         """Per-foot shift that pairs the material contact point of each spherical foot over one step.
@@ -449,30 +460,29 @@ class LegOdometry:
         q = np.asarray(q, float)
         q_prev = q - np.asarray(dq, float)
         zeros = [(0.0, 0.0, 0.0)] * 6
-        _, _, shift = self._kernel.compute(q.tolist(), zeros, None, q_prev.tolist(), self.R[2, :].tolist(),
+        _, _, shift = LegKernel(self.model).compute(q.tolist(), zeros, None, q_prev.tolist(), self.R[2, :].tolist(),
                                            self.rolling_radius)
         return np.array(shift) if shift is not None else np.zeros((6, 3))   # radius 0: point feet
 
-    def _estimate(self, t, s1, contact, reinit, meas=None, buf=None) -> OdometryEstimate:
-        # Every array of the estimate is a view into its own buffer (ESTIMATE_SIZE,) that one compiled call fills
-        # (stage3.estimate_fill, layout beside it; in the update, fuse_increment has done it), made when read.
+    def _estimate(self, t, reinit, buf=None) -> OdometryEstimate:
+        # Every array of the estimate is a view into its own buffer (kernel.ESTIMATE_BUFFER_SIZE,) that one
+        # compiled call fills (in the update: odometry_step; else stage3.estimate_fill), made when read.
         if buf is None:
-            buf = np.empty(ESTIMATE_SIZE)
-            estimate_fill(self._state, self.filter.P, meas is not None, meas[0] if meas is not None else 0.0,
-                          meas[1] if meas is not None else 0.0, buf)
+            buf = np.zeros(K.ESTIMATE_BUFFER_SIZE)
+            estimate_fill(self._state, self.filter.P, False, 0.0, 0.0, buf[:ESTIMATE_SIZE])
+            buf[K.ESTIMATE_STAGE1_CODE], buf[K.ESTIMATE_STAGE1_DROPPED] = _INIT, -1
         now = t if math.isfinite(t) else (self.last_stamp or 0.0)
         in_window = self.stage1.discards_in_window(now)
         too_many = in_window > self.stage1.invalid_after_discards
         if too_many:
             status = (f'invalid: {in_window} increments discarded in the last '
                       f'{self.stage1.invalid_window_s:g} s (slip or < 3 feet in contact)')
-        elif not self.initialised:
+        elif not self._record[K.REC_INITIALISED]:
             status = 'initialising'
         else:
             status = 'ok'
-        # ``contact`` is this update's own list (or array), never changed afterwards
-        est = OdometryEstimate(t, buf, contact, s1, status == 'ok', self.stage1.discarded_total, reinit, in_window,
-                               status, self.mode)
+        est = OdometryEstimate(t, buf, status == 'ok', self.stage1.discarded_total, reinit, in_window, status,
+                               self.mode)
         self.last = est
         return est
 
@@ -530,4 +540,6 @@ def compile_kernels(model=None, params=None, steps: int = 5):
     tau = static_torques(odo.model, q, np.eye(3))
     for k in range(steps):
         odo.update(JointSample(0.001 * (k + 1), q, np.zeros_like(q), tau))
-    odo._estimate(0.0, None, [False] * 6, False)      # the path without an update (rejected first sample)
+    odo._estimate(0.0, False)      # the path without an update (rejected first sample)
+    odo.update(JointSample(0.001 * (steps + 1), np.full_like(q, np.nan), np.zeros_like(q), tau))   # rejected
+    odo.update(JointSample(0.001 * steps, q, np.zeros_like(q), tau))      # duplicate: the finite check alone

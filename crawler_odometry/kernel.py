@@ -11,6 +11,12 @@ shift of the spherical feet. All of it shares the same sines/cosines per leg and
 - this module adds the link-gravity torques (world up mapped into frame 0 with M = R_body_B R_B0) and the
   rolling-foot shift.
 
+``odometry_step`` below is one whole ``LegOdometry.update`` as one compiled call: leg terms -> contacts and the
+fit's stance feet -> stage 1 (sec. 6.2.1) -> stage 2 (sec. 6.2.2) -> stage 3 (sec. 6.2.3), each the stage's own
+kernel on the arrays that stage owns. Entering a numba function costs about a microsecond of argument unboxing,
+as much as a stage's work, so the update enters once; it returns to Python only where Python acts (the
+parameter-set switch, the start frame).
+
 Results equal the numpy implementation up to rounding (checked by tests/test_odometry_equivalence.py).
 """
 import math
@@ -20,6 +26,11 @@ import numpy as np
 from crawler_description.fast import foot_and_planar_at, foot_force_planar
 from crawler_description.jit import njit
 
+from .contact import contact_hysteresis
+from .stage1 import _ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT, S1_HAVE_PREVIOUS, stage1_step
+from .stage2 import SUPPORT_FORCE_N, support_tilt
+from .stage3 import ESTIMATE_SIZE, fuse_increment
+
 
 # The constants of ``leg_terms`` as one array (one argument): frame0_to_body (6, 3, 3), hips (6, 3), lengths (3,),
 # the link-gravity lever arms (3,), the foot radius.
@@ -27,10 +38,10 @@ _GEOMETRY_SIZE = 54 + 18 + 3 + 3 + 1
 
 
 @njit
-def leg_terms(geometry, q, tau, up_gravity, q_prev, up_roll, flags, out):
+def leg_terms(geometry, q, tau, up_gravity, q_prev, up_roll, gravity, roll, out):
     """Six legs at joint angles ``q`` and torques ``tau`` (6, 3) -> out[0] feet, out[1] forces, out[2] shift, each
-    (6, 3) in base_link. ``geometry``: see ``_GEOMETRY_SIZE``. ``flags`` (2,) bool: [0] subtract the link-gravity
-    torques for world up ``up_gravity`` (3,) with the mass-weighted lever arms (``LegGravity.A``); [1] the rolling
+    (6, 3) in base_link. ``geometry``: see ``_GEOMETRY_SIZE``. ``gravity``: subtract the link-gravity
+    torques for world up ``up_gravity`` (3,) with the mass-weighted lever arms (``LegGravity.A``); ``roll``: the rolling
     shift -r (w x up_roll) of each foot from the distal-link rotation w since ``q_prev``
     (``LegOdometry._rolling_correction``), else 0."""
     frame0_to_body, hips = geometry[0:54].reshape((6, 3, 3)), geometry[54:72].reshape((6, 3))
@@ -40,7 +51,6 @@ def leg_terms(geometry, q, tau, up_gravity, q_prev, up_roll, flags, out):
     A2c = A2 * 2.0
     ux, uy, uz = up_gravity[0], up_gravity[1], up_gravity[2]
     rx, ry, rz = up_roll[0], up_roll[1], up_roll[2]
-    gravity, roll = flags[0], flags[1]
     for i in range(6):
         t1, t2, t3 = q[i, 0], q[i, 1], q[i, 2]
         r = foot_and_planar_at(frame0_to_body, hips, lengths, i, t1, t2, t3)
@@ -90,32 +100,31 @@ _NO_UP = np.zeros(3)
 
 
 class LegKernel:
-    """``leg_terms`` of one robot model with its output arrays preallocated (reused by every call)."""
+    """``leg_terms`` of one robot model: its ``geometry`` (with the foot radius) and output arrays ``out`` (feet,
+    forces, shift), reused by every call (the estimator's compiled update runs ``leg_terms`` on the same)."""
 
-    def __init__(self, model, gravity_coeffs=None):
-        """``gravity_coeffs``: ``LegGravity.A`` (mass-weighted lever arms times g) or None (no compensation)."""
+    def __init__(self, model, gravity_coeffs=None, radius=0.0):
+        """``gravity_coeffs``: ``LegGravity.A`` (mass-weighted lever arms times g) or None (no compensation);
+        ``radius``: of the spherical feet for the rolling shift (0: point feet)."""
         g = model.geometry
         self.has_gravity = gravity_coeffs is not None
         self.A = np.array(gravity_coeffs if gravity_coeffs is not None else (0.0, 0.0, 0.0), float)
-        self._geometry = np.concatenate([g.frame0_to_body.ravel(), g.hips.ravel(), g.lengths, self.A, [0.0]])
-        assert self._geometry.shape == (_GEOMETRY_SIZE,)
-        self._out = np.zeros((3, 6, 3))
-        self.feet, self.forces, self.shift = self._out
-        self._flags = np.zeros(2, np.bool_)
+        self.geometry = np.concatenate([g.frame0_to_body.ravel(), g.hips.ravel(), g.lengths, self.A, [radius]])
+        assert self.geometry.shape == (_GEOMETRY_SIZE,)
+        self.out = np.zeros((3, 6, 3))
+        self.feet, self.forces, self.shift = self.out
 
     def compute_arrays(self, q, tau, up_gravity=None, q_prev=None, up_roll=None, radius=0.0):
         """q, tau: (6, 3) float arrays; up_gravity, up_roll: (3,) arrays or None -> (feet, forces, shifted)
         as this kernel's own (6, 3) arrays, overwritten by the next call (copy what you keep); ``shifted``:
         whether ``self.shift`` holds a rolling shift (else it is zero)."""
-        flags = self._flags
-        flags[0] = gravity = self.has_gravity and up_gravity is not None
-        flags[1] = roll = q_prev is not None and up_roll is not None and radius > 0.0
-        geometry = self._geometry
+        gravity = self.has_gravity and up_gravity is not None
+        roll = q_prev is not None and up_roll is not None and radius > 0.0
+        geometry = self.geometry
         geometry[-1] = radius
         leg_terms(geometry, q, tau, up_gravity if gravity else _NO_UP, q_prev if roll else q,
-                  up_roll if roll else _NO_UP, flags, self._out)
+                  up_roll if roll else _NO_UP, gravity, roll, self.out)
         return self.feet, self.forces, roll
-
     def compute(self, q, tau, up_gravity=None, q_prev=None, up_roll=None, radius=0.0):
         """q, tau: 6 rows of 3 floats (lists or arrays). -> (feet, forces, shift) as lists of 6 (x, y, z) rows.
 
@@ -130,3 +139,184 @@ class LegKernel:
                                                  arr(q_prev, (6, 3)), arr(up_roll, 3), radius)
         return ([tuple(r) for r in feet.tolist()], [tuple(r) for r in forces.tolist()],
                 [tuple(r) for r in self.shift.tolist()] if roll else None)
+
+
+# Where an update starts, and how it ended.
+LEGS, STAGE1, STAGE3 = range(3)
+DONE, REJECTED, STOPPED_ADAPT, STOPPED_INIT = range(4)
+# inputs (float): the stamp, the time since the previous sample (0: none), stop after the leg terms
+IN_T, IN_DT, IN_STOP_AFTER_LEGS = range(3)
+INPUT_COUNT = 3
+# settings (float, 0/1 for switches) of the parameter set in use
+(SET_EXCLUDE_LOST, SET_EXCLUDE_REFLEX, SET_EXCLUDE_SWING, SET_LEG_GRAVITY, SET_FALLBACK_FORCE_N,
+ SET_FULL_WEIGHT_FORCE_N, SET_BRIDGE_INSUFFICIENT, SET_BRIDGE_DISCARDED, SET_BRIDGE_LOST_LEG, SET_BRIDGE_MAX_S,
+ SET_BRIDGE_TIME_CONSTANT_S) = range(11)
+SETTING_COUNT = 11
+# leg flags (rows of (FLAG_ROWS, 6) bool): the walking layer's gait_state, and the fit's stance feet
+FLAG_LOST, FLAG_SWING, FLAG_REFLEX, FLAG_FIT = range(4)
+FLAG_ROWS = 4
+# leg values (rows of (VALUE_ROWS, 6) float): the previous support forces f_z, the load weights
+VALUE_FZ_PREVIOUS, VALUE_LOAD = range(2)
+VALUE_ROWS = 2
+# vectors (rows of (VECTOR_ROWS, 3) float): the ground normal, the up guess before the start frame, the bridging
+# velocity, the measured total support force
+VECTOR_NORMAL, VECTOR_UP_GUESS, VECTOR_BRIDGE, VECTOR_FORCE = range(4)
+VECTOR_ROWS = 4
+# scalars (float): stamp of the last applied increment, stage-1 rms, the measured pitch and roll
+SCALAR_LAST_APPLIED_S, SCALAR_RMS, SCALAR_BETA, SCALAR_GAMMA = range(4)
+SCALAR_COUNT = 4
+# record (int): the state between updates, then what this update found
+(REC_HAVE_Q_PREVIOUS, REC_HAVE_FZ_PREVIOUS, REC_HAVE_NORMAL, REC_HAVE_UP_GUESS, REC_INITIALISED, REC_GAIT_SEEN,
+ REC_BRIDGED, REC_LOAD_WEIGHTS, REC_STAGE1_CODE, REC_STAGE1_N, REC_STAGE1_DROPPED, REC_HAS_MEASUREMENT) = range(12)
+RECORD_COUNT = 12
+# The buffer of one estimate: stage3.estimate_fill's arrays, then the fit's stance feet (6, 1.0 = contact) and
+# stage 1's status code, rms and dropped leg (-1: none).
+ESTIMATE_CONTACT = ESTIMATE_SIZE
+ESTIMATE_STAGE1_CODE, ESTIMATE_STAGE1_RMS, ESTIMATE_STAGE1_DROPPED = ESTIMATE_SIZE + 6, ESTIMATE_SIZE + 7, ESTIMATE_SIZE + 8
+ESTIMATE_BUFFER_SIZE = ESTIMATE_SIZE + 9
+
+
+@njit
+def fit_stance_feet(contact, fz, fz_previous, have_previous_fz, flags, gait_seen, exclude_lost, exclude_reflex,
+                    exclude_swing, fallback_force_n, min_contacts, prev_contact, have_prev_contact):
+    """The stance feet of the stage-1 fit into ``flags[FLAG_FIT]`` (sec. 6.3.2): the contact state without the legs
+    the walking layer reports lost, in a search/elevator reflex or swinging (as configured). With too few of them
+    at both steps (a foot loading or unloading below the thresholds) the feet carrying more than the fallback force
+    at both steps join (load-weighted later) rather than losing the increment, also in ``prev_contact``."""
+    fit, lost, swing, reflex = flags[FLAG_FIT], flags[FLAG_LOST], flags[FLAG_SWING], flags[FLAG_REFLEX]
+    for i in range(6):
+        fit[i] = contact[i] and not (gait_seen and ((exclude_lost and lost[i]) or (exclude_reflex and reflex[i])
+                                                    or (exclude_swing and swing[i])))
+    if not (fallback_force_n > 0.0 and have_previous_fz):
+        return
+    both = 0
+    for i in range(6):
+        if fit[i] and prev_contact[i]:
+            both += 1
+    if have_prev_contact and both >= min_contacts:
+        return
+    lim = fallback_force_n
+    for i in range(6):
+        keep = fit[i] or (fz[i] > lim and fz_previous[i] > lim)
+        if gait_seen:
+            keep = keep and not ((exclude_lost and lost[i]) or (exclude_reflex and reflex[i]))
+        fit[i] = keep
+        if have_prev_contact:
+            prev_contact[i] = prev_contact[i] or (fz_previous[i] > lim and keep)
+
+
+@njit
+def bridge_increment(code, t, dt, t_f, lost, settings, vectors, scalars, record):
+    """``LegOdometry._bridge``: an increment lost for want of stance feet (or discarded) is replaced by the body's
+    recent mean velocity (a low-pass of the applied increments) times dt, for at most ``bridge_max_s`` after the
+    last applied one; the status stays (the increment still counts as neglected). t_f (3,) in place."""
+    v = vectors[VECTOR_BRIDGE]
+    if code <= _ACCEPTED_SLIP:
+        if dt > 0.0:
+            a = dt / (settings[SET_BRIDGE_TIME_CONSTANT_S] + dt)
+            for k in range(3):
+                v[k] = v[k] + a * (-t_f[k] / dt - v[k])
+        scalars[SCALAR_LAST_APPLIED_S] = t
+        return
+    any_lost = False
+    for i in range(6):
+        any_lost = any_lost or lost[i]
+    bridged = ((code == _INSUFFICIENT and settings[SET_BRIDGE_INSUFFICIENT] != 0.0)
+               or (code == _DISCARDED and (settings[SET_BRIDGE_DISCARDED] != 0.0
+                                           or (settings[SET_BRIDGE_LOST_LEG] != 0.0 and any_lost))))
+    if not bridged or dt <= 0.0 or t - scalars[SCALAR_LAST_APPLIED_S] > settings[SET_BRIDGE_MAX_S]:
+        return
+    record[REC_BRIDGED] += 1
+    for k in range(3):
+        t_f[k] = -v[k] * dt
+
+
+@njit
+def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, values, flags, vectors, scalars, record,
+                  settings, contact_thresholds, contact_state,
+                  s1_limits, s1_feet, s1_record, s1_prev_contact, R_f, t_f, s1_fit_feet, s1_weights,
+                  s2_params, state, P, fusion, out):
+    """One update of the leg odometry from ``from_stage`` (LEGS, STAGE1, STAGE3) to the end (DONE) or to where
+    Python acts: REJECTED (a non-finite joint value: nothing changed), STOPPED_ADAPT (after the leg terms, when
+    ``inputs[IN_STOP_AFTER_LEGS]``: the parameter-set switch), STOPPED_INIT (a tilt measured before the start
+    frame). ``q``, ``tau`` (6, 3) the sample; the other arrays are the estimator's (``legs`` = its LegKernel's
+    ``out``, the layouts above), the stages' (s1_: ``Stage1``, s2_: ``Stage2.params``, the contact detector's)
+    and stage 3's (``state``, ``P``, ``fusion``: ``fuse_increment``); ``out`` (ESTIMATE_BUFFER_SIZE,) the
+    estimate."""
+    t, dt = inputs[IN_T], inputs[IN_DT]
+    feet, forces, shift = legs[0], legs[1], legs[2]
+    fit, lost, reflex = flags[FLAG_FIT], flags[FLAG_LOST], flags[FLAG_REFLEX]
+    gait_seen = record[REC_GAIT_SEEN] != 0
+    exclude_lost, exclude_reflex = settings[SET_EXCLUDE_LOST] != 0.0, settings[SET_EXCLUDE_REFLEX] != 0.0
+    if from_stage <= LEGS:
+        if not finite_joints(q, tau):
+            return REJECTED
+        # Leg terms: FK, rolling shift, link-gravity-compensated foot forces (eq. 3.6, 6.12/6.13).
+        up_R = state[6:9]                      # the last row of R: world up in base_link
+        # the contact point of a rolling spherical foot lies along the ground's normal (a slope tilts it)
+        up_roll = vectors[VECTOR_NORMAL] if record[REC_HAVE_NORMAL] != 0 else up_R
+        # world up for the link gravity: the estimate once initialised; before, the direction of the last total
+        # support force (a fixed-point iteration over the init samples; first sample: no compensation)
+        initialised = record[REC_INITIALISED] != 0
+        gravity = settings[SET_LEG_GRAVITY] != 0.0 and (initialised or record[REC_HAVE_UP_GUESS] != 0)
+        up_gravity = up_R if initialised else vectors[VECTOR_UP_GUESS]
+        roll = geometry[_GEOMETRY_SIZE - 1] > 0.0 and record[REC_HAVE_Q_PREVIOUS] != 0
+        leg_terms(geometry, q, tau, up_gravity, q_previous if roll else q, up_roll, gravity, roll, legs)
+        q_previous[:, :] = q
+        record[REC_HAVE_Q_PREVIOUS] = 1
+        # Contacts (sec. 6.3.2) and the fit's stance feet.
+        contact_hysteresis(forces, contact_thresholds, contact_state)
+        fz, fz_previous, load = forces[:, 2], values[VALUE_FZ_PREVIOUS], values[VALUE_LOAD]
+        have_previous_fz = record[REC_HAVE_FZ_PREVIOUS] != 0
+        fit_stance_feet(contact_state, fz, fz_previous, have_previous_fz, flags, gait_seen, exclude_lost,
+                        exclude_reflex, settings[SET_EXCLUDE_SWING] != 0.0, settings[SET_FALLBACK_FORCE_N],
+                        s1_limits[0], s1_prev_contact, s1_record[S1_HAVE_PREVIOUS] != 0)
+        # Load weights: a foot carrying less than the full-weight force (at either step) weighs f_z / that force.
+        # NaN (singular leg) never has contact, so its weight is never used.
+        full = settings[SET_FULL_WEIGHT_FORCE_N]
+        record[REC_LOAD_WEIGHTS] = 1 if full > 0.0 else 0     # this set's choice, also if the set switches now
+        if full > 0.0:
+            inv = 1.0 / full
+            for i in range(6):
+                a = fz[i]
+                b = fz_previous[i] if have_previous_fz else a
+                x = (b if b < a else a) * inv
+                load[i] = x if x < 1.0 else 1.0
+        fz_previous[:] = fz
+        record[REC_HAVE_FZ_PREVIOUS] = 1
+        if inputs[IN_STOP_AFTER_LEGS] != 0.0:
+            return STOPPED_ADAPT
+    if from_stage <= STAGE1:
+        # Stage 1 (sec. 6.2.1): the slip-handled fit of the stance feet at t-1 and t, then bridging.
+        code, rms, n, dropped = stage1_step(feet, shift, fit, values[VALUE_LOAD], record[REC_LOAD_WEIGHTS] != 0,
+                                            s1_prev_contact, s1_feet, s1_record, s1_limits, R_f, t_f, s1_fit_feet,
+                                            s1_weights)
+        if (settings[SET_BRIDGE_INSUFFICIENT] != 0.0 or settings[SET_BRIDGE_DISCARDED] != 0.0
+                or settings[SET_BRIDGE_LOST_LEG] != 0.0):
+            bridge_increment(code, t, dt, t_f, lost, settings, vectors, scalars, record)
+        record[REC_STAGE1_CODE], record[REC_STAGE1_N], record[REC_STAGE1_DROPPED] = code, n, dropped
+        scalars[SCALAR_RMS] = rms
+        # Stage 2 (sec. 6.2.2): pitch and roll from the total support force; lost legs never enter it, and a
+        # reflex leg pushing on an obstacle is not gravity.
+        ok, beta, gamma, fx, fy, fz_total = support_tilt(forces, contact_state, lost, exclude_lost, s2_params)
+        if ok and exclude_reflex and gait_seen:
+            for i in range(6):
+                if reflex[i] and forces[i, 2] > s2_params[SUPPORT_FORCE_N]:
+                    ok = False
+        record[REC_HAS_MEASUREMENT] = 1 if ok else 0
+        scalars[SCALAR_BETA], scalars[SCALAR_GAMMA] = beta, gamma
+        force = vectors[VECTOR_FORCE]
+        force[0], force[1], force[2] = fx, fy, fz_total
+        if ok and record[REC_INITIALISED] == 0:
+            return STOPPED_INIT
+    # Stage 3 (sec. 6.2.3, eq. 6.16-6.27): the filter, both poses, their covariances, the twist and the estimate.
+    code = record[REC_STAGE1_CODE]
+    has_meas = record[REC_HAS_MEASUREMENT] != 0
+    fuse_increment(state, P, fusion, R_f, t_f, has_meas, record[REC_INITIALISED] != 0, scalars[SCALAR_BETA],
+                   scalars[SCALAR_GAMMA], code <= _ACCEPTED_SLIP, record[REC_STAGE1_N], scalars[SCALAR_RMS], dt,
+                   out[:ESTIMATE_SIZE])
+    for i in range(6):
+        out[ESTIMATE_CONTACT + i] = 1.0 if fit[i] else 0.0
+    out[ESTIMATE_STAGE1_CODE], out[ESTIMATE_STAGE1_RMS] = code, scalars[SCALAR_RMS]
+    out[ESTIMATE_STAGE1_DROPPED] = record[REC_STAGE1_DROPPED]
+    return DONE

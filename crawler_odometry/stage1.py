@@ -212,9 +212,20 @@ def distance_change(p_prev: np.ndarray, p_curr: np.ndarray, w: np.ndarray) -> np
     return out
 
 
-_FLOAT64 = np.dtype(np.float64)
-_OK, _DROPPED, _ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT = range(5)
-_STATUS = (STATUS_OK, STATUS_DROPPED, STATUS_ACCEPTED_SLIP, STATUS_DISCARDED, STATUS_INSUFFICIENT)
+_OK, _DROPPED, _ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT, _INIT = range(6)   # status codes of the kernels
+_STATUS = (STATUS_OK, STATUS_DROPPED, STATUS_ACCEPTED_SLIP, STATUS_DISCARDED, STATUS_INSUFFICIENT, STATUS_INIT)
+# Stage 1's record between steps (int): whether it has the previous step's feet, and which buffer holds them
+S1_HAVE_PREVIOUS, S1_PREVIOUS_BUFFER = range(2)
+
+
+def status_name(code: int) -> str:
+    """The status string of a stage-1 status code of the kernels."""
+    return _STATUS[code]
+
+
+def applied_code(code: int) -> bool:
+    """Whether a stage-1 status code means the increment enters the pose (fit accepted)."""
+    return code <= _ACCEPTED_SLIP
 
 
 @njit
@@ -278,6 +289,32 @@ def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet):
     return _DISCARDED, rms, n, dropped
 
 
+@njit
+def stage1_step(feet, shift, contact, load, use_load, prev_contact, feet_buffers, record, limits, R, t, fit_feet,
+                w):
+    """One step of stage 1 on its own arrays -> (status code, rms, n, dropped leg or -1), R (3, 3), t (3,) and the
+    weights w (6,) in place. The weight of a leg is 1 (or its ``load`` when ``use_load``) when it is in ``contact``
+    at both steps, else 0 (eq. 6.1); ``prev_contact`` (6,) bool and the two ``feet_buffers`` (2, 6, 3) with
+    ``record`` (S1_*) carry the previous step; the first step after a reset only keeps the feet (``_INIT``)."""
+    m = w.shape[0]
+    if record[S1_HAVE_PREVIOUS] == 0:
+        for i in range(m):
+            feet_buffers[0, i, 0], feet_buffers[0, i, 1], feet_buffers[0, i, 2] = feet[i, 0], feet[i, 1], feet[i, 2]
+            prev_contact[i] = contact[i]
+            w[i] = 0.0
+        record[S1_HAVE_PREVIOUS], record[S1_PREVIOUS_BUFFER] = 1, 0
+        _identity(R, t)
+        return _INIT, 0.0, 0, -1
+    for i in range(m):
+        w[i] = (load[i] if use_load else 1.0) if (contact[i] and prev_contact[i]) else 0.0   # contact at both steps
+        prev_contact[i] = contact[i]
+    previous = record[S1_PREVIOUS_BUFFER]
+    # the current feet go into the other buffer: the next step's previous feet
+    result = stage1_fit(feet_buffers[previous], feet, shift, w, limits, R, t, fit_feet, feet_buffers[1 - previous])
+    record[S1_PREVIOUS_BUFFER] = 1 - previous
+    return result
+
+
 @dataclass
 class Stage1Step:
     R_f: np.ndarray
@@ -294,18 +331,24 @@ class Stage1Step:
 
 
 class Stage1:
-    """Point-cloud matching of consecutive stance-foot configurations with slip handling."""
+    """Point-cloud matching of consecutive stance-foot configurations with slip handling.
+
+    Its arrays (public: the estimator's compiled update runs ``stage1_step`` on them): ``feet_buffers``,
+    ``record``, ``prev_contact``, ``limits``, the latest fit ``R_f``, ``t_f`` and ``weights``, ``fit_feet``
+    (scratch)."""
 
     def __init__(self, cfg: dict):
         self.configure(cfg)
-        self.prev_feet = None
-        self.prev_contact = None
         self._discards = deque()
         self.discarded_total = 0
-        self._feet_buffers = (np.zeros((6, 3)), np.zeros((6, 3)))   # the feet at t-1 and t, alternately
-        self._fit_feet = np.zeros((6, 3))
+        self.feet_buffers = np.zeros((2, 6, 3))      # the feet at t-1 and t, alternately
+        self.record = np.zeros(2, np.int64)
+        self.prev_contact = np.zeros(6, np.bool_)
+        self.fit_feet = np.zeros((6, 3))
+        self.weights = np.zeros(6)
         self._no_shift = np.zeros((6, 3))
-        self._R_f, self._t_f = np.empty((3, 3)), np.empty(3)   # the fit of the latest step
+        self._no_load = np.ones(6)
+        self.R_f, self.t_f = np.eye(3), np.zeros(3)   # the fit of the latest step
 
     def configure(self, cfg: dict):
         s = cfg['stage1']
@@ -315,13 +358,23 @@ class Stage1:
         self.discard_threshold_m = float(s['discard_threshold_m'])
         self.invalid_window_s = float(s['invalid_window_s'])
         self.invalid_after_discards = int(s['invalid_after_discards'])
-        self._limits = np.array((self.min_contacts, self.min_spread_m, self.slip_threshold_m,
-                                 self.discard_threshold_m), float)
+        self.limits = np.array((self.min_contacts, self.min_spread_m, self.slip_threshold_m,
+                                self.discard_threshold_m), float)
+
+    @property
+    def prev_feet(self):
+        """The previous step's feet (6, 3), or None after a reset."""
+        return self.feet_buffers[self.record[S1_PREVIOUS_BUFFER]] if self.record[S1_HAVE_PREVIOUS] else None
 
     def reset(self):
-        self.prev_feet = None
-        self.prev_contact = None
+        self.record[:] = 0
+        self.prev_contact[:] = False
         self._discards.clear()
+
+    def count_discard(self, stamp_s: float):
+        """A neglected increment (discarded or insufficient) at ``stamp_s``: for the invalid window and the total."""
+        self._discards.append(stamp_s)
+        self.discarded_total += 1
 
     def discards_in_window(self, stamp_s: float) -> int:
         while self._discards and self._discards[0] < stamp_s - self.invalid_window_s:
@@ -333,31 +386,21 @@ class Stage1:
 
     def step(self, stamp_s: float, feet, contact, shift=None, load=None) -> Stage1Step:
         """feet (6, 3), contact (6,) bool; ``shift`` (6, 3), optional: added to the current feet for this step's
-        fit only (foot rolling). Arrays or lists of rows; ``feet`` is copied (the estimator passes its kernel's
-        buffer). ``load`` (6,) optional, in (0, 1]: weight of each leg in contact at both steps instead of 1 (the
-        weighted fit of eq. 6.1 with load-dependent weights, see ``LegOdometry``). The result's ``R_f`` and ``t_f``
-        are this stage's arrays, overwritten by the next step (copy what you keep)."""
-        contact = contact.tolist() if isinstance(contact, np.ndarray) else list(contact)
-        prev_feet, prev_contact = self.prev_feet, self.prev_contact
-        buf = self._feet_buffers[0] if prev_feet is not self._feet_buffers[0] else self._feet_buffers[1]
-        self.prev_feet, self.prev_contact = buf, contact
-        if not isinstance(feet, np.ndarray) or feet.dtype is not _FLOAT64:   # (``is``: dtype == costs 0.3 us)
-            feet = np.array(feet, float)
-        if prev_feet is None:
-            buf[:] = feet
+        fit only (foot rolling). Arrays or lists of rows; ``feet`` is copied. ``load`` (6,) optional, in (0, 1]:
+        weight of each leg in contact at both steps instead of 1 (the weighted fit of eq. 6.1 with load-dependent
+        weights, see ``LegOdometry``). The result's ``R_f``, ``t_f`` and ``weights`` are this stage's arrays,
+        overwritten by the next step (copy what you keep). The estimator runs the same ``stage1_step`` inside its
+        compiled update."""
+        feet = np.ascontiguousarray(feet, float)
+        contact = np.ascontiguousarray(contact, np.bool_)
+        shift = self._no_shift if shift is None else np.ascontiguousarray(shift, float)
+        use_load = load is not None
+        load = np.ascontiguousarray(load, float) if use_load else self._no_load
+        code, rms, n, dropped = stage1_step(feet, shift, contact, load, use_load, self.prev_contact,
+                                            self.feet_buffers, self.record, self.limits, self.R_f, self.t_f,
+                                            self.fit_feet, self.weights)
+        if code == _INIT:
             return Stage1Step(np.eye(3), np.zeros(3), STATUS_INIT, 0.0, 0, np.zeros(len(contact)))
-        if load is None:
-            w = [1.0 if (c and pc) else 0.0 for c, pc in zip(contact, prev_contact)]   # contact at both steps
-        else:
-            w = [lw if (c and pc) else 0.0 for c, pc, lw in zip(contact, prev_contact, load)]
-        w = np.array(w)
-        if shift is None:
-            shift = self._no_shift
-        elif not isinstance(shift, np.ndarray):
-            shift = np.array(shift, float)
-        R, t = self._R_f, self._t_f
-        code, rms, n, dropped = stage1_fit(prev_feet, feet, shift, w, self._limits, R, t, self._fit_feet, buf)
         if code >= _DISCARDED:
-            self._discards.append(stamp_s)
-            self.discarded_total += 1
-        return Stage1Step(R, t, _STATUS[code], rms, n, w, None if dropped < 0 else dropped)
+            self.count_discard(stamp_s)
+        return Stage1Step(self.R_f, self.t_f, _STATUS[code], rms, n, self.weights, None if dropped < 0 else dropped)

@@ -35,6 +35,9 @@ class Stage2:
         self.min_force_ratio = float(s['min_force_ratio'])
         self.max_force_ratio = float(s['max_force_ratio'])
         self.support_force_n = float(s.get('support_force_n', 0.0))
+        # the constants of ``support_tilt`` as one array (the estimator's compiled update passes it on)
+        self.params = np.array((self.support_force_n, self.min_contacts, self.weight_n, self.min_force_ratio,
+                                self.max_force_ratio), float)
 
     def measure(self, foot_forces, contact, exclude=None):
         """-> (pitch, roll, total force (3,)) or None when the force cannot be gravity (too few legs, impact).
@@ -53,25 +56,30 @@ class Stage2:
             if key != self._exclude_key:
                 self._exclude_key, self._exclude = key, np.array(key, np.bool_)
             exclude = self._exclude
-        ok, beta, gamma, fx, fy, fz = support_tilt(forces, contact, exclude, self.support_force_n, self.min_contacts,
-                                                   self.weight_n, self.min_force_ratio, self.max_force_ratio)
+        ok, beta, gamma, fx, fy, fz = support_tilt(forces, contact, exclude, True, self.params)
         return (beta, gamma, np.array((fx, fy, fz))) if ok else None
 
 
 _NO_LEG = np.zeros(6, np.bool_)
 
 
+# the entries of ``Stage2.params``
+SUPPORT_FORCE_N, MIN_CONTACTS, WEIGHT_N, MIN_FORCE_RATIO, MAX_FORCE_RATIO = range(5)
+
+
 @njit
-def support_tilt(forces, contact, exclude, support_force_n, min_contacts, weight_n, min_force_ratio,
-                 max_force_ratio):
+def support_tilt(forces, contact, exclude, use_exclude, params):
     """``Stage2.measure`` as a kernel -> (ok, pitch, roll, fx, fy, fz): the sum of the forces (6, 3) of the legs in
-    ``contact`` (or, with ``support_force_n`` > 0, of those whose f_z exceeds it) not in ``exclude``, NaN entries
-    counted as 0 (numpy nansum); ok = at least ``min_contacts`` legs and |f| / weight within the ratio bounds."""
+    ``contact`` (or, with ``support_force_n`` > 0, of those whose f_z exceeds it) not in ``exclude`` (when
+    ``use_exclude``), NaN entries counted as 0 (numpy nansum); ok = at least ``min_contacts`` legs and
+    |f| / weight within the ratio bounds. ``params``: ``Stage2.params``."""
+    support_force_n, min_contacts, weight_n = params[SUPPORT_FORCE_N], params[MIN_CONTACTS], params[WEIGHT_N]
+    min_force_ratio, max_force_ratio = params[MIN_FORCE_RATIO], params[MAX_FORCE_RATIO]
     fx = fy = fz = 0.0
     n = 0
     for i in range(forces.shape[0]):
         use = forces[i, 2] > support_force_n if support_force_n > 0.0 else contact[i]    # NaN > x is False
-        if not use or exclude[i]:
+        if not use or (use_exclude and exclude[i]):
             continue
         n += 1
         x, y, z = forces[i, 0], forces[i, 1], forces[i, 2]
