@@ -1,7 +1,11 @@
 """The leg odometry core (thesis ch. 6): joint angles + joint torques + robot model -> 6-DOF pose in ``odom``.
 
-Pure Python/numpy, no rclpy: the node, the tests, the evaluation harness and the scenario runner all call
-``LegOdometry.update`` once per joint_states sample. It never sees ground truth.
+Python/numpy with numba kernels, no rclpy: the node, the tests, the evaluation harness and the scenario runner all
+call ``LegOdometry.update`` once per joint_states sample. It never sees ground truth. One update is one compiled
+call (``kernel.odometry_step``: leg terms -> stage 1 -> stage 2 -> stage 3) on arrays this estimator and its stages
+own; Python runs only the parameter-set switch (every 20th sample, or when the set changes) and the start frame.
+Measured (bench/odometry_step.py, synthetic tripod walk, loaded 2-core machine): update median 15-18 us wall,
+15 us thread CPU, against 60-77 us (44-68 us CPU) for the previous glue in Python, raw PyBullet step 300 us.
 
 Frames: ``odom`` is the gravity-aligned body frame at the start (sec. 6.2.1; REP-105: continuous, never jumps),
 ``base_link`` x forward, y left, z up. Orientation ``R`` maps base_link into odom, R = Rz(yaw) Ry(pitch) Rx(roll).
@@ -455,7 +459,7 @@ class LegOdometry:
         r dtheta x up at t. The common -r up cancels in the fit; the rest is returned (6, 3).
         Distal link rotation in frame 0 of each leg: about z0 by dth1 and about the leg-plane normal
         (sin th1, -cos th1, 0) by d(th2 + 2 th3) (medial and distal joints coupled 1:1).
-        The update computes the same inside ``LegKernel.compute``; this is the stand-alone form.
+        The update computes the same inside ``kernel.odometry_step`` (``leg_terms``); this is the stand-alone form.
         """
         q = np.asarray(q, float)
         q_prev = q - np.asarray(dq, float)
