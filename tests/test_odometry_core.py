@@ -191,6 +191,24 @@ def test_non_finite_sample_keeps_the_last_state():
     assert e is est[-1] and odo.rejected_samples == 1
 
 
+def test_a_rejected_sample_leaves_the_trajectory_as_without_it():
+    # the update rejects a non-finite sample before it changes any state (contacts, previous feet and forces,
+    # parameter-set windows), so the rest of the walk is estimated exactly as if it had never come
+    log = synth_walk(duration_s=1.0, vx=0.03)
+    samples = [JointSample(float(log['t'][k]), log['position'][k].reshape(6, 3), log['velocity'][k].reshape(6, 3),
+                           log['effort'][k].reshape(6, 3)) for k in range(len(log['t']))]
+    clean, with_bad = LegOdometry(), LegOdometry()
+    for k, s in enumerate(samples):
+        if k == 500:
+            bad = s.effort.copy()
+            bad[4, 2] = np.inf
+            with_bad.update(JointSample(s.stamp_s - 0.0005, s.position, s.velocity, bad))
+        a, b = clean.update(s), with_bad.update(s)
+    assert with_bad.rejected_samples == 1, f'{with_bad.rejected_samples} samples rejected, expected the one bad one'
+    assert np.array_equal(a.position, b.position) and np.array_equal(a.contact, b.contact), (
+        f'a rejected sample changed the estimate: {a.position} vs {b.position}')
+
+
 def test_bad_parameters_are_rejected_naming_the_key():
     for params, key in (({'contact': {'enter_force_n': -5}}, 'enter_force_n'),
                         ({'stage3': {'qm_rad2': [-1.0, 0.05]}}, 'qm_rad2'),
