@@ -239,8 +239,8 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, values
     """One update of the leg odometry from ``from_stage`` (LEGS, STAGE1, STAGE3) to the end (DONE) or to where
     Python acts: REJECTED (a non-finite joint value: nothing changed), STOPPED_ADAPT (after the leg terms, when
     ``inputs[IN_STOP_AFTER_LEGS]``: the parameter-set switch), STOPPED_INIT (a tilt measured before the start
-    frame). ``q``, ``tau`` (6, 3) the sample; the other arrays are the estimator's (``legs`` = its LegKernel's
-    ``out``, the layouts above), the stages' (s1_: ``Stage1``, s2_: ``Stage2.params``, the contact detector's)
+    frame). ``q``, ``tau`` (6, 3) the sample; the other arrays are the estimator's (``legs``: feet, forces,
+    rolling shift (3, 6, 3); ``geometry``: its LegKernel's; the layouts above), the stages' (s1_: ``Stage1``, s2_: ``Stage2.params``, the contact detector's)
     and stage 3's (``state``, ``P``, ``fusion``: ``fuse_increment``); ``out`` (ESTIMATE_BUFFER_SIZE,) the
     estimate."""
     t, dt = inputs[IN_T], inputs[IN_DT]
