@@ -51,6 +51,34 @@ def proc_cpu_s(pid):
         return None
 
 
+def thread_cpu_s(pid):
+    """{thread id: (thread name, utime + stime [s])} of a process (/proc/PID/task), {} when it is gone."""
+    out = {}
+    try:
+        tids = os.listdir(f'/proc/{pid}/task')
+    except OSError:
+        return out
+    for tid in tids:
+        try:
+            with open(f'/proc/{pid}/task/{tid}/stat') as f:
+                head, rest = f.read().rsplit(')', 1)
+            parts = rest.split()
+            out[int(tid)] = (head.split('(', 1)[1], (int(parts[11]) + int(parts[12])) / CLK_TCK)
+        except (OSError, IndexError, ValueError):
+            pass
+    return out
+
+
+def thread_cpu_delta(t0, t1, steps):
+    """CPU per simulated step [us] of each thread name between two ``thread_cpu_s`` readings (threads of one
+    name summed), largest first."""
+    per = {}
+    for tid, (name, c1) in t1.items():
+        c0 = t0.get(tid, (name, 0.0))[1]
+        per[name] = per.get(name, 0.0) + (c1 - c0) / max(steps, 1) * 1e6
+    return dict(sorted(per.items(), key=lambda kv: -kv[1]))
+
+
 def proc_rss_mb(pid):
     try:
         with open(f'/proc/{pid}/statm') as f:
@@ -148,6 +176,9 @@ class Graph:
     def cpu(self):
         return {n: proc_cpu_s(p) for n, p in self.pids.items()}
 
+    def threads(self):
+        return {n: thread_cpu_s(p) for n, p in self.pids.items()}
+
     def close(self):
         global _TMP
         try:
@@ -218,10 +249,10 @@ def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False, h
         if nice is not None:
             reniced = {n: renice(pid, nice) for n, pid in g.pids.items() if n != 'hw_sim'}
         g.spin(warmup)
-        c0, w0 = g.cpu(), time.perf_counter()
+        c0, w0, th0 = g.cpu(), time.perf_counter(), g.threads()
         l0, k0 = g.latest('hw_sim: loop'), g.latest('hw_sim: commands')
         g.spin(duration)
-        c1, w1 = g.cpu(), time.perf_counter()
+        c1, w1, th1 = g.cpu(), time.perf_counter(), g.threads()
         l1, k1 = g.latest('hw_sim: loop'), g.latest('hw_sim: commands')
         wins = [d for _, d in loop_windows(g.diag, w0 + 1.1)]
         rss = {n: proc_rss_mb(p) for n, p in g.pids.items()}
@@ -262,7 +293,10 @@ def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False, h
         'emulator_work_us_p50': float(np.median(f('work_us_p50'))),
         'commands_received_hz': (float(k1['accepted_commands']) - float(k0['accepted_commands'])) / (w1 - w0),
         'stale_answers': int(d('stale_answers')),
-        'cpu_pct': cpu_pct, 'rss_mb': rss, 'consumers_nice': nice, 'reniced': reniced,
+        'cpu_pct': cpu_pct, 'rss_mb': rss,
+        'cpu_us_per_step': {n: (c1[n] - c0[n]) / max(steps, 1) * 1e6 for n in c0
+                            if c0[n] is not None and c1[n] is not None},
+        'thread_cpu_us_per_step': {n: thread_cpu_delta(th0[n], th1[n], steps) for n in th0}, 'consumers_nice': nice, 'reniced': reniced,
         'walking_layer_input': walk, 'odometry': odo_state,
     }
     return res
@@ -296,6 +330,10 @@ def print_realtime(res):
                                                    f'{res["emulator_work_us_p50"]:.0f} us')]
     for n, c in res['cpu_pct'].items():
         rows.append((f'{n}: CPU / RSS', f'{c:.0f} % / {res["rss_mb"][n]:.0f} MB' if c is not None else 'gone'))
+        per = res.get('thread_cpu_us_per_step', {}).get(n)
+        if per:
+            rows.append((f'  {n}: CPU per sim step by thread', ', '.join(
+                f'{t} {v:.0f}' for t, v in per.items() if v >= 5) + ' us'))
     if res.get('consumers_nice') is not None:
         rows.append(('walking_layer / leg_odometry reniced to', f'{res["consumers_nice"]} ({res["reniced"]})'))
     known = [c for c in res['cpu_pct'].values() if c is not None]

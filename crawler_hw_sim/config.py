@@ -31,8 +31,9 @@ SPECS = (
        'anyway (counted as a late command)', 0.001, 60.0, read_only=True),
     _s('ground_truth_every_n', 1, 'publish ground_truth/odom every N physics steps', 1, 1000),
     _s('diagnostics_period_s', 1.0, 'diagnostics period in sim time', 0.05, 60.0),
-    _s('realtime_busy_wait_s', 0.0003, 'realtime: busy-wait this long before each deadline instead of '
-       'sleeping (sleep overshoot)', 0.0, 0.001, read_only=True),
+    _s('realtime_busy_wait_s', 0.0003, 'realtime: at most this long busy-waiting before each deadline instead '
+       'of sleeping; the loop spins only as long as its sleeps overshoot (99th percentile + 20 us)', 0.0, 0.001,
+       read_only=True),
     _s('realtime_priority', 'fifo', 'realtime mode: raise the scheduling priority so other processes on the '
        'cores preempt the loop less: none | nice (all threads nice -10) | fifo (nice -10 and SCHED_FIFO 10 for '
        'the loop thread, which sleeps most of each period); needs CAP_SYS_NICE, else a warning',

@@ -9,7 +9,8 @@ Modes (parameter ``mode`` of hw_sim):
     sleeping. Sim time never runs ahead of real time and never steps without the answer, so an overloaded machine
     slows the simulation down (``real_time_factor`` < 1 in diagnostics) instead of starving the walking layer.
   - ``realtime``: strict 1 kHz wall-clock schedule; a late answer is applied one step later (``late_commands``).
-    Sleeps, then busy-waits the last ``realtime_busy_wait_s`` (sleep overshoots by ~0.1 ms): for latency work.
+    Sleeps towards the deadline, then spins only as long as this thread's sleeps overshoot (``SpinMargin``, at most
+    ``realtime_busy_wait_s``): for latency work.
   - ``lockstep``: waits for each answer, never for the wall clock (as fast as the graph answers; deterministic).
   - ``fast``: never waits (commands are applied whenever they arrive).
 """
@@ -25,6 +26,9 @@ GRAPH_CHECK_EVERY_N = 100   # steps between two looks at the graph (is a command
 LOG_PERIOD_S = 1.0          # rate limit of repeated warnings (wall time)
 RING = 16                   # published samples whose answers are matched (round trip, unanswered)
 PACED_SLOW_RTF = 0.9        # paced: below this real-time factor the loop reports itself slowed down
+SPIN_WINDOW = 500           # realtime: sleeps whose overshoot sets the final spin of the next window
+SPIN_QUANTILE = 99.0        # ... this percentile of their overshoot ...
+SPIN_EXTRA_S = 20e-6        # ... plus this much
 
 
 class Throttle:
@@ -151,6 +155,32 @@ class AnswerTracker:
                 self.stats.roundtrip((received_ns - int(self._ns[i])) * 1e-6)
 
 
+class SpinMargin:
+    """How long before a realtime deadline the loop stops sleeping and spins: the ``SPIN_QUANTILE`` percentile of
+    the overshoot of its last ``SPIN_WINDOW`` sleeps plus ``SPIN_EXTRA_S``, never more than ``cap_s``
+    (``realtime_busy_wait_s``; also the margin until the first window is measured).
+
+    Why learned: a sleep overshoots by the thread's wake-up latency, which depends on its scheduling. Measured on
+    the 2-core machine at load 6: SCHED_FIFO p50 16 us / p99 30 us (no timer slack), normal priority p50 70 us
+    and p99 of several ms. A fixed 0.3 ms spin was a third of a core at SCHED_FIFO for nothing; under normal
+    priority the cap keeps it as it was."""
+
+    def __init__(self, cap_s: float):
+        self.cap_s = max(0.0, float(cap_s))
+        self.margin_s = self.cap_s
+        self._overshoot = np.zeros(SPIN_WINDOW)
+        self._n = 0
+
+    def slept(self, overshoot_s: float):
+        """A sleep meant to end at t ended at t + ``overshoot_s``."""
+        self._overshoot[self._n] = overshoot_s
+        self._n += 1
+        if self._n == SPIN_WINDOW:
+            self._n = 0
+            q = float(np.percentile(self._overshoot, SPIN_QUANTILE))
+            self.margin_s = min(self.cap_s, max(0.0, q) + SPIN_EXTRA_S)
+
+
 class LoopIO:
     """What the loop needs from the hardware side (the node implements it; the tests fake it)."""
 
@@ -192,6 +222,7 @@ class Loop:
             raise ValueError(f'mode {mode!r}: expected one of {list(MODES)}')
         self.mode, self.dt_s, self.stats = mode, dt_s, stats
         self.lockstep_timeout_s, self.busy_wait_s = lockstep_timeout_s, busy_wait_s
+        self.spin = SpinMargin(busy_wait_s)
         self.service_every_n, self.resync_lag_s = max(1, int(service_every_n)), resync_lag_s
         self._clock, self._sleep = clock, sleep
         self.steps = 0
@@ -256,14 +287,16 @@ class Loop:
         return now if now - next_t > self.resync_lag_s else next_t
 
     def _realtime_wait(self, io, n, next_t):
-        """Slack of the period: other callbacks every few steps, sleep, then busy-wait the last part, then take
-        the newest commands."""
+        """Slack of the period: other callbacks every few steps, sleep, then spin the last part (``SpinMargin``),
+        then take the newest commands."""
         next_t += self.dt_s
         if n % self.service_every_n == 0:
             io.service()
-        rem = next_t - self._clock() - self.busy_wait_s
+        wake_t = next_t - self.spin.margin_s
+        rem = wake_t - self._clock()
         if rem > 0:
             self._sleep(rem)
+            self.spin.slept(self._clock() - wake_t)
         while self._clock() < next_t:
             pass
         lag = self._clock() - next_t

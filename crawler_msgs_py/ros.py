@@ -93,6 +93,50 @@ def s_to_stamp(t: float) -> Time:
     return set_stamp(Time(), t)
 
 
+class StampClock:
+    """Sim time of a node from the stamps of the 1 kHz stream it handles, instead of rclpy's /clock subscription.
+
+    With ``use_sim_time`` rclpy's TimeSource subscribes ``/clock`` and runs a Python callback for every message:
+    1 kHz here, which cost the odometry node about 50 us of CPU per step (the executor's dispatch, the message
+    conversion and the callback; per-thread CPU from /proc, realtime graph). The emulator stamps each
+    ``joint_states`` sample with the sim time of its step, which it published on ``/clock`` just before, so at
+    every sample the node handles its clock reads the same as with /clock; between two samples it stands still
+    (nothing of the node runs then). ``use_sim_time`` keeps its meaning and stays settable at run time (``ros2
+    param set``): false -> the system clock, true -> sim time again from the next sample.
+
+    Only public rclpy API: the node's ``subscriptions`` (the TimeSource's is the one of type rosgraph_msgs/Clock),
+    ``destroy_subscription``, ``add_post_set_parameters_callback`` (the TimeSource subscribes again when
+    use_sim_time becomes true) and ``ROSClock.set_ros_time_override``. tests/test_odometry_node.py checks the
+    behaviour against the installed rclpy. For a node whose ``subscriptions`` must include other Clock readers
+    this is the wrong tool."""
+
+    def __init__(self, node):
+        from rclpy.clock_type import ClockType
+        from rclpy.time import Time as RclTime
+        self._node, self._clock = node, node.get_clock()
+        self._time, self._ros_time = RclTime, ClockType.ROS_TIME
+        self._last_ns = -1
+        self._drop_clock_subscription()
+        node.add_post_set_parameters_callback(self._after_set_parameters)
+
+    def _drop_clock_subscription(self):
+        from rosgraph_msgs.msg import Clock
+        for sub in list(self._node.subscriptions):
+            if sub.msg_type is Clock:
+                self._node.destroy_subscription(sub)
+
+    def _after_set_parameters(self, params):
+        if any(p.name == 'use_sim_time' for p in params):
+            self._drop_clock_subscription()
+
+    def set(self, stamp_s: float):
+        """The node handles a sample stamped ``stamp_s`` (sim time): its clock reads that from now on."""
+        ns = int(round(stamp_s * 1e9))
+        if ns != self._last_ns and ns >= 0:
+            self._last_ns = ns
+            self._clock.set_ros_time_override(self._time(nanoseconds=ns, clock_type=self._ros_time))
+
+
 # --------------------------------------------------------------------------- joint states
 def make_joint_state(stamp_s: float, position, velocity, effort, msg: JointState = None) -> JointState:
     """(6, 3) arrays in contract order -> JointState (reuses ``msg`` when given: the name list is set once)."""

@@ -24,7 +24,8 @@ from crawler_msgs_py.layout import LEGS, MessageError, Topics
 from crawler_msgs_py.node_utils import (Param, ParameterError, checked_arguments, declare_and_validate, process_specs,
                                         run_node)
 from crawler_msgs_py.params import Schema, flatten, unflatten
-from crawler_msgs_py.ros import QOS_DEFAULT, QOS_ESTIMATOR, decode_joint_state, make_diagnostics, set_stamp, wire
+from crawler_msgs_py.ros import (QOS_DEFAULT, QOS_ESTIMATOR, StampClock, decode_joint_state, make_diagnostics,
+                                 set_stamp, wire)
 
 from . import config as cfgmod
 from .config import NODE_NAME
@@ -78,6 +79,8 @@ class LegOdometryNode(Node):
         overrides = getattr(self, '_parameter_overrides', {})
         if 'use_sim_time' not in overrides:   # the emulator is the clock (DESIGN.md)
             self.set_parameters([Parameter('use_sim_time', value=True)])
+        # sim time from the joint_states stamps: no Python /clock callback at 1 kHz
+        self._sim_clock = StampClock(self)
         self.p = declare_and_validate(self, node_specs())
         model = declare_robot_model(self)
         try:
@@ -163,6 +166,7 @@ class LegOdometryNode(Node):
         except Exception as e:  # malformed message of any kind: never crash the node
             self._reject(0.0, f'{type(e).__name__}: {e}')
             return
+        self._sim_clock.set(sample.stamp_s)
         est = self.odo.update(sample)
         if est is None:
             return

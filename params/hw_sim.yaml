@@ -21,8 +21,8 @@ hw_sim:
     ground_truth_every_n: 1
     # diagnostics period in sim time [0.05, 60.0]
     diagnostics_period_s: 1.0
-    # realtime: busy-wait this long before each deadline instead of sleeping (sleep overshoot) [0.0, 0.001] (read-
-    # only)
+    # realtime: at most this long busy-waiting before each deadline instead of sleeping; the loop spins only as
+    # long as its sleeps overshoot (99th percentile + 20 us) [0.0, 0.001] (read-only)
     realtime_busy_wait_s: 0.0003
     # realtime mode: raise the scheduling priority so other processes on the cores preempt the loop less: none |
     # nice (all threads nice -10) | fifo (nice -10 and SCHED_FIFO 10 for the loop thread, which sleeps most of

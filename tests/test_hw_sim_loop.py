@@ -11,9 +11,10 @@ DT = 1e-3
 class FakeClock:
     """Wall clock that moves only when slept on, plus a tick per reading (so a busy-wait ends)."""
 
-    def __init__(self):
+    def __init__(self, overshoot_s=0.0):
         self.t = 100.0
         self.reads = 0
+        self.overshoot_s = overshoot_s     # every sleep ends this much late (the thread's wake-up latency)
 
     def __call__(self):
         self.reads += 1
@@ -21,7 +22,7 @@ class FakeClock:
         return self.t
 
     def sleep(self, s):
-        self.t += max(s, 0.0)
+        self.t += max(s, 0.0) + self.overshoot_s
 
 
 class FakeGraph(LoopIO):
@@ -93,6 +94,27 @@ def test_realtime_keeps_1khz_and_counts_late_answers():
     span = io.step_walls[-1] - io.step_walls[0]
     assert abs(span - (loop.steps - 1) * DT) < 2e-3, f'realtime drifted: {span:.4f} s for {loop.steps} steps'
     assert stats.counters['late_commands'] >= loop.steps - 1, stats.counters
+
+
+def test_realtime_spins_only_as_long_as_its_sleeps_overshoot():
+    """realtime: the final spin before each deadline follows the measured sleep overshoot (a SCHED_FIFO thread
+    wakes within tens of us), capped at realtime_busy_wait_s, and the 1 kHz schedule holds."""
+    for overshoot_s, (lo, hi) in ((10e-6, (25e-6, 40e-6)), (2e-3, (3e-4, 3e-4))):
+        clock = FakeClock(overshoot_s)
+        stats = LoopStats(DT, clock=clock)
+        loop = Loop('realtime', DT, stats, busy_wait_s=0.0003, clock=clock, sleep=clock.sleep)
+        io = FakeGraph(clock, 0.0002)
+        loop.run(io, done=lambda: False, steps=1000)
+        reads0 = clock.reads
+        loop.run(io, done=lambda: False, steps=500)
+        assert lo <= loop.spin.margin_s <= hi, (
+            f'sleeps {overshoot_s * 1e6:.0f} us late: final spin {loop.spin.margin_s * 1e6:.0f} us, expected '
+            f'{lo * 1e6:.0f}-{hi * 1e6:.0f} us')
+        if overshoot_s < 1e-4:
+            span = io.step_walls[-1] - io.step_walls[0]
+            assert abs(span - (loop.steps - 1) * DT) < 2e-3, f'realtime drifted: {span:.4f} s'
+            reads = (clock.reads - reads0) / 500
+            assert reads < 1000, f'{reads:.0f} clock readings per step: still spinning the whole cap'
 
 
 def test_lockstep_is_not_paced_and_waits_for_answers():

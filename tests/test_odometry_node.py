@@ -124,3 +124,58 @@ def test_node_reinitialises_on_a_clock_jump_back(ros_context):
         ex.shutdown()
         node.destroy_node()
         peer.destroy_node()
+
+
+def test_sim_time_comes_from_the_sample_stamps_without_a_clock_subscription(ros_context):
+    """use_sim_time (default true): the node's clock reads the stamp of the newest joint_states sample it handled,
+    and it has no /clock subscription (rclpy's TimeSource would run a Python callback at 1 kHz). `ros2 param set
+    use_sim_time false` gives the system clock, true again sim time from the next sample, still without /clock."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from crawler_msgs_py.ros import QOS_ESTIMATOR, make_joint_state
+    from crawler_odometry.node import LegOdometryNode
+    from crawler_odometry.synthetic import synth_walk
+
+    ctx = ros_context
+    log = synth_walk(duration_s=0.1, vx=0.03, stand_s=0.05)
+    node = LegOdometryNode(context=ctx, parameter_overrides=[
+        Parameter('odometry.stage1.foot_contact_point', value=False)])
+    peer = Node('odometry_test_peer3', context=ctx)
+    pub = peer.create_publisher(JointState, 'joint_states', QOS_ESTIMATOR)
+    clock_pub = peer.create_publisher(Clock, '/clock', 10)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(peer)
+
+    def clock_subscriptions():
+        return [s.topic_name for s in node.subscriptions if s.msg_type is Clock]
+
+    def send(k, t):
+        pub.publish(make_joint_state(t, log['position'][k], log['velocity'][k], log['effort'][k]))
+        n0 = node.n_updates
+        assert _spin_until(ex, lambda: node.n_updates > n0, 500), 'the sample was not handled'
+
+    try:
+        assert _spin_until(ex, lambda: pub.get_subscription_count() > 0, 500), 'no discovery'
+        assert node.get_parameter('use_sim_time').value is True
+        assert clock_subscriptions() == [], f'a /clock subscription remains: {clock_subscriptions()}'
+        assert clock_pub.get_subscription_count() == 0, 'the node must not read /clock'
+        for k in range(20):
+            send(k, 7.0 + 0.001 * k)
+        assert node.get_clock().now().nanoseconds == pytest.approx(7.019e9, abs=1e3), \
+            'the clock must read the newest sample stamp'
+        assert node.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
+        assert abs(node.get_clock().now().nanoseconds * 1e-9 - __import__('time').time()) < 5.0, \
+            'use_sim_time false: the system clock'
+        assert node.set_parameters([Parameter('use_sim_time', value=True)])[0].successful
+        assert clock_subscriptions() == [], 'use_sim_time true again: no /clock subscription either'
+        send(20, 9.5)
+        assert node.get_clock().now().nanoseconds == pytest.approx(9.5e9, abs=1e3)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
