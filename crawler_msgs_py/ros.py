@@ -93,44 +93,68 @@ def s_to_stamp(t: float) -> Time:
     return set_stamp(Time(), t)
 
 
-class StampClock:
-    """Sim time of a node from the stamps of the 1 kHz stream it handles, instead of rclpy's /clock subscription.
+class SimClock:
+    """A node's sim time without rclpy's Python /clock callback: from the stamps of the 1 kHz stream the node
+    handles (``set``), or, with ``clock_topic``, from /clock taken as raw bytes.
 
-    With ``use_sim_time`` rclpy's TimeSource subscribes ``/clock`` and runs a Python callback for every message:
-    1 kHz here, which cost the odometry node about 50 us of CPU per step (the executor's dispatch, the message
-    conversion and the callback; per-thread CPU from /proc, realtime graph). The emulator stamps each
+    With ``use_sim_time`` rclpy's TimeSource subscribes ``/clock`` and runs a Python callback for every message
+    (the message conversion, a Time object, a lock per clock): 1 kHz here, about 50 us of CPU per step in each
+    node with the executor's dispatch (per-thread CPU from /proc, realtime graph). The emulator stamps each
     ``joint_states`` sample with the sim time of its step, which it published on ``/clock`` just before, so at
-    every sample the node handles its clock reads the same as with /clock; between two samples it stands still
-    (nothing of the node runs then). ``use_sim_time`` keeps its meaning and stays settable at run time (``ros2
-    param set``): false -> the system clock, true -> sim time again from the next sample.
+    every sample a node handles, a clock set from the stamps reads what /clock would; between two samples it
+    stands still. A node that needs "now" while it may lag behind its input (the walking layer's late-sample
+    check) takes ``clock_topic``: its own raw /clock subscription (the TimeSource's QoS: best effort, depth 1),
+    one event per step still, but no message conversion; ``newest_s`` is the newest sim time received.
+    ``use_sim_time`` keeps its meaning and stays settable at run time (``ros2 param set``): false -> the system
+    clock (``active`` False), true -> sim time again.
 
-    Only public rclpy API: the node's ``subscriptions`` (the TimeSource's is the one of type rosgraph_msgs/Clock),
-    ``destroy_subscription``, ``add_post_set_parameters_callback`` (the TimeSource subscribes again when
-    use_sim_time becomes true) and ``ROSClock.set_ros_time_override``. tests/test_odometry_node.py checks the
-    behaviour against the installed rclpy. For a node whose ``subscriptions`` must include other Clock readers
-    this is the wrong tool."""
+    Only public rclpy API: the node's ``subscriptions`` (the TimeSource's is the other one of type
+    rosgraph_msgs/Clock), ``destroy_subscription``, ``add_post_set_parameters_callback`` (the TimeSource
+    subscribes again when use_sim_time becomes true) and ``ROSClock.set_ros_time_override``. The node tests check
+    it against the installed rclpy (no /clock subscription left but this one, the clock reading the stamps)."""
 
-    def __init__(self, node):
+    def __init__(self, node, clock_topic: bool = False):
         from rclpy.clock_type import ClockType
         from rclpy.time import Time as RclTime
-        self._node, self._clock = node, node.get_clock()
+        from rosgraph_msgs.msg import Clock
+        self._node, self._clock, self._clock_type = node, node.get_clock(), Clock
         self._time, self._ros_time = RclTime, ClockType.ROS_TIME
         self._last_ns = -1
-        self._drop_clock_subscription()
+        self.newest_s = None
+        self.active = bool(node.get_parameter('use_sim_time').value)
+        self._sub = None
+        if clock_topic:
+            self._wire = wire('clock')
+            self._sub = node.create_subscription(
+                Clock, '/clock', self._on_clock,
+                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=self._wire is not None)
+        self._drop_time_source_subscription()
         node.add_post_set_parameters_callback(self._after_set_parameters)
 
-    def _drop_clock_subscription(self):
-        from rosgraph_msgs.msg import Clock
+    def _drop_time_source_subscription(self):
         for sub in list(self._node.subscriptions):
-            if sub.msg_type is Clock:
+            if sub.msg_type is self._clock_type and sub is not self._sub:
                 self._node.destroy_subscription(sub)
 
     def _after_set_parameters(self, params):
-        if any(p.name == 'use_sim_time' for p in params):
-            self._drop_clock_subscription()
+        for p in params:
+            if p.name == 'use_sim_time':
+                self.active = bool(p.value)
+                self._drop_time_source_subscription()
+
+    def _on_clock(self, msg):
+        if isinstance(msg, bytes):
+            values = self._wire.decode(msg)
+            if values is None:
+                msg = deserialize(msg, self._clock_type)
+            else:
+                self.set(values['stamp'])
+                return
+        self.set(stamp_to_s(msg.clock))
 
     def set(self, stamp_s: float):
-        """The node handles a sample stamped ``stamp_s`` (sim time): its clock reads that from now on."""
+        """Sim time is ``stamp_s`` from now on (a sample stamped so is handled, or /clock said so)."""
+        self.newest_s = stamp_s
         ns = int(round(stamp_s * 1e9))
         if ns != self._last_ns and ns >= 0:
             self._last_ns = ns

@@ -24,7 +24,7 @@ from crawler_msgs_py.layout import LEGS, MessageError, Topics
 from crawler_msgs_py.node_utils import (Param, ParameterError, checked_arguments, declare_and_validate, process_specs,
                                         run_node)
 from crawler_msgs_py.params import Schema, flatten, unflatten
-from crawler_msgs_py.ros import (QOS_DEFAULT, QOS_ESTIMATOR, StampClock, decode_joint_state, make_diagnostics,
+from crawler_msgs_py.ros import (QOS_DEFAULT, QOS_ESTIMATOR, SimClock, decode_joint_state, make_diagnostics,
                                  set_stamp, wire)
 
 from . import config as cfgmod
@@ -80,7 +80,7 @@ class LegOdometryNode(Node):
         if 'use_sim_time' not in overrides:   # the emulator is the clock (DESIGN.md)
             self.set_parameters([Parameter('use_sim_time', value=True)])
         # sim time from the joint_states stamps: no Python /clock callback at 1 kHz
-        self._sim_clock = StampClock(self)
+        self._sim_clock = SimClock(self)
         self.p = declare_and_validate(self, node_specs())
         model = declare_robot_model(self)
         try:

@@ -31,8 +31,8 @@ from crawler_msgs_py.layout import (LEGS, N_JOINTS, JointCommand, JointSample, M
 from crawler_msgs_py.node_utils import (Param, ParameterError, checked_arguments, declare_and_validate, process_specs,
                                         run_node)
 from crawler_msgs_py.params import Schema, unflatten
-from crawler_msgs_py.ros import (QOS_COMMAND, QOS_CONTROLLER, QOS_DEFAULT, QOS_LATCHED, StateSubscription,
-                                 decode_twist, deserialize, encode_envelope, encode_gait_state, encode_joint_command,
+from crawler_msgs_py.ros import (QOS_COMMAND, QOS_CONTROLLER, QOS_DEFAULT, QOS_LATCHED, SimClock,
+                                 StateSubscription, decode_twist, deserialize, encode_envelope, encode_gait_state, encode_joint_command,
                                  make_diagnostics, s_to_stamp, stamp_to_s, wire)
 
 from .controller import WalkingController, compile_kernels, load_walking_params
@@ -78,6 +78,8 @@ class WalkingLayerNode(Node):
         super().__init__('walking_layer', context=context, parameter_overrides=overrides,
                          automatically_declare_parameters_from_overrides=False, **kw)
         self._throttle = _Throttle(self.get_logger())
+        # sim time from /clock as raw bytes (no Python message per step); "now" for the late-sample check
+        self._sim_clock = SimClock(self, clock_topic=True)
         self.cfg = declare_and_validate(self, node_specs())
         params = unflatten(declare_and_validate(self, walking_specs(load_walking_params())))
         model = declare_robot_model(self)
@@ -168,9 +170,9 @@ class WalkingLayerNode(Node):
             self._next_gait = self._next_markers = self._next_diag = -1.0
         self._last_stamp = t
         self.counters['joint_states'] += 1
-        clock = self.get_clock()
-        if clock.ros_time_is_active:    # answered long after its stamp: not evidence for the failure detector
-            self.wc.detector.note_sample_lag(clock.now().nanoseconds * 1e-9 - t)
+        sim = self._sim_clock
+        if sim.active and sim.newest_s is not None:    # handled long after its stamp: no evidence for the detector
+            self.wc.detector.note_sample_lag(sim.newest_s - t)
         try:
             cmd = self.wc.step(sample)
         except Exception as e:   # never crash the robot's controller: hold the last command, report

@@ -114,3 +114,46 @@ def test_invalid_parameter_is_reported_by_name(ros_context):
     with pytest.raises(ParameterError, match='envelope_mode'):
         WalkingLayerNode(context=ros_context, parameter_overrides=[Parameter('commands.envelope_mode',
                                                                              value='bounce')])
+
+
+def test_sim_time_from_clock_without_rclpys_python_clock_callback(ros_context):
+    """use_sim_time (default true): the node's clock follows /clock (the emulator's and a default-QoS one alike)
+    through one raw /clock subscription of its own, not rclpy's TimeSource (a Python message and callback per
+    step); `ros2 param set use_sim_time false` gives the system clock, true again sim time, still one reader."""
+    import time
+    from rosgraph_msgs.msg import Clock
+    from crawler_msgs_py.ros import QOS_CLOCK_PUB, s_to_stamp, wire
+    ctx = ros_context
+    wl = WalkingLayerNode(context=ctx)
+    peer = rclpy.create_node('clock_peer', context=ctx)
+    pub_raw = peer.create_publisher(Clock, '/clock', QOS_CLOCK_PUB)       # as hw_sim publishes it
+    pub_msg = peer.create_publisher(Clock, '/clock', 10)                  # as `ros2 topic pub` would
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(wl)
+    ex.add_node(peer)
+
+    def readers():
+        return [s for s in wl.subscriptions if s.msg_type is Clock]
+
+    def now_s():
+        return wl.get_clock().now().nanoseconds * 1e-9
+    try:
+        assert wl.get_parameter('use_sim_time').value is True
+        assert len(readers()) == 1 and readers()[0].raw == (wire('clock') is not None), \
+            f'one raw /clock reader expected, got {[(s.topic_name, s.raw) for s in readers()]}'
+        assert spin_until(ex, lambda: pub_raw.get_subscription_count() >= 1 and pub_msg.get_subscription_count() >= 1)
+        codec = wire('clock')
+        pub_raw.publish(codec.encode(stamp=12.345) if codec is not None else Clock(clock=s_to_stamp(12.345)))
+        assert spin_until(ex, lambda: abs(now_s() - 12.345) < 1e-9), f'clock reads {now_s()}, expected 12.345'
+        pub_msg.publish(Clock(clock=s_to_stamp(13.5)))
+        assert spin_until(ex, lambda: abs(now_s() - 13.5) < 1e-9), f'clock reads {now_s()}, expected 13.5'
+        assert wl.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
+        assert abs(now_s() - time.time()) < 5.0, 'use_sim_time false: the system clock'
+        assert wl.set_parameters([Parameter('use_sim_time', value=True)])[0].successful
+        assert len(readers()) == 1, 'use_sim_time true again: still one /clock reader'
+        pub_msg.publish(Clock(clock=s_to_stamp(14.0)))
+        assert spin_until(ex, lambda: abs(now_s() - 14.0) < 1e-9), f'clock reads {now_s()}, expected 14.0'
+    finally:
+        ex.shutdown()
+        wl.destroy_node()
+        peer.destroy_node()
