@@ -291,6 +291,7 @@ def measure_realtime(duration=60.0, warmup=5.0, priority=None, composed=False, h
         'late_commands': int(late), 'late_command_pct': 100.0 * late / max(answered + late, 1),
         'emulator_step_us_p50': float(np.median(f('step_us_p50'))),
         'emulator_work_us_p50': float(np.median(f('work_us_p50'))),
+        'spin_margin_us': float(np.median(f('spin_margin_us'))) if 'spin_margin_us' in wins[0] else float('nan'),
         'commands_received_hz': (float(k1['accepted_commands']) - float(k0['accepted_commands'])) / (w1 - w0),
         'stale_answers': int(d('stale_answers')),
         'cpu_pct': cpu_pct, 'rss_mb': rss,
@@ -327,7 +328,8 @@ def print_realtime(res):
             ('late commands (answer after the next step: applied 1 step later)',
              f'{res["late_commands"]} = {res["late_command_pct"]:.3f} %'),
             ('emulator step / step + publish p50', f'{res["emulator_step_us_p50"]:.0f} / '
-                                                   f'{res["emulator_work_us_p50"]:.0f} us')]
+                                                   f'{res["emulator_work_us_p50"]:.0f} us'),
+            ('final spin before each deadline (median of the windows)', f'{res.get("spin_margin_us", 0.0):.0f} us')]
     for n, c in res['cpu_pct'].items():
         rows.append((f'{n}: CPU / RSS', f'{c:.0f} % / {res["rss_mb"][n]:.0f} MB' if c is not None else 'gone'))
         per = res.get('thread_cpu_us_per_step', {}).get(n)

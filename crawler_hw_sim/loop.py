@@ -67,6 +67,7 @@ class LoopStats:
         self._roundtrip_ms = np.zeros(WINDOW)
         self._n_periods = self._n_steps = self._n_roundtrips = 0
         self._last_publish = None
+        self.spin_margin_us = 0.0            # realtime: the final spin before each deadline (SpinMargin)
         self.start_window(0)
 
     def start_window(self, steps: int):
@@ -110,7 +111,8 @@ class LoopStats:
              'step_us_p50': _pct(su, 50), 'step_us_p99': _pct(su, 99),
              'work_us_p50': _pct(wu, 50), 'work_us_p99': _pct(wu, 99),
              'roundtrip_n': int(rt.size), 'roundtrip_ms_p50': _pct(rt, 50), 'roundtrip_ms_p99': _pct(rt, 99),
-             'roundtrip_ms_max': float(rt.max()) if rt.size else 0.0, **self.counters}
+             'roundtrip_ms_max': float(rt.max()) if rt.size else 0.0, 'spin_margin_us': self.spin_margin_us,
+             **self.counters}
         self.start_window(steps)
         return d
 
@@ -171,14 +173,16 @@ class SpinMargin:
         self._overshoot = np.zeros(SPIN_WINDOW)
         self._n = 0
 
-    def slept(self, overshoot_s: float):
-        """A sleep meant to end at t ended at t + ``overshoot_s``."""
+    def slept(self, overshoot_s: float) -> bool:
+        """A sleep meant to end at t ended at t + ``overshoot_s``; True when the margin was updated."""
         self._overshoot[self._n] = overshoot_s
         self._n += 1
-        if self._n == SPIN_WINDOW:
-            self._n = 0
-            q = float(np.percentile(self._overshoot, SPIN_QUANTILE))
-            self.margin_s = min(self.cap_s, max(0.0, q) + SPIN_EXTRA_S)
+        if self._n < SPIN_WINDOW:
+            return False
+        self._n = 0
+        q = float(np.percentile(self._overshoot, SPIN_QUANTILE))
+        self.margin_s = min(self.cap_s, max(0.0, q) + SPIN_EXTRA_S)
+        return True
 
 
 class LoopIO:
@@ -223,6 +227,8 @@ class Loop:
         self.mode, self.dt_s, self.stats = mode, dt_s, stats
         self.lockstep_timeout_s, self.busy_wait_s = lockstep_timeout_s, busy_wait_s
         self.spin = SpinMargin(busy_wait_s)
+        if mode == 'realtime':
+            stats.spin_margin_us = self.spin.margin_s * 1e6
         self.service_every_n, self.resync_lag_s = max(1, int(service_every_n)), resync_lag_s
         self._clock, self._sleep = clock, sleep
         self.steps = 0
@@ -296,7 +302,8 @@ class Loop:
         rem = wake_t - self._clock()
         if rem > 0:
             self._sleep(rem)
-            self.spin.slept(self._clock() - wake_t)
+            if self.spin.slept(self._clock() - wake_t):
+                self.stats.spin_margin_us = self.spin.margin_s * 1e6
         while self._clock() < next_t:
             pass
         lag = self._clock() - next_t

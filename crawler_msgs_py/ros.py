@@ -1,4 +1,5 @@
 """ROS side of the contract: QoS profiles and conversions between ROS messages and the layouts of ``layout``."""
+import math
 
 import numpy as np
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
@@ -181,8 +182,12 @@ def decode_joint_state(msg, require_effort: bool = True) -> JointSample:
         codec = wire('joint_states')
         values = codec.decode(msg) if codec is not None else None
         if values is not None:
-            return validate_joint_arrays(JOINT_NAMES, values['position'], values['velocity'], values['effort'],
-                                         require_effort, values['stamp'])
+            p, v, e = values['position'], values['velocity'], values['effort']
+            # fresh arrays in contract order; a NaN/inf makes the sum non-finite (and so may an overflow): then
+            # the full check names what is wrong
+            if math.isfinite(p.sum() + v.sum() + e.sum()):
+                return JointSample(values['stamp'], p.reshape(6, 3), v.reshape(6, 3), e.reshape(6, 3))
+            return validate_joint_arrays(JOINT_NAMES, p, v, e, require_effort, values['stamp'])
         msg = deserialize(msg, JointState)
     return validate_joint_arrays(msg.name, msg.position, msg.velocity, msg.effort, require_effort,
                                  stamp_to_s(msg.header.stamp))
@@ -360,6 +365,14 @@ class FixedWire:
             significant = [int(i) for i in np.flatnonzero(~in_slot) if self._matters(raw, int(i), reference)]
         self._sig_index = np.array(significant, np.intp)
         self._sig_bytes = np.frombuffer(raw, np.uint8)[self._sig_index].copy()
+        # The padding of the template zeroed: every process encodes the same bytes, so a reader of this wire
+        # compares the bytes between the slots as a few slices (about 1 us) before the byte-wise check
+        padding = np.ones(len(raw), bool)
+        padding[self._sig_index] = False
+        padding[in_slot] = False
+        self._template[:] = np.where(padding, 0, np.frombuffer(raw, np.uint8)).astype(np.uint8).tobytes()
+        edges = [0] + [e for _, _, off, length in self._slots for e in (off, off + length)] + [len(raw)]
+        self._gaps = [(a, b, bytes(self._template[a:b])) for a, b in zip(edges[::2], edges[1::2]) if b > a]
         self._check(slots)
 
     def _matters(self, raw: bytes, i: int, reference) -> bool:
@@ -395,7 +408,9 @@ class FixedWire:
 
     def decode(self, raw: bytes):
         """{slot: value} (stamps in seconds, arrays as fresh float64 arrays), or None for another layout."""
-        if len(raw) != len(self._template) or not (
+        if len(raw) != len(self._template):
+            return None
+        if not all(raw[a:b] == expected for a, b, expected in self._gaps) and not (
                 np.frombuffer(raw, np.uint8)[self._sig_index] == self._sig_bytes).all():
             return None
         out = {}

@@ -152,6 +152,8 @@ class WalkingLayerNode(Node):
 
     @staticmethod
     def _checked(sample: JointSample) -> JointSample:
+        if math.isfinite(sample.position.sum() + sample.effort.sum()):    # every value finite (the 1 kHz case)
+            return sample
         if not (np.isfinite(sample.position).all(1) & np.isfinite(sample.effort).all(1)).any():
             raise MessageError('joint_states: no leg with finite position and effort values')
         return sample

@@ -161,6 +161,23 @@ def test_fixed_wire_bytes_are_the_messages_rclpy_serialises():
         raw = cmd_wire.encode(data=cmd.to_array())
         assert deserialize_message(raw, Float64MultiArray) == R.encode_joint_command(cmd), 'command bytes differ'
         assert np.array_equal(cmd_wire.decode(raw)['data'], cmd.to_array()), 'command bytes not read back'
+    # CDR padding is not part of the message: bytes that differ from the template only there are still read in
+    # place (another serialiser may leave it uninitialised), and any other byte is a different message
+    raw = js_wire.encode(stamp=2.5, position=p, velocity=v, effort=e)
+    reference = deserialize_message(raw, JointState)
+    for i in range(len(raw)):
+        flipped = bytearray(raw)
+        flipped[i] ^= 0xFF
+        try:
+            same = deserialize_message(bytes(flipped), JointState) == reference
+        except Exception:   # a length byte: no longer parses
+            same = False
+        if same:
+            back = js_wire.decode(bytes(flipped))
+            assert back is not None and np.array_equal(back['effort'], np.ravel(e)), f'padding byte {i} refused'
+            break
+    else:
+        pytest.fail('no padding byte found in the JointState bytes')
     # another name order, frame id or length: not the fixed layout; decode_joint_state reorders it as a message
     msg = R.make_joint_state(1.5, np.arange(18.0), np.zeros(18), np.ones(18))
     msg.name = list(reversed(msg.name))
