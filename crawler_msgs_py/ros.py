@@ -1,4 +1,5 @@
 """ROS side of the contract: QoS profiles and conversions between ROS messages and the layouts of ``layout``."""
+import math
 
 import numpy as np
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
@@ -93,6 +94,74 @@ def s_to_stamp(t: float) -> Time:
     return set_stamp(Time(), t)
 
 
+class SimClock:
+    """A node's sim time without rclpy's Python /clock callback: from the stamps of the 1 kHz stream the node
+    handles (``set``), or, with ``clock_topic``, from /clock taken as raw bytes.
+
+    With ``use_sim_time`` rclpy's TimeSource subscribes ``/clock`` and runs a Python callback for every message
+    (the message conversion, a Time object, a lock per clock): 1 kHz here, about 50 us of CPU per step in each
+    node with the executor's dispatch (per-thread CPU from /proc, realtime graph). The emulator stamps each
+    ``joint_states`` sample with the sim time of its step, which it published on ``/clock`` just before, so at
+    every sample a node handles, a clock set from the stamps reads what /clock would; between two samples it
+    stands still. A node that needs "now" while it may lag behind its input (the walking layer's late-sample
+    check) takes ``clock_topic``: its own raw /clock subscription (the TimeSource's QoS: best effort, depth 1),
+    one event per step still, but no message conversion; ``newest_s`` is the newest sim time received.
+    ``use_sim_time`` keeps its meaning and stays settable at run time (``ros2 param set``): false -> the system
+    clock (``active`` False), true -> sim time again.
+
+    Only public rclpy API: the node's ``subscriptions`` (the TimeSource's is the other one of type
+    rosgraph_msgs/Clock), ``destroy_subscription``, ``add_post_set_parameters_callback`` (the TimeSource
+    subscribes again when use_sim_time becomes true) and ``ROSClock.set_ros_time_override``. The node tests check
+    it against the installed rclpy (no /clock subscription left but this one, the clock reading the stamps)."""
+
+    def __init__(self, node, clock_topic: bool = False):
+        from rclpy.clock_type import ClockType
+        from rclpy.time import Time as RclTime
+        from rosgraph_msgs.msg import Clock
+        self._node, self._clock, self._clock_type = node, node.get_clock(), Clock
+        self._time, self._ros_time = RclTime, ClockType.ROS_TIME
+        self._last_ns = -1
+        self.newest_s = None
+        self.active = bool(node.get_parameter('use_sim_time').value)
+        self._sub = None
+        if clock_topic:
+            self._wire = wire('clock')
+            self._sub = node.create_subscription(
+                Clock, '/clock', self._on_clock,
+                QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT), raw=self._wire is not None)
+        self._drop_time_source_subscription()
+        node.add_post_set_parameters_callback(self._after_set_parameters)
+
+    def _drop_time_source_subscription(self):
+        for sub in list(self._node.subscriptions):
+            if sub.msg_type is self._clock_type and sub is not self._sub:
+                self._node.destroy_subscription(sub)
+
+    def _after_set_parameters(self, params):
+        for p in params:
+            if p.name == 'use_sim_time':
+                self.active = bool(p.value)
+                self._drop_time_source_subscription()
+
+    def _on_clock(self, msg):
+        if isinstance(msg, bytes):
+            values = self._wire.decode(msg)
+            if values is None:
+                msg = deserialize(msg, self._clock_type)
+            else:
+                self.set(values['stamp'])
+                return
+        self.set(stamp_to_s(msg.clock))
+
+    def set(self, stamp_s: float):
+        """Sim time is ``stamp_s`` from now on (a sample stamped so is handled, or /clock said so)."""
+        self.newest_s = stamp_s
+        ns = int(round(stamp_s * 1e9))
+        if ns != self._last_ns and ns >= 0:
+            self._last_ns = ns
+            self._clock.set_ros_time_override(self._time(nanoseconds=ns, clock_type=self._ros_time))
+
+
 # --------------------------------------------------------------------------- joint states
 def make_joint_state(stamp_s: float, position, velocity, effort, msg: JointState = None) -> JointState:
     """(6, 3) arrays in contract order -> JointState (reuses ``msg`` when given: the name list is set once)."""
@@ -113,8 +182,12 @@ def decode_joint_state(msg, require_effort: bool = True) -> JointSample:
         codec = wire('joint_states')
         values = codec.decode(msg) if codec is not None else None
         if values is not None:
-            return validate_joint_arrays(JOINT_NAMES, values['position'], values['velocity'], values['effort'],
-                                         require_effort, values['stamp'])
+            p, v, e = values['position'], values['velocity'], values['effort']
+            # fresh arrays in contract order; a NaN/inf makes the sum non-finite (and so may an overflow): then
+            # the full check names what is wrong
+            if math.isfinite(p.sum() + v.sum() + e.sum()):
+                return JointSample(values['stamp'], p.reshape(6, 3), v.reshape(6, 3), e.reshape(6, 3))
+            return validate_joint_arrays(JOINT_NAMES, p, v, e, require_effort, values['stamp'])
         msg = deserialize(msg, JointState)
     return validate_joint_arrays(msg.name, msg.position, msg.velocity, msg.effort, require_effort,
                                  stamp_to_s(msg.header.stamp))
@@ -292,6 +365,14 @@ class FixedWire:
             significant = [int(i) for i in np.flatnonzero(~in_slot) if self._matters(raw, int(i), reference)]
         self._sig_index = np.array(significant, np.intp)
         self._sig_bytes = np.frombuffer(raw, np.uint8)[self._sig_index].copy()
+        # The padding of the template zeroed: every process encodes the same bytes, so a reader of this wire
+        # compares the bytes between the slots as a few slices (about 1 us) before the byte-wise check
+        padding = np.ones(len(raw), bool)
+        padding[self._sig_index] = False
+        padding[in_slot] = False
+        self._template[:] = np.where(padding, 0, np.frombuffer(raw, np.uint8)).astype(np.uint8).tobytes()
+        edges = [0] + [e for _, _, off, length in self._slots for e in (off, off + length)] + [len(raw)]
+        self._gaps = [(a, b, bytes(self._template[a:b])) for a, b in zip(edges[::2], edges[1::2]) if b > a]
         self._check(slots)
 
     def _matters(self, raw: bytes, i: int, reference) -> bool:
@@ -327,7 +408,9 @@ class FixedWire:
 
     def decode(self, raw: bytes):
         """{slot: value} (stamps in seconds, arrays as fresh float64 arrays), or None for another layout."""
-        if len(raw) != len(self._template) or not (
+        if len(raw) != len(self._template):
+            return None
+        if not all(raw[a:b] == expected for a, b, expected in self._gaps) and not (
                 np.frombuffer(raw, np.uint8)[self._sig_index] == self._sig_bytes).all():
             return None
         out = {}
