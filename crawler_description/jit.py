@@ -5,12 +5,15 @@ walking step calls the contact, reflex, gait and IK kernels) is loaded from the 
 changed, with the old callees compiled into it. So the cache lives in a directory named after a hash of the
 sources of every kernel package (``crawler-<hash>`` under ``NUMBA_CACHE_DIR``, else ``~/.cache/numba``, else the
 temporary directory when neither is writable): any change of any kernel source starts a fresh cache, and
-unchanged sources share one (``python -m crawler_bringup.compile_kernels`` fills it after an install).
+unchanged sources share one. The ROS shells (modules that import rclpy) are left out of the hash: the functional
+core never imports them, so no kernel or frozen constant can come from them, and editing a node does not cost a
+recompile (``python -m crawler_bringup.compile_kernels`` fills it after an install).
 Directories of other source versions unused for a week are removed. ``NUMBA_DISABLE_JIT=1`` runs every kernel
 as plain Python (debugging).
 """
 import hashlib
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -29,8 +32,16 @@ def _writable(path):
     return bool(probe) and os.access(probe, os.W_OK)
 
 
+_RCLPY_IMPORT = re.compile(rb'^\s*(import rclpy|from rclpy)', re.MULTILINE)
+
+
+def is_shell_source(source: bytes) -> bool:
+    """True for a ROS shell module (it imports rclpy): no kernel can depend on it."""
+    return _RCLPY_IMPORT.search(source) is not None
+
+
 def sources_hash() -> str:
-    """Hash of the Python sources of the kernel packages (names and contents)."""
+    """Hash of the Python sources of the kernel packages (names and contents), the ROS shells left out."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     digest = hashlib.sha1(numba.__version__.encode())
     for package in KERNEL_PACKAGES:
@@ -39,9 +50,11 @@ def sources_hash() -> str:
             continue
         for name in sorted(os.listdir(folder)):
             if name.endswith('.py'):
-                digest.update(name.encode())
                 with open(os.path.join(folder, name), 'rb') as f:
-                    digest.update(f.read())
+                    source = f.read()
+                if not is_shell_source(source):
+                    digest.update(name.encode())
+                    digest.update(source)
     return digest.hexdigest()[:16]
 
 
