@@ -15,10 +15,10 @@ body origin (the stance feet stay put in the world, so the body turns the other 
 
     d(delta)/dt = clip(gain * e, -rate, rate),  e = pitch - clip(pitch, -dead_band, dead_band),  |delta| <= max
 
-Parameters: section ``posture`` of params/walking.yaml. Measured on step_up_8cm (full contact model, 40 s):
-levelling alone keeps the pitch below 9.6 deg (16-19 deg without) but the climb stalls at 0.31 m; with the landing
-hold and step mode below (and the swing's lift-first profile, trajectory.py) the step is crossed, 1.38 m in 40 s
-(docs/fidelity.md).
+Parameters: section ``posture`` of params/walking.yaml (on by default, with the swing's lift-first profile of
+trajectory.py: the step-climbing profile below). Measured on step_up_8cm (full contact model, 40 s): levelling
+alone keeps the pitch below 9.6 deg (16-19 deg without) but the climb stalls at 0.31 m; with the landing hold and
+step mode below and the lift-first swing the step is crossed, 1.38 m in 40 s (docs/fidelity.md sec. 4).
 
 Landing hold and step mode (independent of ``enabled``): a foot landing above the stance plane is
 held near its landing point rather than pressed down to the plane, and after a landing on a step the swings lift
@@ -36,7 +36,7 @@ from .params_section import from_section
 
 @dataclass
 class PostureParams:
-    enabled: bool = False
+    enabled: bool = False               # the parameter classes default to the thesis; walking.yaml turns it on
     dead_band_deg: float = 4.0          # body pitch left alone (walking on the flat rocks by 1-3 deg)
     gain_per_s: float = 1.0             # integral gain: rad/s of target rotation per rad of pitch error
     max_rate_dps: float = 4.0           # rate limit of the target rotation (slow: stance feet must not slide)
@@ -65,12 +65,16 @@ class PostureParams:
         return p
 
 
-# The step-climbing profile (beyond the thesis, off by default): landing hold, step mode and body levelling with the
-# lift-first swing. With it the default emulator crosses the 8 cm step up (1.38 m in 40 s); without it the walking
-# layer stalls at 0.31 m. It is not the default because the Fig. 6.12 course then stalls on its second slope
-# (docs/fidelity.md). Pass it as walking parameters (e.g. ``--set walking.posture.enabled=true ...``).
+# The step-climbing profile (beyond the thesis, the default of params/walking.yaml): landing hold, step mode and body
+# levelling with the lift-first swing. With it the default emulator crosses the 8 cm step up (1.38 m in 40 s), the
+# stance feet slide less, and a turn on the spot follows its command more closely (0.91 of 80 deg against 0.87;
+# 0.95 of 105 deg against 0.89 on the Fig. 6.12 course); without it the walking layer stalls at 0.31 m on the step.
+# THESIS_PROFILE switches it off (the thesis' walking layer, sec. 4.3-4.4), e.g. ``--set
+# walking.posture.enabled=false ...`` for each of its keys (docs/fidelity.md).
 STEP_CLIMBING_PROFILE = {'posture': {'enabled': True, 'landing_hold_enabled': True},
                          'trajectory': {'lift_fraction': 0.12, 'lower_fraction': 0.12}}
+THESIS_PROFILE = {'posture': {'enabled': False, 'landing_hold_enabled': False},
+                  'trajectory': {'lift_fraction': 0.0, 'lower_fraction': 0.0}}
 
 
 # the parameter vector of ``posture_step`` (flags as 0/1)

@@ -44,11 +44,10 @@ walking_layer:
     trajectory:
       step_height_m: 0.030
       # Beyond the thesis: the foot lifts before it moves forward and lowers vertically (same swing duration),
-      # so a loaded foot is not dragged at lift-off nor skids in at touch-down (docs/fidelity.md). Off (0) by
-      # default: 0.12 / 0.12 lowers the flat slip, and with the posture section crosses the 8 cm step up, but
-      # either one makes the Fig. 6.12 course stall on its second slope (docs/fidelity.md).
-      lift_fraction: 0.0            # share of the swing spent lifting before the horizontal stroke starts
-      lower_fraction: 0.0           # share of the swing spent lowering after the horizontal stroke ended
+      # so a loaded foot is not dragged at lift-off nor skids in at touch-down (docs/fidelity.md sec. 2): part of
+      # the step-climbing profile (section posture). 0 / 0 = the thesis' profile.
+      lift_fraction: 0.12           # share of the swing spent lifting before the horizontal stroke starts
+      lower_fraction: 0.12          # share of the swing spent lowering after the horizontal stroke ended
     # Body posture relative to the feet.
     body:
       height_m: 0.085               # hip plane above the feet (robot.yaml nominal_body_height_m)
@@ -112,9 +111,11 @@ walking_layer:
       settle_time_s: 0.1            # ... nor is anything this long after it
       max_sample_lag_s: 0.003       # a sample handled later than this after its stamp is late (no evidence)
     # Body posture from the torque-based gravity vector (beyond the thesis, crawler_walking.posture): rotate the
-    # foot targets about the body y axis so that the body pitch returns into the dead band
+    # foot targets about the body y axis so that the body pitch returns into the dead band. With the landing hold
+    # and the lift-first swing (trajectory) this is the step-climbing profile: the 8 cm step up is crossed and the
+    # Fig. 6.12 course completed (docs/fidelity.md sec. 1, 4); all false = the thesis' walking layer.
     posture:
-      enabled: false                # true (+ landing hold + lift_fraction 0.12): step_up_8cm crossed (docs/fidelity.md)
+      enabled: true
       dead_band_deg: 4.0
       gain_per_s: 1.0               # rad/s of target rotation per rad of pitch error
       max_rate_dps: 4.0
@@ -123,7 +124,7 @@ walking_layer:
       min_support_force_n: 10.0
       # Landing hold (beyond the thesis, independent of enabled): a foot finding support above the stance plane
       # is held landing_press_m below its landing point instead of being pressed down to the stance plane
-      landing_hold_enabled: false
+      landing_hold_enabled: true
       landing_press_m: 0.01
       landing_release_mps: 0.1
       step_mode_rise_m: 0.025       # step mode: after a landing this far above the stance plane, swings ...

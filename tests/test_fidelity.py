@@ -8,9 +8,7 @@ from crawler_bringup.batch import load_scenario, run_scenario
 from crawler_bringup.foot_slip import summarize_slip
 from crawler_hw_sim.terrain import course_completed, course_layout, resolve_terrain
 from crawler_msgs_py.params import flatten
-from crawler_walking.posture import STEP_CLIMBING_PROFILE
-
-STEP_CLIMBING = flatten(STEP_CLIMBING_PROFILE, 'walking.')
+from crawler_walking.posture import STEP_CLIMBING_PROFILE, THESIS_PROFILE
 
 COURSE = {'type': 'fig6_12_course', 'distance_m': 0.25, 'angle_deg': 15.0, 'height_m': -0.05}
 
@@ -162,8 +160,9 @@ def test_posture_control_levels_a_nose_up_body_within_its_limits():
     feet = np.array([[0.15, 0.15, -0.085], [0.0, 0.2, -0.085], [-0.15, 0.15, -0.085],
                      [0.15, -0.15, -0.085], [0.0, -0.2, -0.085], [-0.15, -0.15, -0.085]])
     off0 = np.zeros((6, 3))
-    assert PostureControl(PostureParams()).offsets(off0, feet, Contact(), 0.001) is off0, 'disabled: no change'
-    pc = PostureControl(PostureParams(enabled=True))
+    off = PostureParams(enabled=False, landing_hold_enabled=False)
+    assert PostureControl(off).offsets(off0, feet, Contact(), 0.001) is off0, 'disabled: no change'
+    pc = PostureControl(PostureParams(enabled=True, landing_hold_enabled=False))
     for _ in range(10000):
         off = pc.offsets(off0, feet, Contact(), 0.001)
     assert pc.pitch_deg == pytest.approx(-17.0, abs=0.1)
@@ -171,7 +170,7 @@ def test_posture_control_levels_a_nose_up_body_within_its_limits():
     assert off[0, 2] > 0.02 and off[2, 2] < -0.02 and abs(off[1, 2]) < 0.01, off[:, 2]
     flat = Contact()
     flat.force = np.tile([0.0, 0.0, 35.0 / 6], (6, 1))
-    pc = PostureControl(PostureParams(enabled=True))
+    pc = PostureControl(PostureParams(enabled=True, landing_hold_enabled=False))
     assert pc.offsets(off0, feet, flat, 0.001) is off0 and pc.angle_deg == 0.0, 'level body: nothing to do'
 
 
@@ -238,7 +237,7 @@ def test_landing_hold_keeps_a_high_foothold_and_leaves_the_flat_alone():
         support = np.zeros(6, bool)
         force = np.zeros((6, 3))
 
-    pc = PostureControl(PostureParams(landing_hold_enabled=True, landing_press_m=0.01))
+    pc = PostureControl(PostureParams(enabled=False, landing_hold_enabled=True, landing_press_m=0.01))
     feet = np.tile([0.1, 0.15, -0.085], (6, 1))
     zero = np.zeros((6, 3))
     c = Contact()
@@ -258,8 +257,9 @@ def test_landing_hold_keeps_a_high_foothold_and_leaves_the_flat_alone():
     for _ in range(300):
         off = pc.offsets(zero, feet, c, 0.001)
     assert not off.any(), 'released after support is lost'
-    assert PostureControl(PostureParams()).offsets(zero, feet, c, 0.001) is zero, 'disabled: no change'
-    flat = PostureControl(PostureParams(landing_hold_enabled=True))
+    off = PostureParams(enabled=False, landing_hold_enabled=False)
+    assert PostureControl(off).offsets(zero, feet, c, 0.001) is zero, 'disabled: no change'
+    flat = PostureControl(PostureParams(enabled=False, landing_hold_enabled=True))
     feet = np.tile([0.1, 0.15, -0.085], (6, 1))
     feet[0, 2] = -0.080
     c.support = np.array([True, False, False, False, False, False])
@@ -268,13 +268,34 @@ def test_landing_hold_keeps_a_high_foothold_and_leaves_the_flat_alone():
     assert not flat.offsets(zero, feet, c, 0.001).any(), 'a landing 5 mm high starts no step mode'
 
 
+def test_the_step_climbing_profile_is_the_walking_default():
+    """The behaviour beyond the thesis that crosses the 8 cm step up (posture.py) is what walking.yaml gives the
+    walking layer; THESIS_PROFILE switches exactly those keys back to the thesis (the parameter classes' defaults)."""
+    from crawler_walking.controller import WalkingController, load_walking_params
+    from crawler_walking.coordination import CoordinationParams
+    from crawler_walking.posture import PostureParams
+    params = load_walking_params()
+    for key, value in flatten(STEP_CLIMBING_PROFILE).items():
+        section, name = key.split('.')
+        assert params[section][name] == value, f'walking.yaml {key} = {params[section][name]!r}, expected {value!r}'
+    wc = WalkingController()
+    assert wc.posture.active and wc.posture.p.enabled and wc.posture.p.landing_hold_enabled
+    assert wc.coord_params.lift_fraction == 0.12 and wc.coord_params.lower_fraction == 0.12
+    assert set(flatten(THESIS_PROFILE)) == set(flatten(STEP_CLIMBING_PROFILE))
+    thesis_posture, thesis_swing = PostureParams(), CoordinationParams()
+    for key, value in flatten(THESIS_PROFILE).items():
+        section, name = key.split('.')
+        default = getattr(thesis_posture if section == 'posture' else thesis_swing, name)
+        assert default == value, f'THESIS_PROFILE {key} = {value!r}, the parameter class has {default!r}'
+
+
 @pytest.mark.slow
 def test_step_up_8cm_crossed_on_the_full_contact_model(tmp_path):
-    """Fig. 4.16-4.19 on the default emulator with the behaviour beyond the thesis (the step-climbing profile of
-    posture.py: landing hold, step mode, body levelling, the lift-first swing): crossed at about 20 s (24 s here; the full 40 s run ends at
-    x 1.38 m). With the thesis' walking layer alone it stalls at 0.31 m."""
-    s = run_scenario(load_scenario('step_up_8cm'), tmp_path, overrides={'duration_s': 24.0, **STEP_CLIMBING},
-                     progress=False,
-                     plots=False, save_log=False, odometry=False)
+    """Fig. 4.16-4.19 on the default emulator with the default walking layer, which goes beyond the thesis (the
+    step-climbing profile of posture.py: landing hold, step mode, body levelling, the lift-first swing): crossed
+    at about 20 s (24 s here; the full 40 s run ends at x 1.38 m). With the thesis' walking layer alone
+    (THESIS_PROFILE) it stalls at 0.31 m."""
+    s = run_scenario(load_scenario('step_up_8cm'), tmp_path, overrides={'duration_s': 24.0},
+                     progress=False, plots=False, save_log=False, odometry=False)
     assert not s['fell']
     assert s['crossed'], f'the whole robot must be on the upper plane: x {s["final_pose"]["x"]:.3f} m'

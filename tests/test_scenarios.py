@@ -7,10 +7,6 @@ import pytest
 
 from crawler_bringup.batch import load_scenario, run_scenario
 from crawler_bringup.scenario import main as scenario_main
-from crawler_msgs_py.params import flatten
-from crawler_walking.posture import STEP_CLIMBING_PROFILE
-
-STEP_CLIMBING = flatten(STEP_CLIMBING_PROFILE, 'walking.')
 
 
 def test_flat_forward_walks_straight_with_a_stable_gait_and_writes_its_outputs(tmp_path):
@@ -64,9 +60,9 @@ def test_step_down_8cm_crossed_only_with_reflexes(tmp_path, reflexes):
 def test_step_up_8cm_reflexes_get_the_front_legs_onto_the_upper_plane(tmp_path, reflexes):
     """Thesis Fig. 4.16-4.19 (slanted 8 cm step up, safety value 0, 40 mm/s), first 14 s: with the reflexes the
     front legs climb the face and stand on the upper plane and the body climbs past where the thesis' walking layer
-    alone stalls (0.31 m), levelled, with the step-climbing profile (posture.py); without them the robot stays at the foot of the face. (The crossing
-    itself, at about 20 s: tests/test_fidelity.py.)"""
-    s = run_scenario(load_scenario('step_up_8cm'), tmp_path, overrides={'duration_s': 14.0, 'reflexes': reflexes, **STEP_CLIMBING},
+    alone stalls (0.31 m), levelled by the default step-climbing profile (posture.py); without them the robot
+    stays at the foot of the face. (The crossing itself, at about 20 s: tests/test_fidelity.py.)"""
+    s = run_scenario(load_scenario('step_up_8cm'), tmp_path, overrides={'duration_s': 14.0, 'reflexes': reflexes},
                      progress=False, plots=False, save_log=False, odometry=False)
     x, z = s['final_pose']['x'], s['final_pose']['z']
     assert not s['fell'] and not s['crossed']

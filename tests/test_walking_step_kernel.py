@@ -34,7 +34,7 @@ def _controller(posture=None, detection=True):
 def test_posture_control_rotates_the_targets_only_once_it_acts(samples):
     """With the posture control on, the step leaves the compiled call before the IK; while the control has not
     turned the targets the commands equal those of the default step bit for bit, afterwards they differ."""
-    plain = _controller()
+    plain = _controller({'enabled': False})
     levelled = _controller({'enabled': True, 'dead_band_deg': 0.0, 'gain_per_s': 20.0, 'max_rate_dps': 30.0})
     for wc in (plain, levelled):
         wc.reset(samples[0])

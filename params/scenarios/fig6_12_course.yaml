@@ -11,8 +11,11 @@ reflexes: true
 commands:
   - {t_s: 0.0, vx_mps: 0.04, vy_mps: 0.0, wz_dps: 0.0}     # up slope 1 until the hind feet are on plateau 1
   - {t_s: 24.0, vx_mps: 0.0, vy_mps: 0.03, wz_dps: 0.0}    # sideways (left) on plateau 1
-  - {t_s: 32.0, vx_mps: 0.0, vy_mps: 0.0, wz_dps: 10.0}    # 90 deg left turn on the spot
-  - {t_s: 42.5, vx_mps: 0.04, vy_mps: 0.0, wz_dps: 0.0}    # across the edge, up slope 2 onto plateau 2
+  # the thesis' 90 deg left turn on the spot, commanded as 90 deg (10 deg/s for 9 s). Commanded as 105 deg, the
+  # turn ended at 94 deg with the thesis' swing and at 103 deg with the default lift-first one (its feet slip
+  # less): the robot then walked off the side of plateau 2 (x < 0.55 m) before the end (docs/fidelity.md sec. 1)
+  - {t_s: 32.0, vx_mps: 0.0, vy_mps: 0.0, wz_dps: 10.0}
+  - {t_s: 41.0, vx_mps: 0.04, vy_mps: 0.0, wz_dps: 0.0}    # across the edge, up slope 2 onto plateau 2
 expect:
   crossed: true
   fell: false
