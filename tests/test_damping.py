@@ -16,7 +16,9 @@ from crawler_bringup.batch import load_scenario, run_scenario
 from crawler_description import default_model
 from crawler_hw_sim.emulator import Emulator, make_command
 from crawler_msgs_py.layout import SWING
+from crawler_msgs_py.params import flatten
 from crawler_walking.contact import ContactDetector, ContactParams
+from crawler_walking.posture import THESIS_PROFILE
 
 MODEL = default_model()
 LIFTED_DEG = (-45.0, 90.0)      # th2, th3 of a leg held in the air (no ground contact)
@@ -55,10 +57,11 @@ def test_lifted_leg_is_well_damped_at_appendix_a_damping_and_rings_at_a_tenth():
 @pytest.mark.slow
 def test_step_down_8cm_at_appendix_a_damping_stalls_without_the_loaded_swing_arming(tmp_path):
     """Short version (14 s). Without ``loaded_swing_arm_s`` the body stays at the edge at 1.0 (0.21 m; with it,
-    0.48 m). The middle legs' swing feet stay on the upper plane and hardly move forward: they carry the body."""
+    0.48 m). The middle legs' swing feet stay on the upper plane and hardly move forward: they carry the body.
+    Measured on the thesis' walking layer (THESIS_PROFILE; the step-climbing profile is the default)."""
     s = run_scenario(load_scenario('step_down_8cm'), tmp_path,
                      overrides={'duration_s': 14.0, 'walking.commands.joint_damping_scale': 1.0,
-                                'walking.contact.loaded_swing_arm_s': 0.0},
+                                'walking.contact.loaded_swing_arm_s': 0.0, **flatten(THESIS_PROFILE, 'walking.')},
                      progress=False, plots=False, odometry=False)
     assert not s['fell']
     x = s['final_pose']['x']
