@@ -1,4 +1,6 @@
 """The leg-loss settings study (crawler_bringup.leg_loss_study): run list, scenario shifting, aggregation."""
+import pytest
+
 from crawler_bringup import leg_loss_study as st
 
 
@@ -83,3 +85,49 @@ def test_lost_hind_leg_rests_clear_of_the_ground_while_the_body_tilts_towards_it
         emu.close()
     assert wc.lost == ('L3',), wc.lost
     assert touching == 0, f'the lost L3 foot touched the ground in {touching} of {steps} steps (dragging turns the robot)'
+
+
+def test_right_leg_and_intact_baseline_scenarios():
+    sc = st.shifted_scenario('R3', 0.03, 0.0, short=True)
+    assert [e['lost'] for e in sc['leg_loss']] == [['R3'], []], f'R3 must be the lost leg: {sc["leg_loss"]}'
+    base = st.shifted_scenario(st.INTACT, 0.03, 0.0, short=True)
+    assert [e['lost'] for e in base['leg_loss']] == [[], []], 'the baseline loses no leg'
+    assert [e['t_s'] for e in base['leg_loss']] == [e['t_s'] for e in sc['leg_loss']], \
+        'the baseline must be measured over the same interval'
+    runs = st.study_runs(['L1'], [0.03], [0.0], ['cog+stiffness', 'neither'], baseline=True)
+    assert runs[0] == (st.INTACT, 0.03, 0.0, 'neither') and len(runs) == 3, runs
+
+
+def test_induced_drift_subtracts_the_intact_gait_of_the_same_speed_and_phase():
+    rows = [_row('cog+stiffness', -0.30, 3.0, 2.0), _row('neither', 0.05, 6.0, 4.0),
+            {**_row('neither', -0.09, 2.0, 1.0), 'leg': st.INTACT}]
+    agg = st.aggregate(rows)
+    assert abs(agg[('L3', 0.03, 'neither')]['induced_yaw_drift_dps'][0] - 0.14) < 1e-12
+    comp = st.comparisons(agg)[('L3', 0.03)]
+    assert comp['abs_induced_yaw_drift_dps'][:2] == pytest.approx((0.21, 0.14))
+    assert not comp['abs_yaw_drift_dps'][2] and not comp['abs_induced_yaw_drift_dps'][2]
+    md = st.format_markdown(agg, st.comparisons(agg), [0.0])
+    assert 'leg-loss-induced' in md and 'NOT smaller' in md
+
+
+def _both_vs_neither(leg, tmp_path):
+    rows = [st.run_one((leg, 0.03, 0.0, s, str(tmp_path), (), True)) for s in ('cog+stiffness', 'neither')]
+    for r in rows:
+        assert not r['fell'], f'{leg} lost, {r["setting"]}: the robot fell'
+    return abs(rows[0]['yaw_drift_dps']), abs(rows[1]['yaw_drift_dps'])
+
+
+@pytest.mark.slow
+def test_front_leg_lost_the_measures_reduce_the_yaw_drift(tmp_path):
+    """Fig. 5.11 for a front leg (the --short study, 30 mm/s; measured 0.016 vs 0.138 deg/s for L1)."""
+    both, neither = _both_vs_neither('L1', tmp_path)
+    assert both < neither, f'L1 lost: |yaw drift| with COG shift + stiffness x2 {both:.3f} >= without {neither:.3f}'
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason='open: with a hind leg lost the COG shift turns the robot away from the '
+                                       'lost side (L3: 0.325 vs 0.042 deg/s, docs/leg_loss_study.md)')
+def test_hind_leg_lost_the_measures_reduce_the_yaw_drift(tmp_path):
+    """Fig. 5.11 for a hind leg (the --short study, 30 mm/s)."""
+    both, neither = _both_vs_neither('L3', tmp_path)
+    assert both < neither, f'L3 lost: |yaw drift| with COG shift + stiffness x2 {both:.3f} >= without {neither:.3f}'
