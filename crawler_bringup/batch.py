@@ -7,7 +7,9 @@ commands, safety value, leg-loss reports, emulator faults) and writes to ``out_d
 * ``summary.json``: distance_m (ground-truth displacement along the start heading), final_pose {x, y, z, roll,
   pitch, yaw} (m, deg), max_abs_roll_deg, max_abs_pitch_deg, fell, central_stops, neighbour_overlap_steps,
   reflex_activations {stretch, search, elevator}, mean_speed_mps, plus crossing, leg-loss and detector figures,
-  and ``odometry`` (crawler_odometry.evaluation.evaluate_log) when that module is installed;
+  ``real_time_factor`` (sim s over the wall time of the scenario's steps, ``wall_time_s``), ``reset_wall_time_s``
+  (the emulator's reset before them: world build, settling) and ``odometry``
+  (crawler_odometry.evaluation.evaluate_log; its figures only with ``plots``) when that module is installed;
 * ``log.npz``: t (N,), position/velocity/effort (N, 18, JOINT_NAMES order), gt_position (N, 3),
   gt_quaternion_xyzw (N, 4), phase (N, 6), cmd (N, 3), contact_gt (N, 6), contact_est (N, 6), reflex (N, 6, 3);
 * ``gait.png`` (gait diagram + attitude) and ``trajectory.png`` (xy path, height).
@@ -69,7 +71,7 @@ def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=T
         odometry_mode = choose_odometry_mode()
     if evaluate and odometry_mode == 'process' and n > 0:
         try:
-            odo_proc = OdometryProcess(log)
+            odo_proc = OdometryProcess(log, plots=plots)
         except (AssertionError, OSError, RuntimeError):   # e.g. inside a daemonic pool worker: no children
             odo_proc = None
     emu = None
@@ -79,8 +81,8 @@ def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=T
         wc = WalkingController(params=wparams)
         wc.set_safety_value(bool(wparams.get('safety', {}).get('safety_value', True)))
         queues = event_queues(sc)
-        wall, fell_at, yaw0, p0, emu_stats = run_loop(emu, wc, queues, log, n, name, duration, progress, odo_proc,
-                                                      float(sc.get('joint_stiffness_factor', 1.0)))
+        wall, reset_wall, fell_at, yaw0, p0, emu_stats = run_loop(emu, wc, queues, log, n, name, duration, progress,
+                                                                  odo_proc, float(sc.get('joint_stiffness_factor', 1.0)))
     except BaseException:
         if odo_proc is not None:
             odo_proc.close()
@@ -91,6 +93,7 @@ def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=T
     if odo_proc is not None:
         odo_proc.finish(out)        # the evaluation runs while this process summarizes, writes and plots
     summary = summarize(sc, log, wc, yaw0, p0, fell_at, wall)
+    summary['reset_wall_time_s'] = reset_wall
     summary['emulator'] = {k: (float(v) if isinstance(v, (float, np.floating)) else int(v))
                            for k, v in emu_stats.items()}
     if save_log:
@@ -102,7 +105,7 @@ def run_scenario(scenario: dict, out_dir, overrides=None, progress=True, plots=T
     elif evaluate:
         try:
             from crawler_odometry.evaluation import evaluate_log
-            summary['odometry'] = json_safe(evaluate_log(log, out_dir=str(out)))
+            summary['odometry'] = json_safe(evaluate_log(log, out_dir=str(out), plots=plots))
         except Exception as e:      # the walking result stays valid; say why odometry is missing
             summary['odometry'] = {'error': f'{type(e).__name__}: {e}'}
     with open(out / 'summary.json', 'w') as f:
