@@ -231,8 +231,11 @@ def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet):
     leg or -1) with R (3, 3), t (3,) (identity when neglected) and w (6,) updated in place (the dropped leg's weight
     0). The current feet enter the fit shifted by ``shift`` (6, 3), written to the scratch ``fit_feet``, and are
     copied to ``kept_feet`` (the next step's previous feet).
-    ``limits``: (min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m)."""
+    ``limits``: (min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m, rotation_threshold_m): a
+    discarded increment whose residual is at most rotation_threshold_m keeps the fit's rotation (R); only its
+    translation is zero."""
     min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m = limits[0], limits[1], limits[2], limits[3]
+    keep_rotation_m = limits[4]
     m = w.shape[0]
     n_w = 0
     for i in range(m):
@@ -274,7 +277,11 @@ def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet):
             dropped = -1
     if rms <= discard_threshold_m:
         return _ACCEPTED_SLIP, rms, n, dropped
-    _identity(R, t)
+    if rms <= keep_rotation_m:
+        # the translation is what a sliding foot corrupts; the rotation of the (slip-handled) fit stays
+        t[0] = t[1] = t[2] = 0.0
+    else:
+        _identity(R, t)
     return _DISCARDED, rms, n, dropped
 
 
@@ -315,8 +322,9 @@ class Stage1:
         self.discard_threshold_m = float(s['discard_threshold_m'])
         self.invalid_window_s = float(s['invalid_window_s'])
         self.invalid_after_discards = int(s['invalid_after_discards'])
+        self.rotation_threshold_m = float(s.get('rotation_threshold_m', 0.0))
         self._limits = np.array((self.min_contacts, self.min_spread_m, self.slip_threshold_m,
-                                 self.discard_threshold_m), float)
+                                 self.discard_threshold_m, self.rotation_threshold_m), float)
 
     def reset(self):
         self.prev_feet = None

@@ -34,6 +34,14 @@ leg_odometry:
                                           # thesis' binary weights. Lightly loaded feet (touch-down, lift-off)
                                           # slide and roll: weighting them by load cut the emulator yaw drift
                                           # by ~25 % (flat_30_low 3.9 -> 3.0 deg)
+        rotation_threshold_m: 4.0e-5      # a discarded increment (residual above the 2nd threshold) keeps the
+                                          # rotation of its fit up to this residual; only its translation is lost.
+                                          # Only the rough set discards below it (2e-5). Tuning half, fused
+                                          # endpoint % / yaw deg, 0 -> 4e-5 -> 8e-5 -> always: gravel_0 9.2/-14.8
+                                          # -> 8.2/-12.5 -> 7.7/-10.2 -> 7.2/-10.1, slope_up_0 14.3/-5.0 ->
+                                          # 13.8/-3.8 -> 12.9/-1.5 -> 12.8/-1.0, fig_6_12_0 4.0/+3.7 -> 4.7/+0.6
+                                          # -> 5.2/-0.3 -> 5.3/-0.7, limp_leg_0 9.3/-0.3 -> 8.2/-3.4 -> 9.3/-8.3
+                                          # -> 13.8/-20.7 (three-foot fits with a sliding foot turn too far)
         bridge_insufficient: true         # < 3 stance feet at both steps (a lost leg leaves two feet carrying
                                           # the body around its loss): the increment is the mean body velocity
                                           # of the applied ones x dt instead of nothing (leg_loss_0, tuning:

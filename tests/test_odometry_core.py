@@ -105,6 +105,31 @@ def test_slip_with_three_feet_is_discarded_and_many_discards_invalidate():
     assert not s1.invalid(2.0), 'the invalid state must clear once the window has passed'
 
 
+def test_a_discarded_increment_keeps_its_rotation_up_to_the_rotation_threshold():
+    # The rough set discards residuals above 2e-5 m; a turning tripod with one foot creeping a little keeps the
+    # fit's rotation (the body turned) but loses the translation, and a badly sliding foot loses both.
+    cfg = cfgmod.mode_config(cfgmod.resolve(), 'rough')
+    assert cfg['stage1']['discard_threshold_m'] < cfg['stage1']['rotation_threshold_m'], \
+        'the rough set should discard below the rotation threshold (the case this test covers)'
+    feet = MODEL.nominal_foot_positions()
+    tripod = np.array([1, 0, 1, 0, 1, 0], bool)
+    R, t = _rot(0.002, 0.0, 0.0), np.array([-3e-5, 0.0, 0.0])
+    for creep_m, keeps in ((6e-5, True), (1e-3, False)):
+        s1 = Stage1(cfg)
+        moved = feet @ R.T + t
+        moved[0, 0] += creep_m
+        s1.step(0.0, feet, tripod)
+        step = s1.step(0.001, moved, tripod)
+        assert step.status == STATUS_DISCARDED, f'creep {creep_m} m: status {step.status}, expected discarded'
+        assert np.allclose(step.t_f, 0.0), f'creep {creep_m} m: a discarded translation was applied'
+        yaw = math.atan2(step.R_f[1, 0], step.R_f[0, 0])
+        if keeps:
+            assert step.rms_m <= cfg['stage1']['rotation_threshold_m'], f'residual {step.rms_m} above the limit'
+            assert abs(yaw - 0.002) < 5e-4, f'rotation of the discarded fit not kept: yaw {yaw}, turned 0.002'
+        else:
+            assert np.allclose(step.R_f, np.eye(3)), f'rotation kept at residual {step.rms_m} (yaw {yaw})'
+
+
 # --------------------------------------------------------------------------- stage 2
 @pytest.mark.parametrize('pitch_deg, roll_deg', [(8.0, -5.0), (-12.0, 3.0), (0.0, 10.0)])
 def test_gravity_vector_from_torques_of_a_tilted_static_robot(pitch_deg, roll_deg):
