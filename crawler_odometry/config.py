@@ -82,6 +82,8 @@ SPECS = (
        0.0, 100.0),
     # stage 3 (sec. 6.2.3): per-step (1 kHz) covariances of the tilt error-state Kalman filter
     _pair('stage3.qp_rad2', [2.0e-8, 2.0e-8], 'process noise (pitch, roll) per step', 1e-15, 1.0),
+    _pair('stage3.qp_neglected_rad2', [0.0, 0.0], 'extra process noise (pitch, roll) of a step whose stage-1 '
+          'increment was neglected (discarded, or too few stance feet): the body may have tilted unseen', 0.0, 1.0),
     _pair('stage3.qm_rad2', [0.05, 0.05], 'measurement noise (pitch, roll) of stage 2', 1e-12, 100.0),
     _pair('stage3.p0_rad2', [1.0e-4, 1.0e-4], 'initial covariance (pitch, roll)', 1e-12, 100.0),
     # published covariance

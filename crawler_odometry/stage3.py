@@ -120,6 +120,7 @@ class TiltESKF:
     def configure(self, cfg: dict):
         s = cfg['stage3']
         self.Qp = np.diag(np.asarray(s['qp_rad2'], float))
+        self.Qp_neglected = np.diag(np.asarray(s.get('qp_neglected_rad2', (0.0, 0.0)), float))
         self.Qm = np.diag(np.asarray(s['qm_rad2'], float))
         self._Qm = self.Qm.tolist()
         self.P0 = np.diag(np.asarray(s['p0_rad2'], float))
@@ -208,9 +209,11 @@ STATE_SIZE = 57
 
 def fusion_coeffs(filter_, translation_noise_per_m, min_translation_std_m, yaw_noise_rad_per_rad,
                   twist_time_constant_s):
-    """The constants of ``fuse_increment`` as one array: the four uncertainty parameters, Qp and Qm (row-major)."""
+    """The constants of ``fuse_increment`` as one array: the four uncertainty parameters, Qp, Qm and the extra
+    process noise of a neglected increment (row-major)."""
     return np.concatenate([[translation_noise_per_m, min_translation_std_m, yaw_noise_rad_per_rad,
-                            twist_time_constant_s], np.ravel(filter_.Qp), np.ravel(filter_.Qm)]).astype(float)
+                            twist_time_constant_s], np.ravel(filter_.Qp), np.ravel(filter_.Qm),
+                           np.ravel(filter_.Qp_neglected)]).astype(float)
 
 
 @njit
@@ -221,7 +224,7 @@ def fuse_increment(state, P, coeffs, R_f, t_f, has_meas, initialised, beta_meas,
     (eq. 6.22-6.27); then the arrays of the estimate into ``out`` (``estimate_fill``).
 
     Stage 1 alone: R1 <- R1 R_f^T, p1 <- p1 - R1 t_f. Fused: R <- correct(R R_f^T) (``tilt_correct``) or the
-    prediction, P <- P + Qp first (eq. 6.16/6.17), p <- p - R t_f. When the increment was ``applied`` (fit
+    prediction, P <- P + Qp first (eq. 6.16/6.17; + Qp_neglected when the increment was not applied), p <- p - R t_f. When the increment was ``applied`` (fit
     accepted) the covariances and the low-passed twist follow, with ``coeffs`` (``fusion_coeffs``) and ``dt`` <= 0
     for no twist update:
 
@@ -247,6 +250,9 @@ def fuse_increment(state, P, coeffs, R_f, t_f, has_meas, initialised, beta_meas,
     for a in range(2):
         for b in range(2):
             P[a, b] = P[a, b] + coeffs[4 + 2 * a + b]
+            if not applied:
+                # the body's rotation during a neglected increment is unknown: the tilt may have changed more
+                P[a, b] = P[a, b] + coeffs[12 + 2 * a + b]
     if has_meas and initialised:
         dz, dx = np.empty(2), np.empty(2)
         tilt_correct(tmp, beta_meas, gamma_meas, P, coeffs[8:12].reshape((2, 2)), R, dz, dx)

@@ -68,6 +68,11 @@ leg_odometry:
         # Per-step (1 kHz) covariances of the 2-state (pitch, roll) error-state Kalman filter, rad^2.
         # Qm >> Qp (sec. 6.2.3); the steady gain ~ sqrt(Qp/Qm) sets how fast stage 2 pulls the tilt.
         qp_rad2: [2.0e-8, 2.0e-8]
+        qp_neglected_rad2: [0.0, 0.0]     # added to qp in a step whose stage-1 increment was neglected (the body
+                                          # may tilt unseen: a limp leg rocks it by ~6 deg within a gait cycle).
+                                          # Tuning half, 1e-6: limp_leg_0 pitch rms 4.86 -> 4.26 deg, slope_up_0
+                                          # 1.00 -> 0.77, but gravel_0 endpoint 8.2 -> 9.7 %; 1e-5: limp_leg_0
+                                          # 3.49 deg, gravel_0 11.0 %, 2.13 deg: off
         qm_rad2: [0.05, 0.05]
         p0_rad2: [1.0e-4, 1.0e-4]
       covariance:
