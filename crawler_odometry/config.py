@@ -61,6 +61,9 @@ SPECS = (
     _p('stage1.rotation_threshold_m', 0.0, 'an increment discarded at the 2nd threshold keeps the rotation of its '
        'slip-handled fit while the residual is at most this (0 = never): a sliding foot corrupts the translation '
        'first; only the translation is lost (or bridged)', 0.0, 1.0),
+    Param(PREFIX + 'stage1.bridge_insufficient_needs_lost_leg', False, 'bridge an increment lost for want of three '
+          'stance feet only while the walking layer reports a leg lost (gait_state): with six legs such a moment is '
+          'a loading transient in which the body may sway back, with a leg lost the gait walks around the gap'),
     Param(PREFIX + 'stage1.bridge_discarded', False, 'an increment discarded at the 2nd threshold is bridged the '
           'same way'),
     Param(PREFIX + 'stage1.bridge_discarded_with_lost_leg', False, 'while the walking layer reports a leg lost '

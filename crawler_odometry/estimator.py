@@ -182,6 +182,7 @@ class LegOdometry:
         self.bridged_statuses = tuple(st for st, on in ((STATUS_INSUFFICIENT, s1c['bridge_insufficient']),
                                                         (STATUS_DISCARDED, s1c['bridge_discarded'])) if on)
         self.bridge_lost_leg = bool(s1c['bridge_discarded_with_lost_leg'])
+        self.bridge_needs_lost_leg = bool(s1c['bridge_insufficient_needs_lost_leg'])
         self.bridge_max_s = float(s1c['bridge_max_s'])
         self.bridge_tau_s = float(s1c['bridge_time_constant_s'])
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
@@ -315,7 +316,8 @@ class LegOdometry:
                 self._v_bridge = self._v_bridge + a * (-s1.t_f / dt - self._v_bridge)
             self._last_applied_s = t
             return s1
-        bridged = s1.status in self.bridged_statuses or (
+        bridged = (s1.status in self.bridged_statuses and not (
+            self.bridge_needs_lost_leg and s1.status == STATUS_INSUFFICIENT and not any(self.lost))) or (
             self.bridge_lost_leg and s1.status == STATUS_DISCARDED and any(self.lost))
         if not bridged or dt is None or dt <= 0.0 or t - self._last_applied_s > self.bridge_max_s:
             return s1

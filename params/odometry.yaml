@@ -46,6 +46,12 @@ leg_odometry:
                                           # the body around its loss): the increment is the mean body velocity
                                           # of the applied ones x dt instead of nothing (leg_loss_0, tuning:
                                           # the lost increments were 3.0 of its 3.3 % shortfall)
+        bridge_insufficient_needs_lost_leg: true  # ... only while gait_state reports a leg lost: with six legs a
+                                          # moment of < 3 stance feet is a loading transient (the body may sway
+                                          # back). Tuning half, off -> on: fig_6_12_0 4.7 -> 4.2 %, step_up_0
+                                          # 30.2 -> 29.6, slope_up_0 13.8 -> 13.6, gravel_0 8.2 -> 8.1, step_down_0
+                                          # 4.0 -> 3.9, leg loss / limp leg unchanged (not bridging at all:
+                                          # limp_leg_0 8.2 -> 18.1 %)
         bridge_discarded: false           # residual above the 2nd threshold: not bridged (feet sliding on a
                                           # slope carry the body back: bridging doubled slope_up_0's error)
         bridge_discarded_with_lost_leg: false  # with a leg lost (gait_state) bridge them too? limp_leg_0

@@ -183,32 +183,48 @@ def test_error_parts_split_a_short_estimate_and_a_heading_error():
     assert e['parts']['lost_m'][0] == pytest.approx(0.03, rel=0.01), e['parts']
 
 
-def test_increments_lost_for_want_of_three_stance_feet_are_bridged():
-    """Four legs reported lost for 0.3 s while walking at 30 mm/s: the two that remain cannot make a fit. The
-    increments are bridged by the recent mean velocity instead of being lost (leg-loss courses); off, the estimate
-    stands still over the gap."""
+def _moved_over_a_gap(params, field, value, gap=(3.0, 3.3)):
+    """x travelled by the estimate over ``gap`` while four legs carry gait_state ``field`` = ``value`` (out of the
+    fit) on a synthetic walk at 30 mm/s."""
     from crawler_msgs_py.layout import GaitState, JointSample
     from crawler_odometry.estimator import LegOdometry
     from crawler_odometry.synthetic import synth_walk
     log = synth_walk(duration_s=4.0, vx=0.03, stand_s=0.2)
-    gap = (3.0, 3.3)
-    moved = {}
-    for bridge in (True, False):
-        odo = LegOdometry(params={'stage1': {'bridge_insufficient': bridge}})
-        x = {}
-        for k in range(len(log['t'])):
-            tk = float(log['t'][k])
-            g = GaitState()
-            if gap[0] <= tk < gap[1]:
-                for leg in ('L1', 'L2', 'R1', 'R2'):
-                    g.legs[leg]['phase'] = 2.0
-            odo.set_gait_state(g)
-            e = odo.update(JointSample(tk, log['position'][k].reshape(6, 3), log['velocity'][k].reshape(6, 3),
-                                       log['effort'][k].reshape(6, 3)))
-            x[round(tk, 3)] = e.position[0]
-        moved[bridge] = x[gap[1]] - x[gap[0]]
+    odo = LegOdometry(params=params)
+    x = {}
+    for k in range(len(log['t'])):
+        tk = float(log['t'][k])
+        g = GaitState()
+        if gap[0] <= tk < gap[1]:
+            for leg in ('L1', 'L2', 'R1', 'R2'):
+                g.legs[leg][field] = value
+        odo.set_gait_state(g)
+        e = odo.update(JointSample(tk, log['position'][k].reshape(6, 3), log['velocity'][k].reshape(6, 3),
+                                   log['effort'][k].reshape(6, 3)))
+        x[round(tk, 3)] = e.position[0]
+    return x[gap[1]] - x[gap[0]]
+
+
+def test_increments_lost_for_want_of_three_stance_feet_are_bridged():
+    """Four legs reported lost for 0.3 s while walking at 30 mm/s: the two that remain cannot make a fit. The
+    increments are bridged by the recent mean velocity instead of being lost (leg-loss courses); off, the estimate
+    stands still over the gap."""
+    moved = {bridge: _moved_over_a_gap({'stage1': {'bridge_insufficient': bridge}}, 'phase', 2.0)
+             for bridge in (True, False)}
     assert moved[True] == pytest.approx(0.03 * 0.3, rel=0.25), f'bridged: {1000 * moved[True]:.1f} mm over the gap'
     assert abs(moved[False]) < 1e-4, f'not bridged: the estimate should stand still ({1000 * moved[False]:.2f} mm)'
+
+
+def test_without_a_lost_leg_the_gap_is_bridged_only_if_configured():
+    """The same gap made by search reflexes (no leg lost): bridged unless ``bridge_insufficient_needs_lost_leg``,
+    under which only a gait walking around a lost leg is bridged (six legs: a loading transient)."""
+    for needs_lost, bridged in ((False, True), (True, False)):
+        moved = _moved_over_a_gap({'stage1': {'bridge_insufficient': True,
+                                              'bridge_insufficient_needs_lost_leg': needs_lost}}, 'search', 1.0)
+        if bridged:
+            assert moved == pytest.approx(0.03 * 0.3, rel=0.25), f'not bridged: {1000 * moved:.1f} mm over the gap'
+        else:
+            assert abs(moved) < 1e-4, f'bridged without a lost leg: {1000 * moved:.2f} mm over the gap'
 
 
 def test_the_demo_course_is_a_valid_scenario_with_its_segments():
