@@ -42,7 +42,9 @@ def _fit_yaws(feet, w_both):
     R, t = np.empty((3, 3)), np.empty(3)
     for k in range(1, n):
         w = w_both[k]
-        if np.count_nonzero(w) < 3 or not np.isfinite(feet[k - 1][w > 0]).all() or not np.isfinite(feet[k][w > 0]).all():
+        used = w > 0
+        finite = np.isfinite(feet[k - 1][used]).all() and np.isfinite(feet[k][used]).all()
+        if np.count_nonzero(used) < 3 or not finite:
             continue
         rigid_fit_into(np.ascontiguousarray(feet[k - 1]), np.ascontiguousarray(feet[k]), w, R, t)
         out[k] = -_yaw_of(R)          # the feet turn one way in the body frame when the body turns the other
@@ -112,7 +114,8 @@ def breakdown(d: Path, params=None) -> dict:
     grav = {'measured_fraction': float(ok.mean()),
             'pitch_bias_deg': deg(float(np.mean(tm[ok, 0] - e_gt[ok, 1]))) if ok.any() else float('nan'),
             'roll_bias_deg': deg(float(np.mean(tm[ok, 1] - e_gt[ok, 2]))) if ok.any() else float('nan'),
-            'pitch_rms_deg': deg(float(np.sqrt(np.mean((tm[ok, 0] - e_gt[ok, 1]) ** 2)))) if ok.any() else float('nan'),
+            'pitch_rms_deg': (deg(float(np.sqrt(np.mean((tm[ok, 0] - e_gt[ok, 1]) ** 2)))) if ok.any()
+                              else float('nan')),
             'fused_pitch_bias_deg': deg(float(np.mean(e_est[:, 1] - e_gt[:, 1]))),
             'fused_roll_bias_deg': deg(float(np.mean(e_est[:, 2] - e_gt[:, 2])))}
     legs = {}

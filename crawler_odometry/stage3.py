@@ -224,7 +224,8 @@ def fuse_increment(state, P, coeffs, R_f, t_f, has_meas, initialised, beta_meas,
     (eq. 6.22-6.27); then the arrays of the estimate into ``out`` (``estimate_fill``).
 
     Stage 1 alone: R1 <- R1 R_f^T, p1 <- p1 - R1 t_f. Fused: R <- correct(R R_f^T) (``tilt_correct``) or the
-    prediction, P <- P + Qp first (eq. 6.16/6.17; + Qp_neglected when the increment was not applied), p <- p - R t_f. When the increment was ``applied`` (fit
+    prediction, P <- P + Qp first (eq. 6.16/6.17; + Qp_neglected when the increment was not applied),
+    p <- p - R t_f. When the increment was ``applied`` (fit
     accepted) the covariances and the low-passed twist follow, with ``coeffs`` (``fusion_coeffs``) and ``dt`` <= 0
     for no twist update:
 
