@@ -58,6 +58,12 @@ SPECS = (
        1000.0),
     Param(PREFIX + 'stage1.bridge_insufficient', True, 'an increment lost for want of three stance feet (a leg '
           'lost or lifting) is bridged by the mean body velocity of the last applied increments'),
+    _p('stage1.rotation_threshold_m', 0.0, 'an increment discarded at the 2nd threshold keeps the rotation of its '
+       'slip-handled fit while the residual is at most this (0 = never): a sliding foot corrupts the translation '
+       'first; only the translation is lost (or bridged)', 0.0, 1.0),
+    Param(PREFIX + 'stage1.bridge_insufficient_needs_lost_leg', False, 'bridge an increment lost for want of three '
+          'stance feet only while the walking layer reports a leg lost (gait_state): with six legs such a moment is '
+          'a loading transient in which the body may sway back, with a leg lost the gait walks around the gap'),
     Param(PREFIX + 'stage1.bridge_discarded', False, 'an increment discarded at the 2nd threshold is bridged the '
           'same way'),
     Param(PREFIX + 'stage1.bridge_discarded_with_lost_leg', False, 'while the walking layer reports a leg lost '
@@ -79,6 +85,8 @@ SPECS = (
        0.0, 100.0),
     # stage 3 (sec. 6.2.3): per-step (1 kHz) covariances of the tilt error-state Kalman filter
     _pair('stage3.qp_rad2', [2.0e-8, 2.0e-8], 'process noise (pitch, roll) per step', 1e-15, 1.0),
+    _pair('stage3.qp_neglected_rad2', [0.0, 0.0], 'extra process noise (pitch, roll) of a step whose stage-1 '
+          'increment was neglected (discarded, or too few stance feet): the body may have tilted unseen', 0.0, 1.0),
     _pair('stage3.qm_rad2', [0.05, 0.05], 'measurement noise (pitch, roll) of stage 2', 1e-12, 100.0),
     _pair('stage3.p0_rad2', [1.0e-4, 1.0e-4], 'initial covariance (pitch, roll)', 1e-12, 100.0),
     # published covariance

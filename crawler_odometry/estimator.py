@@ -197,6 +197,7 @@ class LegOdometry:
         self.bridge_insufficient = bool(s1c['bridge_insufficient'])
         self.bridge_discarded = bool(s1c['bridge_discarded'])
         self.bridge_lost_leg = bool(s1c['bridge_discarded_with_lost_leg'])
+        self.bridge_needs_lost_leg = bool(s1c['bridge_insufficient_needs_lost_leg'])
         self.bridge_max_s = float(s1c['bridge_max_s'])
         self.bridge_tau_s = float(s1c['bridge_time_constant_s'])
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
@@ -213,6 +214,7 @@ class LegOdometry:
         settings[K.SET_BRIDGE_LOST_LEG] = self.bridge_lost_leg
         settings[K.SET_BRIDGE_MAX_S] = self.bridge_max_s
         settings[K.SET_BRIDGE_TIME_CONSTANT_S] = self.bridge_tau_s
+        settings[K.SET_BRIDGE_NEEDS_LOST_LEG] = self.bridge_needs_lost_leg
 
     def set_config(self, cfg: dict):
         """Replace the configuration at run time (e.g. from node parameters), without touching the pose."""

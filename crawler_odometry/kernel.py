@@ -150,8 +150,8 @@ INPUT_COUNT = 3
 # settings (float, 0/1 for switches) of the parameter set in use
 (SET_EXCLUDE_LOST, SET_EXCLUDE_REFLEX, SET_EXCLUDE_SWING, SET_LEG_GRAVITY, SET_FALLBACK_FORCE_N,
  SET_FULL_WEIGHT_FORCE_N, SET_BRIDGE_INSUFFICIENT, SET_BRIDGE_DISCARDED, SET_BRIDGE_LOST_LEG, SET_BRIDGE_MAX_S,
- SET_BRIDGE_TIME_CONSTANT_S) = range(11)
-SETTING_COUNT = 11
+ SET_BRIDGE_TIME_CONSTANT_S, SET_BRIDGE_NEEDS_LOST_LEG) = range(12)
+SETTING_COUNT = 12
 # leg flags (rows of (FLAG_ROWS, 6) bool): the walking layer's gait_state, and the fit's stance feet
 FLAG_LOST, FLAG_SWING, FLAG_REFLEX, FLAG_FIT = range(4)
 FLAG_ROWS = 4
@@ -209,7 +209,10 @@ def fit_stance_feet(contact, fz, fz_previous, have_previous_fz, flags, gait_seen
 def bridge_increment(code, t, dt, t_f, lost, settings, vectors, scalars, record):
     """``LegOdometry._bridge``: an increment lost for want of stance feet (or discarded) is replaced by the body's
     recent mean velocity (a low-pass of the applied increments) times dt, for at most ``bridge_max_s`` after the
-    last applied one; the status stays (the increment still counts as neglected). t_f (3,) in place."""
+    last applied one; the status stays (the increment still counts as neglected). With
+    ``bridge_insufficient_needs_lost_leg`` an increment lost for want of stance feet is bridged only while the
+    walking layer reports a leg lost (with six legs such a moment is a loading transient in which the body may
+    sway back). t_f (3,) in place."""
     v = vectors[VECTOR_BRIDGE]
     if code <= _ACCEPTED_SLIP:
         if dt > 0.0:
@@ -221,7 +224,8 @@ def bridge_increment(code, t, dt, t_f, lost, settings, vectors, scalars, record)
     any_lost = False
     for i in range(6):
         any_lost = any_lost or lost[i]
-    bridged = ((code == _INSUFFICIENT and settings[SET_BRIDGE_INSUFFICIENT] != 0.0)
+    bridged = ((code == _INSUFFICIENT and settings[SET_BRIDGE_INSUFFICIENT] != 0.0
+                and (any_lost or settings[SET_BRIDGE_NEEDS_LOST_LEG] == 0.0))
                or (code == _DISCARDED and (settings[SET_BRIDGE_DISCARDED] != 0.0
                                            or (settings[SET_BRIDGE_LOST_LEG] != 0.0 and any_lost))))
     if not bridged or dt <= 0.0 or t - scalars[SCALAR_LAST_APPLIED_S] > settings[SET_BRIDGE_MAX_S]:

@@ -34,10 +34,24 @@ leg_odometry:
                                           # thesis' binary weights. Lightly loaded feet (touch-down, lift-off)
                                           # slide and roll: weighting them by load cut the emulator yaw drift
                                           # by ~25 % (flat_30_low 3.9 -> 3.0 deg)
+        rotation_threshold_m: 4.0e-5      # a discarded increment (residual above the 2nd threshold) keeps the
+                                          # rotation of its fit up to this residual; only its translation is lost.
+                                          # Only the rough set discards below it (2e-5). Tuning half, fused
+                                          # endpoint % / yaw deg, 0 -> 4e-5 -> 8e-5 -> always: gravel_0 9.2/-14.8
+                                          # -> 8.2/-12.5 -> 7.7/-10.2 -> 7.2/-10.1, slope_up_0 14.3/-5.0 ->
+                                          # 13.8/-3.8 -> 12.9/-1.5 -> 12.8/-1.0, fig_6_12_0 4.0/+3.7 -> 4.7/+0.6
+                                          # -> 5.2/-0.3 -> 5.3/-0.7, limp_leg_0 9.3/-0.3 -> 8.2/-3.4 -> 9.3/-8.3
+                                          # -> 13.8/-20.7 (three-foot fits with a sliding foot turn too far)
         bridge_insufficient: true         # < 3 stance feet at both steps (a lost leg leaves two feet carrying
                                           # the body around its loss): the increment is the mean body velocity
                                           # of the applied ones x dt instead of nothing (leg_loss_0, tuning:
                                           # the lost increments were 3.0 of its 3.3 % shortfall)
+        bridge_insufficient_needs_lost_leg: true  # ... only while gait_state reports a leg lost: with six legs a
+                                          # moment of < 3 stance feet is a loading transient (the body may sway
+                                          # back). Tuning half, off -> on: fig_6_12_0 4.7 -> 4.2 %, step_up_0
+                                          # 30.2 -> 29.6, slope_up_0 13.8 -> 13.6, gravel_0 8.2 -> 8.1, step_down_0
+                                          # 4.0 -> 3.9, leg loss / limp leg unchanged (not bridging at all:
+                                          # limp_leg_0 8.2 -> 18.1 %)
         bridge_discarded: false           # residual above the 2nd threshold: not bridged (feet sliding on a
                                           # slope carry the body back: bridging doubled slope_up_0's error)
         bridge_discarded_with_lost_leg: false  # with a leg lost (gait_state) bridge them too? limp_leg_0
@@ -60,6 +74,11 @@ leg_odometry:
         # Per-step (1 kHz) covariances of the 2-state (pitch, roll) error-state Kalman filter, rad^2.
         # Qm >> Qp (sec. 6.2.3); the steady gain ~ sqrt(Qp/Qm) sets how fast stage 2 pulls the tilt.
         qp_rad2: [2.0e-8, 2.0e-8]
+        qp_neglected_rad2: [0.0, 0.0]     # added to qp in a step whose stage-1 increment was neglected (the body
+                                          # may tilt unseen: a limp leg rocks it by ~6 deg within a gait cycle).
+                                          # Tuning half, 1e-6: limp_leg_0 pitch rms 4.86 -> 4.26 deg, slope_up_0
+                                          # 1.00 -> 0.77, but gravel_0 endpoint 8.2 -> 9.7 %; 1e-5: limp_leg_0
+                                          # 3.49 deg, gravel_0 11.0 %, 2.13 deg: off
         qm_rad2: [0.05, 0.05]
         p0_rad2: [1.0e-4, 1.0e-4]
       covariance:
