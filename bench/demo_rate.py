@@ -20,6 +20,7 @@ if HERE not in sys.path:
 from benchlib import load_row, print_table, write_json  # noqa: E402  (bench/ on sys.path)
 
 SIMULATED = re.compile(r'simulated ([0-9.]+) s in ([0-9.]+) s wall')
+CPU = re.compile(r'process CPU ([0-9.]+) us per 1 ms step')
 
 
 def demo_rate(duration_s=0.0, gif_frames=0):
@@ -39,8 +40,9 @@ def demo_rate(duration_s=0.0, gif_frames=0):
     if p.returncode != 0 or not m:
         raise RuntimeError(f'crawler-demo failed ({p.returncode}):\n{(p.stdout + p.stderr)[-2000:]}')
     sim, loop_wall = float(m.group(1)), float(m.group(2))
+    cpu = CPU.search(p.stdout)
     return {'sim_s': sim, 'wall_s': loop_wall, 'rtf': sim / max(loop_wall, 1e-9), 'process_wall_s': wall,
-            'duration_arg_s': duration_s}
+            'duration_arg_s': duration_s, 'cpu_us_per_step': float(cpu.group(1)) if cpu else None}
 
 
 def main(argv=None):
@@ -51,6 +53,8 @@ def main(argv=None):
     r = demo_rate(a.duration)
     print_table('make demo (crawler-demo, fresh process)', [
         ('course loop: sim / wall', f'{r["sim_s"]:.1f} s / {r["wall_s"]:.1f} s = {r["rtf"]:.2f} x real time'),
+        ('course loop: process CPU per simulated 1 ms step',
+         f'{r["cpu_us_per_step"]:.0f} us' if r['cpu_us_per_step'] is not None else 'not printed'),
         ('whole process (start, course, report)', f'{r["process_wall_s"]:.1f} s'),
         load_row()])
     write_json(a.json, r)

@@ -18,6 +18,10 @@ import time
 from pathlib import Path
 
 DEFAULT_TERRAIN = 'type=step,height_m=0.03,distance_m=0.55'
+# odom, odom/stage1 and ground_truth/odom at 100 Hz in the demo: every 1 kHz message costs the one executor an
+# event per reader (about 40 us each); the report interpolates ground truth at the odom stamps, and a 10 ms grid
+# keeps its per-segment errors and trajectories (the estimator still runs every sample)
+DEMO_ESTIMATE_PERIOD_S = 0.01
 GENERATED = ('report.md', 'gait_diagram.png', 'trajectory.png', 'odometry_errors.json', 'robot.gif')
 
 
@@ -47,7 +51,7 @@ class InProcessGraph:
 
     def __init__(self, ctx, terrain: dict = None, timeline=None, bag_dir=None, mode: str = 'lockstep',
                  walking: bool = True, odometry: bool = True, hw_overrides: dict = None, log=print,
-                 executor: str = 'events'):
+                 executor: str = 'events', odometry_overrides: dict = None):
         from crawler_hw_sim.node import HwSimNode
         from .bag_common import make_executor
         self.ctx = ctx
@@ -61,7 +65,9 @@ class InProcessGraph:
         self.odom = None
         if odometry:
             from crawler_odometry.node import LegOdometryNode
-            self.odom = self._add(LegOdometryNode(context=ctx, parameter_overrides=self._sim_time()))
+            from rclpy.parameter import Parameter
+            extra = [Parameter(k, value=v) for k, v in (odometry_overrides or {}).items()]
+            self.odom = self._add(LegOdometryNode(context=ctx, parameter_overrides=self._sim_time() + extra))
         self.rec = None
         if bag_dir is not None:
             from .bag_record import BagRecorder
@@ -200,10 +206,12 @@ def run_course(args, log=print) -> dict:
     g = None
     wall0 = time.monotonic()
     try:
-        g = InProcessGraph(ctx, terrain, timeline, out / 'bag', log=log)
+        g = InProcessGraph(ctx, terrain, timeline, out / 'bag', log=log,
+                           hw_overrides={'ground_truth_every_n': round(DEMO_ESTIMATE_PERIOD_S / 1e-3)},
+                           odometry_overrides={'odom_period_s': DEMO_ESTIMATE_PERIOD_S})
         g.wait_ready()
         log(f'[demo] course {timeline.name}: {duration:.1f} s of sim time, terrain {terrain}, lockstep')
-        state = {'last': time.monotonic(), 'wall0': time.monotonic()}
+        state = {'last': time.monotonic(), 'wall0': time.monotonic(), 'cpu0': time.process_time()}
 
         def progress():
             now = time.monotonic()
@@ -219,8 +227,9 @@ def run_course(args, log=print) -> dict:
                     f'({rtf:.2f} x real time)')
         g.run_until(duration, progress)
         sim_wall = time.monotonic() - state['wall0']
+        sim_cpu = time.process_time() - state['cpu0']
         g.drain()
-        stats = {'sim_s': g.t, 'wall_s': sim_wall, 'late_commands': g.hw.loop_stats.get('late_commands', 0)}
+        stats = {'sim_s': g.t, 'wall_s': sim_wall, 'cpu_s': sim_cpu, 'late_commands': g.hw.loop_stats.get('late_commands', 0)}
         stats['counts'] = g.close()
         g = None
     finally:
@@ -258,7 +267,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     tl = stats['timeline']
     print(f'[demo] simulated {stats["sim_s"]:.1f} s in {stats["wall_s"]:.1f} s wall '
-          f'({stats["sim_s"] / max(stats["wall_s"], 1e-9):.2f} x real time); bag: {out / "bag"}')
+          f'({stats["sim_s"] / max(stats["wall_s"], 1e-9):.2f} x real time; process CPU '
+          f'{stats["cpu_s"] / max(stats["sim_s"] * 1e3, 1e-9) * 1e6:.0f} us per 1 ms step); bag: {out / "bag"}')
     print('[demo] writing the report (plots, error table, PyBullet frames)')
     data = load_bag(out / 'bag')
     segments = [Segment(n, t0, t1) for n, t0, t1 in tl.segments]

@@ -57,6 +57,9 @@ def node_specs(file_params: dict = None) -> list:
               'sim time between diagnostics messages', min=0.01, max=60.0),
         Param('reject_log_period_s', float(file_params.get('reject_log_period_s', 2.0)),
               'rate limit of the log line for rejected joint_states', min=0.0, max=600.0),
+        Param('odom_period_s', float(file_params.get('odom_period_s', 0.0)),
+              'sim time between odom (and odom/stage1, /tf) messages; 0 = every joint_states sample (the estimator '
+              'runs every sample either way)', min=0.0, max=10.0),
     ]
     try:
         base = cfgmod.validate(cfgmod.base_config(file_params))
@@ -107,6 +110,7 @@ class LegOdometryNode(Node):
         self._last_reject_log = -math.inf
         self._last_reject_reason = ''
         self._last_diag = -math.inf
+        self._last_odom = -math.inf
         self._last_reinit_s = None
         self.n_updates = 0
         self._msg = Odometry()
@@ -136,7 +140,7 @@ class LegOdometryNode(Node):
             new[prm.name] = v
         try:
             cfg = cfgmod.resolve(self._estimator_params(new))
-            for spec_name in ('diagnostics_period_s', 'reject_log_period_s'):
+            for spec_name in ('diagnostics_period_s', 'reject_log_period_s', 'odom_period_s'):
                 if not (isinstance(new[spec_name], (int, float)) and new[spec_name] >= 0):
                     raise cfgmod.ParameterError(f'parameter {spec_name!r} must be >= 0')
         except cfgmod.ParameterError as e:
@@ -179,7 +183,12 @@ class LegOdometryNode(Node):
         if est.mode != self._mode:
             self._mode = est.mode
             self.get_logger().info(f'odometry parameter set -> {est.mode!r} (reflex activity / foot heights)')
-        self._publish(est)
+        # decimated output for in-process graphs whose every 1 kHz message costs an executor event per reader;
+        # the tolerance keeps a 10 ms period on every 10th 1 ms sample despite float stamps
+        if est.reinitialised or sample.stamp_s - self._last_odom >= self.p['odom_period_s'] - 1e-6 \
+                or sample.stamp_s < self._last_odom:
+            self._last_odom = sample.stamp_s
+            self._publish(est)
         if est.reinitialised or sample.stamp_s - self._last_diag >= self.p['diagnostics_period_s'] \
                 or sample.stamp_s < self._last_diag:
             self._last_diag = sample.stamp_s

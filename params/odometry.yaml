@@ -8,6 +8,8 @@ leg_odometry:
     publish_tf: true              # only where tf2_msgs can be imported (not on the PyPI wheels)
     diagnostics_period_s: 0.5     # sim time between diagnostics messages
     reject_log_period_s: 2.0      # rate limit of the log line for rejected joint_states
+    odom_period_s: 0.0            # sim time between odom / odom/stage1 / tf messages; 0 = every sample (1 kHz:
+                                  # consumers of the contract get every estimate); the demo uses 0.01
     odometry:
       contact:
         # Two thresholds on the support force f_z (base_link) of each foot, from f = -(J^T)^-1 tau: a higher

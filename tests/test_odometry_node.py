@@ -15,6 +15,32 @@ def _spin_until(ex, cond, max_iter=4000):
     return cond()
 
 
+def _node_with_peer(ctx, peer_name, *overrides):
+    """leg_odometry (point feet of the synthetic walk: no rolling-foot pairing) and a peer node publishing
+    joint_states and collecting odom / odom/stage1; discovery done. -> (node, peer, pub, odom, stage1, ex)."""
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from crawler_msgs_py.ros import QOS_ESTIMATOR
+    from crawler_odometry.node import LegOdometryNode
+    node = LegOdometryNode(context=ctx, parameter_overrides=[
+        Parameter('odometry.stage1.foot_contact_point', value=False), *overrides])
+    peer = Node(peer_name, context=ctx)
+    pub = peer.create_publisher(JointState, 'joint_states', QOS_ESTIMATOR)
+    odom, stage1 = [], []
+    peer.create_subscription(Odometry, 'odom', odom.append, 2000)
+    peer.create_subscription(Odometry, 'odom/stage1', stage1.append, 2000)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(peer)
+    assert _spin_until(ex, lambda: pub.get_subscription_count() > 0 and peer.count_publishers('odom') > 0, 500), \
+        'no discovery between test peer and node'
+    return node, peer, pub, odom, stage1, ex
+
+
 def test_node_publishes_odom_with_covariance_and_diagnostics(ros_context):
     from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import Odometry
@@ -86,30 +112,12 @@ def test_node_publishes_odom_with_covariance_and_diagnostics(ros_context):
 
 
 def test_node_reinitialises_on_a_clock_jump_back(ros_context):
-    from nav_msgs.msg import Odometry
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-    from sensor_msgs.msg import JointState
-
-    from crawler_msgs_py.ros import QOS_ESTIMATOR, make_joint_state
-    from crawler_odometry.node import LegOdometryNode
+    from crawler_msgs_py.ros import make_joint_state
     from crawler_odometry.synthetic import synth_walk
 
-    ctx = ros_context
     log = synth_walk(duration_s=0.5, vx=0.03, stand_s=0.05)
-    # the synthetic walk has point feet: no rolling-foot pairing
-    node = LegOdometryNode(context=ctx, parameter_overrides=[
-        Parameter('odometry.stage1.foot_contact_point', value=False)])
-    peer = Node('odometry_test_peer2', context=ctx)
-    pub = peer.create_publisher(JointState, 'joint_states', QOS_ESTIMATOR)
-    odom = []
-    peer.create_subscription(Odometry, 'odom', odom.append, 2000)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    ex.add_node(peer)
+    node, peer, pub, odom, _, ex = _node_with_peer(ros_context, 'odometry_test_peer2')
     try:
-        assert _spin_until(ex, lambda: pub.get_subscription_count() > 0 and peer.count_publishers('odom') > 0, 500)
         n = len(log['t'])
         for k in range(n):
             pub.publish(make_joint_state(log['t'][k], log['position'][k], log['velocity'][k], log['effort'][k]))
@@ -175,6 +183,40 @@ def test_sim_time_comes_from_the_sample_stamps_without_a_clock_subscription(ros_
         assert clock_subscriptions() == [], 'use_sim_time true again: no /clock subscription either'
         send(20, 9.5)
         assert node.get_clock().now().nanoseconds == pytest.approx(9.5e9, abs=1e3)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
+
+
+def test_odom_period_publishes_every_10th_sample_while_the_estimator_takes_all(ros_context):
+    """odom_period_s 0.01 at 1 kHz: odom and odom/stage1 every 10 ms of sim time, each stamped with its sample;
+    the estimator still updates on every sample; a negative period is refused."""
+    from rclpy.parameter import Parameter
+
+    from crawler_msgs_py.ros import make_joint_state
+    from crawler_odometry.synthetic import synth_walk
+
+    log = synth_walk(duration_s=0.3, vx=0.03, stand_s=0.05)
+    node, peer, pub, odom, stage1, ex = _node_with_peer(ros_context, 'odometry_test_peer_period',
+                                                        Parameter('odom_period_s', value=0.01))
+    try:
+        n = len(log['t'])
+        for k in range(n):
+            pub.publish(make_joint_state(log['t'][k], log['position'][k], log['velocity'][k], log['effort'][k]))
+            if k % 20 == 0:
+                ex.spin_once(timeout_sec=0.0)
+        expected = len(range(0, n, 10))
+        assert _spin_until(ex, lambda: node.n_updates >= n and len(odom) >= expected and len(stage1) >= expected)
+        for _ in range(50):
+            ex.spin_once(timeout_sec=0.001)
+        assert node.n_updates == n, f'the estimator must take every sample: {node.n_updates} of {n}'
+        assert len(odom) == expected and len(stage1) == expected, \
+            f'odom_period_s 0.01: expected {expected} odom messages of {n} samples, got {len(odom)} / {len(stage1)}'
+        stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in odom])
+        assert np.allclose(np.diff(stamps), 0.01, atol=1e-6), f'odom not on a 10 ms grid: {np.diff(stamps)[:5]}'
+        res = node.set_parameters([Parameter('odom_period_s', value=-1.0)])[0]
+        assert not res.successful, 'a negative odom_period_s must be rejected'
     finally:
         ex.shutdown()
         node.destroy_node()
