@@ -70,7 +70,9 @@ def test_demo_end_to_end_short(tmp_path, monkeypatch, capsys):
     text = capsys.readouterr().out
     assert '[demo] t =' in text, 'no progress printed while running'
     counts = read_summary(out / 'bag').counts
-    assert counts['/joint_states'] == 2001 and counts['/odom'] == 2001, counts
+    # 1 kHz topics complete; the estimates at the demo's 100 Hz (DEMO_ESTIMATE_PERIOD_S), from the first sample on
+    assert counts['/joint_states'] == 2001 and counts['/joint_commands'] == 2001, counts
+    assert counts['/odom'] == counts['/odom/stage1'] == counts['/ground_truth/odom'] == 201, counts
     report = (out / 'report.md').read_text()
     for part in ('gait_diagram.png', 'trajectory.png', 'robot.gif', '| flat walk |', '| whole run |'):
         assert part in report, f'report.md lacks {part}'
