@@ -15,10 +15,10 @@ body origin (the stance feet stay put in the world, so the body turns the other 
 
     d(delta)/dt = clip(gain * e, -rate, rate),  e = pitch - clip(pitch, -dead_band, dead_band),  |delta| <= max
 
-Parameters: section ``posture`` of params/walking.yaml (on by default, with the swing's lift-first profile of
-trajectory.py: the step-climbing profile below). Measured on step_up_8cm (full contact model, 40 s): levelling
-alone keeps the pitch below 9.6 deg (16-19 deg without) but the climb stalls at 0.31 m; with the landing hold and
-step mode below and the lift-first swing the step is crossed, 1.38 m in 40 s (docs/fidelity.md sec. 4).
+Parameters: section ``posture`` of params/walking.yaml (on by default: the step-climbing profile below). Measured
+on step_up_8cm (full contact model, 40 s): levelling alone keeps the pitch below 9.6 deg (16-19 deg without) but
+the climb stalls at 0.31 m; with the landing hold and step mode below the step is crossed, 1.27 m in 40 s with the
+thesis' swing (1.38 m with the opt-in lift-first swing of trajectory.py; docs/fidelity.md sec. 4).
 
 Landing hold and step mode (independent of ``enabled``): a foot landing above the stance plane is
 held near its landing point rather than pressed down to the plane, and after a landing on a step the swings lift
