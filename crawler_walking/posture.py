@@ -15,10 +15,10 @@ body origin (the stance feet stay put in the world, so the body turns the other 
 
     d(delta)/dt = clip(gain * e, -rate, rate),  e = pitch - clip(pitch, -dead_band, dead_band),  |delta| <= max
 
-Parameters: section ``posture`` of params/walking.yaml (on by default: the step-climbing profile below). Measured
-on step_up_8cm (full contact model, 40 s): levelling alone keeps the pitch below 9.6 deg (16-19 deg without) but
-the climb stalls at 0.31 m; with the landing hold and step mode below the step is crossed, 1.27 m in 40 s with the
-thesis' swing (1.38 m with the opt-in lift-first swing of trajectory.py; docs/fidelity.md sec. 4).
+Parameters: section ``posture`` of params/walking.yaml (on by default, with the swing's lift-first profile of
+trajectory.py: the step-climbing profile below). Measured on step_up_8cm (full contact model, 40 s): levelling
+alone keeps the pitch below 9.6 deg (16-19 deg without) but the climb stalls at 0.31 m; with the landing hold and
+step mode below and the lift-first swing the step is crossed, 1.38 m in 40 s (docs/fidelity.md sec. 4).
 
 Landing hold and step mode (independent of ``enabled``): a foot landing above the stance plane is
 held near its landing point rather than pressed down to the plane, and after a landing on a step the swings lift
@@ -66,16 +66,15 @@ class PostureParams:
 
 
 # The step-climbing profile (beyond the thesis, the default of params/walking.yaml): landing hold, step mode and body
-# levelling. With it the default emulator crosses the 8 cm step up (1.27 m in 40 s) and completes the Fig. 6.12
-# course; without it the walking layer stalls at 0.31 m on the step. THESIS_PROFILE switches it off (the thesis'
-# walking layer, sec. 4.3-4.4), e.g. ``--set walking.posture.enabled=false ...`` for each of its keys.
-# LIFT_FIRST_SWING (opt-in) makes the stance feet slide less at touch-down and lift-off (docs/fidelity.md sec. 8) and a
-# turn follow its command more closely, but with L1 lost at 40 mm/s it turned the Fig. 5.11 result around (yaw drift
-# 0.193 deg/s with COG shift + stiffness x2 against 0.133 with neither; 0.123 against 0.269 with the thesis' swing),
-# so it is not part of the default.
-STEP_CLIMBING_PROFILE = {'posture': {'enabled': True, 'landing_hold_enabled': True}}
-THESIS_PROFILE = {'posture': {'enabled': False, 'landing_hold_enabled': False}}
-LIFT_FIRST_SWING = {'trajectory': {'lift_fraction': 0.12, 'lower_fraction': 0.12}}
+# levelling with the lift-first swing. With it the default emulator crosses the 8 cm step up (1.38 m in 40 s), the
+# stance feet slide less, and a turn on the spot follows its command more closely (0.91 of 80 deg against 0.87;
+# 0.95 of 105 deg against 0.89 on the Fig. 6.12 course); without it the walking layer stalls at 0.31 m on the step.
+# THESIS_PROFILE switches it off (the thesis' walking layer, sec. 4.3-4.4), e.g. ``--set
+# walking.posture.enabled=false ...`` for each of its keys (docs/fidelity.md).
+STEP_CLIMBING_PROFILE = {'posture': {'enabled': True, 'landing_hold_enabled': True},
+                         'trajectory': {'lift_fraction': 0.12, 'lower_fraction': 0.12}}
+THESIS_PROFILE = {'posture': {'enabled': False, 'landing_hold_enabled': False},
+                  'trajectory': {'lift_fraction': 0.0, 'lower_fraction': 0.0}}
 
 
 # the parameter vector of ``posture_step`` (flags as 0/1)

@@ -43,12 +43,11 @@ walking_layer:
     # Leg reference trajectories (sec. 4.3): swing height from two second-order polynomials.
     trajectory:
       step_height_m: 0.030
-      # Beyond the thesis (opt-in, posture.LIFT_FIRST_SWING: 0.12 / 0.12): the foot lifts before it moves forward
-      # and lowers vertically (same swing duration), so a loaded foot is not dragged at lift-off nor skids in at
-      # touch-down (docs/fidelity.md sec. 8); off by default because with L1 lost at 40 mm/s it made the COG shift
-      # + stiffness x2 increase the yaw drift. 0 / 0 = the thesis' swing.
-      lift_fraction: 0.0            # share of the swing spent lifting before the horizontal stroke starts
-      lower_fraction: 0.0           # share of the swing spent lowering after the horizontal stroke ended
+      # Beyond the thesis: the foot lifts before it moves forward and lowers vertically (same swing duration),
+      # so a loaded foot is not dragged at lift-off nor skids in at touch-down (docs/fidelity.md sec. 2): part of
+      # the step-climbing profile (section posture). 0 / 0 = the thesis' profile.
+      lift_fraction: 0.12           # share of the swing spent lifting before the horizontal stroke starts
+      lower_fraction: 0.12          # share of the swing spent lowering after the horizontal stroke ended
     # Body posture relative to the feet.
     body:
       height_m: 0.085               # hip plane above the feet (robot.yaml nominal_body_height_m)

@@ -280,7 +280,7 @@ def test_the_step_climbing_profile_is_the_walking_default():
         assert params[section][name] == value, f'walking.yaml {key} = {params[section][name]!r}, expected {value!r}'
     wc = WalkingController()
     assert wc.posture.active and wc.posture.p.enabled and wc.posture.p.landing_hold_enabled
-    assert wc.coord_params.lift_fraction == 0.0 and wc.coord_params.lower_fraction == 0.0, 'the thesis\' swing'
+    assert wc.coord_params.lift_fraction == 0.12 and wc.coord_params.lower_fraction == 0.12
     assert set(flatten(THESIS_PROFILE)) == set(flatten(STEP_CLIMBING_PROFILE))
     thesis_posture, thesis_swing = PostureParams(), CoordinationParams()
     for key, value in flatten(THESIS_PROFILE).items():
@@ -292,7 +292,7 @@ def test_the_step_climbing_profile_is_the_walking_default():
 @pytest.mark.slow
 def test_step_up_8cm_crossed_on_the_full_contact_model(tmp_path):
     """Fig. 4.16-4.19 on the default emulator with the default walking layer, which goes beyond the thesis (the
-    step-climbing profile of posture.py: landing hold, step mode, body levelling): crossed
+    step-climbing profile of posture.py: landing hold, step mode, body levelling, the lift-first swing): crossed
     at about 20 s (24 s here; the full 40 s run ends at x 1.38 m). With the thesis' walking layer alone
     (THESIS_PROFILE) it stalls at 0.31 m."""
     s = run_scenario(load_scenario('step_up_8cm'), tmp_path, overrides={'duration_s': 24.0},

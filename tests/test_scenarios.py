@@ -70,8 +70,7 @@ def test_step_up_8cm_reflexes_get_the_front_legs_onto_the_upper_plane(tmp_path, 
         # 14 s at the Appendix A damping: x 0.327 m (0.345 m at a tenth of it); the crossing itself is slower
         assert x > 0.32 and z > 0.120, \
             f'with reflexes the robot must get up the face beyond the 0.31 m stall: x {x:.3f} m, body z {z:.3f} m'
-        # the levelling holds the pitch at 16.4 deg here (16-19 deg without it, under 15 with the lift-first swing)
-        assert s['max_abs_pitch_deg'] < 17.5, \
+        assert s['max_abs_pitch_deg'] < 15.0, \
             f'the body is levelled on the face (16-19 deg without): {s["max_abs_pitch_deg"]:.1f} deg'
         assert s['reflex_activations']['stretch'] > 0
     else:

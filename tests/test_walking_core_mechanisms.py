@@ -200,9 +200,12 @@ def test_unknown_parameter_is_rejected_with_its_name():
 
 
 def test_walking_yaml_holds_the_thesis_defaults():
-    """The dataclass defaults are the thesis' values, and walking.yaml holds them too (the step-climbing profile of
-    posture.py acts in the posture section, not in the coordination)."""
+    """The dataclass defaults are the thesis' values; walking.yaml holds them too, except the swing of the
+    step-climbing profile (posture.py, beyond the thesis, on by default)."""
+    import dataclasses
     from crawler_description.paths import load_ros_params, param_file
+    from crawler_walking.posture import STEP_CLIMBING_PROFILE
     d = load_ros_params(param_file('walking.yaml'), 'walking_layer')
-    assert CoordinationParams.from_dict(d) == CoordinationParams(), \
-        'params/walking.yaml must hold the Table 4.1 / 5.1 values (the dataclass defaults)'
+    expected = dataclasses.replace(CoordinationParams(), **STEP_CLIMBING_PROFILE['trajectory'])
+    assert CoordinationParams.from_dict(d) == expected, \
+        'params/walking.yaml must hold the Table 4.1 / 5.1 values (the dataclass defaults) and the profile\'s swing'
