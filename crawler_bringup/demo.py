@@ -213,9 +213,9 @@ def run_course(args, log=print) -> dict:
         log(f'[demo] course {timeline.name}: {duration:.1f} s of sim time, terrain {terrain}, lockstep')
         state = {'last': time.monotonic(), 'wall0': time.monotonic(), 'cpu0': time.process_time()}
 
-        def progress():
+        def progress(final=False):
             now = time.monotonic()
-            if now - state['last'] >= 2.0:
+            if final or now - state['last'] >= 2.0:       # every 2 s of wall time, and once at the end
                 state['last'] = now
                 t = g.t
                 gt = g.hw.emu.ground_truth()['position']
@@ -228,6 +228,7 @@ def run_course(args, log=print) -> dict:
         g.run_until(duration, progress)
         sim_wall = time.monotonic() - state['wall0']
         sim_cpu = time.process_time() - state['cpu0']
+        progress(final=True)
         g.drain()
         stats = {'sim_s': g.t, 'wall_s': sim_wall, 'cpu_s': sim_cpu, 'late_commands': g.hw.loop_stats.get('late_commands', 0)}
         stats['counts'] = g.close()
