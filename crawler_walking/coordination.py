@@ -32,7 +32,8 @@ _SECTIONS = {
     'leg_loss': ('loss_k1_mm', 'loss_k2_mm', 'mechanism0_bridges', 'apply_cog_shift', 'cog_shift_lateral_m',
                  'cog_shift_longitudinal_m', 'stiffness_factor', 'disable_reflexes', 'rest_lift_m',
                  'rest_transition_s'),
-    'trajectory': ('step_height_m', 'lift_fraction', 'lower_fraction'),
+    'trajectory': ('step_height_m', 'lift_fraction', 'lower_fraction', 'ground_fixed_lift_lower',
+                   'liftoff_release_rate_per_s'),
     'body': ('height_m', 'reach_m', 'adjust_rate_m_s'),
 }
 _FILE_NAME = {'loss_k1_mm': 'k1_mm', 'loss_k2_mm': 'k2_mm'}   # leg_loss.k1_mm in the file
@@ -71,6 +72,9 @@ class CoordinationParams:
     step_height_m: float = 0.030
     lift_fraction: float = 0.0         # share of the swing spent lifting before the foot moves (0: thesis)
     lower_fraction: float = 0.0        # share of the swing spent lowering after it arrived (0: thesis)
+    ground_fixed_lift_lower: bool = False   # lift / lower over the ground point, not with the body (False: thesis)
+    liftoff_release_rate_per_s: float = 0.0   # while the foot lifts, its horizontal target follows the measured
+                                              # foot at this rate (1/s; walking layer only; 0: thesis)
     # body
     height_m: float = 0.085            # body (hip plane) height above the feet; robot.yaml nominal
     reach_m: float = 0.072             # workspace centre: foot reach along -y of B (robot.yaml nominal)
@@ -83,7 +87,8 @@ class CoordinationParams:
                     'height_m': (1e-3, 1.0), 'reach_m': (1e-3, 1.0), 'adjust_rate_m_s': (1e-4, 1.0),
                     'cog_shift_lateral_m': (0.0, 0.2), 'cog_shift_longitudinal_m': (0.0, 0.2),
                     'step_height_m': (0.0, 0.2), 'lift_fraction': (0.0, 0.45),
-                    'lower_fraction': (0.0, 0.45), 'rest_lift_m': (0.0, 0.2), 'k1_mm': (0.0, 100.0),
+                    'lower_fraction': (0.0, 0.45),
+                    'liftoff_release_rate_per_s': (0.0, 500.0), 'rest_lift_m': (0.0, 0.2), 'k1_mm': (0.0, 100.0),
                     'k2_mm': (0.0, 100.0), 'k3_mm': (0.0, 100.0), 'rearward_k2_mm': (0.0, 100.0),
                     'loss_k1_mm': (0.0, 100.0), 'loss_k2_mm': (0.0, 100.0)}
     PARAM_CHOICES = {'waves': ('forward', 'rearward')}

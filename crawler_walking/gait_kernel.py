@@ -44,8 +44,9 @@ BODY_COLUMNS = 9
 CENTRAL_STOP, INTERNAL_STOP = range(2)
 # parameter vector
 (P_R_PEP_NOM, P_R_PEP_MAX, P_R_AEP_NOM, P_V_SWING, P_T_M1, P_MIN_SWING_TIME, P_STEP_HEIGHT, P_ADJUST_RATE,
- P_REST_TRANSITION, P_REST_LIFT, P_LIFT_FRACTION, P_LOWER_FRACTION) = range(12)
-PARAM_COUNT = 12
+ P_REST_TRANSITION, P_REST_LIFT, P_LIFT_FRACTION, P_LOWER_FRACTION, P_GROUND_FIXED_ENDS,
+ P_LIFTOFF_RELEASE_RATE) = range(14)
+PARAM_COUNT = 14
 
 
 def param_vector(p) -> np.ndarray:
@@ -56,6 +57,8 @@ def param_vector(p) -> np.ndarray:
     v[P_STEP_HEIGHT], v[P_ADJUST_RATE] = p.step_height_m, p.adjust_rate_m_s
     v[P_REST_TRANSITION], v[P_REST_LIFT] = p.rest_transition_s, p.rest_lift_m
     v[P_LIFT_FRACTION], v[P_LOWER_FRACTION] = p.lift_fraction, p.lower_fraction
+    v[P_GROUND_FIXED_ENDS] = 1.0 if p.ground_fixed_lift_lower else 0.0
+    v[P_LIFTOFF_RELEASE_RATE] = p.liftoff_release_rate_per_s
     return v
 
 
@@ -82,11 +85,14 @@ def body_pose_step(body, r, dt, prm):
 
 
 @njit
-def swing_step(legs, flags, r, dt, height, prm, contact, require_support, paused, use_contact, use_require):
+def swing_step(legs, flags, r, dt, height, prm, contact, require_support, paused, use_contact, use_require, centres,
+               body, stops):
     """Swings progress at their rate (unless paused, waiting or recovering); at their end they touch down,
     or wait for detected support when it is required (safety value 1, sec. 4.4). Swing feet follow the
     straight return stroke (lifted first, lowered last: ``swing_progress_xy_at``) and the height profile
-    (sec. 4.3); stance feet are at the body height."""
+    (sec. 4.3); stance feet are at the body height. With ``P_GROUND_FIXED_ENDS`` the stroke's start (while the
+    foot lifts) and end (while it lowers) keep the stance motion: the foot moves vertically over the ground
+    there instead of with the body (the previous step's central stop stands them, as it stands stance feet)."""
     any_ended = False
     for i in range(6):
         flags[r, i, SWING_STARTED] = 0
@@ -94,12 +100,14 @@ def swing_step(legs, flags, r, dt, height, prm, contact, require_support, paused
         legs[r, i, T_TOUCHDOWN] += dt
     ended = np.zeros(6, np.bool_)
     was_swing = np.zeros(6, np.bool_)
+    moving = np.zeros(6, np.bool_)
     for i in range(6):
         if flags[r, i, PHASE] != SWING:
             continue
         was_swing[i] = True
         waiting = flags[r, i, WAITING] != 0
         active = not waiting and flags[r, i, RECOVERING] == 0 and not paused[r, i]
+        moving[i] = active
         if active:
             v = legs[r, i, S] + legs[r, i, RATE] * dt
             legs[r, i, S] = v if v < 1.0 else 1.0
@@ -119,10 +127,18 @@ def swing_step(legs, flags, r, dt, height, prm, contact, require_support, paused
                 legs[r, i, T_TOUCHDOWN] = 0.0
                 flags[r, i, TOUCHDOWN] = 1
     z_stance = -height
+    ground_fixed = prm[P_GROUND_FIXED_ENDS] != 0.0 and stops[r, CENTRAL_STOP] == 0
     for i in range(6):
         if was_swing[i] and flags[r, i, RECOVERING] == 0:
             s = legs[r, i, S]
             sh = swing_progress_xy_at(s, prm[P_LIFT_FRACTION], prm[P_LOWER_FRACTION])
+            if ground_fixed and moving[i] and (sh <= 0.0 or (sh >= 1.0 and flags[r, i, PHASE] == SWING)):
+                end = START_X if sh <= 0.0 else TARGET_X
+                sx, sy = stance_velocity_at(centres[i, 0] + legs[r, i, end] - body[r, OFFSET_X],
+                                            centres[i, 1] + legs[r, i, end + 1] - body[r, OFFSET_Y],
+                                            body[r, CMD_VX], body[r, CMD_VY], body[r, CMD_WZ])
+                legs[r, i, end] += sx * dt
+                legs[r, i, end + 1] += sy * dt
             legs[r, i, FX] = legs[r, i, START_X] + sh * (legs[r, i, TARGET_X] - legs[r, i, START_X])
             legs[r, i, FY] = legs[r, i, START_Y] + sh * (legs[r, i, TARGET_Y] - legs[r, i, START_Y])
             if flags[r, i, PHASE] == SWING:
@@ -336,7 +352,8 @@ def gait_step(dt, prm, weights, adjacency, lost_mask, centres, legs, flags, body
     for r in range(legs.shape[0]):
         body_pose_step(body, r, dt, prm)
         height = body[r, HEIGHT]
-        swing_step(legs, flags, r, dt, height, prm, contact, require_support, paused, use_contact, use_require)
+        swing_step(legs, flags, r, dt, height, prm, contact, require_support, paused, use_contact, use_require, centres,
+                   body, stops)
         pep_radius_step(legs, flags, r, centres, body, prm, weights, radius, radius2, outward)
         internal = mechanism0_step(legs, flags, r, adjacency, prm, radius, outward, granted)
         stop = internal or external_stop[r]

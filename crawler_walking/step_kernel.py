@@ -27,7 +27,7 @@ from .contact import contact_step
 from .failure_detection import failure_step
 from .posture import posture_step
 from .reflexes import SEARCH_FAILED, reflex_step
-from .trajectory import stance_velocity_at
+from .trajectory import stance_velocity_at, swing_progress_xy_at
 
 # stages (where a step starts) and the codes of where it stopped
 SENSE, REFLEXES, COORDINATION, COMMAND = range(4)
@@ -186,6 +186,9 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
                     g_feet, support.reshape((1, 6)), g_require.reshape((1, 6)), external_stop, g_paused, True, True)
         central_stop = g_stops[0, K.CENTRAL_STOP] != 0
         record[REC_CENTRAL_STOP] = 1 if central_stop else 0
+        if g_prm[K.P_LIFTOFF_RELEASE_RATE] > 0.0 and record[REC_HAVE_Q_PREVIOUS] != 0:
+            liftoff_release(frame0_to_body, hips, lengths, measured_q, rows[ROW_TARGETS], dt, g_prm, g_legs,
+                            g_flags, g_feet)
         phase = np.empty(6, np.int64)
         for i in range(6):
             phase[i] = g_flags[0, i, K.PHASE]
@@ -215,6 +218,34 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
         command_step(frame0_to_body, hips, lengths, limits, g_feet[0], r_offset, dt, rows, flags, record, gains,
                      command)
     return DONE
+
+
+@njit
+def liftoff_release(frame0_to_body, hips, lengths, measured_q, sent_targets, dt, g_prm, g_legs, g_flags, g_feet):
+    """While a foot lifts (the lift part of the swing, before its horizontal stroke), the start of its return
+    stroke follows where the foot is, at the rate ``P_LIFTOFF_RELEASE_RATE`` (beyond the thesis): a loaded
+    compliant stance leg stands a few mm off its target horizontally, and that pre-stress springs free as the
+    foot unloads, sliding it (docs/fidelity.md sec. 2). The horizontal error (forward kinematics of the measured
+    angles minus the target sent last) is drained gradually, not in one jump (a jump kicks the foot through the
+    command's feed-forward velocity); once the foot is off the ground the error is the small tracking lag."""
+    share = g_prm[K.P_LIFTOFF_RELEASE_RATE] * dt
+    share = share if share < 1.0 else 1.0
+    for i in range(6):
+        if (g_flags[0, i, K.PHASE] != SWING or g_flags[0, i, K.RECOVERING] != 0
+                or g_flags[0, i, K.SWING_STARTED] != 0
+                or swing_progress_xy_at(g_legs[0, i, K.S], g_prm[K.P_LIFT_FRACTION], g_prm[K.P_LOWER_FRACTION]) > 0.0):
+            continue
+        f = foot_and_planar_at(frame0_to_body, hips, lengths, i, measured_q[i, 0], measured_q[i, 1],
+                               measured_q[i, 2])
+        ex, ey = share * (f[0] - sent_targets[i, 0]), share * (f[1] - sent_targets[i, 1])
+        if not (math.isfinite(ex) and math.isfinite(ey)):
+            continue
+        g_legs[0, i, K.START_X] += ex
+        g_legs[0, i, K.START_Y] += ey
+        g_legs[0, i, K.FX] += ex
+        g_legs[0, i, K.FY] += ey
+        g_feet[0, i, 0] += ex
+        g_feet[0, i, 1] += ey
 
 
 @njit

@@ -48,6 +48,14 @@ walking_layer:
       # the step-climbing profile (section posture). 0 / 0 = the thesis' profile.
       lift_fraction: 0.12           # share of the swing spent lifting before the horizontal stroke starts
       lower_fraction: 0.12          # share of the swing spent lowering after the horizontal stroke ended
+      # Beyond the thesis: while the foot lifts and while it lowers, its horizontal target keeps the stance motion
+      # (stays over its ground point) instead of moving with the body, so a foot still on the ground at lift-off,
+      # or already on it before the swing ends, is not dragged at the walking speed (docs/fidelity.md sec. 2).
+      ground_fixed_lift_lower: false
+      # Beyond the thesis: while the foot lifts, the start of its return stroke follows the measured foot (forward
+      # kinematics of the measured joint angles) at this rate (1/s), so the loaded leg's horizontal pre-stress is
+      # drained instead of springing free as it unloads (docs/fidelity.md sec. 2). 0 = off.
+      liftoff_release_rate_per_s: 0.0
     # Body posture relative to the feet.
     body:
       height_m: 0.085               # hip plane above the feet (robot.yaml nominal_body_height_m)
