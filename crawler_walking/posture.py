@@ -66,15 +66,16 @@ class PostureParams:
 
 
 # The step-climbing profile (beyond the thesis, the default of params/walking.yaml): landing hold, step mode and body
-# levelling with the lift-first swing. With it the default emulator crosses the 8 cm step up (1.38 m in 40 s), the
+# levelling with the lift-first swing (lifted and lowered over the foot's ground point). With it the default emulator crosses the 8 cm step up (1.38 m in 40 s), the
 # stance feet slide less, and a turn on the spot follows its command more closely (0.91 of 80 deg against 0.87;
 # 0.95 of 105 deg against 0.89 on the Fig. 6.12 course); without it the walking layer stalls at 0.31 m on the step.
 # THESIS_PROFILE switches it off (the thesis' walking layer, sec. 4.3-4.4), e.g. ``--set
 # walking.posture.enabled=false ...`` for each of its keys (docs/fidelity.md).
 STEP_CLIMBING_PROFILE = {'posture': {'enabled': True, 'landing_hold_enabled': True},
-                         'trajectory': {'lift_fraction': 0.12, 'lower_fraction': 0.12}}
+                         'trajectory': {'lift_fraction': 0.12, 'lower_fraction': 0.12,
+                                        'ground_fixed_lift_lower': True}}
 THESIS_PROFILE = {'posture': {'enabled': False, 'landing_hold_enabled': False},
-                  'trajectory': {'lift_fraction': 0.0, 'lower_fraction': 0.0}}
+                  'trajectory': {'lift_fraction': 0.0, 'lower_fraction': 0.0, 'ground_fixed_lift_lower': False}}
 
 
 # the parameter vector of ``posture_step`` (flags as 0/1)

@@ -50,11 +50,14 @@ walking_layer:
       lower_fraction: 0.12          # share of the swing spent lowering after the horizontal stroke ended
       # Beyond the thesis: while the foot lifts and while it lowers, its horizontal target keeps the stance motion
       # (stays over its ground point) instead of moving with the body, so a foot still on the ground at lift-off,
-      # or already on it before the swing ends, is not dragged at the walking speed (docs/fidelity.md sec. 2).
-      ground_fixed_lift_lower: false
-      # Beyond the thesis: while the foot lifts, the start of its return stroke follows the measured foot (forward
-      # kinematics of the measured joint angles) at this rate (1/s), so the loaded leg's horizontal pre-stress is
-      # drained instead of springing free as it unloads (docs/fidelity.md sec. 2). 0 = off.
+      # or already on it before the swing ends, is not dragged at the walking speed (docs/fidelity.md sec. 2). Part
+      # of the step-climbing profile; false = the lift-first swing moves with the body.
+      ground_fixed_lift_lower: true
+      # Beyond the thesis, off: while the foot lifts, the start of its return stroke follows the measured foot
+      # (forward kinematics of the measured joint angles) at this rate (1/s), so the loaded leg's horizontal
+      # pre-stress is drained instead of springing free as it unloads. At 50 it halves the lift-off slip, but the
+      # horizontal load then goes to the other stance feet: on the 15 deg slope and gravel they slide more and the
+      # robot walks 2-6 % less far (docs/fidelity.md sec. 2). 0 = off.
       liftoff_release_rate_per_s: 0.0
     # Body posture relative to the feet.
     body:
