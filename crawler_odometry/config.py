@@ -64,6 +64,18 @@ SPECS = (
     Param(PREFIX + 'stage1.bridge_insufficient_needs_lost_leg', False, 'bridge an increment lost for want of three '
           'stance feet only while the walking layer reports a leg lost (gait_state): with six legs such a moment is '
           'a loading transient in which the body may sway back, with a leg lost the gait walks around the gap'),
+    Param(PREFIX + 'stage1.two_foot_increment_lost_leg', False, 'while the walking layer reports a leg lost '
+          '(gait_state), a step with exactly two stance feet takes their increment (the smallest rotation turning the '
+          'line through them, the translation of their centroid) instead of the bridging velocity: the gait carries '
+          'the body on two feet around the gap, and the body\'s yaw and sway over them are measured'),
+    Param(PREFIX + 'stage1.two_foot_vertical_from_bridge', False, 'the two-foot increment '
+          '(two_foot_increment_lost_leg) takes its vertical part (along world up) from the bridging velocity: the '
+          'body\'s tipping about the line through the two feet is not seen and moves the body mostly up or down'),
+    Param(PREFIX + 'stage1.discarded_from_agreeing_feet_lost_leg', False, 'while the walking layer reports a leg '
+          'lost (gait_state), an increment discarded at the 2nd threshold keeps the fit\'s rotation as configured '
+          'and takes its translation from the stance feet that agree: each foot\'s own translation against that '
+          'rotation, the one farthest from their median left out (five legs leave three-foot fits in which one '
+          'foot slides)'),
     Param(PREFIX + 'stage1.bridge_discarded', False, 'an increment discarded at the 2nd threshold is bridged the '
           'same way'),
     Param(PREFIX + 'stage1.bridge_discarded_with_lost_leg', False, 'while the walking layer reports a leg lost '

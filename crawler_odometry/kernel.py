@@ -27,7 +27,8 @@ from crawler_description.fast import foot_and_planar_at, foot_force_planar
 from crawler_description.jit import njit
 
 from .contact import contact_hysteresis
-from .stage1 import _ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT, S1_HAVE_PREVIOUS, stage1_step
+from .stage1 import (_ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT, S1_HAVE_PREVIOUS, S1_PREVIOUS_BUFFER,
+                     agreeing_feet_translation_into, stage1_step, two_foot_fit_into)
 from .stage2 import SUPPORT_FORCE_N, support_tilt
 from .stage3 import ESTIMATE_SIZE, fuse_increment
 
@@ -150,8 +151,9 @@ INPUT_COUNT = 3
 # settings (float, 0/1 for switches) of the parameter set in use
 (SET_EXCLUDE_LOST, SET_EXCLUDE_REFLEX, SET_EXCLUDE_SWING, SET_LEG_GRAVITY, SET_FALLBACK_FORCE_N,
  SET_FULL_WEIGHT_FORCE_N, SET_BRIDGE_INSUFFICIENT, SET_BRIDGE_DISCARDED, SET_BRIDGE_LOST_LEG, SET_BRIDGE_MAX_S,
- SET_BRIDGE_TIME_CONSTANT_S, SET_BRIDGE_NEEDS_LOST_LEG) = range(12)
-SETTING_COUNT = 12
+ SET_BRIDGE_TIME_CONSTANT_S, SET_BRIDGE_NEEDS_LOST_LEG, SET_TWO_FOOT_LOST_LEG, SET_AGREEING_FEET_LOST_LEG,
+ SET_TWO_FOOT_VERTICAL_FROM_BRIDGE) = range(15)
+SETTING_COUNT = 15
 # leg flags (rows of (FLAG_ROWS, 6) bool): the walking layer's gait_state, and the fit's stance feet
 FLAG_LOST, FLAG_SWING, FLAG_REFLEX, FLAG_FIT = range(4)
 FLAG_ROWS = 4
@@ -206,6 +208,14 @@ def fit_stance_feet(contact, fz, fz_previous, have_previous_fz, flags, gait_seen
 
 
 @njit
+def _any(flags):
+    for i in range(flags.shape[0]):
+        if flags[i]:
+            return True
+    return False
+
+
+@njit
 def bridge_increment(code, t, dt, t_f, lost, settings, vectors, scalars, record):
     """``LegOdometry._bridge``: an increment lost for want of stance feet (or discarded) is replaced by the body's
     recent mean velocity (a low-pass of the applied increments) times dt, for at most ``bridge_max_s`` after the
@@ -221,9 +231,7 @@ def bridge_increment(code, t, dt, t_f, lost, settings, vectors, scalars, record)
                 v[k] = v[k] + a * (-t_f[k] / dt - v[k])
         scalars[SCALAR_LAST_APPLIED_S] = t
         return
-    any_lost = False
-    for i in range(6):
-        any_lost = any_lost or lost[i]
+    any_lost = _any(lost)
     bridged = ((code == _INSUFFICIENT and settings[SET_BRIDGE_INSUFFICIENT] != 0.0
                 and (any_lost or settings[SET_BRIDGE_NEEDS_LOST_LEG] == 0.0))
                or (code == _DISCARDED and (settings[SET_BRIDGE_DISCARDED] != 0.0
@@ -295,8 +303,28 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, values
         code, rms, n, dropped = stage1_step(feet, shift, fit, values[VALUE_LOAD], record[REC_LOAD_WEIGHTS] != 0,
                                             s1_prev_contact, s1_feet, s1_record, s1_limits, R_f, t_f, s1_fit_feet,
                                             s1_weights)
-        if (settings[SET_BRIDGE_INSUFFICIENT] != 0.0 or settings[SET_BRIDGE_DISCARDED] != 0.0
-                or settings[SET_BRIDGE_LOST_LEG] != 0.0):
+        # While a leg is lost the gait carries the body on two or three feet around the gap, and the increments
+        # the fit cannot take are measured from the feet that remain, not bridged: two stance feet give their
+        # increment (yaw and sway included), a discarded fit the translation of its feet that agree. The status
+        # stays neglected.
+        measured = False
+        if code == _INSUFFICIENT or code == _DISCARDED:
+            previous_feet = s1_feet[1 - s1_record[S1_PREVIOUS_BUFFER]]
+            if code == _INSUFFICIENT and n == 2 and settings[SET_TWO_FOOT_LOST_LEG] != 0.0 and _any(lost):
+                measured = two_foot_fit_into(previous_feet, s1_fit_feet, s1_weights, s1_limits[1], R_f, t_f)
+                if measured and settings[SET_TWO_FOOT_VERTICAL_FROM_BRIDGE] != 0.0 and dt > 0.0:
+                    # the body's tipping about the two feet's line is not seen, and it moves the body mostly up
+                    # or down: the vertical part (along world up, state[6:9] in base_link) is the bridge's
+                    up, v = state[6:9], vectors[VECTOR_BRIDGE]
+                    dz = 0.0
+                    for a in range(3):
+                        dz += up[a] * (-v[a] * dt - t_f[a])
+                    for a in range(3):
+                        t_f[a] += dz * up[a]
+            elif code == _DISCARDED and settings[SET_AGREEING_FEET_LOST_LEG] != 0.0 and _any(lost):
+                measured = agreeing_feet_translation_into(previous_feet, s1_fit_feet, s1_weights, R_f, t_f)
+        if not measured and (settings[SET_BRIDGE_INSUFFICIENT] != 0.0 or settings[SET_BRIDGE_DISCARDED] != 0.0
+                             or settings[SET_BRIDGE_LOST_LEG] != 0.0):
             bridge_increment(code, t, dt, t_f, lost, settings, vectors, scalars, record)
         record[REC_STAGE1_CODE], record[REC_STAGE1_N], record[REC_STAGE1_DROPPED] = code, n, dropped
         scalars[SCALAR_RMS] = rms

@@ -204,6 +204,98 @@ def distance_change_into(p_prev, p_curr, w, out):
         out[i] = acc
 
 
+@njit
+def two_foot_fit_into(p_prev, p_curr, w, min_spread_m, R, t):
+    """The increment of a step with exactly two weighted feet (w (m,)), in the fit's convention p_curr ~ R p_prev +
+    t, into R (3, 3) and t (3,) -> whether the two feet allow it (both, finite, at least ``min_spread_m`` apart).
+    Two fixed feet fix the body's motion except its rotation about the line through them: R is the smallest
+    rotation turning that line at t-1 into the line at t (it carries the yaw and the tilt across the line), t maps
+    the feet's weighted centroid. The body's tipping about the line itself is not seen (that part stays an error)."""
+    a = -1
+    b = -1
+    for i in range(w.shape[0]):
+        if w[i] > 0.0:
+            if a < 0:
+                a = i
+            elif b < 0:
+                b = i
+            else:
+                return False
+    if b < 0:
+        return False
+    ux, uy, uz = p_prev[b, 0] - p_prev[a, 0], p_prev[b, 1] - p_prev[a, 1], p_prev[b, 2] - p_prev[a, 2]
+    vx, vy, vz = p_curr[b, 0] - p_curr[a, 0], p_curr[b, 1] - p_curr[a, 1], p_curr[b, 2] - p_curr[a, 2]
+    nu = math.sqrt(ux * ux + uy * uy + uz * uz)
+    nv = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if not (nu >= min_spread_m and nv >= min_spread_m):       # also False for NaN (a singular leg)
+        return False
+    ux, uy, uz, vx, vy, vz = ux / nu, uy / nu, uz / nu, vx / nv, vy / nv, vz / nv
+    c = ux * vx + uy * vy + uz * vz
+    if c <= 0.0:
+        return False                                           # the line turned by 90 deg or more in 1 ms
+    # Rodrigues with k = u x v: R = I + [k]x + [k]x^2 / (1 + c) (no cancellation for the tiny angles of 1 ms)
+    kx, ky, kz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    f = 1.0 / (1.0 + c)
+    R[0, 0] = 1.0 - f * (ky * ky + kz * kz)
+    R[0, 1] = -kz + f * kx * ky
+    R[0, 2] = ky + f * kx * kz
+    R[1, 0] = kz + f * kx * ky
+    R[1, 1] = 1.0 - f * (kx * kx + kz * kz)
+    R[1, 2] = -kx + f * ky * kz
+    R[2, 0] = -ky + f * kx * kz
+    R[2, 1] = kx + f * ky * kz
+    R[2, 2] = 1.0 - f * (kx * kx + ky * ky)
+    wa, wb = w[a], w[b]
+    W = wa + wb
+    cx = (wa * p_prev[a, 0] + wb * p_prev[b, 0]) / W
+    cy = (wa * p_prev[a, 1] + wb * p_prev[b, 1]) / W
+    cz = (wa * p_prev[a, 2] + wb * p_prev[b, 2]) / W
+    for k in range(3):
+        t[k] = (wa * p_curr[a, k] + wb * p_curr[b, k]) / W - (R[k, 0] * cx + R[k, 1] * cy + R[k, 2] * cz)
+    return True
+
+
+@njit
+def agreeing_feet_translation_into(p_prev, p_curr, w, R, t):
+    """The translation of a discarded fit from the stance feet that agree, into t (3,) -> whether there were at
+    least three weighted feet (w (m,)). With the fit's rotation R (3, 3) kept, each foot has its own translation
+    t_i = p_curr_i - R p_prev_i (its velocity in the body frame against the fit); the foot farthest from their
+    componentwise median is left out (the one sliding: with three feet a residual cannot tell which) and t is the
+    weighted mean of the others' translations."""
+    m = w.shape[0]
+    idx = np.empty(m, np.int64)
+    ti = np.empty((m, 3))
+    k = 0
+    for i in range(m):
+        if w[i] > 0.0:
+            idx[k] = i
+            for a in range(3):
+                ti[k, a] = p_curr[i, a] - (R[a, 0] * p_prev[i, 0] + R[a, 1] * p_prev[i, 1] + R[a, 2] * p_prev[i, 2])
+            k += 1
+    if k < 3:
+        return False
+    med = np.empty(3)
+    for a in range(3):
+        med[a] = np.median(ti[:k, a])
+    odd, far = -1, -1.0
+    for j in range(k):
+        dx, dy, dz = ti[j, 0] - med[0], ti[j, 1] - med[1], ti[j, 2] - med[2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 > far:
+            odd, far = j, d2
+    W = 0.0
+    t[0] = t[1] = t[2] = 0.0
+    for j in range(k):
+        if j != odd:
+            wj = w[idx[j]]
+            W += wj
+            for a in range(3):
+                t[a] += wj * ti[j, a]
+    for a in range(3):
+        t[a] /= W
+    return True
+
+
 def distance_change(p_prev: np.ndarray, p_curr: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Per leg: sum over the other weighted legs of |d_ij(t) - d_ij(t-1)|; legs with w = 0 get -inf."""
     w = np.ascontiguousarray(w, float)

@@ -183,15 +183,23 @@ def test_error_parts_split_a_short_estimate_and_a_heading_error():
     assert e['parts']['lost_m'][0] == pytest.approx(0.03, rel=0.01), e['parts']
 
 
-def _moved_over_a_gap(params, field, value, gap=(3.0, 3.3)):
-    """x travelled by the estimate over ``gap`` while four legs carry gait_state ``field`` = ``value`` (out of the
-    fit) on a synthetic walk at 30 mm/s."""
+def _nominal_feet():
+    from crawler_description.model import default_model
+    return np.ascontiguousarray(default_model().nominal_foot_positions(), float)
+
+
+MODEL_FEET = _nominal_feet()
+
+
+def _over_a_gap(params, field, value, gap=(3.0, 3.3), **walk):
+    """(x travelled, yaw turned) by the estimate over ``gap`` while four legs (L1, L2, R1, R2) carry gait_state
+    ``field`` = ``value`` (out of the fit) on a synthetic walk (``synth_walk`` arguments ``walk``, default 30 mm/s)."""
     from crawler_msgs_py.layout import GaitState, JointSample
     from crawler_odometry.estimator import LegOdometry
     from crawler_odometry.synthetic import synth_walk
-    log = synth_walk(duration_s=4.0, vx=0.03, stand_s=0.2)
+    log = synth_walk(duration_s=4.0, stand_s=0.2, **({'vx': 0.03} | walk))
     odo = LegOdometry(params=params)
-    x = {}
+    x, yaw = {}, {}
     for k in range(len(log['t'])):
         tk = float(log['t'][k])
         g = GaitState()
@@ -201,15 +209,20 @@ def _moved_over_a_gap(params, field, value, gap=(3.0, 3.3)):
         odo.set_gait_state(g)
         e = odo.update(JointSample(tk, log['position'][k].reshape(6, 3), log['velocity'][k].reshape(6, 3),
                                    log['effort'][k].reshape(6, 3)))
-        x[round(tk, 3)] = e.position[0]
-    return x[gap[1]] - x[gap[0]]
+        x[round(tk, 3)], yaw[round(tk, 3)] = e.position[0], e.rpy[2]
+    return x[gap[1]] - x[gap[0]], yaw[gap[1]] - yaw[gap[0]]
+
+
+def _moved_over_a_gap(params, field, value, gap=(3.0, 3.3)):
+    return _over_a_gap(params, field, value, gap)[0]
 
 
 def test_increments_lost_for_want_of_three_stance_feet_are_bridged():
     """Four legs reported lost for 0.3 s while walking at 30 mm/s: the two that remain cannot make a fit. The
     increments are bridged by the recent mean velocity instead of being lost (leg-loss courses); off, the estimate
-    stands still over the gap."""
-    moved = {bridge: _moved_over_a_gap({'stage1': {'bridge_insufficient': bridge}}, 'phase', 2.0)
+    stands still over the gap (the two-foot increment, which measures the moments with two stance feet, off)."""
+    moved = {bridge: _moved_over_a_gap({'stage1': {'bridge_insufficient': bridge, 'two_foot_increment_lost_leg': False}},
+                                       'phase', 2.0)
              for bridge in (True, False)}
     assert moved[True] == pytest.approx(0.03 * 0.3, rel=0.25), f'bridged: {1000 * moved[True]:.1f} mm over the gap'
     assert abs(moved[False]) < 1e-4, f'not bridged: the estimate should stand still ({1000 * moved[False]:.2f} mm)'
@@ -225,6 +238,35 @@ def test_without_a_lost_leg_the_gap_is_bridged_only_if_configured():
             assert moved == pytest.approx(0.03 * 0.3, rel=0.25), f'not bridged: {1000 * moved:.1f} mm over the gap'
         else:
             assert abs(moved) < 1e-4, f'bridged without a lost leg: {1000 * moved:.2f} mm over the gap'
+
+
+def test_two_stance_feet_around_a_lost_leg_give_the_turn_the_bridge_misses():
+    """Turning at 0.2 rad/s, four legs lost for 0.16 s while the two others (L3, R3) stand: the bridging velocity
+    has no turn in it, the two feet's increment (``two_foot_increment_lost_leg``) has it, and their translation."""
+    gap, wz, vx = (3.22, 3.38), 0.2, 0.02
+    runs = {on: _over_a_gap({'stage1': {'two_foot_increment_lost_leg': on}}, 'phase', 2.0, gap, vx=vx, wz=wz)
+            for on in (True, False)}
+    turned = wz * (gap[1] - gap[0])
+    (x_on, yaw_on), (_, yaw_off) = runs[True], runs[False]
+    assert yaw_on == pytest.approx(turned, rel=0.1), \
+        f'two feet: {math.degrees(yaw_on):.2f} deg over the gap, truth {math.degrees(turned):.2f}'
+    assert abs(yaw_off) < 0.1 * turned, f'bridged: {math.degrees(yaw_off):.2f} deg (no turn expected)'
+    assert x_on == pytest.approx(vx * (gap[1] - gap[0]), rel=0.15), f'two feet: {1000 * x_on:.2f} mm along'
+
+
+def test_a_discarded_three_foot_fit_takes_the_translation_of_its_two_feet_that_agree():
+    """Three stance feet, the body moves 0.1 mm and one foot slides 0.5 mm more: the translation of the feet that
+    agree is the body's, where the plain mean of the three is off by a third of the slide."""
+    from crawler_odometry.stage1 import agreeing_feet_translation_into
+    prev = MODEL_FEET.copy()
+    curr = prev + (1e-4, 0.0, 0.0)
+    curr[3] += (5e-4, 2e-4, 0.0)                        # R1 slides
+    w = np.array([1.0, 0.0, 1.0, 1.0, 0.0, 0.0])        # L1, L3, R1 in the fit
+    t = np.zeros(3)
+    assert agreeing_feet_translation_into(prev, curr, w, np.eye(3), t)
+    assert np.allclose(t, (1e-4, 0.0, 0.0), atol=1e-12), f'translation {t} m, expected the agreeing feet\'s'
+    assert not agreeing_feet_translation_into(prev, curr, np.array([1.0, 0, 0, 1.0, 0, 0]), np.eye(3), t), \
+        'two feet are no three-foot fit'
 
 
 def test_the_demo_course_is_a_valid_scenario_with_its_segments():
