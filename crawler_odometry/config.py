@@ -68,9 +68,10 @@ SPECS = (
           '(gait_state), a step with exactly two stance feet takes their increment (the smallest rotation turning the '
           'line through them, the translation of their centroid) instead of the bridging velocity: the gait carries '
           'the body on two feet around the gap, and the body\'s yaw and sway over them are measured'),
-    Param(PREFIX + 'stage1.two_foot_vertical_from_bridge', False, 'the two-foot increment '
-          '(two_foot_increment_lost_leg) takes its vertical part (along world up) from the bridging velocity: the '
-          'body\'s tipping about the line through the two feet is not seen and moves the body mostly up or down'),
+    Param(PREFIX + 'stage1.lost_leg_vertical_from_bridge', False, 'the increments measured while a leg is lost '
+          '(two_foot_increment_lost_leg, discarded_from_agreeing_feet_lost_leg) take their vertical part (along world '
+          'up) from the bridging velocity: the body tips over the remaining feet unseen, which moves it mostly up or '
+          'down'),
     Param(PREFIX + 'stage1.discarded_from_agreeing_feet_lost_leg', False, 'while the walking layer reports a leg '
           'lost (gait_state), an increment discarded at the 2nd threshold keeps the fit\'s rotation as configured '
           'and takes its translation from the stance feet that agree: each foot\'s own translation against that '

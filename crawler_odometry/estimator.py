@@ -200,7 +200,7 @@ class LegOdometry:
         self.bridge_needs_lost_leg = bool(s1c['bridge_insufficient_needs_lost_leg'])
         self.two_foot_lost_leg = bool(s1c.get('two_foot_increment_lost_leg', False))
         self.agreeing_feet_lost_leg = bool(s1c.get('discarded_from_agreeing_feet_lost_leg', False))
-        self.two_foot_vertical_from_bridge = bool(s1c.get('two_foot_vertical_from_bridge', False))
+        self.lost_leg_vertical_from_bridge = bool(s1c.get('lost_leg_vertical_from_bridge', False))
         self.bridge_max_s = float(s1c['bridge_max_s'])
         self.bridge_tau_s = float(s1c['bridge_time_constant_s'])
         self.init_from_torques = bool(s2['init_tilt_from_torques'])
@@ -220,7 +220,7 @@ class LegOdometry:
         settings[K.SET_BRIDGE_NEEDS_LOST_LEG] = self.bridge_needs_lost_leg
         settings[K.SET_TWO_FOOT_LOST_LEG] = self.two_foot_lost_leg
         settings[K.SET_AGREEING_FEET_LOST_LEG] = self.agreeing_feet_lost_leg
-        settings[K.SET_TWO_FOOT_VERTICAL_FROM_BRIDGE] = self.two_foot_vertical_from_bridge
+        settings[K.SET_LOST_LEG_VERTICAL_FROM_BRIDGE] = self.lost_leg_vertical_from_bridge
 
     def set_config(self, cfg: dict):
         """Replace the configuration at run time (e.g. from node parameters), without touching the pose."""

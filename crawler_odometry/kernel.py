@@ -152,7 +152,7 @@ INPUT_COUNT = 3
 (SET_EXCLUDE_LOST, SET_EXCLUDE_REFLEX, SET_EXCLUDE_SWING, SET_LEG_GRAVITY, SET_FALLBACK_FORCE_N,
  SET_FULL_WEIGHT_FORCE_N, SET_BRIDGE_INSUFFICIENT, SET_BRIDGE_DISCARDED, SET_BRIDGE_LOST_LEG, SET_BRIDGE_MAX_S,
  SET_BRIDGE_TIME_CONSTANT_S, SET_BRIDGE_NEEDS_LOST_LEG, SET_TWO_FOOT_LOST_LEG, SET_AGREEING_FEET_LOST_LEG,
- SET_TWO_FOOT_VERTICAL_FROM_BRIDGE) = range(15)
+ SET_LOST_LEG_VERTICAL_FROM_BRIDGE) = range(15)
 SETTING_COUNT = 15
 # leg flags (rows of (FLAG_ROWS, 6) bool): the walking layer's gait_state, and the fit's stance feet
 FLAG_LOST, FLAG_SWING, FLAG_REFLEX, FLAG_FIT = range(4)
@@ -312,17 +312,18 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, values
             previous_feet = s1_feet[1 - s1_record[S1_PREVIOUS_BUFFER]]
             if code == _INSUFFICIENT and n == 2 and settings[SET_TWO_FOOT_LOST_LEG] != 0.0 and _any(lost):
                 measured = two_foot_fit_into(previous_feet, s1_fit_feet, s1_weights, s1_limits[1], R_f, t_f)
-                if measured and settings[SET_TWO_FOOT_VERTICAL_FROM_BRIDGE] != 0.0 and dt > 0.0:
-                    # the body's tipping about the two feet's line is not seen, and it moves the body mostly up
-                    # or down: the vertical part (along world up, state[6:9] in base_link) is the bridge's
-                    up, v = state[6:9], vectors[VECTOR_BRIDGE]
-                    dz = 0.0
-                    for a in range(3):
-                        dz += up[a] * (-v[a] * dt - t_f[a])
-                    for a in range(3):
-                        t_f[a] += dz * up[a]
             elif code == _DISCARDED and settings[SET_AGREEING_FEET_LOST_LEG] != 0.0 and _any(lost):
                 measured = agreeing_feet_translation_into(previous_feet, s1_fit_feet, s1_weights, R_f, t_f)
+            if measured and settings[SET_LOST_LEG_VERTICAL_FROM_BRIDGE] != 0.0 and dt > 0.0:
+                # the body tips over the remaining feet unseen (about the line through two of them; a limp leg
+                # rocks it by ~6 deg), which moves it mostly up or down: the vertical part of a measured increment
+                # (along world up, state[6:9] in base_link) is the bridge's
+                up, v = state[6:9], vectors[VECTOR_BRIDGE]
+                dz = 0.0
+                for a in range(3):
+                    dz += up[a] * (-v[a] * dt - t_f[a])
+                for a in range(3):
+                    t_f[a] += dz * up[a]
         if not measured and (settings[SET_BRIDGE_INSUFFICIENT] != 0.0 or settings[SET_BRIDGE_DISCARDED] != 0.0
                              or settings[SET_BRIDGE_LOST_LEG] != 0.0):
             bridge_increment(code, t, dt, t_f, lost, settings, vectors, scalars, record)

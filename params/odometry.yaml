@@ -56,16 +56,17 @@ leg_odometry:
                                           # limp_leg_0 8.2 -> 18.1 %)
         # While gait_state reports a leg lost, the increments the fit cannot take are measured from the feet that
         # remain instead of bridged. Tuning half (leg_loss_0 / limp_leg_0, fused endpoint % of path, 3-D): none
-        # 3.62 / 14.09; two-foot 0.78 / 12.25; + agreeing feet 0.78 / 9.79; + vertical from the bridge 0.90 /
-        # 8.73; agreeing feet alone 3.62 / 11.14. Courses without a lost leg are not touched.
+        # 3.62 / 14.09; two-foot 0.78 / 12.25; + agreeing feet 0.78 / 9.79; + vertical from the bridge for the
+        # two-foot ones 0.90 / 8.73, for both 0.90 / 6.48; agreeing feet alone 3.62 / 11.14. Courses without a
+        # lost leg are not touched.
         two_foot_increment_lost_leg: true  # exactly two stance feet: their increment (the smallest rotation
                                           # turning the line through them, their centroid's translation): the
                                           # body's yaw and sway over the two feet, which the bridge misses
-        two_foot_vertical_from_bridge: true  # ... its vertical part from the bridging velocity (the body tips
-                                          # unseen about the line through the two feet, mostly up or down)
         discarded_from_agreeing_feet_lost_leg: true  # a discarded fit keeps its rotation (as above) and takes
                                           # the mean translation of its feet without the one farthest from the
                                           # median (each foot's own translation against that rotation)
+        lost_leg_vertical_from_bridge: true  # ... both with the vertical part of the bridging velocity (the body
+                                          # tips over the remaining feet unseen, mostly up or down)
         bridge_discarded: false           # residual above the 2nd threshold: not bridged (feet sliding on a
                                           # slope carry the body back: bridging doubled slope_up_0's error)
         bridge_discarded_with_lost_leg: false  # with a leg lost (gait_state) bridge them too? limp_leg_0
