@@ -82,6 +82,7 @@ class ProcessSpec:
 HW_SIM_READY = ('hw_sim', 'hw_sim ready')   # the emulator's log line once its publishers (/clock) exist
 # crawler_bringup.bag_record.READY_TEXT (not imported: bag_record imports rclpy), checked by a test
 BAG_RECORD_READY = ('bag_record', '[bag_record] ready')
+BAG_RECORD_NODE = 'bag_record'    # the recorder's node name (crawler_bringup.bag_record.BagRecorder)
 RECORD_CLOCK_WAIT_S = 120    # wall seconds the recorder holds messages for hw_sim's /clock (slow start under load)
 
 
@@ -382,6 +383,9 @@ def graph_specs(mode=None, scenario=None, terrain=None, only: Sequence[str] = NO
     if record:
         for s in specs:
             s.start_after = BAG_RECORD_READY
+            if s.name == 'hw_sim':
+                # "ready" is the recorder's own side: hw_sim also waits until it sees the recorder's reader
+                s.argv += ['-p', f'start_after_subscribers:={BAG_RECORD_NODE}']
         specs.insert(0, ProcessSpec('bag_record', [python, '-m', 'crawler_bringup.bag_record', '-o', record,
                                                    '--clock-wait', str(RECORD_CLOCK_WAIT_S), *tail], env))
     if not commands and scenario and scenario_has_commands(scenario):

@@ -45,6 +45,7 @@ _LOOP_FIFO_PRIORITY = 10       # above node_utils.NODE_FIFO_PRIORITY (walking la
 STARTUP_DISCOVERY_S = 1.0      # wall time a starting hw_sim looks for a running emulator on the domain
 FLUSH_TIMEOUT_S = 0.5           # wall time the reliable streams get at exit to be acknowledged
 OTHER_EMULATOR_GRACE_S = 5.0   # wall time a newcomer emulator gets to refuse by itself before this one stops
+START_SUBSCRIBERS_WAIT_S = 120.0   # wall time for start_after_subscribers (a recorder loading on a busy machine)
 EXIT_SECOND_EMULATOR = 2
 
 
@@ -295,6 +296,40 @@ class HwSimNode(Node):
             time.sleep(0.05)
         return False
 
+    def start_subscribers_missing(self) -> list:
+        """The nodes of ``start_after_subscribers`` that are not yet subscribed (and matched) to joint_states.
+        A volatile reader that matches a writer after its first samples never gets them, so a recorder started
+        first still lost the first 0.4 s of a run in about 1 of 3 starts (DDS discovery under load)."""
+        names = [n.strip() for n in self.p['start_after_subscribers'].split(',') if n.strip()]
+        if not names:
+            return []
+        infos = self.get_subscriptions_info_by_topic(self._js_pub.topic_name)
+        have = {i.node_name for i in infos}
+        missing = [n for n in names if n not in have]
+        if not missing and self._js_pub.get_subscription_count() < len(infos):
+            missing = ['(discovered, not yet matched)']
+        return missing
+
+    def wait_for_start_subscribers(self) -> bool:
+        """Before the first sample: wait until every node of ``start_after_subscribers`` reads joint_states;
+        False (and a warning) after START_SUBSCRIBERS_WAIT_S or a stop."""
+        missing = self.start_subscribers_missing()
+        if not missing:
+            return True
+        self.get_logger().info(f'waiting for {", ".join(missing)} to subscribe to joint_states before the first '
+                               'sample (start_after_subscribers)')
+        t_end = time.monotonic() + START_SUBSCRIBERS_WAIT_S
+        while not self._stop and self.context.ok():
+            time.sleep(0.02)
+            missing = self.start_subscribers_missing()
+            if not missing:
+                return True
+            if time.monotonic() >= t_end:
+                self.get_logger().warning(f'{", ".join(missing)} did not subscribe to joint_states within '
+                                          f'{START_SUBSCRIBERS_WAIT_S:.0f} s: starting without')
+                return False
+        return False
+
     def _check_other_emulator(self, steps: int):
         """While running, about once per wall second: another emulator that appeared gets
         OTHER_EMULATOR_GRACE_S to refuse by itself (diagnostics ERROR meanwhile); if it stays, this one stops."""
@@ -351,6 +386,7 @@ class HwSimNode(Node):
             ex.remove_node(self)
             ex.shutdown(timeout_sec=0)
             return self.exit_code
+        self.wait_for_start_subscribers()
         self._raise_priority()
         self.stats.start_window(self.emu.stats['steps'])
         self._publish(self._sample)

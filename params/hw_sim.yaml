@@ -28,6 +28,11 @@ hw_sim:
     # nice (all threads nice -10) | fifo (nice -10 and SCHED_FIFO 10 for the loop thread, which sleeps most of
     # each period); needs CAP_SYS_NICE, else a warning (none | nice | fifo) (read-only)
     realtime_priority: fifo
+    # comma-separated node names (e.g. bag_record, the name of a recorder) that must be subscribed to
+    # joint_states before the first sample is published, so a recorder started before hw_sim holds the run from
+    # its first sample; waits at most 120 s of wall time, then starts with a warning; empty: start at once
+    # (read-only)
+    start_after_subscribers: ''
     # spin the executor (fault topic, parameter services) every N steps; joint_commands are taken every step
     # directly [1, 100] (read-only)
     executor_every_n: 10

@@ -25,10 +25,10 @@ def _stamps_ms(bag, topic):
     return np.array(out)
 
 
-@pytest.mark.xfail(strict=False, reason='known race, open: in about 1 of 3 runs the bag starts 0.4-0.47 s after the '
-                   'first sample (measured on this and the previous main; waiting for the graph\'s known '
-                   'subscribers to match before the first step did not remove it)')
 def test_bringup_record_has_every_message_from_the_first_sample(ros_context, tmp_path):
+    """crawler-bringup --record: the bag holds /clock, joint_states and ground truth from the first sample on,
+    with no gap. The recorder starts first and hw_sim waits until it reads joint_states (without that wait, the
+    recorder's reader matched late in about 1 of 3 starts and the bag began 0.4 s into the run)."""
     pytest.importorskip('crawler_walking.node')
     from crawler_bringup.bag_common import read_summary
     bag = tmp_path / 'bag'

@@ -136,6 +136,13 @@ def test_launch_file_is_bringup_without_launch_ros(tmp_path):
     for name in ('hw_sim', 'walking_layer', 'leg_odometry'):
         assert specs[name].start_after == BAG_RECORD_READY, f'{name} must start once the recorder is ready'
     assert any('walking_layer_priority' in a for a in specs['walking_layer'].argv), 'realtime priorities missing'
+    import inspect
+    from crawler_bringup.bag_record import BagRecorder
+    from crawler_bringup.bringup import BAG_RECORD_NODE
+    assert inspect.signature(BagRecorder).parameters['node_name'].default == BAG_RECORD_NODE, \
+        'bringup names a recorder node that bag_record does not create'
+    assert f'start_after_subscribers:={BAG_RECORD_NODE}' in specs['hw_sim'].argv, \
+        'hw_sim must wait for the recorder to read joint_states before its first sample'
 
 
 @pytest.mark.ros

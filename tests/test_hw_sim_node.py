@@ -202,3 +202,47 @@ def test_default_mode_is_paced_everywhere():
     assert load_ros_params(param_file('hw_sim.yaml'), 'hw_sim')['mode'] == 'paced'
     assert bringup.effective_mode(None) == 'paced'
     assert inspect.signature(composition.ComposedGraph).parameters['mode'].default == 'paced'
+
+
+def test_start_after_subscribers_holds_the_first_sample_for_a_late_reader(ros_context):
+    """A recorder that subscribes late (start_after_subscribers names it) still gets the run from its first
+    sample: hw_sim publishes nothing until that node reads joint_states."""
+    import threading
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    from crawler_hw_sim.node import HwSimNode
+    from crawler_msgs_py.layout import Topics
+    from crawler_msgs_py.ros import QOS_ESTIMATOR, stamp_to_s
+
+    sim = HwSimNode(context=ros_context, overrides={'mode': 'fast', 'duration_s': 0.05,
+                                                    'start_after_subscribers': 'late_reader'})
+    assert sim.start_subscribers_missing() == ['late_reader'], 'nobody reads joint_states yet'
+    runner = threading.Thread(target=sim.spin, daemon=True)
+    runner.start()
+    time.sleep(1.0)
+    assert sim.emu.stats['steps'] == 0, 'hw_sim stepped before the named reader subscribed'
+    from rclpy.node import Node
+    reader = Node('late_reader', context=ros_context)
+    stamps = []
+    reader.create_subscription(JointState, Topics.JOINT_STATES, lambda m: stamps.append(stamp_to_s(m.header.stamp)),
+                               QOS_ESTIMATOR)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(reader)
+    try:
+        t_end = time.monotonic() + 30
+        while time.monotonic() < t_end and (runner.is_alive() or len(stamps) < 50):
+            ex.spin_once(timeout_sec=0.05)
+            if not runner.is_alive() and len(stamps) >= 50:
+                break
+        assert stamps, 'the late reader got no joint_states'
+        assert stamps[0] == 0.0, f'the late reader missed the first samples: it starts at {stamps[0]:.3f} s'
+    finally:
+        sim.request_stop()
+        runner.join(10)
+        ex.shutdown(timeout_sec=0)
+        reader.destroy_node()
+        sim.close()
+        sim.destroy_node()
