@@ -94,3 +94,25 @@ def test_lifting_leg_drains_its_horizontal_pre_stress_towards_the_measured_foot(
     assert end <= measured + 1e-4, 'the target must not overshoot the measured foot'
     start0, end0, _ = _lift_phase_targets(0.0, offset)
     assert abs(end0 - start0) < 1e-6, f'rate 0: the target stays ({(end0 - start0) * 1e3:.3f} mm)'
+
+
+def test_turn_on_the_spot_keeps_the_real_stance_margin_positive(tmp_path):
+    """turn_in_place, 5 s (two and a half step cycles): lifted and lowered over the ground point, the feet do not
+    skid in at touch-down and the body stays inside the polygon of the feet that really stand (ground truth,
+    foot_slip.py): measured 10 mm/s touch-down slip and a real margin of at least +75 mm. With the swing moving
+    with the body, L1 skids in at 43-49 mm/s at 2.0 s while L2 lifts and the real margin touches -2 mm
+    (docs/fidelity.md sec. 2)."""
+    from crawler_bringup.batch import load_scenario, run_scenario
+
+    def slip(ground_fixed):
+        s = run_scenario(load_scenario('turn_in_place'), tmp_path / str(ground_fixed),
+                         overrides={'duration_s': 5.0, 'walking.trajectory.ground_fixed_lift_lower': ground_fixed},
+                         progress=False, plots=False, save_log=False, odometry=False)
+        assert not s['fell']
+        return s['foot_slip']
+
+    now, before = slip(True), slip(False)
+    assert now['real_margin_negative_s'] == 0.0, (f'real margin below 0 for {now["real_margin_negative_s"]:.3f} s '
+                                                  f'(min {now["real_margin_min_m"] * 1e3:.0f} mm)')
+    assert now['max_touch_down_slip_mm_s'] < 0.5 * before['max_touch_down_slip_mm_s'], \
+        f'touch-down slip {now["max_touch_down_slip_mm_s"]:.0f} vs {before["max_touch_down_slip_mm_s"]:.0f} mm/s'
