@@ -92,7 +92,8 @@ def test_replay_into_odometry_reproduces_the_live_estimate(walk_run, ros_context
     from crawler_odometry.node import LegOdometryNode
     live = _odom_poses(walk_run['bag'])
     odo = LegOdometryNode(context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)])
-    player = BagPlayer(walk_run['bag'], topics=['joint_states'], clock=True, context=ros_context,
+    # the estimator also reads the walking layer's gait_state (swing and lost legs, reflexes): replay it too
+    player = BagPlayer(walk_run['bag'], topics=['joint_states', 'gait_state'], clock=True, context=ros_context,
                        log=lambda *_: None)
     sink = rclpy.create_node('odom_sink', context=ros_context)
     got = []
@@ -109,7 +110,10 @@ def test_replay_into_odometry_reproduces_the_live_estimate(walk_run, ros_context
     for _ in range(20):
         ex.spin_once(timeout_sec=0.01)
     sent = 0
-    while player.step() is not None:      # as fast as the odometry takes them, every sample
+    while (published := player.step()) is not None:      # as fast as the odometry takes them, every sample
+        if not published[0].endswith('joint_states'):
+            ex.spin_once(timeout_sec=0.0)
+            continue
         sent += 1
         for _ in range(50):
             if odo.n_updates >= sent:
