@@ -35,6 +35,7 @@ from .posture import PostureControl, PostureParams
 
 ENVELOPE_MODES = ('scale', 'reject', 'pass')
 JOINT_SPEED_LIMIT_RAD_S = SK.JOINT_SPEED_LIMIT_RAD_S   # feed-forward joint velocity of the command, clipped
+GRAVITY_M_S2 = 9.81
 
 
 @dataclass
@@ -45,6 +46,11 @@ class CommandParams:
     max_vy_mps: float = 0.1
     max_wz_dps: float = 25.0
     joint_damping_scale: float = 1.0   # joint damping sent = this x Appendix A damping
+    # beyond the thesis (0 = the thesis' pure impedance): share of the static body weight fed forward as joint
+    # torque on the stance legs (step_kernel.stance_load_torques), and the time a touched-down leg takes up its share
+    stance_load_feedforward: float = 0.0
+    stance_load_ramp_s: float = 0.1
+    PARAM_RANGES = {'stance_load_feedforward': (0.0, 1.0), 'stance_load_ramp_s': (0.0, 2.0)}
 
     @classmethod
     def from_dict(cls, d):
@@ -226,13 +232,17 @@ class WalkingController:
         self._flags[SK.ROW_REACHABLE] = True
         self._previous = np.zeros((6, SK.PREVIOUS_COLUMNS))
         self._record = np.zeros(SK.RECORD_COUNT, np.int64)
+        self._load_prm = np.zeros(SK.LOAD_PARAMETER_COUNT)
+        self._load_prm[SK.LOAD_SHARE] = self.command_params.stance_load_feedforward
+        self._load_prm[SK.LOAD_WEIGHT_N] = self.model.total_mass * GRAVITY_M_S2
+        self._load_prm[SK.LOAD_RAMP_S] = self.command_params.stance_load_ramp_s
         self._answered = self._no_command = np.zeros((5, 6, 3))
         self._stage_arrays = None
 
     def _kernel_arrays(self) -> tuple:
         """The arrays of ``walking_step`` after the command answered (the stages' state in the kernel's order, the
-        leg-loss gains last); gathered again after every change that may replace one (reset, leg loss, safety
-        value, reflex switches)."""
+        leg-loss gains and the stance-load parameters last); gathered again after every change that may replace one
+        (reset, leg loss, safety value, reflex switches)."""
         if self._stage_arrays is None:
             g = self.model.geometry
             reflex_state, reflex_results = self.reflexes.kernel_arrays()
@@ -242,7 +252,7 @@ class WalkingController:
                  *reflex_state, *reflex_results, *self.history.kernel_arrays(), *self.coord.core.kernel_arrays(),
                  self.coord.require_support, self.coord.paused_swings, *self.posture.kernel_arrays(), self._rows,
                  self._flags, self._previous,
-                 self._record, self.leg_loss.gains(self.coord.lost_mask)))
+                 self._record, self.leg_loss.gains(self.coord.lost_mask), self._load_prm))
             self._inputs[SK.IN_POSTURE] = float(self.posture.active)
             self._inputs[SK.IN_DETECTION] = float(self.detector.p.enabled)
         return self._stage_arrays

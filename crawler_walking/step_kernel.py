@@ -18,9 +18,9 @@ import math
 
 import numpy as np
 
-from crawler_description.fast import foot_and_planar_at, ik_body
+from crawler_description.fast import foot_and_planar_at, ik_body, jacobian_frame0
 from crawler_description.jit import njit
-from crawler_msgs_py.layout import STANCE, SWING
+from crawler_msgs_py.layout import MAX_ABS_TORQUE_FF_NM, STANCE, SWING
 
 from . import gait_kernel as K
 from .contact import contact_step
@@ -46,19 +46,26 @@ ROW_SUPPORT, ROW_REACHABLE = range(2)
 (REC_DETECTED, REC_REFLEX_EVENTS, REC_REFLEX_CENTRAL_STOP, REC_CENTRAL_STOP, REC_HAVE_PREVIOUS,
  REC_HAVE_Q_PREVIOUS, REC_HAVE_LAST_FEET) = range(7)
 RECORD_COUNT = 7
-# previous step's gait as the reflexes read it: foot targets, AEP targets (base_link), swing progress, waiting
-PREV_TARGET, PREV_AEP, PREV_PROGRESS, PREV_WAITING = 0, 3, 6, 7
-PREVIOUS_COLUMNS = 8
+# previous step's gait as the reflexes read it: foot targets, AEP targets (base_link), swing progress, waiting;
+# and each leg's weight in the stance-load distribution (``stance_load_torques``)
+PREV_TARGET, PREV_AEP, PREV_PROGRESS, PREV_WAITING, PREV_LOAD_WEIGHT = 0, 3, 6, 7, 8
+PREVIOUS_COLUMNS = 9
+# the parameter vector of ``stance_load_torques``: share of the body weight fed forward (0 = off), the body weight
+# (N), the time a leg's weight in the distribution takes to rise from 0 to 1 after touch-down (s)
+LOAD_SHARE, LOAD_WEIGHT_N, LOAD_RAMP_S = range(3)
+LOAD_PARAMETER_COUNT = 3
+MIN_LOADED_WEIGHT = 3.0   # the full body weight is fed forward once the legs' weights add up to this (3 feet)
 JOINT_SPEED_LIMIT_RAD_S = 6.0          # feed-forward joint velocity of the command, clipped
 
 
 @njit
-def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, flags, record, gains, command):
+def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, flags, record, gains, torque_ff,
+                 command):
     """One IK of the foot targets plus their offsets (6, 3) -> the joint command ``command`` (5, 6, 3) in the
     order of COMMAND_FIELDS: joint targets, their rate as feed-forward velocity (clipped to the joint speed limit;
-    0 in the first step), the joint ``gains`` (2, 6, 3) (stiffness, damping), no feed-forward torque; whether
-    the IK reached each target into ``flags[ROW_REACHABLE]``. ``rows``, ``flags``: the controller's arrays
-    (``walking_step``)."""
+    0 in the first step), the joint ``gains`` (2, 6, 3) (stiffness, damping), the feed-forward torque
+    ``torque_ff`` (6, 3); whether the IK reached each target into ``flags[ROW_REACHABLE]``. ``rows``, ``flags``:
+    the controller's arrays (``walking_step``)."""
     q = command[0:1]
     qd = command[1]
     targets = rows[ROW_TARGETS:ROW_TARGETS + 1]
@@ -82,8 +89,83 @@ def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, 
             q_previous[i, k] = q[0, i, k]
             command[2, i, k] = gains[0, i, k]
             command[3, i, k] = gains[1, i, k]
-            command[4, i, k] = 0.0
+            command[4, i, k] = torque_ff[i, k]
     record[REC_HAVE_Q_PREVIOUS] = 1
+
+
+@njit
+def stance_load_torques(frame0_to_body, lengths, q, feet, phase, support, prm, weights, dt, out):
+    """Feed-forward joint torques (6, 3) into ``out`` that carry the static body weight on the stance feet
+    (beyond the thesis): tau_ff = -J^T (0, 0, F_i) per leg, J the leg Jacobian (eq. 3.7) at the measured angles
+    ``q`` in base_link, F_i its share of ``prm[LOAD_SHARE]`` x the body weight. Without it the joint impedance
+    carries the load by deflecting, deflection = K^-1 J^T F, and as J changes over the stance sweep so does the
+    deflection: the stance feet move backwards relative to the body slower than commanded, more on the more loaded
+    side (L3 lost, COG shift + stiffness x2, 30 mm/s: -28.1..-29.4 mm/s on the right against -29.2..-30.2 on the
+    left, command -30, i.e. the whole -0.3 deg/s yaw drift, docs/leg_loss_study.md).
+
+    Distribution: the vertical forces of least weighted norm, sum F_i^2 / w_i, that balance the weight about the
+    body's centre of mass (the base_link origin) over the foot targets ``feet`` (6, 3): F = W A^T (A W A^T)^-1 b
+    with rows (1, x_i, y_i) of A. A leg's weight w_i (``weights`` (6,), state) is 0 outside stance (a lifting foot
+    is not pressed down), rises to 1 over ``prm[LOAD_RAMP_S]`` while the leg stands with detected ``support``
+    and falls at the same rate while a stance leg has none, so the load moves over smoothly at touch-down; the
+    whole weight is fed forward only once the weights add up to ``MIN_LOADED_WEIGHT`` (a lifted robot gets
+    none). A foot the balance would pull (centre of mass outside its support) gets 0."""
+    share = prm[LOAD_SHARE]
+    if share <= 0.0:
+        for i in range(6):
+            weights[i] = 0.0
+            for k in range(3):
+                out[i, k] = 0.0
+        return
+    ramp = prm[LOAD_RAMP_S]
+    rate = 1.0 if ramp <= dt else dt / ramp
+    A = np.zeros((3, 3))
+    total = 0.0
+    for i in range(6):
+        if phase[i] != STANCE:
+            weights[i] = 0.0
+        elif support[i]:
+            weights[i] = min(1.0, weights[i] + rate)
+        else:
+            weights[i] = max(0.0, weights[i] - rate)
+        w, x, y = weights[i], feet[i, 0], feet[i, 1]
+        total += w
+        A[0, 0] += w
+        A[0, 1] += w * x
+        A[0, 2] += w * y
+        A[1, 1] += w * x * x
+        A[1, 2] += w * x * y
+        A[2, 2] += w * y * y
+    A[1, 0], A[2, 0], A[2, 1] = A[0, 1], A[0, 2], A[1, 2]
+    weight = share * prm[LOAD_WEIGHT_N] * min(1.0, total / MIN_LOADED_WEIGHT)
+    # A lam = (weight, 0, 0); without three weighted feet well off one line: equal shares
+    det = (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
+           + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
+    solvable = total > 0.0 and abs(det) > 1e-6 * A[0, 0] * A[1, 1] * A[2, 2]
+    lam0 = lam1 = lam2 = 0.0
+    if solvable:
+        lam0 = weight * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) / det
+        lam1 = weight * (A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]) / det
+        lam2 = weight * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]) / det
+    J0 = np.empty((3, 3))
+    for i in range(6):
+        w = weights[i]
+        if w <= 0.0:
+            force = 0.0
+        elif solvable:
+            force = min(max(0.0, w * (lam0 + lam1 * feet[i, 0] + lam2 * feet[i, 1])), weight)
+        else:
+            force = weight * w / total
+        if force == 0.0 or not (np.isfinite(q[i, 0]) and np.isfinite(q[i, 1]) and np.isfinite(q[i, 2])):
+            for k in range(3):
+                out[i, k] = 0.0
+            continue
+        jacobian_frame0(lengths, q[i, 0], q[i, 1], q[i, 2], J0)
+        M = frame0_to_body[i]
+        for k in range(3):
+            # z row of the base_link Jacobian M J0
+            jz = M[2, 0] * J0[0, k] + M[2, 1] * J0[1, k] + M[2, 2] * J0[2, k]
+            out[i, k] = min(max(-force * jz, -MAX_ABS_TORQUE_FF_NM), MAX_ABS_TORQUE_FF_NM)
 
 
 @njit
@@ -95,14 +177,15 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
                  h_liftoff, h_drift, h_stance_distance, h_recovering, h_phase, h_feet, h_has_feet, h_overlap, pairs,
                  g_prm, g_weights, g_adjacency, g_lost_mask, g_centres, g_legs, g_flags, g_body, g_stops, g_feet,
                  g_require, g_paused, p_prm, p_scalars, p_legs, p_out,
-                 rows, flags, previous, record, gains, command):
+                 rows, flags, previous, record, gains, load_prm, command):
     """One step from ``from_stage`` (SENSE .. COMMAND) to the end or to the first point where Python must act;
     returns DONE or the STOPPED_* code. Arrays are the stages' state (prefix: fd_ failure detector, c_ contact,
     r_ reflexes, h_ leg history, g_ gait coordination, p_ posture control) and the controller's: ``answered`` (5, 6, 3) the command
     that answered the previous sample (used when ``inputs[IN_HAVE_COMMAND]``), ``rows`` (CONTROLLER_ROWS, 6, 3)
     (the angles the step used, the previous foot targets, the previous joint targets, IK scratch), ``flags``
     (2, 6) bool (the support the step used, IK reachable), ``previous`` (6, PREVIOUS_COLUMNS), ``record``
-    (RECORD_COUNT,). Result: ``command`` (5, 6, 3) with the joint ``gains`` (2, 6, 3) (``command_step``)."""
+    (RECORD_COUNT,). Result: ``command`` (5, 6, 3) with the joint ``gains`` (2, 6, 3) (``command_step``) and the
+    stance-load feed-forward of ``load_prm`` (LOAD_PARAMETER_COUNT,) (``stance_load_torques``)."""
     measured_q, last_feet, q_previous = rows[ROW_MEASURED_Q], rows[ROW_LAST_FEET], rows[ROW_Q_PREVIOUS]
     support = flags[ROW_SUPPORT]
     t, dt = inputs[IN_T], inputs[IN_DT]
@@ -207,13 +290,17 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
             previous[i, PREV_PROGRESS] = g_legs[0, i, K.S] if phase[i] == SWING else 0.0
             previous[i, PREV_WAITING] = g_flags[0, i, K.WAITING]
         record[REC_HAVE_PREVIOUS] = 1
+    torque_ff = np.empty((6, 3))
+    stance_load_torques(frame0_to_body, lengths, measured_q, g_feet[0], h_phase, support, load_prm,
+                        previous[:, PREV_LOAD_WEIGHT], dt, torque_ff)
     # posture control (beyond the thesis, posture.py) on the foot targets and reflex offsets, then the one IK
     if inputs[IN_POSTURE] != 0.0 and posture_step(p_prm, p_scalars, p_legs, r_offset, g_feet[0], support,
                                                   c_rows[1], dt, p_out):
-        command_step(frame0_to_body, hips, lengths, limits, g_feet[0], p_out, dt, rows, flags, record, gains, command)
+        command_step(frame0_to_body, hips, lengths, limits, g_feet[0], p_out, dt, rows, flags, record, gains,
+                     torque_ff, command)
     else:
         command_step(frame0_to_body, hips, lengths, limits, g_feet[0], r_offset, dt, rows, flags, record, gains,
-                     command)
+                     torque_ff, command)
     return DONE
 
 

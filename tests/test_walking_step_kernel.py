@@ -108,3 +108,59 @@ def test_body_raise_request_reaches_the_coordination_of_the_same_step(samples):
     assert wc.reflexes.body_raise_m == 0.0, 'the raise is released after body_raise_hold_s'
     assert wc.gait_state().globals['body_height_m'] == pytest.approx(wc.coord_params.height_m), \
         'after the release the body height target is the nominal one again'
+
+
+def _load_controller(share):
+    from crawler_walking.controller import WalkingController
+    params = _controller().params
+    params['commands']['stance_load_feedforward'] = share
+    return WalkingController(params=params)
+
+
+def test_stance_load_feedforward_carries_the_body_weight_on_the_stance_feet_only(samples):
+    """commands.stance_load_feedforward 1: the feed-forward torques of the stance legs map (f = -(J^T)^-1 tau)
+    to upward foot forces that carry the whole body weight and balance it about the centre of mass (the
+    base_link origin); swing and lost legs get none; at 0 (the thesis' impedance) no leg gets any."""
+    from crawler_msgs_py.layout import STANCE
+    on, off = _load_controller(1.0), _load_controller(0.0)
+    weight = on.model.total_mass * 9.81
+    for wc in (on, off):
+        wc.reset(samples[0])
+        wc.set_command(0.05, 0.0, 0.0)
+    settled = int(round(on.command_params.stance_load_ramp_s / 0.001)) + 1
+    standing = np.zeros(6, int)       # steps each leg has stood with detected support
+    checked = 0
+    for k, s in enumerate(samples):
+        a, b = on.step(s), off.step(s)
+        assert not np.any(b.torque_ff), f'step {k}: feed-forward torque with stance_load_feedforward 0'
+        phase = on.out.phase
+        stance = phase == STANCE
+        assert not np.any(a.torque_ff[~stance]), \
+            f'step {k}: a leg out of stance (phase {phase}) gets feed-forward torque {a.torque_ff}'
+        standing = np.where(stance & on.contact_state.support, standing + 1, 0)
+        force = on.model.foot_forces(s.position, a.torque_ff)
+        fz = force[:, 2]
+        assert np.all(fz >= -1e-9) and np.allclose(force[:, :2], 0.0, atol=1e-9), \
+            f'step {k}: the feed-forward must push the stance feet straight down, foot forces {force}'
+        assert fz.sum() <= weight * (1 + 1e-9), f'step {k}: feed-forward carries {fz.sum():.3f} N > body weight'
+        if stance.sum() < 3 or np.any(standing[stance] < settled):
+            continue
+        assert abs(fz.sum() - weight) < 1e-6 * weight, \
+            f'step {k}: feed-forward carries {fz.sum():.3f} N of the {weight:.3f} N body weight'
+        if np.all(fz[stance] > 0):
+            moment = (fz[:, None] * on.out.foot_targets_body[:, :2]).sum(axis=0)
+            assert np.allclose(moment, 0.0, atol=1e-6), f'step {k}: weight not balanced about the COG: {moment}'
+        checked += 1
+    assert checked > 200, f'only {checked} steps with settled stance legs checked'
+
+
+def test_stance_load_feedforward_gives_a_lifted_robot_nothing(samples):
+    """Without detected support (a lifted robot: no joint torque) the stance legs' shares fall to 0 within
+    stance_load_ramp_s, so no leg is driven down into thin air."""
+    wc = _load_controller(1.0)
+    s0 = samples[0]
+    wc.reset(s0)
+    ramp = wc.command_params.stance_load_ramp_s
+    for k in range(int(1.5 * ramp / 0.001) + 2):
+        cmd = wc.step(JointSample(s0.stamp_s + 0.001 * (k + 1), s0.position, np.zeros((6, 3)), np.zeros((6, 3))))
+    assert not np.any(cmd.torque_ff), f'a lifted robot still gets feed-forward torque {cmd.torque_ff}'
