@@ -234,7 +234,9 @@ class WalkingController:
         self._record = np.zeros(SK.RECORD_COUNT, np.int64)
         self._load_prm = np.zeros(SK.LOAD_PARAMETER_COUNT)
         self._load_prm[SK.LOAD_SHARE] = self.command_params.stance_load_feedforward
-        self._load_prm[SK.LOAD_WEIGHT_N] = self.model.total_mass * GRAVITY_M_S2
+        # the body's weight: the legs' own link weights reach the ground through their joints only in part
+        # (standing, the measured j2 torques are 0.92 of -J^T F for the total mass)
+        self._load_prm[SK.LOAD_WEIGHT_N] = self.model.body_mass * GRAVITY_M_S2
         self._load_prm[SK.LOAD_RAMP_S] = self.command_params.stance_load_ramp_s
         self._answered = self._no_command = np.zeros((5, 6, 3))
         self._stage_arrays = None

@@ -47,9 +47,10 @@ ROW_SUPPORT, ROW_REACHABLE = range(2)
  REC_HAVE_Q_PREVIOUS, REC_HAVE_LAST_FEET) = range(7)
 RECORD_COUNT = 7
 # previous step's gait as the reflexes read it: foot targets, AEP targets (base_link), swing progress, waiting;
-# and each leg's weight in the stance-load distribution (``stance_load_torques``)
-PREV_TARGET, PREV_AEP, PREV_PROGRESS, PREV_WAITING, PREV_LOAD_WEIGHT = 0, 3, 6, 7, 8
-PREVIOUS_COLUMNS = 9
+# and each leg's weight in the stance-load distribution and whether it has taken up its share since touch-down
+# (``stance_load_torques``)
+PREV_TARGET, PREV_AEP, PREV_PROGRESS, PREV_WAITING, PREV_LOAD_WEIGHT, PREV_LOAD_TAKEN = 0, 3, 6, 7, 8, 9
+PREVIOUS_COLUMNS = 10
 # the parameter vector of ``stance_load_torques``: share of the body weight fed forward (0 = off), the body weight
 # (N), the time a leg's weight in the distribution takes to rise from 0 to 1 after touch-down (s)
 LOAD_SHARE, LOAD_WEIGHT_N, LOAD_RAMP_S = range(3)
@@ -94,7 +95,7 @@ def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, 
 
 
 @njit
-def stance_load_torques(frame0_to_body, lengths, q, feet, phase, support, prm, weights, dt, out):
+def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, support, prm, weights, taken, dt, out):
     """Feed-forward joint torques (6, 3) into ``out`` that carry the static body weight on the stance feet
     (beyond the thesis): tau_ff = -J^T (0, 0, F_i) per leg, J the leg Jacobian (eq. 3.7) at the measured angles
     ``q`` in base_link, F_i its share of ``prm[LOAD_SHARE]`` x the body weight. Without it the joint impedance
@@ -105,11 +106,16 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, support, prm, w
 
     Distribution: the vertical forces of least weighted norm, sum F_i^2 / w_i, that balance the weight about the
     body's centre of mass (the base_link origin) over the foot targets ``feet`` (6, 3): F = W A^T (A W A^T)^-1 b
-    with rows (1, x_i, y_i) of A. A leg's weight w_i (``weights`` (6,), state) is 0 outside stance (a lifting foot
-    is not pressed down), rises to 1 over ``prm[LOAD_RAMP_S]`` while the leg stands with detected ``support``
-    and falls at the same rate while a stance leg has none, so the load moves over smoothly at touch-down; the
-    whole weight is fed forward only once the weights add up to ``MIN_LOADED_WEIGHT`` (a lifted robot gets
-    none). A foot the balance would pull (centre of mass outside its support) gets 0."""
+    with rows (1, x_i, y_i) of A. A leg's weight w_i (``weights`` (6,), state) is 0 in swing (a lifting foot is
+    not pressed down) and rises to 1 over ``prm[LOAD_RAMP_S]`` from the start of its stance, or from the end of
+    a swing that waits for support (``waiting`` (6,), safety value 1), so the load moves over smoothly at
+    touch-down. The loaded legs no longer sag, so a swing ending on the stance plane meets the ground without
+    the press that made its support detectable: the waiting leg's share presses it down (measured, L3 lost:
+    without it the gait stalled with legs waiting, and in intact walking the stretch reflex fired 144 times in
+    35 s instead of 8). Once taken up (``taken`` (6,), state) a weight falls at the same rate while its stance
+    leg has no detected ``support`` (a foot in the air, e.g. a lifted robot) and rises again with it. The whole
+    weight is fed forward only once the weights add up to ``MIN_LOADED_WEIGHT``. A foot the balance would pull
+    (centre of mass outside its support) gets 0."""
     share = prm[LOAD_SHARE]
     if share <= 0.0:
         for i in range(6):
@@ -122,10 +128,12 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, support, prm, w
     A = np.zeros((3, 3))
     total = 0.0
     for i in range(6):
-        if phase[i] != STANCE:
-            weights[i] = 0.0
-        elif support[i]:
+        if phase[i] != STANCE and not (phase[i] == SWING and waiting[i] != 0.0):
+            weights[i] = taken[i] = 0.0
+        elif taken[i] == 0.0 or support[i]:
             weights[i] = min(1.0, weights[i] + rate)
+            if weights[i] >= 1.0:
+                taken[i] = 1.0
         else:
             weights[i] = max(0.0, weights[i] - rate)
         w, x, y = weights[i], feet[i, 0], feet[i, 1]
@@ -291,8 +299,9 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
             previous[i, PREV_WAITING] = g_flags[0, i, K.WAITING]
         record[REC_HAVE_PREVIOUS] = 1
     torque_ff = np.empty((6, 3))
-    stance_load_torques(frame0_to_body, lengths, measured_q, g_feet[0], h_phase, support, load_prm,
-                        previous[:, PREV_LOAD_WEIGHT], dt, torque_ff)
+    stance_load_torques(frame0_to_body, lengths, measured_q, g_feet[0], h_phase, previous[:, PREV_WAITING],
+                        support, load_prm,
+                        previous[:, PREV_LOAD_WEIGHT], previous[:, PREV_LOAD_TAKEN], dt, torque_ff)
     # posture control (beyond the thesis, posture.py) on the foot targets and reflex offsets, then the one IK
     if inputs[IN_POSTURE] != 0.0 and posture_step(p_prm, p_scalars, p_legs, r_offset, g_feet[0], support,
                                                   c_rows[1], dt, p_out):

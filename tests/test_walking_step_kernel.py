@@ -120,10 +120,11 @@ def _load_controller(share):
 def test_stance_load_feedforward_carries_the_body_weight_on_the_stance_feet_only(samples):
     """commands.stance_load_feedforward 1: the feed-forward torques of the stance legs map (f = -(J^T)^-1 tau)
     to upward foot forces that carry the whole body weight and balance it about the centre of mass (the
-    base_link origin); swing and lost legs get none; at 0 (the thesis' impedance) no leg gets any."""
+    base_link origin); swing legs (but for one waiting for support at the end of its swing) and lost legs get
+    none; at 0 (the thesis' impedance) no leg gets any."""
     from crawler_msgs_py.layout import STANCE
     on, off = _load_controller(1.0), _load_controller(0.0)
-    weight = on.model.total_mass * 9.81
+    weight = on.model.body_mass * 9.81
     for wc in (on, off):
         wc.reset(samples[0])
         wc.set_command(0.05, 0.0, 0.0)
@@ -135,7 +136,7 @@ def test_stance_load_feedforward_carries_the_body_weight_on_the_stance_feet_only
         assert not np.any(b.torque_ff), f'step {k}: feed-forward torque with stance_load_feedforward 0'
         phase = on.out.phase
         stance = phase == STANCE
-        assert not np.any(a.torque_ff[~stance]), \
+        assert not np.any(a.torque_ff[~stance & ~on.out.waiting_for_support]), \
             f'step {k}: a leg out of stance (phase {phase}) gets feed-forward torque {a.torque_ff}'
         standing = np.where(stance & on.contact_state.support, standing + 1, 0)
         force = on.model.foot_forces(s.position, a.torque_ff)
@@ -155,12 +156,12 @@ def test_stance_load_feedforward_carries_the_body_weight_on_the_stance_feet_only
 
 
 def test_stance_load_feedforward_gives_a_lifted_robot_nothing(samples):
-    """Without detected support (a lifted robot: no joint torque) the stance legs' shares fall to 0 within
-    stance_load_ramp_s, so no leg is driven down into thin air."""
+    """Without detected support (a lifted robot: no joint torque) the stance legs' shares, once taken up, fall to 0
+    within another stance_load_ramp_s, so no leg is driven down into thin air."""
     wc = _load_controller(1.0)
     s0 = samples[0]
     wc.reset(s0)
     ramp = wc.command_params.stance_load_ramp_s
-    for k in range(int(1.5 * ramp / 0.001) + 2):
+    for k in range(int(2.5 * ramp / 0.001) + 2):
         cmd = wc.step(JointSample(s0.stamp_s + 0.001 * (k + 1), s0.position, np.zeros((6, 3)), np.zeros((6, 3))))
     assert not np.any(cmd.torque_ff), f'a lifted robot still gets feed-forward torque {cmd.torque_ff}'
