@@ -47,10 +47,11 @@ ROW_SUPPORT, ROW_REACHABLE = range(2)
  REC_HAVE_Q_PREVIOUS, REC_HAVE_LAST_FEET) = range(7)
 RECORD_COUNT = 7
 # previous step's gait as the reflexes read it: foot targets, AEP targets (base_link), swing progress, waiting;
-# and each leg's weight in the stance-load distribution and whether it has taken up its share since touch-down
-# (``stance_load_torques``)
-PREV_TARGET, PREV_AEP, PREV_PROGRESS, PREV_WAITING, PREV_LOAD_WEIGHT, PREV_LOAD_TAKEN = 0, 3, 6, 7, 8, 9
-PREVIOUS_COLUMNS = 10
+# and each leg's weight in the stance-load distribution, whether it has taken up its share since touch-down, and
+# how long it has waited for support at the end of its swing (``stance_load_torques``)
+PREV_TARGET, PREV_AEP, PREV_PROGRESS, PREV_WAITING, PREV_LOAD_WEIGHT, PREV_LOAD_TAKEN, PREV_LOAD_WAITED_S = (
+    0, 3, 6, 7, 8, 9, 10)
+PREVIOUS_COLUMNS = 11
 # the parameter vector of ``stance_load_torques``: share of the body weight fed forward (0 = off), the body weight
 # (N), the time a leg's weight in the distribution takes to rise from 0 to 1 after touch-down (s)
 LOAD_SHARE, LOAD_WEIGHT_N, LOAD_RAMP_S = range(3)
@@ -95,7 +96,8 @@ def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, 
 
 
 @njit
-def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, support, prm, weights, taken, dt, out):
+def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, support, prm, weights, taken, waited,
+                        dt, out):
     """Feed-forward joint torques (6, 3) into ``out`` that carry the static body weight on the stance feet
     (beyond the thesis): tau_ff = -J^T (0, 0, F_i) per leg, J the leg Jacobian (eq. 3.7) at the measured angles
     ``q`` in base_link, F_i its share of ``prm[LOAD_SHARE]`` x the body weight. Without it the joint impedance
@@ -115,7 +117,10 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, suppor
     35 s instead of 8). Once taken up (``taken`` (6,), state) a weight falls at the same rate while its stance
     leg has no detected ``support`` (a foot in the air, e.g. a lifted robot) and rises again with it. The whole
     weight is fed forward only once the weights add up to ``MIN_LOADED_WEIGHT``. A foot the balance would pull
-    (centre of mass outside its support) gets 0."""
+    (centre of mass outside its support) gets 0. While a leg waits for support (``waited`` (6,), state: how
+    long), the whole feed-forward fades out over the ramp time, so the body sags back as with the thesis'
+    impedance until the foot finds the ground (L1 lost 3 s after the start, reflexes disabled: R3 waited in the
+    air and mechanism 0 held its neighbours in a central stop until the recovery)."""
     share = prm[LOAD_SHARE]
     if share <= 0.0:
         for i in range(6):
@@ -145,7 +150,12 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, suppor
         A[1, 2] += w * x * y
         A[2, 2] += w * y * y
     A[1, 0], A[2, 0], A[2, 1] = A[0, 1], A[0, 2], A[1, 2]
-    weight = share * prm[LOAD_WEIGHT_N] * min(1.0, total / MIN_LOADED_WEIGHT)
+    longest_wait = 0.0
+    for i in range(6):
+        waited[i] = waited[i] + dt if phase[i] == SWING and waiting[i] != 0.0 else 0.0
+        longest_wait = max(longest_wait, waited[i])
+    fade = 1.0 - min(1.0, longest_wait / ramp) if ramp > dt else (0.0 if longest_wait > 0.0 else 1.0)
+    weight = share * prm[LOAD_WEIGHT_N] * min(1.0, total / MIN_LOADED_WEIGHT) * fade
     # A lam = (weight, 0, 0); without three weighted feet well off one line: equal shares
     det = (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
            + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
@@ -301,7 +311,8 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
     torque_ff = np.empty((6, 3))
     stance_load_torques(frame0_to_body, lengths, measured_q, g_feet[0], h_phase, previous[:, PREV_WAITING],
                         support, load_prm,
-                        previous[:, PREV_LOAD_WEIGHT], previous[:, PREV_LOAD_TAKEN], dt, torque_ff)
+                        previous[:, PREV_LOAD_WEIGHT], previous[:, PREV_LOAD_TAKEN], previous[:, PREV_LOAD_WAITED_S],
+                        dt, torque_ff)
     # posture control (beyond the thesis, posture.py) on the foot targets and reflex offsets, then the one IK
     if inputs[IN_POSTURE] != 0.0 and posture_step(p_prm, p_scalars, p_legs, r_offset, g_feet[0], support,
                                                   c_rows[1], dt, p_out):

@@ -144,8 +144,8 @@ def test_stance_load_feedforward_carries_the_body_weight_on_the_stance_feet_only
         assert np.all(fz >= -1e-9) and np.allclose(force[:, :2], 0.0, atol=1e-9), \
             f'step {k}: the feed-forward must push the stance feet straight down, foot forces {force}'
         assert fz.sum() <= weight * (1 + 1e-9), f'step {k}: feed-forward carries {fz.sum():.3f} N > body weight'
-        if stance.sum() < 3 or np.any(standing[stance] < settled):
-            continue
+        if stance.sum() < 3 or np.any(standing[stance] < settled) or on.out.waiting_for_support.any():
+            continue          # shares still ramping in, or faded out while a leg waits for support
         assert abs(fz.sum() - weight) < 1e-6 * weight, \
             f'step {k}: feed-forward carries {fz.sum():.3f} N of the {weight:.3f} N body weight'
         if np.all(fz[stance] > 0):
