@@ -71,14 +71,14 @@ class PostureParams:
 # 0.95 of 105 deg against 0.89 on the Fig. 6.12 course); without it the walking layer stalls at 0.31 m on the step.
 # THESIS_PROFILE switches it off (the thesis' walking layer, sec. 4.3-4.4), e.g. ``--set
 # walking.posture.enabled=false ...`` for each of its keys (docs/fidelity.md).
-# The stance-load feed-forward (commands.stance_load_feedforward, step_kernel.stance_load_torques) is part of the
-# default walking layer beyond the thesis too, so the thesis profile sets it back to the pure impedance.
 STEP_CLIMBING_PROFILE = {'posture': {'enabled': True, 'landing_hold_enabled': True},
-                         'trajectory': {'lift_fraction': 0.12, 'lower_fraction': 0.12},
-                         'commands': {'stance_load_feedforward': 1.0}}
+                         'trajectory': {'lift_fraction': 0.12, 'lower_fraction': 0.12}}
 THESIS_PROFILE = {'posture': {'enabled': False, 'landing_hold_enabled': False},
-                  'trajectory': {'lift_fraction': 0.0, 'lower_fraction': 0.0},
-                  'commands': {'stance_load_feedforward': 0.0}}
+                  'trajectory': {'lift_fraction': 0.0, 'lower_fraction': 0.0}}
+# Opt-in beyond the thesis (off by default; docs/leg_loss_study.md): the stance-load feed-forward
+# (commands.stance_load_feedforward, step_kernel.stance_load_torques), with which the measures of sec. 5.3 reduce
+# the yaw drift for L1, L3 and R3; measured costs on the 8 cm step up and with a hind leg lost without COG shift.
+STANCE_LOAD_PROFILE = {'commands': {'stance_load_feedforward': 1.0}}
 
 
 # the parameter vector of ``posture_step`` (flags as 0/1)

@@ -97,10 +97,11 @@ walking_layer:
       # At 1.0 the emulated legs are near critically damped: a lifted leg's step response overshoots 0-7 %,
       # against 40-55 % at 0.1. The short scenarios keep their outcomes (docs/fidelity.md section 5).
       joint_damping_scale: 1.0
-      # Beyond the thesis: share of the static body weight fed forward as joint torque -J^T F on the stance legs
-      # (0..1; 0 = the thesis' pure impedance), so the compliant legs do not carry it by deflecting; the deflection
-      # changes over the stance sweep and turned the robot with a leg lost (docs/leg_loss_study.md).
-      stance_load_feedforward: 1.0
+      # Beyond the thesis, opt-in (crawler_walking.posture.STANCE_LOAD_PROFILE): share of the static body weight
+      # fed forward as joint torque -J^T F on the stance legs (0..1; 0 = the thesis' pure impedance), so the
+      # compliant legs do not carry it by deflecting; the deflection changes over the stance sweep and turned the
+      # robot with a leg lost. Measured gains and costs: docs/leg_loss_study.md.
+      stance_load_feedforward: 0.0
       stance_load_ramp_s: 0.1       # a touched-down leg takes up its share over this time (0..2 s)
     # Failed-leg detection from joint states (beyond the thesis)
     failure_detection:

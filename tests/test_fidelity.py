@@ -269,10 +269,9 @@ def test_landing_hold_keeps_a_high_foothold_and_leaves_the_flat_alone():
 
 
 def test_the_step_climbing_profile_is_the_walking_default():
-    """The behaviour beyond the thesis that crosses the 8 cm step up (posture.py) and the stance-load feed-forward
-    are what walking.yaml gives the walking layer; THESIS_PROFILE switches exactly those keys back to the thesis
-    (the parameter classes' defaults)."""
-    from crawler_walking.controller import CommandParams, WalkingController, load_walking_params
+    """The behaviour beyond the thesis that crosses the 8 cm step up (posture.py) is what walking.yaml gives the
+    walking layer; THESIS_PROFILE switches exactly those keys back to the thesis (the parameter classes' defaults)."""
+    from crawler_walking.controller import WalkingController, load_walking_params
     from crawler_walking.coordination import CoordinationParams
     from crawler_walking.posture import PostureParams
     params = load_walking_params()
@@ -283,11 +282,10 @@ def test_the_step_climbing_profile_is_the_walking_default():
     assert wc.posture.active and wc.posture.p.enabled and wc.posture.p.landing_hold_enabled
     assert wc.coord_params.lift_fraction == 0.12 and wc.coord_params.lower_fraction == 0.12
     assert set(flatten(THESIS_PROFILE)) == set(flatten(STEP_CLIMBING_PROFILE))
-    thesis = {'posture': PostureParams(), 'trajectory': CoordinationParams(), 'commands': CommandParams()}
-    assert wc.command_params.stance_load_feedforward == 1.0
+    thesis_posture, thesis_swing = PostureParams(), CoordinationParams()
     for key, value in flatten(THESIS_PROFILE).items():
         section, name = key.split('.')
-        default = getattr(thesis[section], name)
+        default = getattr(thesis_posture if section == 'posture' else thesis_swing, name)
         assert default == value, f'THESIS_PROFILE {key} = {value!r}, the parameter class has {default!r}'
 
 
