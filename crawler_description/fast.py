@@ -11,7 +11,8 @@ use the model or, inside their own kernels, the per-leg functions:
 - ``jacobian_frame0``: eq. 3.7 in frame 0;
 - ``foot_force_planar``: J^T f = -tau solved in frame 0 in closed form (eq. 6.12/6.13): the tangential force
   from the first row, Cramer's rule for the radial/vertical pair, mapped to base_link; NaN when singular
-  (fully extended or folded leg).
+  (fully extended or folded leg); ``foot_force_planar_at_point`` the same for a force at a point of the
+  distal link off the foot-sphere centre (the contact point of the rolling foot).
 
 Geometry arrays (``LegGeometry``): ``frame0_to_body`` (6, 3, 3) = R_body_B R_B0 per leg, ``hips`` (6, 3),
 ``R_B0`` (3, 3), ``lengths`` (l1, l2, l3), ``limits`` (r_min, r_max, q_min (3), q_max (3)).
@@ -74,16 +75,29 @@ def foot_and_planar_at(frame0_to_body, hips, lengths, i, t1, t2, t3):
 def foot_force_planar(frame0_to_body, lengths, i, c1, s1, cB, sB, cC, sC, X, Z, tx, ty, tz):
     """Ground reaction force on foot ``i`` in base_link, f = -(J^T)^-1 tau, from the planar terms of
     ``foot_and_planar_at`` and the joint torques -> (fx, fy, fz); NaN when singular (X = 0 or det = 0)."""
+    return foot_force_planar_at_point(frame0_to_body, lengths, i, c1, s1, cB, sB, cC, sC, X, Z, 0.0, 0.0, 0.0,
+                                      tx, ty, tz)
+
+
+@njit
+def foot_force_planar_at_point(frame0_to_body, lengths, i, c1, s1, cB, sB, cC, sC, X, Z, dX, dT, dZ, tx, ty, tz):
+    """``foot_force_planar`` for a force acting at a point of the distal link offset from the foot-sphere centre
+    by (dX radial, dT tangential = along the leg-plane normal, dZ along z0) in frame 0: the contact point of a
+    spherical foot lies one radius below the centre, along the ground normal, and a horizontal force there has a
+    lever arm about the medial and distal axes that the centre does not (zero offset: the centre itself).
+    The point turns with the leg: d/dth1 = X' e_t - dT e_r, d/dth2 = (-Z', X'), d/dth3 = (dX3 - 2 dZ,
+    dZ3 + 2 dX) (the distal link turns by 2 dth3) with X' = X + dX, Z' = Z + dZ."""
     l2, l3x2 = lengths[1], 2 * lengths[2]
-    # J0^T f0 = -tau: X f_t = -tau1; [-Z X; dX3 dZ3] (f_r, f_z) = (-tau2, -tau3).
-    dX3 = -(lengths[1] * sB + l3x2 * sC)
-    dZ3 = l2 * cB + l3x2 * cC
-    det = -Z * dZ3 - X * dX3
-    if X == 0.0 or det == 0.0 or not (det == det):
+    Xc, Zc = X + dX, Z + dZ
+    # J0^T f0 = -tau: Xc f_t - dT f_r = -tau1; [-Zc Xc; a b] (f_r, f_z) = (-tau2, -tau3).
+    a = -(lengths[1] * sB + l3x2 * sC) - 2.0 * dZ
+    b = l2 * cB + l3x2 * cC + 2.0 * dX
+    det = -Zc * b - Xc * a
+    if Xc == 0.0 or det == 0.0 or not (det == det):
         return _NAN, _NAN, _NAN
-    ft = -tx / X
-    fr = (X * tz - ty * dZ3) / det
-    fz = (Z * tz + ty * dX3) / det
+    fr = (Xc * tz - ty * b) / det
+    fz = (Zc * tz + ty * a) / det
+    ft = (dT * fr - tx) / Xc if dT != 0.0 else -tx / Xc
     fx, fy = c1 * fr - s1 * ft, s1 * fr + c1 * ft
     M = frame0_to_body[i]
     return (M[0, 0] * fx + M[0, 1] * fy + M[0, 2] * fz,

@@ -83,6 +83,12 @@ SPECS = (
     Param(PREFIX + 'stage2.compensate_leg_gravity', True, 'subtract the torques carrying the leg links'),
     _p('stage2.support_force_n', 1.0, 'legs with f_z above this make up the gravity vector (0 = the stance legs)',
        0.0, 100.0),
+    _p('stage2.drive_inertia_kgm2', 5.0e-4, 'reflected inertia of each joint drive that the measured joint torque '
+       'also accelerates: inertia x joint acceleration (from the joint velocities) comes off the torque before '
+       'f = -(J^T)^-1 tau (the emulator\'s joint_armature_kgm2; 0 for a link-side torque sensor)', 0.0, 0.1),
+    Param(PREFIX + 'stage2.force_at_contact_point', True, 'the foot force acts at the contact point of the '
+          'spherical foot (radius foot_radius_m below the centre along the ground normal), not at its centre: '
+          'the horizontal part of the force has a lever arm there about the medial and distal axes'),
     # stage 3 (sec. 6.2.3): per-step (1 kHz) covariances of the tilt error-state Kalman filter
     _pair('stage3.qp_rad2', [2.0e-8, 2.0e-8], 'process noise (pitch, roll) per step', 1e-15, 1.0),
     _pair('stage3.qp_neglected_rad2', [0.0, 0.0], 'extra process noise (pitch, roll) of a step whose stage-1 '

@@ -128,8 +128,9 @@ class LegOdometry:
         # the estimator's own arrays of the compiled update (kernel.odometry_step: the layouts beside it)
         self._inputs = np.zeros(K.INPUT_COUNT)
         self._settings = np.zeros(K.SETTING_COUNT)
-        self._legs = np.zeros((3, 6, 3))       # feet, forces, rolling shift (base_link)
+        self._legs = np.zeros((4, 6, 3))       # feet, forces, rolling shift, stage 2's support forces (base_link)
         self._q_previous = np.zeros((6, 3))
+        self._qd_previous = np.zeros((6, 3))
         self._values = np.zeros((K.VALUE_ROWS, 6))
         self._flags = np.zeros((K.FLAG_ROWS, 6), np.bool_)
         self._vectors = np.zeros((K.VECTOR_ROWS, 3))
@@ -215,6 +216,10 @@ class LegOdometry:
         settings[K.SET_BRIDGE_MAX_S] = self.bridge_max_s
         settings[K.SET_BRIDGE_TIME_CONSTANT_S] = self.bridge_tau_s
         settings[K.SET_BRIDGE_NEEDS_LOST_LEG] = self.bridge_needs_lost_leg
+        # stage 2's foot forces: the drives' inertia out of the torques, the force at the feet's contact points
+        settings[K.SET_DRIVE_INERTIA_KGM2] = float(s2['drive_inertia_kgm2'])
+        settings[K.SET_FORCE_RADIUS_M] = (float(self.model.params.get('foot_radius_m', 0.0))
+                                          if s2['force_at_contact_point'] else 0.0)
 
     def set_config(self, cfg: dict):
         """Replace the configuration at run time (e.g. from node parameters), without touching the pose."""
@@ -369,6 +374,7 @@ class LegOdometry:
         self.contact.reset()
         self.last_stamp = None
         self._record[K.REC_HAVE_Q_PREVIOUS] = self._record[K.REC_HAVE_FZ_PREVIOUS] = 0
+        self._record[K.REC_HAVE_QD_PREVIOUS] = 0
         self.v_body[:] = 0.0
         self.w_body[:] = 0.0
         self.reinit_count += 1
@@ -381,6 +387,7 @@ class LegOdometry:
         t = float(sample.stamp_s)
         q = np.ascontiguousarray(sample.position, float).reshape(6, 3)   # the layout the kernels compiled for
         tau = np.ascontiguousarray(sample.effort, float).reshape(6, 3)
+        qd = _velocity(sample.velocity)
         if not math.isfinite(t):
             return self._reject(t)
         reinit = False
@@ -402,18 +409,18 @@ class LegOdometry:
         buf = np.empty(K.ESTIMATE_BUFFER_SIZE)
         # leg terms (FK, forces, rolling shift) -> contacts, the fit's stance feet, load weights -> stage 1 ->
         # stage 2 -> stage 3 (kernel.odometry_step)
-        code = self._step(K.LEGS, q, tau, buf)
+        code = self._step(K.LEGS, q, tau, buf, qd)
         if code == K.REJECTED:
             return self._reject(t)
         self.last_stamp = t
         if code == K.STOPPED_ADAPT:
             self._adapt(t, self._legs[0], self._flags[K.FLAG_FIT])
-            code = self._step(K.STAGE1, q, tau, buf)
+            code = self._step(K.STAGE1, q, tau, buf, qd)
         elif trig:
             self._last_rough_trigger = t
         if code == K.STOPPED_INIT:
             self._start_frame()
-            code = self._step(K.STAGE3, q, tau, buf)
+            code = self._step(K.STAGE3, q, tau, buf, qd)
         s1_code = self._record[K.REC_STAGE1_CODE]
         if s1_code == _DISCARDED or s1_code == _INSUFFICIENT:
             self.stage1.count_discard(t)
@@ -422,11 +429,12 @@ class LegOdometry:
             self.R, self.R1 = orthonormalize(self.R), orthonormalize(self.R1)
         return self._estimate(t, reinit, buf)
 
-    def _step(self, from_stage, q, tau, buf):
+    def _step(self, from_stage, q, tau, buf, qd):
         """``kernel.odometry_step`` on this estimator's arrays (read now: a parameter-set switch replaces some)."""
         s1, contact = self.stage1, self.contact
         return K.odometry_step(from_stage, self._inputs, q, tau, self._kernel.geometry, self._legs, self._q_previous,
-                               self._values, self._flags, self._vectors, self._scalars, self._record, self._settings,
+                               qd, self._qd_previous, self._values, self._flags, self._vectors, self._scalars,
+                               self._record, self._settings,
                                contact.thresholds, contact.state, s1.limits, s1.feet_buffers, s1.record,
                                s1.prev_contact, s1.R_f, s1.t_f, s1.fit_feet, s1.weights, self.stage2.params,
                                self._state, self.filter.P, self._fusion_coeffs, buf)
@@ -519,6 +527,16 @@ class _StateView:
 _STATE_VIEWS = tuple(_StateView(name, start, shape) for name, start, shape in STATE_LAYOUT)
 for _view in _STATE_VIEWS:
     setattr(LegOdometry, _view.name, _view)
+
+
+_NO_VELOCITY = np.full((6, 3), np.nan)
+
+
+def _velocity(v):
+    """The sample's joint velocities as a (6, 3) float array; NaN (no drive-inertia term) when a joint_states
+    message carries none."""
+    a = np.asarray(v, float) if v is not None else _NO_VELOCITY
+    return np.ascontiguousarray(a).reshape(6, 3) if a.size == 18 else _NO_VELOCITY
 
 
 def _plane_deviation(feet, contact):

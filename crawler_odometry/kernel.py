@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from crawler_description.fast import foot_and_planar_at, foot_force_planar
+from crawler_description.fast import foot_and_planar_at, foot_force_planar, foot_force_planar_at_point
 from crawler_description.jit import njit
 
 from .contact import contact_hysteresis
@@ -38,15 +38,21 @@ _GEOMETRY_SIZE = 54 + 18 + 3 + 3 + 1
 
 
 @njit
-def leg_terms(geometry, q, tau, up_gravity, q_prev, up_roll, gravity, roll, out):
-    """Six legs at joint angles ``q`` and torques ``tau`` (6, 3) -> out[0] feet, out[1] forces, out[2] shift, each
-    (6, 3) in base_link. ``geometry``: see ``_GEOMETRY_SIZE``. ``gravity``: subtract the link-gravity
+def leg_terms(geometry, q, tau, up_gravity, q_prev, up_roll, gravity, roll, out, qd, qd_prev, inertia_per_dt,
+              force_radius):
+    """Six legs at joint angles ``q`` and torques ``tau`` (6, 3) -> out[0] feet, out[1] forces, out[2] shift,
+    out[3] the support forces of the gravity vector (stage 2), each (6, 3) in base_link. ``geometry``: see ``_GEOMETRY_SIZE``. ``gravity``: subtract the link-gravity
     torques for world up ``up_gravity`` (3,) with the mass-weighted lever arms (``LegGravity.A``); ``roll``: the rolling
     shift -r (w x up_roll) of each foot from the distal-link rotation w since ``q_prev``
-    (``LegOdometry._rolling_correction``), else 0."""
+    (``LegOdometry._rolling_correction``), else 0.
+    ``inertia_per_dt`` > 0 (drive inertia / dt): the support forces without the torque accelerating the drives,
+    inertia x (qd - qd_prev) / dt (joint velocities (6, 3); a non-finite one adds nothing); ``force_radius`` > 0:
+    with the force at the contact point of the spherical foot, this radius from the centre against ``up_roll``
+    (``foot_force_planar_at_point``), not at the centre. The contact detector and the fit weights keep the forces
+    of out[1] (their thresholds were chosen on them); with neither correction out[3] = out[1]."""
     frame0_to_body, hips = geometry[0:54].reshape((6, 3, 3)), geometry[54:72].reshape((6, 3))
     lengths, radius = geometry[72:75], geometry[78]
-    feet, forces, shift = out[0], out[1], out[2]
+    feet, forces, shift, support = out[0], out[1], out[2], out[3]
     A0, A1, A2 = geometry[75], geometry[76], geometry[77]
     A2c = A2 * 2.0
     ux, uy, uz = up_gravity[0], up_gravity[1], up_gravity[2]
@@ -72,6 +78,26 @@ def leg_terms(geometry, q, tau, up_gravity, q_prev, up_roll, gravity, roll, out)
             tz -= c1 * dX3g * v0 + s1 * dX3g * v1 + dZ3g * v2
         f = foot_force_planar(frame0_to_body, lengths, i, c1, s1, cB, sB, cC, sC, X, Z, tx, ty, tz)
         forces[i, 0], forces[i, 1], forces[i, 2] = f[0], f[1], f[2]
+        if inertia_per_dt > 0.0 or force_radius > 0.0:
+            if inertia_per_dt > 0.0:
+                # the measured torque also accelerates the drives' reflected inertia: not a foot force
+                a0, a1, a2 = qd[i, 0] - qd_prev[i, 0], qd[i, 1] - qd_prev[i, 1], qd[i, 2] - qd_prev[i, 2]
+                if math.isfinite(a0) and math.isfinite(a1) and math.isfinite(a2):
+                    tx -= inertia_per_dt * a0
+                    ty -= inertia_per_dt * a1
+                    tz -= inertia_per_dt * a2
+            dX = dT = dZ = 0.0
+            if force_radius > 0.0:
+                # contact point = centre - r n, n = the ground normal in frame 0 split radial / tangential / z0
+                n0 = M[0, 0] * rx + M[1, 0] * ry + M[2, 0] * rz
+                n1 = M[0, 1] * rx + M[1, 1] * ry + M[2, 1] * rz
+                n2 = M[0, 2] * rx + M[1, 2] * ry + M[2, 2] * rz
+                dX = -force_radius * (c1 * n0 + s1 * n1)
+                dT = -force_radius * (c1 * n1 - s1 * n0)
+                dZ = -force_radius * n2
+            f = foot_force_planar_at_point(frame0_to_body, lengths, i, c1, s1, cB, sB, cC, sC, X, Z, dX, dT, dZ,
+                                           tx, ty, tz)
+        support[i, 0], support[i, 1], support[i, 2] = f[0], f[1], f[2]
         if roll:
             d23 = (t2 - q_prev[i, 1]) + 2.0 * (t3 - q_prev[i, 2])
             w0x, w0y, w0z = s1 * d23, -c1 * d23, t1 - q_prev[i, 0]
@@ -111,8 +137,8 @@ class LegKernel:
         self.A = np.array(gravity_coeffs if gravity_coeffs is not None else (0.0, 0.0, 0.0), float)
         self.geometry = np.concatenate([g.frame0_to_body.ravel(), g.hips.ravel(), g.lengths, self.A, [radius]])
         assert self.geometry.shape == (_GEOMETRY_SIZE,)
-        self.out = np.zeros((3, 6, 3))
-        self.feet, self.forces, self.shift = self.out
+        self.out = np.zeros((4, 6, 3))
+        self.feet, self.forces, self.shift, self.support = self.out
 
     def compute_arrays(self, q, tau, up_gravity=None, q_prev=None, up_roll=None, radius=0.0):
         """q, tau: (6, 3) float arrays; up_gravity, up_roll: (3,) arrays or None -> (feet, forces, shifted)
@@ -123,7 +149,7 @@ class LegKernel:
         geometry = self.geometry
         geometry[-1] = radius
         leg_terms(geometry, q, tau, up_gravity if gravity else _NO_UP, q_prev if roll else q,
-                  up_roll if roll else _NO_UP, gravity, roll, self.out)
+                  up_roll if roll else _NO_UP, gravity, roll, self.out, q, q, 0.0, 0.0)
         return self.feet, self.forces, roll
     def compute(self, q, tau, up_gravity=None, q_prev=None, up_roll=None, radius=0.0):
         """q, tau: 6 rows of 3 floats (lists or arrays). -> (feet, forces, shift) as lists of 6 (x, y, z) rows.
@@ -150,8 +176,8 @@ INPUT_COUNT = 3
 # settings (float, 0/1 for switches) of the parameter set in use
 (SET_EXCLUDE_LOST, SET_EXCLUDE_REFLEX, SET_EXCLUDE_SWING, SET_LEG_GRAVITY, SET_FALLBACK_FORCE_N,
  SET_FULL_WEIGHT_FORCE_N, SET_BRIDGE_INSUFFICIENT, SET_BRIDGE_DISCARDED, SET_BRIDGE_LOST_LEG, SET_BRIDGE_MAX_S,
- SET_BRIDGE_TIME_CONSTANT_S, SET_BRIDGE_NEEDS_LOST_LEG) = range(12)
-SETTING_COUNT = 12
+ SET_BRIDGE_TIME_CONSTANT_S, SET_BRIDGE_NEEDS_LOST_LEG, SET_DRIVE_INERTIA_KGM2, SET_FORCE_RADIUS_M) = range(14)
+SETTING_COUNT = 14
 # leg flags (rows of (FLAG_ROWS, 6) bool): the walking layer's gait_state, and the fit's stance feet
 FLAG_LOST, FLAG_SWING, FLAG_REFLEX, FLAG_FIT = range(4)
 FLAG_ROWS = 4
@@ -167,8 +193,9 @@ SCALAR_LAST_APPLIED_S, SCALAR_RMS, SCALAR_BETA, SCALAR_GAMMA = range(4)
 SCALAR_COUNT = 4
 # record (int): the state between updates, then what this update found
 (REC_HAVE_Q_PREVIOUS, REC_HAVE_FZ_PREVIOUS, REC_HAVE_NORMAL, REC_HAVE_UP_GUESS, REC_INITIALISED, REC_GAIT_SEEN,
- REC_BRIDGED, REC_LOAD_WEIGHTS, REC_STAGE1_CODE, REC_STAGE1_N, REC_STAGE1_DROPPED, REC_HAS_MEASUREMENT) = range(12)
-RECORD_COUNT = 12
+ REC_BRIDGED, REC_LOAD_WEIGHTS, REC_STAGE1_CODE, REC_STAGE1_N, REC_STAGE1_DROPPED, REC_HAS_MEASUREMENT,
+ REC_HAVE_QD_PREVIOUS) = range(13)
+RECORD_COUNT = 13
 # The buffer of one estimate: stage3.estimate_fill's arrays, then the fit's stance feet (6, 1.0 = contact) and
 # stage 1's status code, rms and dropped leg (-1: none).
 ESTIMATE_CONTACT = ESTIMATE_SIZE
@@ -236,19 +263,21 @@ def bridge_increment(code, t, dt, t_f, lost, settings, vectors, scalars, record)
 
 
 @njit
-def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, values, flags, vectors, scalars, record,
+def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, qd, qd_previous, values, flags, vectors,
+                  scalars, record,
                   settings, contact_thresholds, contact_state,
                   s1_limits, s1_feet, s1_record, s1_prev_contact, R_f, t_f, s1_fit_feet, s1_weights,
                   s2_params, state, P, fusion, out):
     """One update of the leg odometry from ``from_stage`` (LEGS, STAGE1, STAGE3) to the end (DONE) or to where
     Python acts: REJECTED (a non-finite joint value: nothing changed), STOPPED_ADAPT (after the leg terms, when
     ``inputs[IN_STOP_AFTER_LEGS]``: the parameter-set switch), STOPPED_INIT (a tilt measured before the start
-    frame). ``q``, ``tau`` (6, 3) the sample; the other arrays are the estimator's (``legs``: feet, forces,
-    rolling shift (3, 6, 3); ``geometry``: its LegKernel's; the layouts above), the stages' (s1_: ``Stage1``, s2_: ``Stage2.params``, the contact detector's)
+    frame). ``q``, ``tau``, ``qd`` (6, 3) the sample (``qd_previous``: the velocities of the last one); the other
+    arrays are the estimator's (``legs``: feet, forces, rolling shift, support forces (4, 6, 3); ``geometry``: its LegKernel's;
+    the layouts above), the stages' (s1_: ``Stage1``, s2_: ``Stage2.params``, the contact detector's)
     and stage 3's (``state``, ``P``, ``fusion``: ``fuse_increment``); ``out`` (ESTIMATE_BUFFER_SIZE,) the
     estimate."""
     t, dt = inputs[IN_T], inputs[IN_DT]
-    feet, forces, shift = legs[0], legs[1], legs[2]
+    feet, forces, shift, support = legs[0], legs[1], legs[2], legs[3]
     fit, lost, reflex = flags[FLAG_FIT], flags[FLAG_LOST], flags[FLAG_REFLEX]
     gait_seen = record[REC_GAIT_SEEN] != 0
     exclude_lost, exclude_reflex = settings[SET_EXCLUDE_LOST] != 0.0, settings[SET_EXCLUDE_REFLEX] != 0.0
@@ -265,9 +294,15 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, values
         gravity = settings[SET_LEG_GRAVITY] != 0.0 and (initialised or record[REC_HAVE_UP_GUESS] != 0)
         up_gravity = up_R if initialised else vectors[VECTOR_UP_GUESS]
         roll = geometry[_GEOMETRY_SIZE - 1] > 0.0 and record[REC_HAVE_Q_PREVIOUS] != 0
-        leg_terms(geometry, q, tau, up_gravity, q_previous if roll else q, up_roll, gravity, roll, legs)
+        # drive inertia: the joint accelerations from the velocities of consecutive samples
+        inertia_per_dt = (settings[SET_DRIVE_INERTIA_KGM2] / dt
+                          if dt > 0.0 and record[REC_HAVE_QD_PREVIOUS] != 0 else 0.0)
+        leg_terms(geometry, q, tau, up_gravity, q_previous if roll else q, up_roll, gravity, roll, legs, qd,
+                  qd_previous, inertia_per_dt, settings[SET_FORCE_RADIUS_M])
         q_previous[:, :] = q
+        qd_previous[:, :] = qd
         record[REC_HAVE_Q_PREVIOUS] = 1
+        record[REC_HAVE_QD_PREVIOUS] = 1
         # Contacts (sec. 6.3.2) and the fit's stance feet.
         contact_hysteresis(forces, contact_thresholds, contact_state)
         fz, fz_previous, load = forces[:, 2], values[VALUE_FZ_PREVIOUS], values[VALUE_LOAD]
@@ -302,10 +337,10 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, values
         scalars[SCALAR_RMS] = rms
         # Stage 2 (sec. 6.2.2): pitch and roll from the total support force; lost legs never enter it, and a
         # reflex leg pushing on an obstacle is not gravity.
-        ok, beta, gamma, fx, fy, fz_total = support_tilt(forces, contact_state, lost, exclude_lost, s2_params)
+        ok, beta, gamma, fx, fy, fz_total = support_tilt(support, contact_state, lost, exclude_lost, s2_params)
         if ok and exclude_reflex and gait_seen:
             for i in range(6):
-                if reflex[i] and forces[i, 2] > s2_params[SUPPORT_FORCE_N]:
+                if reflex[i] and support[i, 2] > s2_params[SUPPORT_FORCE_N]:
                     ok = False
         record[REC_HAS_MEASUREMENT] = 1 if ok else 0
         scalars[SCALAR_BETA], scalars[SCALAR_GAMMA] = beta, gamma

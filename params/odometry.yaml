@@ -72,6 +72,16 @@ leg_odometry:
                                           # legs of the contact thresholds): a loading/unloading leg below the
                                           # contact thresholds still carries weight, partly horizontally, and
                                           # leaving it out biased the measured pitch by ~0.3 deg while walking
+        drive_inertia_kgm2: 5.0e-4        # reflected drive inertia per joint (the emulator's joint_armature_kgm2): the
+                                          # measured torque also accelerates it; I x (joint acceleration from the
+                                          # joint velocities) comes off before f = -(J^T)^-1 tau (0: a link-side
+                                          # torque sensor). Emulator, flat 60 mm/s, walking: see force_at_contact_point
+        force_at_contact_point: true      # the foot force acts at the contact point of the rolling foot (foot radius
+                                          # below the centre along the ground normal), not the centre: there the
+                                          # horizontal part has a lever arm about the medial/distal axes. Emulator,
+                                          # flat 60 mm/s, PyBullet contact forces: the legs' x-force error standing
+                                          # +-0.075 -> 0.000 N; walking pitch bias of the force sum -0.275 deg ->
+                                          # -0.166 (this) -> -0.129 (with the drive inertia); true forces: -0.081
       stage3:
         # Per-step (1 kHz) covariances of the 2-state (pitch, roll) error-state Kalman filter, rad^2.
         # Qm >> Qp (sec. 6.2.3); the steady gain ~ sqrt(Qp/Qm) sets how fast stage 2 pulls the tilt.
