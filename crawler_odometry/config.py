@@ -91,8 +91,11 @@ SPECS = (
           'the horizontal part of the force has a lever arm there about the medial and distal axes'),
     # stage 3 (sec. 6.2.3): per-step (1 kHz) covariances of the tilt error-state Kalman filter
     _pair('stage3.qp_rad2', [2.0e-8, 2.0e-8], 'process noise (pitch, roll) per step', 1e-15, 1.0),
-    _pair('stage3.qp_neglected_rad2', [0.0, 0.0], 'extra process noise (pitch, roll) of a step whose stage-1 '
+    _pair('stage3.qp_neglected_rad2', [1.0e-6, 1.0e-6], 'extra process noise (pitch, roll) of a step whose stage-1 '
           'increment was neglected (discarded, or too few stance feet): the body may have tilted unseen', 0.0, 1.0),
+    Param(PREFIX + 'stage3.qp_neglected_needs_lost_leg', True, 'qp_neglected_rad2 only while gait_state reports a '
+          'leg lost: then the body tilts about the missing support while its increments are neglected; on rough '
+          'ground with six legs a neglected increment is a slipping foot and stage 2 is no better'),
     _pair('stage3.qm_rad2', [0.05, 0.05], 'measurement noise (pitch, roll) of stage 2', 1e-12, 100.0),
     _pair('stage3.p0_rad2', [1.0e-4, 1.0e-4], 'initial covariance (pitch, roll)', 1e-12, 100.0),
     # published covariance

@@ -220,6 +220,7 @@ class LegOdometry:
         settings[K.SET_DRIVE_INERTIA_KGM2] = float(s2['drive_inertia_kgm2'])
         settings[K.SET_FORCE_RADIUS_M] = (float(self.model.params.get('foot_radius_m', 0.0))
                                           if s2['force_at_contact_point'] else 0.0)
+        settings[K.SET_QP_NEGLECTED_NEEDS_LOST_LEG] = bool(cfg['stage3']['qp_neglected_needs_lost_leg'])
 
     def set_config(self, cfg: dict):
         """Replace the configuration at run time (e.g. from node parameters), without touching the pose."""

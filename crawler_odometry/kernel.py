@@ -176,8 +176,9 @@ INPUT_COUNT = 3
 # settings (float, 0/1 for switches) of the parameter set in use
 (SET_EXCLUDE_LOST, SET_EXCLUDE_REFLEX, SET_EXCLUDE_SWING, SET_LEG_GRAVITY, SET_FALLBACK_FORCE_N,
  SET_FULL_WEIGHT_FORCE_N, SET_BRIDGE_INSUFFICIENT, SET_BRIDGE_DISCARDED, SET_BRIDGE_LOST_LEG, SET_BRIDGE_MAX_S,
- SET_BRIDGE_TIME_CONSTANT_S, SET_BRIDGE_NEEDS_LOST_LEG, SET_DRIVE_INERTIA_KGM2, SET_FORCE_RADIUS_M) = range(14)
-SETTING_COUNT = 14
+ SET_BRIDGE_TIME_CONSTANT_S, SET_BRIDGE_NEEDS_LOST_LEG, SET_DRIVE_INERTIA_KGM2, SET_FORCE_RADIUS_M,
+ SET_QP_NEGLECTED_NEEDS_LOST_LEG) = range(15)
+SETTING_COUNT = 15
 # leg flags (rows of (FLAG_ROWS, 6) bool): the walking layer's gait_state, and the fit's stance feet
 FLAG_LOST, FLAG_SWING, FLAG_REFLEX, FLAG_FIT = range(4)
 FLAG_ROWS = 4
@@ -351,9 +352,16 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, qd, qd
     # Stage 3 (sec. 6.2.3, eq. 6.16-6.27): the filter, both poses, their covariances, the twist and the estimate.
     code = record[REC_STAGE1_CODE]
     has_meas = record[REC_HAS_MEASUREMENT] != 0
+    applied = code <= _ACCEPTED_SLIP
+    tilt_unseen = not applied
+    if tilt_unseen and settings[SET_QP_NEGLECTED_NEEDS_LOST_LEG] != 0.0:
+        # a neglected increment hides a tilt of the body where a lost leg leaves it unsupported on one side
+        tilt_unseen = False
+        for i in range(6):
+            tilt_unseen = tilt_unseen or lost[i]
     fuse_increment(state, P, fusion, R_f, t_f, has_meas, record[REC_INITIALISED] != 0, scalars[SCALAR_BETA],
-                   scalars[SCALAR_GAMMA], code <= _ACCEPTED_SLIP, record[REC_STAGE1_N], scalars[SCALAR_RMS], dt,
-                   out[:ESTIMATE_SIZE])
+                   scalars[SCALAR_GAMMA], applied, record[REC_STAGE1_N], scalars[SCALAR_RMS], dt,
+                   out[:ESTIMATE_SIZE], tilt_unseen)
     for i in range(6):
         out[ESTIMATE_CONTACT + i] = 1.0 if fit[i] else 0.0
     out[ESTIMATE_STAGE1_CODE], out[ESTIMATE_STAGE1_RMS] = code, scalars[SCALAR_RMS]

@@ -218,13 +218,14 @@ def fusion_coeffs(filter_, translation_noise_per_m, min_translation_std_m, yaw_n
 
 @njit
 def fuse_increment(state, P, coeffs, R_f, t_f, has_meas, initialised, beta_meas, gamma_meas, applied, n_used,
-                   rms_m, dt, out):
+                   rms_m, dt, out, tilt_unseen):
     """One update of the poses and their uncertainty (``state``, ``STATE_LAYOUT``, and the filter's P, in place)
     from the stage-1 increment (R_f, t_f) and, when ``has_meas`` and ``initialised``, the stage-2 tilt
     (eq. 6.22-6.27); then the arrays of the estimate into ``out`` (``estimate_fill``).
 
     Stage 1 alone: R1 <- R1 R_f^T, p1 <- p1 - R1 t_f. Fused: R <- correct(R R_f^T) (``tilt_correct``) or the
-    prediction, P <- P + Qp first (eq. 6.16/6.17; + Qp_neglected when the increment was not applied),
+    prediction, P <- P + Qp first (eq. 6.16/6.17; + Qp_neglected when ``tilt_unseen``: the increment was not
+    applied and the body may have tilted without stage 1 seeing it),
     p <- p - R t_f. When the increment was ``applied`` (fit
     accepted) the covariances and the low-passed twist follow, with ``coeffs`` (``fusion_coeffs``) and ``dt`` <= 0
     for no twist update:
@@ -251,7 +252,7 @@ def fuse_increment(state, P, coeffs, R_f, t_f, has_meas, initialised, beta_meas,
     for a in range(2):
         for b in range(2):
             P[a, b] = P[a, b] + coeffs[4 + 2 * a + b]
-            if not applied:
+            if tilt_unseen:
                 # the body's rotation during a neglected increment is unknown: the tilt may have changed more
                 P[a, b] = P[a, b] + coeffs[12 + 2 * a + b]
     if has_meas and initialised:

@@ -86,11 +86,16 @@ leg_odometry:
         # Per-step (1 kHz) covariances of the 2-state (pitch, roll) error-state Kalman filter, rad^2.
         # Qm >> Qp (sec. 6.2.3); the steady gain ~ sqrt(Qp/Qm) sets how fast stage 2 pulls the tilt.
         qp_rad2: [2.0e-8, 2.0e-8]
-        qp_neglected_rad2: [0.0, 0.0]     # added to qp in a step whose stage-1 increment was neglected (the body
+        qp_neglected_rad2: [1.0e-6, 1.0e-6]  # added to qp in a step whose stage-1 increment was neglected (the body
                                           # may tilt unseen: a limp leg rocks it by ~6 deg within a gait cycle).
-                                          # Tuning half, 1e-6: limp_leg_0 pitch rms 4.86 -> 4.26 deg, slope_up_0
-                                          # 1.00 -> 0.77, but gravel_0 endpoint 8.2 -> 9.7 %; 1e-5: limp_leg_0
-                                          # 3.49 deg, gravel_0 11.0 %, 2.13 deg: off
+                                          # Without a lost leg (below), tuning half, 1e-6: limp_leg_0 pitch rms
+                                          # 4.86 -> 4.26 deg, slope_up_0 1.00 -> 0.77, but gravel_0 endpoint 8.2 ->
+                                          # 9.7 %; 1e-5: limp_leg_0 3.49 deg, gravel_0 11.0 %
+        qp_neglected_needs_lost_leg: true # ... only while gait_state reports a leg lost (the body tilts about the
+                                          # missing support; on gravel a neglected step is a slipping foot and
+                                          # stage 2 no better): gravel unchanged. Tuning half, 0 / 1e-6 / 3e-6 /
+                                          # 1e-5: limp_leg_0 14.04 / 13.76 / 13.99 / 14.14 %, pitch rms 5.76 /
+                                          # 3.17 / 2.68 / 2.57 deg; leg_loss_0 3.61 / 3.67 / 3.75 / 3.91 %
         qm_rad2: [0.05, 0.05]
         p0_rad2: [1.0e-4, 1.0e-4]
       covariance:
