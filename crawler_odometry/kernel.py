@@ -140,17 +140,24 @@ class LegKernel:
         self.out = np.zeros((4, 6, 3))
         self.feet, self.forces, self.shift, self.support = self.out
 
-    def compute_arrays(self, q, tau, up_gravity=None, q_prev=None, up_roll=None, radius=0.0):
+    def compute_arrays(self, q, tau, up_gravity=None, q_prev=None, up_roll=None, radius=0.0, force_radius=0.0,
+                       qd=None, qd_prev=None, inertia_per_dt=0.0):
         """q, tau: (6, 3) float arrays; up_gravity, up_roll: (3,) arrays or None -> (feet, forces, shifted)
         as this kernel's own (6, 3) arrays, overwritten by the next call (copy what you keep); ``shifted``:
-        whether ``self.shift`` holds a rolling shift (else it is zero)."""
+        whether ``self.shift`` holds a rolling shift (else it is zero). ``self.support``: stage 2's support
+        forces (``leg_terms``), with the force at the contact point ``force_radius`` from the foot centre against
+        ``up_roll`` and without inertia_per_dt x (qd - qd_prev) when those are given (else = forces)."""
         gravity = self.has_gravity and up_gravity is not None
         roll = q_prev is not None and up_roll is not None and radius > 0.0
+        normal = up_roll is not None and (roll or force_radius > 0.0)
+        inertia = qd is not None and qd_prev is not None and inertia_per_dt > 0.0
         geometry = self.geometry
         geometry[-1] = radius
         leg_terms(geometry, q, tau, up_gravity if gravity else _NO_UP, q_prev if roll else q,
-                  up_roll if roll else _NO_UP, gravity, roll, self.out, q, q, 0.0, 0.0)
+                  up_roll if normal else _NO_UP, gravity, roll, self.out, qd if inertia else q,
+                  qd_prev if inertia else q, inertia_per_dt if inertia else 0.0, force_radius if normal else 0.0)
         return self.feet, self.forces, roll
+
     def compute(self, q, tau, up_gravity=None, q_prev=None, up_roll=None, radius=0.0):
         """q, tau: 6 rows of 3 floats (lists or arrays). -> (feet, forces, shift) as lists of 6 (x, y, z) rows.
 

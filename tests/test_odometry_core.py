@@ -15,7 +15,9 @@ from crawler_odometry.synthetic import static_torques, synth_walk
 
 MODEL = default_model()
 # The synthetic walk has point feet (no rolling spheres): switch the rolling-foot pairing off for exact data.
-POINT_FEET = {'stage1': {'foot_contact_point': False}}
+# point feet and massless drives, as the synthetic data (forces at the FK points, tau = -J^T f + link gravity)
+POINT_FEET = {'stage1': {'foot_contact_point': False},
+              'stage2': {'force_at_contact_point': False, 'drive_inertia_kgm2': 0.0}}
 
 
 def _rot(yaw, pitch, roll):

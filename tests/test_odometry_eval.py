@@ -9,7 +9,8 @@ from crawler_odometry.evaluate import main as eval_main
 from crawler_odometry.evaluation import evaluate_log
 from crawler_odometry.synthetic import synth_walk
 
-POINT_FEET = {'stage1': {'foot_contact_point': False}}   # the synthetic walk has point feet
+POINT_FEET = {'stage1': {'foot_contact_point': False},   # the synthetic walk has point feet, massless drives
+              'stage2': {'force_at_contact_point': False, 'drive_inertia_kgm2': 0.0}}
 
 
 @pytest.fixture(scope='module')
