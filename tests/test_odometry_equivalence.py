@@ -239,9 +239,12 @@ def _compare(log, params=None):
 
 
 # the reference has one parameter set: the automatic switch (tested in test_odometry_core) stays off here, and
-# none of the later additions (fallback feet, ground normal from the feet, bridged increments)
+# none of the later additions (fallback feet, ground normal from the feet, bridged increments, stage 2's support
+# forces at the contact point and without the drive inertia)
+_STAGE2_AS_REFERENCE = {'force_at_contact_point': False, 'drive_inertia_kgm2': 0.0}
 FIXED_SET = {'adaptation': {'rough_height_deviation_m': 0.0, 'rough_reflex_rate_per_s': 0.0},
-             'stage1': {'fallback_force_n': 0.0, 'contact_normal_from_feet': False, 'bridge_insufficient': False}}
+             'stage1': {'fallback_force_n': 0.0, 'contact_normal_from_feet': False, 'bridge_insufficient': False},
+             'stage2': _STAGE2_AS_REFERENCE}
 
 
 @pytest.mark.parametrize('name,kwargs,params', [
@@ -253,7 +256,7 @@ FIXED_SET = {'adaptation': {'rough_height_deviation_m': 0.0, 'rough_reflex_rate_
     ('point feet, no link-gravity compensation, other thresholds',
      dict(duration_s=2.0, vx=0.04, wz=-0.1, ground_roll=0.04),
      {**FIXED_SET, 'contact': {'enter_force_n': 4.0, 'stay_force_n': 2.5}, 'stage3': {'qp_rad2': [2e-8, 2e-8]},
-      'stage1': {**FIXED_SET['stage1'], 'foot_contact_point': False}, 'stage2': {'compensate_leg_gravity': False}}),
+      'stage1': {**FIXED_SET['stage1'], 'foot_contact_point': False}, 'stage2': {**_STAGE2_AS_REFERENCE, 'compensate_leg_gravity': False}}),
 ])
 def test_optimised_estimator_reproduces_the_original_trajectory(name, kwargs, params):
     # Walks whose legs stay away from the fully extended (singular) posture: there f = -(J^T)^-1 tau is
