@@ -107,8 +107,8 @@ leg_odometry:
         qp_neglected_needs_lost_leg: true # ... only while gait_state reports a leg lost (the body tilts about the
                                           # missing support; on gravel a neglected step is a slipping foot and
                                           # stage 2 no better): gravel unchanged. Tuning half, 0 / 1e-6 / 3e-6 /
-                                          # 1e-5: limp_leg_0 14.04 / 13.76 / 13.99 / 14.14 %, pitch rms 5.76 /
-                                          # 3.17 / 2.68 / 2.57 deg; leg_loss_0 3.61 / 3.67 / 3.75 / 3.91 %
+                                          # 1e-5: limp_leg_0 6.48 / 5.62 / 5.89 / 5.88 %, pitch rms 5.47 / 3.08 /
+                                          # 2.62 / 2.52 deg; leg_loss_0 0.90 / 0.99 / 1.13 / 1.28 %
         qm_rad2: [0.05, 0.05]
         p0_rad2: [1.0e-4, 1.0e-4]
       covariance:
