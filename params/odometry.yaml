@@ -54,6 +54,19 @@ leg_odometry:
                                           # 30.2 -> 29.6, slope_up_0 13.8 -> 13.6, gravel_0 8.2 -> 8.1, step_down_0
                                           # 4.0 -> 3.9, leg loss / limp leg unchanged (not bridging at all:
                                           # limp_leg_0 8.2 -> 18.1 %)
+        # While gait_state reports a leg lost, the increments the fit cannot take are measured from the feet that
+        # remain instead of bridged. Tuning half (leg_loss_0 / limp_leg_0, fused endpoint % of path, 3-D): none
+        # 3.62 / 14.09; two-foot 0.78 / 12.25; + agreeing feet 0.78 / 9.79; + vertical from the bridge for the
+        # two-foot ones 0.90 / 8.73, for both 0.90 / 6.48; agreeing feet alone 3.62 / 11.14. Courses without a
+        # lost leg are not touched.
+        two_foot_increment_lost_leg: true  # exactly two stance feet: their increment (the smallest rotation
+                                          # turning the line through them, their centroid's translation): the
+                                          # body's yaw and sway over the two feet, which the bridge misses
+        discarded_from_agreeing_feet_lost_leg: true  # a discarded fit keeps its rotation (as above) and takes
+                                          # the mean translation of its feet without the one farthest from the
+                                          # median (each foot's own translation against that rotation)
+        lost_leg_vertical_from_bridge: true  # ... both with the vertical part of the bridging velocity (the body
+                                          # tips over the remaining feet unseen, mostly up or down)
         bridge_discarded: false           # residual above the 2nd threshold: not bridged (feet sliding on a
                                           # slope carry the body back: bridging doubled slope_up_0's error)
         bridge_discarded_with_lost_leg: false  # with a leg lost (gait_state) bridge them too? limp_leg_0
@@ -72,15 +85,30 @@ leg_odometry:
                                           # legs of the contact thresholds): a loading/unloading leg below the
                                           # contact thresholds still carries weight, partly horizontally, and
                                           # leaving it out biased the measured pitch by ~0.3 deg while walking
+        drive_inertia_kgm2: 5.0e-4        # reflected drive inertia per joint (the emulator's joint_armature_kgm2): the
+                                          # measured torque also accelerates it; I x (joint acceleration from the
+                                          # joint velocities) comes off before f = -(J^T)^-1 tau (0: a link-side
+                                          # torque sensor). Emulator, flat 60 mm/s, walking: see force_at_contact_point
+        force_at_contact_point: true      # the foot force acts at the contact point of the rolling foot (foot radius
+                                          # below the centre along the ground normal), not the centre: there the
+                                          # horizontal part has a lever arm about the medial/distal axes. Emulator,
+                                          # flat 60 mm/s, PyBullet contact forces: the legs' x-force error standing
+                                          # +-0.075 -> 0.000 N; walking pitch bias of the force sum -0.275 deg ->
+                                          # -0.166 (this) -> -0.129 (with the drive inertia); true forces: -0.081
       stage3:
         # Per-step (1 kHz) covariances of the 2-state (pitch, roll) error-state Kalman filter, rad^2.
         # Qm >> Qp (sec. 6.2.3); the steady gain ~ sqrt(Qp/Qm) sets how fast stage 2 pulls the tilt.
         qp_rad2: [2.0e-8, 2.0e-8]
-        qp_neglected_rad2: [0.0, 0.0]     # added to qp in a step whose stage-1 increment was neglected (the body
+        qp_neglected_rad2: [1.0e-6, 1.0e-6]  # added to qp in a step whose stage-1 increment was neglected (the body
                                           # may tilt unseen: a limp leg rocks it by ~6 deg within a gait cycle).
-                                          # Tuning half, 1e-6: limp_leg_0 pitch rms 4.86 -> 4.26 deg, slope_up_0
-                                          # 1.00 -> 0.77, but gravel_0 endpoint 8.2 -> 9.7 %; 1e-5: limp_leg_0
-                                          # 3.49 deg, gravel_0 11.0 %, 2.13 deg: off
+                                          # Without a lost leg (below), tuning half, 1e-6: limp_leg_0 pitch rms
+                                          # 4.86 -> 4.26 deg, slope_up_0 1.00 -> 0.77, but gravel_0 endpoint 8.2 ->
+                                          # 9.7 %; 1e-5: limp_leg_0 3.49 deg, gravel_0 11.0 %
+        qp_neglected_needs_lost_leg: true # ... only while gait_state reports a leg lost (the body tilts about the
+                                          # missing support; on gravel a neglected step is a slipping foot and
+                                          # stage 2 no better): gravel unchanged. Tuning half, 0 / 1e-6 / 3e-6 /
+                                          # 1e-5: limp_leg_0 6.48 / 5.62 / 5.89 / 5.88 %, pitch rms 5.47 / 3.08 /
+                                          # 2.62 / 2.52 deg; leg_loss_0 0.90 / 0.99 / 1.13 / 1.28 %
         qm_rad2: [0.05, 0.05]
         p0_rad2: [1.0e-4, 1.0e-4]
       covariance:
