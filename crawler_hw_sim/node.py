@@ -46,6 +46,10 @@ STARTUP_DISCOVERY_S = 1.0      # wall time a starting hw_sim looks for a running
 FLUSH_TIMEOUT_S = 0.5           # wall time the reliable streams get at exit to be acknowledged
 OTHER_EMULATOR_GRACE_S = 5.0   # wall time a newcomer emulator gets to refuse by itself before this one stops
 START_SUBSCRIBERS_WAIT_S = 120.0   # wall time for start_after_subscribers (a recorder loading on a busy machine)
+# Seeing a reader matched is this side's half of the discovery handshake; until the reader has also matched this
+# writer it drops what arrives (measured in crawler-bringup --record: the first 1 ms lost in 1 of 5 starts without
+# this grace, the first 19 ms in 1 of 6 with it; 0.4 s in about 1 of 3 without any wait)
+START_SUBSCRIBERS_GRACE_S = 0.5
 EXIT_SECOND_EMULATOR = 2
 
 
@@ -311,24 +315,26 @@ class HwSimNode(Node):
         return missing
 
     def wait_for_start_subscribers(self) -> bool:
-        """Before the first sample: wait until every node of ``start_after_subscribers`` reads joint_states;
-        False (and a warning) after START_SUBSCRIBERS_WAIT_S or a stop."""
-        missing = self.start_subscribers_missing()
-        if not missing:
+        """Before the first sample: wait until every node of ``start_after_subscribers`` reads joint_states, then
+        START_SUBSCRIBERS_GRACE_S; False (and a warning) after START_SUBSCRIBERS_WAIT_S or a stop."""
+        if not self.p['start_after_subscribers'].strip():
             return True
-        self.get_logger().info(f'waiting for {", ".join(missing)} to subscribe to joint_states before the first '
-                               'sample (start_after_subscribers)')
+        missing = self.start_subscribers_missing()
+        if missing:
+            self.get_logger().info(f'waiting for {", ".join(missing)} to subscribe to joint_states before the '
+                                   'first sample (start_after_subscribers)')
         t_end = time.monotonic() + START_SUBSCRIBERS_WAIT_S
-        while not self._stop and self.context.ok():
-            time.sleep(0.02)
-            missing = self.start_subscribers_missing()
-            if not missing:
-                return True
+        while missing:
+            if self._stop or not self.context.ok():
+                return False
             if time.monotonic() >= t_end:
                 self.get_logger().warning(f'{", ".join(missing)} did not subscribe to joint_states within '
                                           f'{START_SUBSCRIBERS_WAIT_S:.0f} s: starting without')
                 return False
-        return False
+            time.sleep(0.02)
+            missing = self.start_subscribers_missing()
+        time.sleep(START_SUBSCRIBERS_GRACE_S)
+        return True
 
     def _check_other_emulator(self, steps: int):
         """While running, about once per wall second: another emulator that appeared gets
