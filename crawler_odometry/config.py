@@ -77,16 +77,6 @@ SPECS = (
           'and takes its translation from the stance feet that agree: each foot\'s own translation against that '
           'rotation, the one farthest from their median left out (five legs leave three-foot fits in which one '
           'foot slides)'),
-    Param(PREFIX + 'stage1.discarded_refit_without_odd_foot', False, 'with '
-          'discarded_from_agreeing_feet_lost_leg, the discarded fit is redone without the foot that disagrees (the '
-          'rigid fit of three or more remaining feet, the two-foot increment of two), rotation included: the sliding '
-          'foot corrupts the fit\'s rotation too, and the body\'s rocking over the gap went unseen'),
-    Param(PREFIX + 'stage1.discarded_refit_odd_foot_height', False, 'with discarded_refit_without_odd_foot, a '
-          'two-foot refit turns about the line through its feet until the left-out foot keeps its height along '
-          'world up: the sliding foot still holds the tipping that two feet cannot see'),
-    Param(PREFIX + 'stage1.two_foot_translation_from_bridge', False, 'a two-foot increment keeps its rotation '
-          'and takes its whole translation from the bridging velocity (the tipping about the line moves the body '
-          'unseen)'),
     Param(PREFIX + 'stage1.bridge_discarded', False, 'an increment discarded at the 2nd threshold is bridged the '
           'same way'),
     Param(PREFIX + 'stage1.bridge_discarded_with_lost_leg', False, 'while the walking layer reports a leg lost '

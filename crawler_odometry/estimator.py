@@ -201,7 +201,6 @@ class LegOdometry:
         self.bridge_needs_lost_leg = bool(s1c['bridge_insufficient_needs_lost_leg'])
         self.two_foot_lost_leg = bool(s1c.get('two_foot_increment_lost_leg', False))
         self.agreeing_feet_lost_leg = bool(s1c.get('discarded_from_agreeing_feet_lost_leg', False))
-        self.agreeing_feet_refit = bool(s1c.get('discarded_refit_without_odd_foot', False))
         self.lost_leg_vertical_from_bridge = bool(s1c.get('lost_leg_vertical_from_bridge', False))
         self.bridge_max_s = float(s1c['bridge_max_s'])
         self.bridge_tau_s = float(s1c['bridge_time_constant_s'])
@@ -222,9 +221,6 @@ class LegOdometry:
         settings[K.SET_BRIDGE_NEEDS_LOST_LEG] = self.bridge_needs_lost_leg
         settings[K.SET_TWO_FOOT_LOST_LEG] = self.two_foot_lost_leg
         settings[K.SET_AGREEING_FEET_LOST_LEG] = self.agreeing_feet_lost_leg
-        settings[K.SET_AGREEING_FEET_REFIT_LOST_LEG] = self.agreeing_feet_refit
-        settings[K.SET_ODD_FOOT_HEIGHT] = bool(s1c.get('discarded_refit_odd_foot_height', False))
-        settings[K.SET_TWO_FOOT_TRANSLATION_FROM_BRIDGE] = bool(s1c.get('two_foot_translation_from_bridge', False))
         settings[K.SET_LOST_LEG_VERTICAL_FROM_BRIDGE] = self.lost_leg_vertical_from_bridge
         # stage 2's foot forces: the drives' inertia out of the torques, the force at the feet's contact points
         settings[K.SET_DRIVE_INERTIA_KGM2] = float(s2['drive_inertia_kgm2'])

@@ -28,8 +28,7 @@ from crawler_description.jit import njit
 
 from .contact import contact_hysteresis
 from .stage1 import (_ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT, S1_HAVE_PREVIOUS, S1_PREVIOUS_BUFFER,
-                     agreeing_feet_fit_into, agreeing_feet_translation_into, stage1_step,
-                     two_foot_fit_into)
+                     agreeing_feet_translation_into, stage1_step, two_foot_fit_into)
 from .stage2 import SUPPORT_FORCE_N, support_tilt
 from .stage3 import ESTIMATE_SIZE, fuse_increment
 
@@ -187,9 +186,8 @@ INPUT_COUNT = 3
  SET_FULL_WEIGHT_FORCE_N, SET_BRIDGE_INSUFFICIENT, SET_BRIDGE_DISCARDED, SET_BRIDGE_LOST_LEG, SET_BRIDGE_MAX_S,
  SET_BRIDGE_TIME_CONSTANT_S, SET_BRIDGE_NEEDS_LOST_LEG, SET_TWO_FOOT_LOST_LEG, SET_AGREEING_FEET_LOST_LEG,
  SET_LOST_LEG_VERTICAL_FROM_BRIDGE, SET_DRIVE_INERTIA_KGM2, SET_FORCE_RADIUS_M,
- SET_QP_NEGLECTED_NEEDS_LOST_LEG, SET_AGREEING_FEET_REFIT_LOST_LEG, SET_ODD_FOOT_HEIGHT,
- SET_TWO_FOOT_TRANSLATION_FROM_BRIDGE) = range(21)
-SETTING_COUNT = 21
+ SET_QP_NEGLECTED_NEEDS_LOST_LEG) = range(18)
+SETTING_COUNT = 18
 # leg flags (rows of (FLAG_ROWS, 6) bool): the walking layer's gait_state, and the fit's stance feet
 FLAG_LOST, FLAG_SWING, FLAG_REFLEX, FLAG_FIT = range(4)
 FLAG_ROWS = 4
@@ -358,16 +356,8 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, qd, qd
             if code == _INSUFFICIENT and n == 2 and settings[SET_TWO_FOOT_LOST_LEG] != 0.0 and _any(lost):
                 measured = two_foot_fit_into(previous_feet, s1_fit_feet, s1_weights, s1_limits[1], R_f, t_f)
             elif code == _DISCARDED and settings[SET_AGREEING_FEET_LOST_LEG] != 0.0 and _any(lost):
-                if settings[SET_AGREEING_FEET_REFIT_LOST_LEG] != 0.0:
-                    measured = agreeing_feet_fit_into(previous_feet, s1_fit_feet, s1_weights, s1_limits[1], R_f,
-                                                      t_f, state[6:9], settings[SET_ODD_FOOT_HEIGHT] != 0.0)
-                else:
-                    measured = agreeing_feet_translation_into(previous_feet, s1_fit_feet, s1_weights, R_f, t_f)
-            if (measured and code == _INSUFFICIENT and settings[SET_TWO_FOOT_TRANSLATION_FROM_BRIDGE] != 0.0
-                    and dt > 0.0):
-                for a in range(3):
-                    t_f[a] = -vectors[VECTOR_BRIDGE][a] * dt
-            elif measured and settings[SET_LOST_LEG_VERTICAL_FROM_BRIDGE] != 0.0 and dt > 0.0:
+                measured = agreeing_feet_translation_into(previous_feet, s1_fit_feet, s1_weights, R_f, t_f)
+            if measured and settings[SET_LOST_LEG_VERTICAL_FROM_BRIDGE] != 0.0 and dt > 0.0:
                 # the body tips over the remaining feet unseen (about the line through two of them; a limp leg
                 # rocks it by ~6 deg), which moves it mostly up or down: the vertical part of a measured increment
                 # (along world up, state[6:9] in base_link) is the bridge's

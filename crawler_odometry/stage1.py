@@ -256,128 +256,44 @@ def two_foot_fit_into(p_prev, p_curr, w, min_spread_m, R, t):
 
 
 @njit
-def _odd_foot(p_prev, p_curr, w, R, ti):
-    """Each weighted foot's own translation t_i = p_curr_i - R p_prev_i into the rows of ti (m, 3) -> (the foot
-    farthest from their componentwise median, as an index into w, or -1 with fewer than three, the number k of
-    weighted feet); ti's first k rows hold their translations in leg order."""
-    m = w.shape[0]
-    k = 0
-    for i in range(m):
-        if w[i] > 0.0:
-            for a in range(3):
-                ti[k, a] = p_curr[i, a] - (R[a, 0] * p_prev[i, 0] + R[a, 1] * p_prev[i, 1] + R[a, 2] * p_prev[i, 2])
-            k += 1
-    if k < 3:
-        return -1, k
-    med = np.empty(3)
-    for a in range(3):
-        med[a] = np.median(ti[:k, a])
-    odd, far = -1, -1.0
-    j = 0
-    for i in range(m):
-        if w[i] > 0.0:
-            dx, dy, dz = ti[j, 0] - med[0], ti[j, 1] - med[1], ti[j, 2] - med[2]
-            d2 = dx * dx + dy * dy + dz * dz
-            if d2 > far:
-                odd, far = i, d2
-            j += 1
-    return odd, k
-
-
-@njit
 def agreeing_feet_translation_into(p_prev, p_curr, w, R, t):
     """The translation of a discarded fit from the stance feet that agree, into t (3,) -> whether there were at
     least three weighted feet (w (m,)). With the fit's rotation R (3, 3) kept, each foot has its own translation
     t_i = p_curr_i - R p_prev_i (its velocity in the body frame against the fit); the foot farthest from their
     componentwise median is left out (the one sliding: with three feet a residual cannot tell which) and t is the
     weighted mean of the others' translations."""
-    ti = np.empty((w.shape[0], 3))
-    odd, k = _odd_foot(p_prev, p_curr, w, R, ti)
-    if odd < 0:
+    m = w.shape[0]
+    idx = np.empty(m, np.int64)
+    ti = np.empty((m, 3))
+    k = 0
+    for i in range(m):
+        if w[i] > 0.0:
+            idx[k] = i
+            for a in range(3):
+                ti[k, a] = p_curr[i, a] - (R[a, 0] * p_prev[i, 0] + R[a, 1] * p_prev[i, 1] + R[a, 2] * p_prev[i, 2])
+            k += 1
+    if k < 3:
         return False
+    med = np.empty(3)
+    for a in range(3):
+        med[a] = np.median(ti[:k, a])
+    odd, far = -1, -1.0
+    for j in range(k):
+        dx, dy, dz = ti[j, 0] - med[0], ti[j, 1] - med[1], ti[j, 2] - med[2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 > far:
+            odd, far = j, d2
     W = 0.0
     t[0] = t[1] = t[2] = 0.0
-    j = 0
-    for i in range(w.shape[0]):
-        if w[i] > 0.0:
-            if i != odd:
-                W += w[i]
-                for a in range(3):
-                    t[a] += w[i] * ti[j, a]
-            j += 1
+    for j in range(k):
+        if j != odd:
+            wj = w[idx[j]]
+            W += wj
+            for a in range(3):
+                t[a] += wj * ti[j, a]
     for a in range(3):
         t[a] /= W
     return True
-
-
-@njit
-def _tip_to_foot(p_prev, p_curr, w, odd, up, R, t):
-    """Turn the two-foot increment (R, t) of the feet weighted in w about the line through them so that foot
-    ``odd`` keeps its height along ``up`` (3,): a foot left out for sliding (or hovering) still holds the body's
-    tipping about that line, which two feet cannot see. At most 1e-3 rad per step."""
-    a = -1
-    b = -1
-    for i in range(w.shape[0]):
-        if w[i] > 0.0:
-            if a < 0:
-                a = i
-            else:
-                b = i
-    ux, uy, uz = p_curr[b, 0] - p_curr[a, 0], p_curr[b, 1] - p_curr[a, 1], p_curr[b, 2] - p_curr[a, 2]
-    nu = math.sqrt(ux * ux + uy * uy + uz * uz)
-    ux, uy, uz = ux / nu, uy / nu, uz / nu
-    r = np.empty(3)
-    for k in range(3):
-        r[k] = R[k, 0] * p_prev[odd, 0] + R[k, 1] * p_prev[odd, 1] + R[k, 2] * p_prev[odd, 2] + t[k] - p_curr[a, k]
-    e = 0.0
-    for k in range(3):
-        e += up[k] * (p_curr[odd, k] - p_curr[a, k] - r[k])
-    cx, cy, cz = uy * r[2] - uz * r[1], uz * r[0] - ux * r[2], ux * r[1] - uy * r[0]
-    sens = up[0] * cx + up[1] * cy + up[2] * cz
-    if not abs(sens) > 1e-3 * nu:
-        return
-    d = max(-1e-3, min(1e-3, e / sens))
-    c, sn = math.cos(d), math.sin(d)
-    K = np.array(((0.0, -uz, uy), (uz, 0.0, -ux), (-uy, ux, 0.0)))
-    Rd = np.eye(3) + sn * K + (1.0 - c) * (K @ K)
-    t0 = np.empty(3)
-    for k in range(3):
-        t0[k] = t[k] - p_curr[a, k]
-    R2 = Rd @ R
-    R[:, :] = R2
-    for k in range(3):
-        t[k] = Rd[k, 0] * t0[0] + Rd[k, 1] * t0[1] + Rd[k, 2] * t0[2] + p_curr[a, k]
-
-
-@njit
-def agreeing_feet_fit_into(p_prev, p_curr, w, min_spread_m, R, t, up, odd_height):
-    """A discarded fit redone without the foot that disagrees, into R (3, 3) and t (3,) -> whether it could be.
-    The odd foot is the one of ``agreeing_feet_translation_into`` (against the discarded fit's rotation R); the
-    remaining feet give the rigid fit (three or more, non-collinear) or the two-foot increment
-    (``two_foot_fit_into``): the sliding foot corrupts the fit's rotation as well as its translation, and keeping
-    that rotation left the body's rocking over a lost leg's gap unseen. Else the translation of the agreeing feet
-    with R kept."""
-    m = w.shape[0]
-    ti = np.empty((m, 3))
-    odd, k = _odd_foot(p_prev, p_curr, w, R, ti)
-    if odd < 0:
-        return False
-    w2 = w.copy()
-    w2[odd] = 0.0
-    R2, t2 = np.empty((3, 3)), np.empty(3)
-    ok = False
-    if k - 1 >= 3:
-        rms, spread, n = rigid_fit_into(p_prev, p_curr, w2, R2, t2)
-        ok = spread >= min_spread_m / 2.0
-    if not ok:
-        ok = two_foot_fit_into(p_prev, p_curr, w2, min_spread_m, R2, t2) if k - 1 == 2 else False
-        if ok and odd_height:
-            _tip_to_foot(p_prev, p_curr, w2, odd, up, R2, t2)
-    if ok:
-        R[:, :] = R2
-        t[:] = t2
-        return True
-    return agreeing_feet_translation_into(p_prev, p_curr, w, R, t)
 
 
 def distance_change(p_prev: np.ndarray, p_curr: np.ndarray, w: np.ndarray) -> np.ndarray:
