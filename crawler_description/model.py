@@ -17,6 +17,8 @@ from crawler_msgs_py.layout import LEGS
 
 from . import fast as kernel
 
+GRAVITY_M_S2 = 9.81   # the emulator's gravity, and the weight the walking layer and the estimator assume
+
 
 def _dh(phi, a, theta, d):
     """Craig's modified DH transform (eq. 3.5)."""

@@ -32,6 +32,7 @@ import tempfile
 import numpy as np
 import pybullet as p
 from crawler_description.jit import njit
+from crawler_description.model import GRAVITY_M_S2
 
 from crawler_msgs_py.layout import (COMMAND_FIELDS, COMMAND_LENGTH, COMMAND_STAMP_INDEX, LEGS, JointCommand,
                                     JointSample, MAX_ABS_POSITION_RAD, MAX_ABS_TORQUE_FF_NM,
@@ -43,7 +44,6 @@ from .faults import DROPOUT_MODES, FAULT_KINDS, FaultError, FaultState, joint_in
 from .terrain import Terrain, resolve_terrain
 
 DT_S = 0.001
-GRAVITY = 9.81
 LOCK_MAX_TORQUE_NM = 30.0       # a blocked joint (brake) holds far more than the drive's torque limit
 LIFT_POSTURE_DEG = (-45.0, 90.0)  # th2 (raised), th3 (flexed) of a lifted leg
 
@@ -215,7 +215,7 @@ class Emulator:
     def _build(self):
         cid = self._cid
         p.resetSimulation(physicsClientId=cid)
-        p.setGravity(0, 0, -GRAVITY, physicsClientId=cid)
+        p.setGravity(0, 0, -GRAVITY_M_S2, physicsClientId=cid)
         p.setPhysicsEngineParameter(fixedTimeStep=DT_S, numSubSteps=0,
                                     numSolverIterations=int(self.params['physics_solver_iterations']),
                                     physicsClientId=cid)

@@ -24,7 +24,7 @@ from typing import Optional
 
 import numpy as np
 
-from crawler_description.model import LEGS, default_model
+from crawler_description.model import GRAVITY_M_S2, LEGS, default_model
 from crawler_msgs_py.layout import GAIT_LEG_FIELDS, GAIT_STATE_LENGTH, JointSample
 
 from . import config as cfgmod
@@ -36,7 +36,7 @@ from .stage2 import LegGravity, Stage2, tilt_from_force
 from .stage3 import (ESTIMATE_MATRICES, ESTIMATE_SIZE, STATE_LAYOUT, STATE_SIZE, TiltESKF, estimate_fill, euler_zyx,
                      fusion_coeffs, orthonormalize, rot_tilt, rot_z)
 
-GRAVITY = 9.81
+GRAVITY = GRAVITY_M_S2
 _ORTHONORMALIZE_EVERY = 1000
 _HEIGHT_EVERY = 20                 # samples between two checks of the stance-foot heights (50 Hz)
 _NF = len(GAIT_LEG_FIELDS)

@@ -392,9 +392,7 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, qd, qd
     tilt_unseen = not applied
     if tilt_unseen and settings[SET_QP_NEGLECTED_NEEDS_LOST_LEG] != 0.0:
         # a neglected increment hides a tilt of the body where a lost leg leaves it unsupported on one side
-        tilt_unseen = False
-        for i in range(6):
-            tilt_unseen = tilt_unseen or lost[i]
+        tilt_unseen = _any(lost)
     fuse_increment(state, P, fusion, R_f, t_f, has_meas, record[REC_INITIALISED] != 0, scalars[SCALAR_BETA],
                    scalars[SCALAR_GAMMA], applied, record[REC_STAGE1_N], scalars[SCALAR_RMS], dt,
                    out[:ESTIMATE_SIZE], tilt_unseen)

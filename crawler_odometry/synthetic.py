@@ -9,13 +9,12 @@ The log has the layout of the scenario runner's log.npz (see crawler_odometry.ev
 """
 import numpy as np
 
-from crawler_description.model import LEGS, default_model
+from crawler_description.model import GRAVITY_M_S2 as GRAVITY, LEGS, default_model
 
 from .stage2 import LegGravity
 from .stage3 import matrix_to_quat_xyzw, rot_tilt, rot_z
 
 GROUP_A = ('L1', 'R2', 'L3')   # tripod groups
-GRAVITY = 9.81
 
 
 def _rotz_stack(yaw):

@@ -21,6 +21,7 @@ from typing import Optional
 
 import numpy as np
 
+from crawler_description.model import GRAVITY_M_S2
 from crawler_msgs_py.layout import COMMAND_FIELDS, LEGS, STANCE, GaitState, JointCommand, JointSample
 
 from . import step_kernel as SK
@@ -35,7 +36,6 @@ from .posture import PostureControl, PostureParams
 
 ENVELOPE_MODES = ('scale', 'reject', 'pass')
 JOINT_SPEED_LIMIT_RAD_S = SK.JOINT_SPEED_LIMIT_RAD_S   # feed-forward joint velocity of the command, clipped
-GRAVITY_M_S2 = 9.81
 
 
 @dataclass

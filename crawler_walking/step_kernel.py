@@ -61,13 +61,12 @@ JOINT_SPEED_LIMIT_RAD_S = 6.0          # feed-forward joint velocity of the comm
 
 
 @njit
-def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, flags, record, gains, torque_ff,
-                 command):
+def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, flags, record, gains, command):
     """One IK of the foot targets plus their offsets (6, 3) -> the joint command ``command`` (5, 6, 3) in the
     order of COMMAND_FIELDS: joint targets, their rate as feed-forward velocity (clipped to the joint speed limit;
-    0 in the first step), the joint ``gains`` (2, 6, 3) (stiffness, damping), the feed-forward torque
-    ``torque_ff`` (6, 3); whether the IK reached each target into ``flags[ROW_REACHABLE]``. ``rows``, ``flags``:
-    the controller's arrays (``walking_step``)."""
+    0 in the first step), the joint ``gains`` (2, 6, 3) (stiffness, damping); the feed-forward torque
+    ``command[4]`` is ``stance_load_torques``'s; whether the IK reached each target into
+    ``flags[ROW_REACHABLE]``. ``rows``, ``flags``: the controller's arrays (``walking_step``)."""
     q = command[0:1]
     qd = command[1]
     targets = rows[ROW_TARGETS:ROW_TARGETS + 1]
@@ -91,7 +90,6 @@ def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, 
             q_previous[i, k] = q[0, i, k]
             command[2, i, k] = gains[0, i, k]
             command[3, i, k] = gains[1, i, k]
-            command[4, i, k] = torque_ff[i, k]
     record[REC_HAVE_Q_PREVIOUS] = 1
 
 
@@ -311,19 +309,17 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
             previous[i, PREV_PROGRESS] = g_legs[0, i, K.S] if phase[i] == SWING else 0.0
             previous[i, PREV_WAITING] = g_flags[0, i, K.WAITING]
         record[REC_HAVE_PREVIOUS] = 1
-    torque_ff = np.empty((6, 3))
     stance_load_torques(frame0_to_body, lengths, measured_q, g_feet[0], h_phase, previous[:, PREV_WAITING],
                         support, load_prm,
                         previous[:, PREV_LOAD_WEIGHT], previous[:, PREV_LOAD_TAKEN], previous[:, PREV_LOAD_WAITED_S],
-                        dt, torque_ff)
+                        dt, command[4])
     # posture control (beyond the thesis, posture.py) on the foot targets and reflex offsets, then the one IK
     if inputs[IN_POSTURE] != 0.0 and posture_step(p_prm, p_scalars, p_legs, r_offset, g_feet[0], support,
                                                   c_rows[1], dt, p_out):
-        command_step(frame0_to_body, hips, lengths, limits, g_feet[0], p_out, dt, rows, flags, record, gains,
-                     torque_ff, command)
+        command_step(frame0_to_body, hips, lengths, limits, g_feet[0], p_out, dt, rows, flags, record, gains, command)
     else:
         command_step(frame0_to_body, hips, lengths, limits, g_feet[0], r_offset, dt, rows, flags, record, gains,
-                     torque_ff, command)
+                     command)
     return DONE
 
 
