@@ -76,6 +76,12 @@ def parameter_schema() -> Schema:
     return Schema(node_specs() + list(ROBOT_SCHEMA) + process_specs(), name=NODE_NAME)
 
 
+def _period_due(stamp_s: float, last_s: float, period_s: float, tolerance_s: float = 0.0) -> bool:
+    """A periodic output is due: ``period_s`` (less ``tolerance_s``) of sim time since the last, or the clock
+    went back."""
+    return stamp_s - last_s >= period_s - tolerance_s or stamp_s < last_s
+
+
 class LegOdometryNode(Node):
     def __init__(self, **kwargs):
         super().__init__('leg_odometry', **kwargs)
@@ -185,12 +191,10 @@ class LegOdometryNode(Node):
             self.get_logger().info(f'odometry parameter set -> {est.mode!r} (reflex activity / foot heights)')
         # decimated output for in-process graphs whose every 1 kHz message costs an executor event per reader;
         # the tolerance keeps a 10 ms period on every 10th 1 ms sample despite float stamps
-        if est.reinitialised or sample.stamp_s - self._last_odom >= self.p['odom_period_s'] - 1e-6 \
-                or sample.stamp_s < self._last_odom:
+        if est.reinitialised or _period_due(sample.stamp_s, self._last_odom, self.p['odom_period_s'], 1e-6):
             self._last_odom = sample.stamp_s
             self._publish(est)
-        if est.reinitialised or sample.stamp_s - self._last_diag >= self.p['diagnostics_period_s'] \
-                or sample.stamp_s < self._last_diag:
+        if est.reinitialised or _period_due(sample.stamp_s, self._last_diag, self.p['diagnostics_period_s']):
             self._last_diag = sample.stamp_s
             self._publish_diagnostics(est)
 
