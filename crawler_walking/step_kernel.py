@@ -94,6 +94,55 @@ def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, 
 
 
 @njit
+def balanced_forces(feet, weights, weight, forces):
+    """The vertical foot forces ``forces`` (6,) of least weighted norm, sum F_i^2 / w_i, that carry ``weight``
+    and balance it about the body's centre of mass (the base_link origin) over the feet ``feet`` (6, 3):
+    F = W A^T (A W A^T)^-1 b with rows (1, x_i, y_i) of A, over the legs of ``weights`` (6,) > 0. No foot can
+    pull, so a leg the balance would give a pulling force is left out and the rest solved again (the least-norm
+    forces over the remaining feet); clipping it to 0 instead left the others' forces, up to 1.4 x the weight in
+    total on the 8 cm step up, which lifted the body and pitched it up (15.8 deg against 12.7 without the
+    feed-forward). With fewer than three feet well off one line left, or the centre of mass outside the remaining
+    feet, the weight is shared in proportion to the weights: it sums to the weight but cannot balance it."""
+    active = np.empty(6)
+    total = 0.0
+    for i in range(6):
+        active[i] = weights[i]
+        total += weights[i]
+    A = np.zeros((3, 3))
+    for _ in range(6):
+        A[:, :] = 0.0
+        for i in range(6):
+            w, x, y = active[i], feet[i, 0], feet[i, 1]
+            A[0, 0] += w
+            A[0, 1] += w * x
+            A[0, 2] += w * y
+            A[1, 1] += w * x * x
+            A[1, 2] += w * x * y
+            A[2, 2] += w * y * y
+        A[1, 0], A[2, 0], A[2, 1] = A[0, 1], A[0, 2], A[1, 2]
+        # A lam = (weight, 0, 0)
+        det = (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
+               + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
+        if not (A[0, 0] > 0.0 and abs(det) > 1e-6 * A[0, 0] * A[1, 1] * A[2, 2]):
+            break
+        lam0 = weight * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) / det
+        lam1 = weight * (A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]) / det
+        lam2 = weight * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]) / det
+        pulling = False
+        for i in range(6):
+            forces[i] = active[i] * (lam0 + lam1 * feet[i, 0] + lam2 * feet[i, 1])
+            if active[i] > 0.0 and forces[i] < 0.0:
+                pulling = True
+        if not pulling:
+            return
+        for i in range(6):
+            if forces[i] < 0.0:
+                active[i] = 0.0
+    for i in range(6):
+        forces[i] = weight * weights[i] / total
+
+
+@njit
 def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, support, prm, weights, taken, waited,
                         dt, out):
     """Feed-forward joint torques (6, 3) into ``out`` that carry the static body weight on the stance feet
@@ -104,9 +153,7 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, suppor
     side (L3 lost, COG shift + stiffness x2, 30 mm/s: -28.1..-29.4 mm/s on the right against -29.2..-30.2 on the
     left, command -30, i.e. the whole -0.3 deg/s yaw drift, docs/leg_loss_study.md).
 
-    Distribution: the vertical forces of least weighted norm, sum F_i^2 / w_i, that balance the weight about the
-    body's centre of mass (the base_link origin) over the foot targets ``feet`` (6, 3): F = W A^T (A W A^T)^-1 b
-    with rows (1, x_i, y_i) of A. A leg's weight w_i (``weights`` (6,), state) is 0 in swing (a lifting foot is
+    Distribution: ``balanced_forces`` over the foot targets ``feet`` (6, 3). A leg's weight w_i (``weights`` (6,), state) is 0 in swing (a lifting foot is
     not pressed down) and rises to 1 over ``prm[LOAD_RAMP_S]`` from the start of its stance, or from the end of
     a swing that waits for support (``waiting`` (6,), safety value 1), so the load moves over smoothly at
     touch-down. The loaded legs no longer sag, so a swing ending on the stance plane meets the ground without
@@ -114,8 +161,7 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, suppor
     without it the gait stalled with legs waiting, and in intact walking the stretch reflex fired 144 times in
     35 s instead of 8). Once taken up (``taken`` (6,), state) a weight falls at the same rate while its stance
     leg has no detected ``support`` (a foot in the air, e.g. a lifted robot) and rises again with it. The whole
-    weight is fed forward only once the weights add up to ``MIN_LOADED_WEIGHT``. A foot the balance would pull
-    (centre of mass outside its support) gets 0. While a leg waits for support (``waited`` (6,), state: how
+    weight is fed forward only once the weights add up to ``MIN_LOADED_WEIGHT``. While a leg waits for support (``waited`` (6,), state: how
     long), the whole feed-forward fades out over the ramp time, so the body sags back as with the thesis'
     impedance until the foot finds the ground (L1 lost 3 s after the start, reflexes disabled: R3 waited in the
     air and mechanism 0 held its neighbours in a central stop until the recovery)."""
@@ -128,7 +174,6 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, suppor
         return
     ramp = prm[LOAD_RAMP_S]
     rate = 1.0 if ramp <= dt else dt / ramp
-    A = np.zeros((3, 3))
     total = 0.0
     for i in range(6):
         if phase[i] != STANCE and not (phase[i] == SWING and waiting[i] != 0.0):
@@ -139,39 +184,19 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, suppor
                 taken[i] = 1.0
         else:
             weights[i] = max(0.0, weights[i] - rate)
-        w, x, y = weights[i], feet[i, 0], feet[i, 1]
-        total += w
-        A[0, 0] += w
-        A[0, 1] += w * x
-        A[0, 2] += w * y
-        A[1, 1] += w * x * x
-        A[1, 2] += w * x * y
-        A[2, 2] += w * y * y
-    A[1, 0], A[2, 0], A[2, 1] = A[0, 1], A[0, 2], A[1, 2]
+        total += weights[i]
     longest_wait = 0.0
     for i in range(6):
         waited[i] = waited[i] + dt if phase[i] == SWING and waiting[i] != 0.0 else 0.0
         longest_wait = max(longest_wait, waited[i])
     fade = 1.0 - min(1.0, longest_wait / ramp) if ramp > dt else (0.0 if longest_wait > 0.0 else 1.0)
     weight = share * prm[LOAD_WEIGHT_N] * min(1.0, total / MIN_LOADED_WEIGHT) * fade
-    # A lam = (weight, 0, 0); without three weighted feet well off one line: equal shares
-    det = (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
-           + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
-    solvable = total > 0.0 and abs(det) > 1e-6 * A[0, 0] * A[1, 1] * A[2, 2]
-    lam0 = lam1 = lam2 = 0.0
-    if solvable:
-        lam0 = weight * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) / det
-        lam1 = weight * (A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]) / det
-        lam2 = weight * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]) / det
+    forces = np.zeros(6)
+    if total > 0.0:
+        balanced_forces(feet, weights, weight, forces)
     J0 = np.empty((3, 3))
     for i in range(6):
-        w = weights[i]
-        if w <= 0.0:
-            force = 0.0
-        elif solvable:
-            force = min(max(0.0, w * (lam0 + lam1 * feet[i, 0] + lam2 * feet[i, 1])), weight)
-        else:
-            force = weight * w / total
+        force = forces[i]
         if force == 0.0 or not (np.isfinite(q[i, 0]) and np.isfinite(q[i, 1]) and np.isfinite(q[i, 2])):
             for k in range(3):
                 out[i, k] = 0.0
