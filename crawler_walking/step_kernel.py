@@ -25,7 +25,7 @@ from crawler_msgs_py.layout import MAX_ABS_TORQUE_FF_NM, STANCE, SWING
 from . import gait_kernel as K
 from .contact import contact_step
 from .failure_detection import failure_step
-from .posture import posture_step
+from .posture import S_UP, posture_step
 from .reflexes import SEARCH_FAILED, reflex_step
 from .trajectory import stance_velocity_at, swing_progress_xy_at
 
@@ -95,8 +95,9 @@ def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, 
 
 @njit
 def balanced_forces(feet, weights, weight, forces):
-    """The vertical foot forces ``forces`` (6,) of least weighted norm, sum F_i^2 / w_i, that carry ``weight``
-    and balance it about the body's centre of mass (the base_link origin) over the feet ``feet`` (6, 3):
+    """The foot forces ``forces`` (6,) along the up direction of least weighted norm, sum F_i^2 / w_i, that carry
+    ``weight`` and balance it about the body's centre of mass (the origin) over the feet ``feet`` (6, >= 2), their
+    coordinates in a plane across the up direction:
     F = W A^T (A W A^T)^-1 b with rows (1, x_i, y_i) of A, over the legs of ``weights`` (6,) > 0. No foot can
     pull, so a leg the balance would give a pulling force is left out and the rest solved again (the least-norm
     forces over the remaining feet); clipping it to 0 instead left the others' forces, up to 1.4 x the weight in
@@ -143,8 +144,8 @@ def balanced_forces(feet, weights, weight, forces):
 
 
 @njit
-def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, support, prm, weights, taken, waited,
-                        dt, out):
+def stance_load_torques(frame0_to_body, lengths, q, feet, up, phase, waiting, support, prm, weights, taken,
+                        waited, dt, out):
     """Feed-forward joint torques (6, 3) into ``out`` that carry the static body weight on the stance feet
     (beyond the thesis): tau_ff = -J^T (0, 0, F_i) per leg, J the leg Jacobian (eq. 3.7) at the measured angles
     ``q`` in base_link, F_i its share of ``prm[LOAD_SHARE]`` x the body weight. Without it the joint impedance
@@ -191,9 +192,24 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, suppor
         longest_wait = max(longest_wait, waited[i])
     fade = 1.0 - min(1.0, longest_wait / ramp) if ramp > dt else (0.0 if longest_wait > 0.0 else 1.0)
     weight = share * prm[LOAD_WEIGHT_N] * min(1.0, total / MIN_LOADED_WEIGHT) * fade
+    # the up direction in base_link (posture control's filtered estimate from the support forces; base_link z
+    # without one) and the feet in the plane across it: the weight acts along it through the centre of mass
+    ux, uy, uz = up[0], up[1], up[2]
+    norm = math.sqrt(ux * ux + uy * uy + uz * uz)
+    if not norm > 0.5:
+        ux, uy, uz, norm = 0.0, 0.0, 1.0, 1.0
+    ux, uy, uz = ux / norm, uy / norm, uz / norm
+    ax, ay, az = 1.0 - ux * ux, -ux * uy, -ux * uz      # base_link x across up
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    ax, ay, az = ax / norm, ay / norm, az / norm
+    bx, by, bz = uy * az - uz * ay, uz * ax - ux * az, ux * ay - uy * ax
+    across = np.empty((6, 2))
+    for i in range(6):
+        across[i, 0] = ax * feet[i, 0] + ay * feet[i, 1] + az * feet[i, 2]
+        across[i, 1] = bx * feet[i, 0] + by * feet[i, 1] + bz * feet[i, 2]
     forces = np.zeros(6)
     if total > 0.0:
-        balanced_forces(feet, weights, weight, forces)
+        balanced_forces(across, weights, weight, forces)
     J0 = np.empty((3, 3))
     for i in range(6):
         force = forces[i]
@@ -204,9 +220,11 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, suppor
         jacobian_frame0(lengths, q[i, 0], q[i, 1], q[i, 2], J0)
         M = frame0_to_body[i]
         for k in range(3):
-            # z row of the base_link Jacobian M J0
-            jz = M[2, 0] * J0[0, k] + M[2, 1] * J0[1, k] + M[2, 2] * J0[2, k]
-            out[i, k] = min(max(-force * jz, -MAX_ABS_TORQUE_FF_NM), MAX_ABS_TORQUE_FF_NM)
+            # up times the base_link Jacobian M J0
+            ju = 0.0
+            for r in range(3):
+                ju += (ux * M[0, r] + uy * M[1, r] + uz * M[2, r]) * J0[r, k]
+            out[i, k] = min(max(-force * ju, -MAX_ABS_TORQUE_FF_NM), MAX_ABS_TORQUE_FF_NM)
 
 
 @njit
@@ -334,7 +352,8 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
             previous[i, PREV_PROGRESS] = g_legs[0, i, K.S] if phase[i] == SWING else 0.0
             previous[i, PREV_WAITING] = g_flags[0, i, K.WAITING]
         record[REC_HAVE_PREVIOUS] = 1
-    stance_load_torques(frame0_to_body, lengths, measured_q, g_feet[0], h_phase, previous[:, PREV_WAITING],
+    stance_load_torques(frame0_to_body, lengths, measured_q, g_feet[0], p_scalars[S_UP:S_UP + 3], h_phase,
+                        previous[:, PREV_WAITING],
                         support, load_prm,
                         previous[:, PREV_LOAD_WEIGHT], previous[:, PREV_LOAD_TAKEN], previous[:, PREV_LOAD_WAITED_S],
                         dt, command[4])

@@ -119,9 +119,9 @@ def _load_controller(share):
 
 def test_stance_load_feedforward_carries_the_body_weight_on_the_stance_feet_only(samples):
     """commands.stance_load_feedforward 1: the feed-forward torques of the stance legs map (f = -(J^T)^-1 tau)
-    to upward foot forces that carry the whole body weight and balance it about the centre of mass (the
-    base_link origin); swing legs (but for one waiting for support at the end of its swing) and lost legs get
-    none; at 0 (the thesis' impedance) no leg gets any."""
+    to foot forces along the up direction (the posture control's estimate) that carry the whole body weight and
+    balance it about the centre of mass (the base_link origin); swing legs (but for one waiting for support at
+    the end of its swing) and lost legs get none; at 0 (the thesis' impedance) no leg gets any."""
     from crawler_msgs_py.layout import STANCE
     on, off = _load_controller(1.0), _load_controller(0.0)
     weight = on.model.body_mass * 9.81
@@ -131,6 +131,7 @@ def test_stance_load_feedforward_carries_the_body_weight_on_the_stance_feet_only
     settled = int(round(on.command_params.stance_load_ramp_s / 0.001)) + 1
     standing = np.zeros(6, int)       # steps each leg has stood with detected support
     checked = 0
+    up_before = on.posture.up
     for k, s in enumerate(samples):
         a, b = on.step(s), off.step(s)
         assert not np.any(b.torque_ff), f'step {k}: feed-forward torque with stance_load_feedforward 0'
@@ -140,16 +141,18 @@ def test_stance_load_feedforward_carries_the_body_weight_on_the_stance_feet_only
             f'step {k}: a leg out of stance (phase {phase}) gets feed-forward torque {a.torque_ff}'
         standing = np.where(stance & on.contact_state.support, standing + 1, 0)
         force = on.model.foot_forces(s.position, a.torque_ff)
-        fz = force[:, 2]
-        assert np.all(fz >= -1e-9) and np.allclose(force[:, :2], 0.0, atol=1e-9), \
-            f'step {k}: the feed-forward must push the stance feet straight down, foot forces {force}'
+        up = up_before / np.linalg.norm(up_before)
+        up_before = on.posture.up          # the estimate the next step's feed-forward uses
+        fz = force @ up
+        assert np.all(fz >= -1e-9) and np.allclose(force - fz[:, None] * up, 0.0, atol=1e-9), \
+            f'step {k}: the feed-forward must push the stance feet straight down, foot forces {force}, up {up}'
         assert fz.sum() <= weight * (1 + 1e-9), f'step {k}: feed-forward carries {fz.sum():.3f} N > body weight'
         if stance.sum() < 3 or np.any(standing[stance] < settled) or on.out.waiting_for_support.any():
             continue          # shares still ramping in, or faded out while a leg waits for support
         assert abs(fz.sum() - weight) < 1e-6 * weight, \
             f'step {k}: feed-forward carries {fz.sum():.3f} N of the {weight:.3f} N body weight'
         if np.all(fz[stance] > 0):
-            moment = (fz[:, None] * on.out.foot_targets_body[:, :2]).sum(axis=0)
+            moment = np.cross(on.out.foot_targets_body, fz[:, None] * up).sum(axis=0)
             assert np.allclose(moment, 0.0, atol=1e-6), f'step {k}: weight not balanced about the COG: {moment}'
         checked += 1
     assert checked > 200, f'only {checked} steps with settled stance legs checked'
@@ -165,3 +168,24 @@ def test_stance_load_feedforward_gives_a_lifted_robot_nothing(samples):
     for k in range(int(2.5 * ramp / 0.001) + 2):
         cmd = wc.step(JointSample(s0.stamp_s + 0.001 * (k + 1), s0.position, np.zeros((6, 3)), np.zeros((6, 3))))
     assert not np.any(cmd.torque_ff), f'a lifted robot still gets feed-forward torque {cmd.torque_ff}'
+
+
+def test_stance_load_feedforward_never_pulls_a_foot_nor_lifts_more_than_the_weight():
+    """With the centre of mass near the edge of the stance feet (here a forward-placed tripod plus a foot far
+    ahead, as on a step face) the least-norm balance over all feet would pull the far foot (-2.3 N) and, that
+    force cut to 0, feed 1.08 x the weight forward; the rule leaves that foot out and balances the weight over the
+    rest: every force >= 0, their sum the weight, no moment about the centre of mass. With the centre of mass
+    outside every three of the feet the weight is only shared (no balance exists), never exceeded."""
+    from crawler_walking.step_kernel import balanced_forces
+    feet = np.array([[0.30, 0.15], [0.60, 0.0], [-0.05, 0.15], [0.30, -0.15], [0.0, 0.0], [-0.05, -0.15]])
+    weights = np.array([1.0, 1.0, 1.0, 1.0, 0.0, 1.0])
+    forces = np.zeros(6)
+    balanced_forces(feet, weights, 30.0, forces)
+    assert np.all(forces >= 0.0) and forces[1] == 0.0 and forces[4] == 0.0, f'a foot pulled or is loaded: {forces}'
+    assert forces.sum() == pytest.approx(30.0), f'fed forward {forces.sum():.3f} N of 30 N'
+    assert np.allclose((forces[:, None] * feet).sum(axis=0), 0.0, atol=1e-9), \
+        f'the weight is not balanced about the centre of mass: {forces}'
+    ahead = feet + [0.5, 0.0]                           # the centre of mass behind all feet
+    balanced_forces(ahead, weights, 30.0, forces)
+    assert np.all(forces >= 0.0) and forces.sum() == pytest.approx(30.0), \
+        f'outside the support the weight is shared, not exceeded: {forces}'
