@@ -78,7 +78,7 @@ THESIS_PROFILE = {'posture': {'enabled': False, 'landing_hold_enabled': False},
                   'trajectory': {'lift_fraction': 0.0, 'lower_fraction': 0.0, 'ground_fixed_lift_lower': False}}
 # Opt-in beyond the thesis (off by default; docs/leg_loss_study.md): the stance-load feed-forward
 # (commands.stance_load_feedforward, step_kernel.stance_load_torques), with which the measures of sec. 5.3 reduce
-# the yaw drift for L1, L3 and R3; measured costs on the 8 cm step up and with a hind leg lost without COG shift.
+# the yaw drift for L3, R3 and R1 but not L1; measured cost with a hind leg lost without COG shift (rocking).
 STANCE_LOAD_PROFILE = {'commands': {'stance_load_feedforward': 1.0}}
 
 

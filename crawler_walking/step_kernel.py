@@ -147,23 +147,27 @@ def balanced_forces(feet, weights, weight, forces):
 def stance_load_torques(frame0_to_body, lengths, q, feet, up, phase, waiting, support, prm, weights, taken,
                         waited, dt, out):
     """Feed-forward joint torques (6, 3) into ``out`` that carry the static body weight on the stance feet
-    (beyond the thesis): tau_ff = -J^T (0, 0, F_i) per leg, J the leg Jacobian (eq. 3.7) at the measured angles
-    ``q`` in base_link, F_i its share of ``prm[LOAD_SHARE]`` x the body weight. Without it the joint impedance
+    (beyond the thesis): tau_ff = -J^T (F_i u) per leg, J the leg Jacobian (eq. 3.7) at the measured angles
+    ``q`` in base_link, u the up direction ``up`` (3,) in base_link (posture control's filtered estimate from the
+    summed support forces; base_link z when it is not a direction), F_i its share of ``prm[LOAD_SHARE]`` x the
+    body weight. Without it the joint impedance
     carries the load by deflecting, deflection = K^-1 J^T F, and as J changes over the stance sweep so does the
     deflection: the stance feet move backwards relative to the body slower than commanded, more on the more loaded
     side (L3 lost, COG shift + stiffness x2, 30 mm/s: -28.1..-29.4 mm/s on the right against -29.2..-30.2 on the
     left, command -30, i.e. the whole -0.3 deg/s yaw drift, docs/leg_loss_study.md).
 
-    Distribution: ``balanced_forces`` over the foot targets ``feet`` (6, 3). A leg's weight w_i (``weights`` (6,), state) is 0 in swing (a lifting foot is
-    not pressed down) and rises to 1 over ``prm[LOAD_RAMP_S]`` from the start of its stance, or from the end of
+    Distribution: ``balanced_forces`` over the foot targets ``feet`` (6, 3) in the plane across u, the weight
+    acting along u through the centre of mass (balanced over base_link x/y instead, the front legs of a body
+    pitched nose-up on the 8 cm step got too much: max pitch 14.1 against 13.1 deg, docs/leg_loss_study.md).
+    A leg's weight w_i (``weights`` (6,), state) is 0 in swing (a lifting foot is not pressed down) and rises to 1 over ``prm[LOAD_RAMP_S]`` from the start of its stance, or from the end of
     a swing that waits for support (``waiting`` (6,), safety value 1), so the load moves over smoothly at
     touch-down. The loaded legs no longer sag, so a swing ending on the stance plane meets the ground without
     the press that made its support detectable: the waiting leg's share presses it down (measured, L3 lost:
     without it the gait stalled with legs waiting, and in intact walking the stretch reflex fired 144 times in
     35 s instead of 8). Once taken up (``taken`` (6,), state) a weight falls at the same rate while its stance
     leg has no detected ``support`` (a foot in the air, e.g. a lifted robot) and rises again with it. The whole
-    weight is fed forward only once the weights add up to ``MIN_LOADED_WEIGHT``. While a leg waits for support (``waited`` (6,), state: how
-    long), the whole feed-forward fades out over the ramp time, so the body sags back as with the thesis'
+    weight is fed forward only once the weights add up to ``MIN_LOADED_WEIGHT``. While a leg waits for support
+    (``waited`` (6,), state: how long), the whole feed-forward fades out over the ramp time, so the body sags back as with the thesis'
     impedance until the foot finds the ground (L1 lost 3 s after the start, reflexes disabled: R3 waited in the
     air and mechanism 0 held its neighbours in a central stop until the recovery)."""
     share = prm[LOAD_SHARE]

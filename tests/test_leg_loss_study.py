@@ -119,15 +119,15 @@ def _both_vs_neither(leg, tmp_path, extra=()):
 
 @pytest.mark.slow
 def test_front_leg_lost_the_measures_reduce_the_yaw_drift(tmp_path):
-    """Fig. 5.11 for a front leg (the --short study, 30 mm/s; measured 0.079 vs 0.105 deg/s for L1 at the
-    defaults, 0.056 vs 0.155 with the stance-load feed-forward)."""
+    """Fig. 5.11 for a front leg (the --short study, 30 mm/s; measured 0.042 vs 0.063 deg/s for L1 at the
+    defaults; 0.163 vs 0.129 with the opt-in stance-load feed-forward, which fails it)."""
     both, neither = _both_vs_neither('L1', tmp_path)
     assert both < neither, f'L1 lost: |yaw drift| with COG shift + stiffness x2 {both:.3f} >= without {neither:.3f}'
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason='open at the defaults: with a hind leg lost the COG shift turns the robot '
-                                       '(L3: 0.336 vs 0.028 deg/s); with the opt-in stance-load feed-forward it '
+                                       '(L3: 0.312 vs 0.027 deg/s); with the opt-in stance-load feed-forward it '
                                        'passes (test below; docs/leg_loss_study.md)')
 def test_hind_leg_lost_the_measures_reduce_the_yaw_drift(tmp_path):
     """Fig. 5.11 for a hind leg (the --short study, 30 mm/s)."""
@@ -140,9 +140,9 @@ def test_hind_leg_lost_the_measures_reduce_the_yaw_drift(tmp_path):
 def test_with_the_stance_load_feedforward_the_measures_keep_a_lost_hind_leg_straight(tmp_path, leg):
     """With commands.stance_load_feedforward 1 (STANCE_LOAD_PROFILE) the loaded legs no longer deflect under the
     weight, the deflection that changed over the stance sweep and turned the robot: with COG shift + stiffness x2
-    (the walking layer's leg-loss response) the yaw drift falls from L3 0.336 / R3 0.362 deg/s to 0.024 / 0.063
+    (the walking layer's leg-loss response) the yaw drift falls from L3 0.312 / R3 0.373 deg/s to 0.033 / 0.045
     (the --short study, 30 mm/s; docs/leg_loss_study.md). Compared with "neither" (the Fig. 5.11 statement) R3
-    passes (0.063 vs 0.221), L3 does not (0.024 vs 0.004: its "neither" is two drags cancelling)."""
+    passes (0.045 vs 0.082), and L3 (0.033 vs 0.087)."""
     from crawler_msgs_py.params import flatten
     from crawler_walking.posture import STANCE_LOAD_PROFILE
     extra = tuple(f'{k}={v}' for k, v in flatten(STANCE_LOAD_PROFILE, 'walking.').items())
