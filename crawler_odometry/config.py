@@ -37,6 +37,10 @@ SPECS = (
     _p('contact.enter_force_n', 4.0, 'support force f_z that starts a stance (skips touch-down and loading)',
        0.1, 100.0),
     _p('contact.stay_force_n', 3.0, 'support force f_z below which a stance ends (<= enter_force_n)', 0.0, 100.0),
+    _p('contact.min_distal_inclination_deg', 0.0, 'a foot in contact whose distal link descends towards it by less '
+       'than this angle [deg] to the ground (the stance-foot plane, else the estimate\'s horizontal), or rises, '
+       'leaves the fit: the link\'s side touches the ground before the foot sphere and the foot centre is no '
+       'fixed point (0 = off)', 0.0, 89.0),
     # stage 1 (sec. 6.2.1)
     Param(PREFIX + 'stage1.min_contacts', 3, 'feet needed for the rigid fit (>= 3, non-collinear)', 3, 6),
     _p('stage1.min_spread_m', 0.02, 'second singular value of the centred foot cloud (non-collinear)', 1e-6, 1.0),

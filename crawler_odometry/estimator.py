@@ -142,7 +142,8 @@ class LegOdometry:
         self.weight_n = float(self.model.total_mass) * GRAVITY
         self._M_body_0 = np.einsum('lij,jk->lik', self.model.R_body_B, self.model.R_B0)   # frame 0 -> base_link
         c = self.cfg['contact']
-        self.contact = ContactDetector(c['enter_force_n'], c['stay_force_n'], len(LEGS))
+        self.contact = ContactDetector(c['enter_force_n'], c['stay_force_n'], len(LEGS),
+                                       c['min_distal_inclination_deg'])
         self.stage1 = Stage1(self.cfg)
         self.stage2 = Stage2(self.cfg, self.weight_n)
         self.filter = TiltESKF(self.cfg)
@@ -166,7 +167,7 @@ class LegOdometry:
 
     def _configure_stages(self, cfg):
         c = cfg['contact']
-        self.contact.set_thresholds(c['enter_force_n'], c['stay_force_n'])
+        self.contact.set_thresholds(c['enter_force_n'], c['stay_force_n'], c['min_distal_inclination_deg'])
         self.stage1.configure(cfg)
         self.stage2.configure(cfg)
         P = self.filter.P

@@ -26,7 +26,7 @@ import numpy as np
 from crawler_description.fast import foot_and_planar_at, foot_force_planar, foot_force_planar_at_point
 from crawler_description.jit import njit
 
-from .contact import contact_hysteresis
+from .contact import contact_hysteresis, flat_distal_links
 from .stage1 import (_ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT, S1_HAVE_PREVIOUS, S1_PREVIOUS_BUFFER,
                      agreeing_feet_translation_into, stage1_step, two_foot_fit_into)
 from .stage2 import SUPPORT_FORCE_N, support_tilt
@@ -188,9 +188,10 @@ INPUT_COUNT = 3
  SET_LOST_LEG_VERTICAL_FROM_BRIDGE, SET_DRIVE_INERTIA_KGM2, SET_FORCE_RADIUS_M,
  SET_QP_NEGLECTED_NEEDS_LOST_LEG) = range(18)
 SETTING_COUNT = 18
-# leg flags (rows of (FLAG_ROWS, 6) bool): the walking layer's gait_state, and the fit's stance feet
-FLAG_LOST, FLAG_SWING, FLAG_REFLEX, FLAG_FIT = range(4)
-FLAG_ROWS = 4
+# leg flags (rows of (FLAG_ROWS, 6) bool): the walking layer's gait_state, the fit's stance feet, and the legs
+# whose distal link lies too flat for a point foot (``contact.flat_distal_links``)
+FLAG_LOST, FLAG_SWING, FLAG_REFLEX, FLAG_FIT, FLAG_FLAT_DISTAL = range(5)
+FLAG_ROWS = 5
 # leg values (rows of (VALUE_ROWS, 6) float): the previous support forces f_z, the load weights
 VALUE_FZ_PREVIOUS, VALUE_LOAD = range(2)
 VALUE_ROWS = 2
@@ -217,13 +218,17 @@ ESTIMATE_BUFFER_SIZE = ESTIMATE_SIZE + 9
 def fit_stance_feet(contact, fz, fz_previous, have_previous_fz, flags, gait_seen, exclude_lost, exclude_reflex,
                     exclude_swing, fallback_force_n, min_contacts, prev_contact, have_prev_contact):
     """The stance feet of the stage-1 fit into ``flags[FLAG_FIT]`` (sec. 6.3.2): the contact state without the legs
-    the walking layer reports lost, in a search/elevator reflex or swinging (as configured). With too few of them
-    at both steps (a foot loading or unloading below the thresholds) the feet carrying more than the fallback force
-    at both steps join (load-weighted later) rather than losing the increment, also in ``prev_contact``."""
+    the walking layer reports lost, in a search/elevator reflex or swinging (as configured), and without the legs
+    whose distal link lies too flat (``flags[FLAG_FLAT_DISTAL]``: the link's side may carry the load, the foot
+    centre is no fixed point). With too few of them at both steps (a foot loading or unloading below the
+    thresholds) the feet carrying more than the fallback force at both steps join (load-weighted later) rather
+    than losing the increment, also in ``prev_contact``; never the flat ones."""
     fit, lost, swing, reflex = flags[FLAG_FIT], flags[FLAG_LOST], flags[FLAG_SWING], flags[FLAG_REFLEX]
+    flat = flags[FLAG_FLAT_DISTAL]
     for i in range(6):
-        fit[i] = contact[i] and not (gait_seen and ((exclude_lost and lost[i]) or (exclude_reflex and reflex[i])
-                                                    or (exclude_swing and swing[i])))
+        fit[i] = contact[i] and not flat[i] and not (gait_seen and ((exclude_lost and lost[i])
+                                                                    or (exclude_reflex and reflex[i])
+                                                                    or (exclude_swing and swing[i])))
     if not (fallback_force_n > 0.0 and have_previous_fz):
         return
     both = 0
@@ -234,7 +239,7 @@ def fit_stance_feet(contact, fz, fz_previous, have_previous_fz, flags, gait_seen
         return
     lim = fallback_force_n
     for i in range(6):
-        keep = fit[i] or (fz[i] > lim and fz_previous[i] > lim)
+        keep = fit[i] or (fz[i] > lim and fz_previous[i] > lim and not flat[i])
         if gait_seen:
             keep = keep and not ((exclude_lost and lost[i]) or (exclude_reflex and reflex[i]))
         fit[i] = keep
@@ -321,6 +326,7 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, qd, qd
         record[REC_HAVE_QD_PREVIOUS] = 1
         # Contacts (sec. 6.3.2) and the fit's stance feet.
         contact_hysteresis(forces, contact_thresholds, contact_state)
+        flat_distal_links(geometry[0:54].reshape((6, 3, 3)), q, up_roll, contact_thresholds, flags[FLAG_FLAT_DISTAL])
         fz, fz_previous, load = forces[:, 2], values[VALUE_FZ_PREVIOUS], values[VALUE_LOAD]
         have_previous_fz = record[REC_HAVE_FZ_PREVIOUS] != 0
         fit_stance_feet(contact_state, fz, fz_previous, have_previous_fz, flags, gait_seen, exclude_lost,

@@ -16,6 +16,9 @@ leg_odometry:
         # one to enter stance (skips the error-prone touch-down and loading phase), a lower one to stay.
         enter_force_n: 4.0
         stay_force_n: 3.0
+        min_distal_inclination_deg: 0.0   # a foot in contact whose distal link lies flatter than this to the ground
+                                          # (stance-foot plane, else the estimate's horizontal) leaves the fit:
+                                          # the link's side carries the load, the foot centre is no fixed point
       stage1:
         min_contacts: 3                   # rigid fit needs >= 3 non-collinear feet
         min_spread_m: 0.02                # second singular value of the centred foot cloud (non-collinear)
