@@ -11,11 +11,12 @@ link lies flatter than some angle to the ground its side touches first and carri
 just above the floor. The torques then read like stance (the force is real), but the foot centre is no fixed
 point over the contact: the link pivots about the rim of its end instead of rolling on the sphere, so the foot
 centre rises and falls with the link angle. Measured on the emulator (limp_leg_1, the hind leg beside the limp
-one, 17.5 % of its time): distal link 14 deg (median) below horizontal, its end's rim on the floor, the sphere
-0.75 mm above it, f_z 10.2 N (10.2 N in true stance). PyBullet turns the 8 mm link cylinder into a convex hull
+one, 21 % of the samples after the fault): distal link 14 deg (median) below horizontal, its end's rim on the floor, the sphere
+0.75 mm above it, f_z 10.2 N (9.7 N in true stance). PyBullet turns the 8 mm link cylinder into a convex hull
 with a 1 mm collision margin, so there the rim touches before the 8 mm sphere below 27 deg (9 cos a > 8).
 ``flat_distal_links`` finds such legs from the joint angles and the ground normal (or the estimate's up); the
-fit leaves them out.
+fit leaves them out when ``contact.min_distal_inclination_deg`` > 0. Off by default: on the suite's tuning half
+no angle helped (limp_leg_0 5.05 % off, 5.01 at 20 deg, 5.3-6.6 at 15 / 24 / 35; fig_6_12_0 1.92 -> 2.42 % at 20).
 """
 import math
 
