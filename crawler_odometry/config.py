@@ -110,6 +110,12 @@ SPECS = (
           'leg lost: then the body tilts about the missing support while its increments are neglected; on rough '
           'ground with six legs a neglected increment is a slipping foot and stage 2 is no better'),
     _pair('stage3.qm_rad2', [0.05, 0.05], 'measurement noise (pitch, roll) of stage 2', 1e-12, 100.0),
+    _pair('stage3.qm_floor_rad2', [0.02, 0.02], 'measurement noise (pitch, roll) of a stage-2 tilt whose total '
+          'support force equals the weight m g (no vertical acceleration or impact); it grows with the force\'s '
+          'deviation, up to qm_rad2', 1e-12, 100.0),
+    _p('stage3.qm_force_ratio_width', 0.02, 'deviation of |sum f| / (m g) from 1 at which the measurement noise is '
+       'twice qm_floor_rad2: qm = min(qm_rad2, qm_floor_rad2 (1 + (deviation / this)^2)); 0 = qm_rad2 always',
+       0.0, 10.0),
     _pair('stage3.p0_rad2', [1.0e-4, 1.0e-4], 'initial covariance (pitch, roll)', 1e-12, 100.0),
     # published covariance
     _p('covariance.translation_noise_per_m', 0.02, '1-sigma odometry drift per metre travelled', 0.0, 10.0),

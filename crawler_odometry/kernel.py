@@ -29,7 +29,7 @@ from crawler_description.jit import njit
 from .contact import contact_hysteresis
 from .stage1 import (_ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT, S1_HAVE_PREVIOUS, S1_PREVIOUS_BUFFER,
                      agreeing_feet_translation_into, stage1_step, two_foot_fit_into)
-from .stage2 import SUPPORT_FORCE_N, support_tilt
+from .stage2 import SUPPORT_FORCE_N, WEIGHT_N, support_tilt
 from .stage3 import ESTIMATE_SIZE, fuse_increment
 
 
@@ -393,9 +393,12 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, qd, qd
     if tilt_unseen and settings[SET_QP_NEGLECTED_NEEDS_LOST_LEG] != 0.0:
         # a neglected increment hides a tilt of the body where a lost leg leaves it unsupported on one side
         tilt_unseen = _any(lost)
+    # the measurement's support force against the weight: it weighs the measurement (stage3.measurement_noise)
+    force = vectors[VECTOR_FORCE]
+    force_ratio = math.sqrt(force[0] * force[0] + force[1] * force[1] + force[2] * force[2]) / s2_params[WEIGHT_N]
     fuse_increment(state, P, fusion, R_f, t_f, has_meas, record[REC_INITIALISED] != 0, scalars[SCALAR_BETA],
                    scalars[SCALAR_GAMMA], applied, record[REC_STAGE1_N], scalars[SCALAR_RMS], dt,
-                   out[:ESTIMATE_SIZE], tilt_unseen)
+                   out[:ESTIMATE_SIZE], tilt_unseen, force_ratio)
     for i in range(6):
         out[ESTIMATE_CONTACT + i] = 1.0 if fit[i] else 0.0
     out[ESTIMATE_STAGE1_CODE], out[ESTIMATE_STAGE1_RMS] = code, scalars[SCALAR_RMS]

@@ -122,7 +122,8 @@ class TiltESKF:
         self.Qp = np.diag(np.asarray(s['qp_rad2'], float))
         self.Qp_neglected = np.diag(np.asarray(s.get('qp_neglected_rad2', (0.0, 0.0)), float))
         self.Qm = np.diag(np.asarray(s['qm_rad2'], float))
-        self._Qm = self.Qm.tolist()
+        self.Qm_floor = np.asarray(s.get('qm_floor_rad2', s['qm_rad2']), float)
+        self.qm_force_ratio_width = float(s.get('qm_force_ratio_width', 0.0))
         self.P0 = np.diag(np.asarray(s['p0_rad2'], float))
 
     def reset(self):
@@ -132,12 +133,28 @@ class TiltESKF:
         # eq. 6.16/6.17 with A = I: the fed-back error estimate is 0, only P grows.
         self.P = self.P + self.Qp
 
-    def correct(self, R_pred: np.ndarray, beta_meas: float, gamma_meas: float):
-        """R_pred = wbR^-_t (eq. 6.22) -> (corrected wbR_t, innovation dz (2,), correction dx (2,))."""
+    def correct(self, R_pred: np.ndarray, beta_meas: float, gamma_meas: float, force_ratio: float = 1.0):
+        """R_pred = wbR^-_t (eq. 6.22) -> (corrected wbR_t, innovation dz (2,), correction dx (2,)).
+        ``force_ratio``: |sum f| / (m g) of the measurement (``measurement_noise``)."""
         R_corr, dz, dx = np.empty((3, 3)), np.empty(2), np.empty(2)
-        tilt_correct(np.ascontiguousarray(R_pred, float), float(beta_meas), float(gamma_meas), self.P, self.Qm,
+        Qm = measurement_noise(self.Qm, self.Qm_floor, self.qm_force_ratio_width, float(force_ratio))
+        tilt_correct(np.ascontiguousarray(R_pred, float), float(beta_meas), float(gamma_meas), self.P, Qm,
                      R_corr, dz, dx)
         return R_corr, dz, dx
+
+
+@njit
+def measurement_noise(Qm, floor, width, force_ratio):
+    """The measurement noise (2, 2) of a stage-2 tilt whose total support force is ``force_ratio`` times the
+    weight: the diagonal min(Qm, floor (1 + ((force_ratio - 1) / width)^2)), Qm itself for ``width`` 0. The tilt
+    error of stage 2 grows with that deviation (the body's vertical acceleration, impacts, legs loading below the
+    force model): within 2 % of the weight 0.8-2.0 deg rms, beyond 5 % 3-5 deg (emulator, flat 60 mm/s)."""
+    out = Qm.copy()
+    if width > 0.0:
+        x = (force_ratio - 1.0) / width
+        for a in range(2):
+            out[a, a] = min(Qm[a, a], floor[a] * (1.0 + x * x))
+    return out
 
 
 @njit
@@ -210,18 +227,21 @@ STATE_SIZE = 57
 def fusion_coeffs(filter_, translation_noise_per_m, min_translation_std_m, yaw_noise_rad_per_rad,
                   twist_time_constant_s):
     """The constants of ``fuse_increment`` as one array: the four uncertainty parameters, Qp, Qm and the extra
-    process noise of a neglected increment (row-major)."""
+    process noise of a neglected increment (row-major), the measurement-noise floor (2,) and force-ratio width
+    (``measurement_noise``)."""
     return np.concatenate([[translation_noise_per_m, min_translation_std_m, yaw_noise_rad_per_rad,
                             twist_time_constant_s], np.ravel(filter_.Qp), np.ravel(filter_.Qm),
-                           np.ravel(filter_.Qp_neglected)]).astype(float)
+                           np.ravel(filter_.Qp_neglected), filter_.Qm_floor,
+                           [filter_.qm_force_ratio_width]]).astype(float)
 
 
 @njit
 def fuse_increment(state, P, coeffs, R_f, t_f, has_meas, initialised, beta_meas, gamma_meas, applied, n_used,
-                   rms_m, dt, out, tilt_unseen):
+                   rms_m, dt, out, tilt_unseen, force_ratio):
     """One update of the poses and their uncertainty (``state``, ``STATE_LAYOUT``, and the filter's P, in place)
     from the stage-1 increment (R_f, t_f) and, when ``has_meas`` and ``initialised``, the stage-2 tilt
-    (eq. 6.22-6.27); then the arrays of the estimate into ``out`` (``estimate_fill``).
+    (eq. 6.22-6.27), its measurement noise from the ``force_ratio`` |sum f| / (m g) (``measurement_noise``); then
+    the arrays of the estimate into ``out`` (``estimate_fill``).
 
     Stage 1 alone: R1 <- R1 R_f^T, p1 <- p1 - R1 t_f. Fused: R <- correct(R R_f^T) (``tilt_correct``) or the
     prediction, P <- P + Qp first (eq. 6.16/6.17; + Qp_neglected when ``tilt_unseen``: the increment was not
@@ -257,7 +277,8 @@ def fuse_increment(state, P, coeffs, R_f, t_f, has_meas, initialised, beta_meas,
                 P[a, b] = P[a, b] + coeffs[12 + 2 * a + b]
     if has_meas and initialised:
         dz, dx = np.empty(2), np.empty(2)
-        tilt_correct(tmp, beta_meas, gamma_meas, P, coeffs[8:12].reshape((2, 2)), R, dz, dx)
+        Qm = measurement_noise(coeffs[8:12].reshape((2, 2)), coeffs[16:18], coeffs[18], force_ratio)
+        tilt_correct(tmp, beta_meas, gamma_meas, P, Qm, R, dz, dx)
     else:
         R[:, :] = tmp
     dx_w = -(R[0, 0] * tx + R[0, 1] * ty + R[0, 2] * tz)

@@ -109,7 +109,15 @@ leg_odometry:
                                           # stage 2 no better): gravel unchanged. Tuning half, 0 / 1e-6 / 3e-6 /
                                           # 1e-5: limp_leg_0 6.48 / 5.62 / 5.89 / 5.88 %, pitch rms 5.47 / 3.08 /
                                           # 2.62 / 2.52 deg; leg_loss_0 0.90 / 0.99 / 1.13 / 1.28 %
-        qm_rad2: [0.05, 0.05]
+        qm_rad2: [0.05, 0.05]             # ... of a stage-2 tilt, at most (an impact, the body accelerating)
+        # The tilt error of stage 2 grows with the deviation of its force from the weight: |sum f| / (m g) within
+        # 2 % of 1 has 0.8-2.0 deg rms error, beyond 5 % 3-5 deg (flat_fast_0, tuning). Such a measurement counts
+        # more: qm = min(qm_rad2, qm_floor_rad2 (1 + (deviation / qm_force_ratio_width)^2)).
+        qm_floor_rad2: [0.02, 0.02]       # ... of a tilt whose force equals the weight
+        qm_force_ratio_width: 0.02        # 0 = qm_rad2 always. Tuning half, fused endpoint % (sum of 14):
+                                          # constant 42.69 -> 42.68, fused <= stage 1 on 9 -> 11 courses, worst
+                                          # pitch/roll rms 2.68 -> 2.58 deg (flat_fast_0 0.34 -> 0.25 %, z +0.26
+                                          # -> +0.13 cm; gravel_0 6.38 -> 6.47, limp_leg_0 5.05 -> 5.16)
         p0_rad2: [1.0e-4, 1.0e-4]
       covariance:
         # Pose covariance = accumulated fit residuals + a path-proportional term; tilt from the filter P.

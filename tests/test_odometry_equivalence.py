@@ -240,11 +240,11 @@ def _compare(log, params=None):
 
 # the reference has one parameter set: the automatic switch (tested in test_odometry_core) stays off here, and
 # none of the later additions (fallback feet, ground normal from the feet, bridged increments, stage 2's support
-# forces at the contact point and without the drive inertia)
+# forces at the contact point and without the drive inertia, stage 3's measurement noise from the force ratio)
 _STAGE2_AS_REFERENCE = {'force_at_contact_point': False, 'drive_inertia_kgm2': 0.0}
 FIXED_SET = {'adaptation': {'rough_height_deviation_m': 0.0, 'rough_reflex_rate_per_s': 0.0},
              'stage1': {'fallback_force_n': 0.0, 'contact_normal_from_feet': False, 'bridge_insufficient': False},
-             'stage2': _STAGE2_AS_REFERENCE}
+             'stage2': _STAGE2_AS_REFERENCE, 'stage3': {'qm_force_ratio_width': 0.0}}
 
 
 @pytest.mark.parametrize('name,kwargs,params', [
@@ -255,7 +255,7 @@ FIXED_SET = {'adaptation': {'rough_height_deviation_m': 0.0, 'rough_reflex_rate_
      FIXED_SET),
     ('point feet, no link-gravity compensation, other thresholds',
      dict(duration_s=2.0, vx=0.04, wz=-0.1, ground_roll=0.04),
-     {**FIXED_SET, 'contact': {'enter_force_n': 4.0, 'stay_force_n': 2.5}, 'stage3': {'qp_rad2': [2e-8, 2e-8]},
+     {**FIXED_SET, 'contact': {'enter_force_n': 4.0, 'stay_force_n': 2.5}, 'stage3': {'qp_rad2': [2e-8, 2e-8], 'qm_force_ratio_width': 0.0},
       'stage1': {**FIXED_SET['stage1'], 'foot_contact_point': False}, 'stage2': {**_STAGE2_AS_REFERENCE, 'compensate_leg_gravity': False}}),
 ])
 def test_optimised_estimator_reproduces_the_original_trajectory(name, kwargs, params):

@@ -1,5 +1,7 @@
 """Stage 2's support forces against the emulator's contact forces, and stage 3's extra tilt noise of neglected
-increments (public APIs: Emulator, LegKernel, LegOdometry)."""
+increments and measurement noise from the force ratio (public APIs: Emulator, LegKernel, LegOdometry)."""
+import math
+
 import numpy as np
 import pybullet as p
 
@@ -72,3 +74,23 @@ def test_extra_tilt_noise_of_neglected_increments_acts_only_with_a_lost_leg():
                                                     'qp_neglected_needs_lost_leg': False}})
     assert np.array_equal(rule, off), 'the extra tilt noise acted without a lost leg'
     assert np.abs(always - off).max() > 1e-9, 'the extra tilt noise never acted on neglected increments'
+
+
+def test_a_tilt_whose_force_matches_the_weight_counts_more_than_one_off_it():
+    # stage 1 drifts in pitch (compliance-like); the exact synthetic forces equal the weight, so the adapted
+    # measurement noise (below qm_rad2) pulls the drift back harder than the constant one. Scaled by 1.2 (an
+    # impact, the body accelerating) the noise is capped at qm_rad2: exactly the constant filter.
+    log = synth_walk(duration_s=6.0, vx=0.03, pitch_drift_rad_s=math.radians(0.5))
+    base = {'stage1': {'foot_contact_point': False},
+            'stage2': {'force_at_contact_point': False, 'drive_inertia_kgm2': 0.0}}
+    adapted = {**base, 'stage3': {'qm_rad2': [0.05, 0.05], 'qm_floor_rad2': [0.02, 0.02],
+                                  'qm_force_ratio_width': 0.02}}
+    constant = {**base, 'stage3': {'qm_rad2': [0.05, 0.05], 'qm_force_ratio_width': 0.0}}
+    lag = {}
+    for name, params in (('adapted', adapted), ('constant', constant)):
+        est, _ = _positions(log, params)
+        lag[name] = float(np.degrees(np.abs(est[-2000:, 4]).mean()))     # the ground is level: pitch 0
+    assert lag['adapted'] < 0.8 * lag['constant'], f'mean |pitch| over the last 2 s, deg: {lag}'
+    heavy = dict(log, effort=np.asarray(log['effort']) * 1.2)
+    assert np.array_equal(_positions(heavy, adapted)[0], _positions(heavy, constant)[0]), \
+        'a measurement 20 % off the weight was weighted other than with qm_rad2'
