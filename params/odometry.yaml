@@ -115,9 +115,9 @@ leg_odometry:
         # more: qm = min(qm_rad2, qm_floor_rad2 (1 + (deviation / qm_force_ratio_width)^2)).
         qm_floor_rad2: [0.02, 0.02]       # ... of a tilt whose force equals the weight
         qm_force_ratio_width: 0.02        # 0 = qm_rad2 always. Tuning half, fused endpoint % (sum of 14):
-                                          # constant 42.69 -> 42.68, fused <= stage 1 on 9 -> 11 courses, worst
-                                          # pitch/roll rms 2.68 -> 2.58 deg (flat_fast_0 0.34 -> 0.25 %, z +0.26
-                                          # -> +0.13 cm; gravel_0 6.38 -> 6.47, limp_leg_0 5.05 -> 5.16)
+                                          # constant 42.69 -> 42.67, fused <= stage 1 on 9 -> 11 courses, worst
+                                          # pitch/roll rms 2.68 -> 2.58 deg (flat_fast_0 0.34 -> 0.24 %, z +0.26
+                                          # -> +0.13 cm; gravel_0 6.38 -> 6.46, limp_leg_0 5.05 -> 5.16)
         p0_rad2: [1.0e-4, 1.0e-4]
       covariance:
         # Pose covariance = accumulated fit residuals + a path-proportional term; tilt from the filter P.
