@@ -38,6 +38,19 @@ def declare_and_validate(node, specs: Iterable[Param]) -> dict:
     return out
 
 
+def use_sim_time_by_default(node) -> bool:
+    """``use_sim_time`` true unless the command line or a parameter file says otherwise (the emulator is the clock,
+    DESIGN.md). -> its value.
+
+    rclpy's TimeSource declares it (default false) inside ``Node.__init__``, before a subclass can give it a
+    default, and a ``parameter_overrides`` entry of the constructor would beat ``-p use_sim_time:=false``.
+    Declared again with default true, the parameter takes the node's override where there is one (rclpy's
+    ``declare_parameter`` semantics); the TimeSource follows through its set-parameters callback. Public API only;
+    tests/test_node_utils.py checks both cases against the installed rclpy."""
+    node.undeclare_parameter('use_sim_time')
+    return bool(node.declare_parameter('use_sim_time', True).value)
+
+
 def checked_arguments(schema: Callable[[], Schema], node_name: str):
     """The ``check_args`` of ``run_node``: the node's schema (a function building it: it reads the package's
     parameter files, whose errors then also end in one line) applied to its command line, and no arguments

@@ -16,13 +16,12 @@ from nav_msgs.msg import Odometry
 from std_msgs.msg import Float64MultiArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 
 from crawler_description.robot_params import ROBOT_SCHEMA, declare_robot_model
 from crawler_msgs_py.layout import LEGS, MessageError, Topics
 from crawler_msgs_py.node_utils import (Param, ParameterError, checked_arguments, declare_and_validate, process_specs,
-                                        run_node)
+                                        run_node, use_sim_time_by_default)
 from crawler_msgs_py.params import Schema, flatten, unflatten
 from crawler_msgs_py.ros import (QOS_DEFAULT, QOS_ESTIMATOR, SimClock, decode_joint_state, make_diagnostics,
                                  set_stamp, wire)
@@ -85,9 +84,7 @@ def _period_due(stamp_s: float, last_s: float, period_s: float, tolerance_s: flo
 class LegOdometryNode(Node):
     def __init__(self, **kwargs):
         super().__init__('leg_odometry', **kwargs)
-        overrides = getattr(self, '_parameter_overrides', {})
-        if 'use_sim_time' not in overrides:   # the emulator is the clock (DESIGN.md)
-            self.set_parameters([Parameter('use_sim_time', value=True)])
+        use_sim_time_by_default(self)
         # sim time from the joint_states stamps: no Python /clock callback at 1 kHz
         self._sim_clock = SimClock(self)
         self.p = declare_and_validate(self, node_specs())

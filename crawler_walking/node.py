@@ -16,7 +16,6 @@ import time
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -29,7 +28,7 @@ from crawler_description.robot_params import ROBOT_SCHEMA, declare_robot_model
 from crawler_msgs_py.layout import (LEGS, N_JOINTS, JointCommand, JointSample, MessageError, Topics, decode_leg_loss,
                                     encode_leg_loss, joint_permutation)
 from crawler_msgs_py.node_utils import (Param, ParameterError, checked_arguments, declare_and_validate, process_specs,
-                                        run_node)
+                                        run_node, use_sim_time_by_default)
 from crawler_msgs_py.params import Schema, unflatten
 from crawler_msgs_py.ros import (QOS_COMMAND, QOS_CONTROLLER, QOS_DEFAULT, QOS_LATCHED, SimClock,
                                  StateSubscription, decode_twist, deserialize, encode_envelope, encode_gait_state, encode_joint_command,
@@ -72,11 +71,9 @@ class _Throttle:
 
 class WalkingLayerNode(Node):
     def __init__(self, context=None, parameter_overrides=None, **kw):
-        overrides = list(parameter_overrides or [])
-        if not any(p.name == 'use_sim_time' for p in overrides):
-            overrides.append(Parameter('use_sim_time', Parameter.Type.BOOL, True))
-        super().__init__('walking_layer', context=context, parameter_overrides=overrides,
+        super().__init__('walking_layer', context=context, parameter_overrides=parameter_overrides,
                          automatically_declare_parameters_from_overrides=False, **kw)
+        use_sim_time_by_default(self)
         self._throttle = _Throttle(self.get_logger())
         # sim time from /clock as raw bytes (no Python message per step); "now" for the late-sample check
         self._sim_clock = SimClock(self, clock_topic=True)
