@@ -62,21 +62,21 @@ SPECS = (
        1000.0),
     Param(PREFIX + 'stage1.bridge_insufficient', True, 'an increment lost for want of three stance feet (a leg '
           'lost or lifting) is bridged by the mean body velocity of the last applied increments'),
-    _p('stage1.rotation_threshold_m', 0.0, 'an increment discarded at the 2nd threshold keeps the rotation of its '
+    _p('stage1.rotation_threshold_m', 4.0e-5, 'an increment discarded at the 2nd threshold keeps the rotation of its '
        'slip-handled fit while the residual is at most this (0 = never): a sliding foot corrupts the translation '
        'first; only the translation is lost (or bridged)', 0.0, 1.0),
-    Param(PREFIX + 'stage1.bridge_insufficient_needs_lost_leg', False, 'bridge an increment lost for want of three '
+    Param(PREFIX + 'stage1.bridge_insufficient_needs_lost_leg', True, 'bridge an increment lost for want of three '
           'stance feet only while the walking layer reports a leg lost (gait_state): with six legs such a moment is '
           'a loading transient in which the body may sway back, with a leg lost the gait walks around the gap'),
-    Param(PREFIX + 'stage1.two_foot_increment_lost_leg', False, 'while the walking layer reports a leg lost '
+    Param(PREFIX + 'stage1.two_foot_increment_lost_leg', True, 'while the walking layer reports a leg lost '
           '(gait_state), a step with exactly two stance feet takes their increment (the smallest rotation turning the '
           'line through them, the translation of their centroid) instead of the bridging velocity: the gait carries '
           'the body on two feet around the gap, and the body\'s yaw and sway over them are measured'),
-    Param(PREFIX + 'stage1.lost_leg_vertical_from_bridge', False, 'the increments measured while a leg is lost '
+    Param(PREFIX + 'stage1.lost_leg_vertical_from_bridge', True, 'the increments measured while a leg is lost '
           '(two_foot_increment_lost_leg, discarded_from_agreeing_feet_lost_leg) take their vertical part (along world '
           'up) from the bridging velocity: the body tips over the remaining feet unseen, which moves it mostly up or '
           'down'),
-    Param(PREFIX + 'stage1.discarded_from_agreeing_feet_lost_leg', False, 'while the walking layer reports a leg '
+    Param(PREFIX + 'stage1.discarded_from_agreeing_feet_lost_leg', True, 'while the walking layer reports a leg '
           'lost (gait_state), an increment discarded at the 2nd threshold keeps the fit\'s rotation as configured '
           'and takes its translation from the stance feet that agree: each foot\'s own translation against that '
           'rotation, the one farthest from their median left out (five legs leave three-foot fits in which one '

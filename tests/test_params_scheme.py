@@ -158,3 +158,13 @@ def test_scenario_files_are_checked(tmp_path):
     f.write_text('duraton_s: 5.0\n')
     with pytest.raises(ParameterError, match=r"typo\.yaml: parameter 'duraton_s': unknown scenario key"):
         load_scenario(f)
+
+
+def test_odometry_spec_defaults_are_the_shipped_yaml_values():
+    """A user of the core without params/odometry.yaml (``config.defaults()``) gets the estimator the node runs:
+    every spec default equals the value the shipped file gives it."""
+    from crawler_odometry import config
+    from crawler_msgs_py.params import flatten
+    shipped = flatten(config.base_config(), config.PREFIX)
+    differ = {s.name: (s.default, shipped[s.name]) for s in config.SPECS if shipped.get(s.name) != s.default}
+    assert not differ, f'spec default vs params/odometry.yaml: {differ}'
