@@ -37,6 +37,10 @@ SPECS = (
     _p('contact.enter_force_n', 4.0, 'support force f_z that starts a stance (skips touch-down and loading)',
        0.1, 100.0),
     _p('contact.stay_force_n', 3.0, 'support force f_z below which a stance ends (<= enter_force_n)', 0.0, 100.0),
+    _p('contact.min_distal_inclination_deg', 0.0, 'a foot in contact whose distal link descends towards it by less '
+       'than this angle [deg] to the ground (the stance-foot plane, else the estimate\'s horizontal), or rises, '
+       'leaves the fit: the link\'s side touches the ground before the foot sphere and the foot centre is no '
+       'fixed point (0 = off)', 0.0, 89.0),
     # stage 1 (sec. 6.2.1)
     Param(PREFIX + 'stage1.min_contacts', 3, 'feet needed for the rigid fit (>= 3, non-collinear)', 3, 6),
     _p('stage1.min_spread_m', 0.02, 'second singular value of the centred foot cloud (non-collinear)', 1e-6, 1.0),
@@ -58,21 +62,21 @@ SPECS = (
        1000.0),
     Param(PREFIX + 'stage1.bridge_insufficient', True, 'an increment lost for want of three stance feet (a leg '
           'lost or lifting) is bridged by the mean body velocity of the last applied increments'),
-    _p('stage1.rotation_threshold_m', 0.0, 'an increment discarded at the 2nd threshold keeps the rotation of its '
+    _p('stage1.rotation_threshold_m', 4.0e-5, 'an increment discarded at the 2nd threshold keeps the rotation of its '
        'slip-handled fit while the residual is at most this (0 = never): a sliding foot corrupts the translation '
        'first; only the translation is lost (or bridged)', 0.0, 1.0),
-    Param(PREFIX + 'stage1.bridge_insufficient_needs_lost_leg', False, 'bridge an increment lost for want of three '
+    Param(PREFIX + 'stage1.bridge_insufficient_needs_lost_leg', True, 'bridge an increment lost for want of three '
           'stance feet only while the walking layer reports a leg lost (gait_state): with six legs such a moment is '
           'a loading transient in which the body may sway back, with a leg lost the gait walks around the gap'),
-    Param(PREFIX + 'stage1.two_foot_increment_lost_leg', False, 'while the walking layer reports a leg lost '
+    Param(PREFIX + 'stage1.two_foot_increment_lost_leg', True, 'while the walking layer reports a leg lost '
           '(gait_state), a step with exactly two stance feet takes their increment (the smallest rotation turning the '
           'line through them, the translation of their centroid) instead of the bridging velocity: the gait carries '
           'the body on two feet around the gap, and the body\'s yaw and sway over them are measured'),
-    Param(PREFIX + 'stage1.lost_leg_vertical_from_bridge', False, 'the increments measured while a leg is lost '
+    Param(PREFIX + 'stage1.lost_leg_vertical_from_bridge', True, 'the increments measured while a leg is lost '
           '(two_foot_increment_lost_leg, discarded_from_agreeing_feet_lost_leg) take their vertical part (along world '
           'up) from the bridging velocity: the body tips over the remaining feet unseen, which moves it mostly up or '
           'down'),
-    Param(PREFIX + 'stage1.discarded_from_agreeing_feet_lost_leg', False, 'while the walking layer reports a leg '
+    Param(PREFIX + 'stage1.discarded_from_agreeing_feet_lost_leg', True, 'while the walking layer reports a leg '
           'lost (gait_state), an increment discarded at the 2nd threshold keeps the fit\'s rotation as configured '
           'and takes its translation from the stance feet that agree: each foot\'s own translation against that '
           'rotation, the one farthest from their median left out (five legs leave three-foot fits in which one '
@@ -110,6 +114,12 @@ SPECS = (
           'leg lost: then the body tilts about the missing support while its increments are neglected; on rough '
           'ground with six legs a neglected increment is a slipping foot and stage 2 is no better'),
     _pair('stage3.qm_rad2', [0.05, 0.05], 'measurement noise (pitch, roll) of stage 2', 1e-12, 100.0),
+    _pair('stage3.qm_floor_rad2', [0.02, 0.02], 'measurement noise (pitch, roll) of a stage-2 tilt whose total '
+          'support force equals the weight m g (no vertical acceleration or impact); it grows with the force\'s '
+          'deviation, up to qm_rad2', 1e-12, 100.0),
+    _p('stage3.qm_force_ratio_width', 0.02, 'deviation of |sum f| / (m g) from 1 at which the measurement noise is '
+       'twice qm_floor_rad2: qm = min(qm_rad2, qm_floor_rad2 (1 + (deviation / this)^2)); 0 = qm_rad2 always',
+       0.0, 10.0),
     _pair('stage3.p0_rad2', [1.0e-4, 1.0e-4], 'initial covariance (pitch, roll)', 1e-12, 100.0),
     # published covariance
     _p('covariance.translation_noise_per_m', 0.02, '1-sigma odometry drift per metre travelled', 0.0, 10.0),
