@@ -72,6 +72,11 @@ SPECS = (
           '(two_foot_increment_lost_leg, discarded_from_agreeing_feet_lost_leg) take their vertical part (along world '
           'up) from the bridging velocity: the body tips over the remaining feet unseen, which moves it mostly up or '
           'down'),
+    _p('stage1.discarded_agreement_m', 1.0e-5, 'with no leg lost, an increment discarded at the 2nd threshold is '
+       'redone from the largest set of its stance feet whose mutual distances changed by at most this in the step '
+       '(>= 3 feet: their rigid fit; 2: the smallest rotation turning the line through them and their centroid\'s '
+       'translation): a foot sliding on a step face or a stone falls out; 0 = off (the discarded increment keeps '
+       'only its rotation up to rotation_threshold_m)', 0.0, 0.01),
     Param(PREFIX + 'stage1.discarded_from_agreeing_feet_lost_leg', False, 'while the walking layer reports a leg '
           'lost (gait_state), an increment discarded at the 2nd threshold keeps the fit\'s rotation as configured '
           'and takes its translation from the stance feet that agree: each foot\'s own translation against that '

@@ -222,6 +222,7 @@ class LegOdometry:
         settings[K.SET_TWO_FOOT_LOST_LEG] = self.two_foot_lost_leg
         settings[K.SET_AGREEING_FEET_LOST_LEG] = self.agreeing_feet_lost_leg
         settings[K.SET_LOST_LEG_VERTICAL_FROM_BRIDGE] = self.lost_leg_vertical_from_bridge
+        settings[K.SET_DISCARDED_AGREEMENT_M] = float(s1c['discarded_agreement_m'])
         # stage 2's foot forces: the drives' inertia out of the torques, the force at the feet's contact points
         settings[K.SET_DRIVE_INERTIA_KGM2] = float(s2['drive_inertia_kgm2'])
         settings[K.SET_FORCE_RADIUS_M] = (float(self.model.params.get('foot_radius_m', 0.0))

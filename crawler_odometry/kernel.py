@@ -28,7 +28,7 @@ from crawler_description.jit import njit
 
 from .contact import contact_hysteresis
 from .stage1 import (_ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT, S1_HAVE_PREVIOUS, S1_PREVIOUS_BUFFER,
-                     agreeing_feet_translation_into, stage1_step, two_foot_fit_into)
+                     agreeing_feet_translation_into, agreeing_subset_fit_into, stage1_step, two_foot_fit_into)
 from .stage2 import SUPPORT_FORCE_N, support_tilt
 from .stage3 import ESTIMATE_SIZE, fuse_increment
 
@@ -186,8 +186,8 @@ INPUT_COUNT = 3
  SET_FULL_WEIGHT_FORCE_N, SET_BRIDGE_INSUFFICIENT, SET_BRIDGE_DISCARDED, SET_BRIDGE_LOST_LEG, SET_BRIDGE_MAX_S,
  SET_BRIDGE_TIME_CONSTANT_S, SET_BRIDGE_NEEDS_LOST_LEG, SET_TWO_FOOT_LOST_LEG, SET_AGREEING_FEET_LOST_LEG,
  SET_LOST_LEG_VERTICAL_FROM_BRIDGE, SET_DRIVE_INERTIA_KGM2, SET_FORCE_RADIUS_M,
- SET_QP_NEGLECTED_NEEDS_LOST_LEG) = range(18)
-SETTING_COUNT = 18
+ SET_QP_NEGLECTED_NEEDS_LOST_LEG, SET_DISCARDED_AGREEMENT_M) = range(19)
+SETTING_COUNT = 19
 # leg flags (rows of (FLAG_ROWS, 6) bool): the walking layer's gait_state, and the fit's stance feet
 FLAG_LOST, FLAG_SWING, FLAG_REFLEX, FLAG_FIT = range(4)
 FLAG_ROWS = 4
@@ -350,13 +350,18 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, qd, qd
         # the fit cannot take are measured from the feet that remain, not bridged: two stance feet give their
         # increment (yaw and sway included), a discarded fit the translation of its feet that agree. The status
         # stays neglected.
-        measured = False
+        # With all legs walking, a discarded fit is redone from its feet that agree with each other (a foot sliding
+        # on a step face or a stone changes its distances to all the others).
+        measured = refit = False
         if code == _INSUFFICIENT or code == _DISCARDED:
             previous_feet = s1_feet[1 - s1_record[S1_PREVIOUS_BUFFER]]
             if code == _INSUFFICIENT and n == 2 and settings[SET_TWO_FOOT_LOST_LEG] != 0.0 and _any(lost):
                 measured = two_foot_fit_into(previous_feet, s1_fit_feet, s1_weights, s1_limits[1], R_f, t_f)
             elif code == _DISCARDED and settings[SET_AGREEING_FEET_LOST_LEG] != 0.0 and _any(lost):
                 measured = agreeing_feet_translation_into(previous_feet, s1_fit_feet, s1_weights, R_f, t_f)
+            elif code == _DISCARDED and settings[SET_DISCARDED_AGREEMENT_M] > 0.0 and not _any(lost):
+                refit = agreeing_subset_fit_into(previous_feet, s1_fit_feet, s1_weights,
+                                                 settings[SET_DISCARDED_AGREEMENT_M], s1_limits[1], R_f, t_f) > 0
             if measured and settings[SET_LOST_LEG_VERTICAL_FROM_BRIDGE] != 0.0 and dt > 0.0:
                 # the body tips over the remaining feet unseen (about the line through two of them; a limp leg
                 # rocks it by ~6 deg), which moves it mostly up or down: the vertical part of a measured increment
@@ -367,7 +372,7 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, qd, qd
                     dz += up[a] * (-v[a] * dt - t_f[a])
                 for a in range(3):
                     t_f[a] += dz * up[a]
-        if not measured and (settings[SET_BRIDGE_INSUFFICIENT] != 0.0 or settings[SET_BRIDGE_DISCARDED] != 0.0
+        if not (measured or refit) and (settings[SET_BRIDGE_INSUFFICIENT] != 0.0 or settings[SET_BRIDGE_DISCARDED] != 0.0
                              or settings[SET_BRIDGE_LOST_LEG] != 0.0):
             bridge_increment(code, t, dt, t_f, lost, settings, vectors, scalars, record)
         record[REC_STAGE1_CODE], record[REC_STAGE1_N], record[REC_STAGE1_DROPPED] = code, n, dropped

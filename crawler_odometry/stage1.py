@@ -296,6 +296,63 @@ def agreeing_feet_translation_into(p_prev, p_curr, w, R, t):
     return True
 
 
+@njit
+def agreeing_subset_fit_into(p_prev, p_curr, w, agreement_m, min_spread_m, R, t):
+    """The increment of a discarded step from the largest set of its weighted feet (w (m,)) that agree with each
+    other, into R (3, 3) and t (3,) in the fit's convention -> the number of feet used (0: no such set, R and t
+    untouched). Two feet agree when their distance changed by at most ``agreement_m`` in the step (a rigid pair:
+    neither slides relative to the other); the set is the largest in which every pair agrees, the more loaded one
+    of equal size. Three or more non-collinear feet give their rigid fit, two their ``two_foot_fit_into``
+    increment. A foot sliding on a step face or a stone changes its distances to all the others, so it falls out;
+    feet sliding together with the body (the whole stance set) cannot be told apart this way."""
+    m = w.shape[0]
+    agree = np.zeros((m, m), np.bool_)
+    for i in range(m):
+        if not w[i] > 0.0:
+            continue
+        for j in range(i + 1, m):
+            if not w[j] > 0.0:
+                continue
+            dx, dy, dz = p_prev[i, 0] - p_prev[j, 0], p_prev[i, 1] - p_prev[j, 1], p_prev[i, 2] - p_prev[j, 2]
+            ex, ey, ez = p_curr[i, 0] - p_curr[j, 0], p_curr[i, 1] - p_curr[j, 1], p_curr[i, 2] - p_curr[j, 2]
+            change = abs(math.sqrt(ex * ex + ey * ey + ez * ez) - math.sqrt(dx * dx + dy * dy + dz * dz))
+            agree[i, j] = agree[j, i] = change <= agreement_m        # False for NaN
+    best_mask, best_count, best_weight = 0, 0, 0.0
+    for mask in range(1, 1 << m):
+        count, weight, ok = 0, 0.0, True
+        for i in range(m):
+            if mask & (1 << i):
+                if not w[i] > 0.0:
+                    ok = False
+                    break
+                for j in range(i):
+                    if mask & (1 << j) and not agree[i, j]:
+                        ok = False
+                        break
+                if not ok:
+                    break
+                count += 1
+                weight += w[i]
+        if ok and count >= 2 and (count > best_count or (count == best_count and weight > best_weight)):
+            best_mask, best_count, best_weight = mask, count, weight
+    if best_count < 2:
+        return 0
+    ws = np.zeros(m)
+    for i in range(m):
+        if best_mask & (1 << i):
+            ws[i] = w[i]
+    R2, t2 = np.empty((3, 3)), np.empty(3)
+    if best_count >= 3:
+        rms, spread, n = rigid_fit_into(p_prev, p_curr, ws, R2, t2)
+        if not spread >= min_spread_m / 2.0:
+            return 0
+    elif not two_foot_fit_into(p_prev, p_curr, ws, min_spread_m, R2, t2):
+        return 0
+    R[:, :] = R2
+    t[:] = t2
+    return best_count
+
+
 def distance_change(p_prev: np.ndarray, p_curr: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Per leg: sum over the other weighted legs of |d_ij(t) - d_ij(t-1)|; legs with w = 0 get -inf."""
     w = np.ascontiguousarray(w, float)
