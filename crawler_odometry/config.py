@@ -72,7 +72,7 @@ SPECS = (
           '(two_foot_increment_lost_leg, discarded_from_agreeing_feet_lost_leg) take their vertical part (along world '
           'up) from the bridging velocity: the body tips over the remaining feet unseen, which moves it mostly up or '
           'down'),
-    _p('stage1.discarded_agreement_m', 1.0e-5, 'with no leg lost, an increment discarded at the 2nd threshold is '
+    _p('stage1.discarded_agreement_m', 5.0e-6, 'with no leg lost, an increment discarded at the 2nd threshold is '
        'redone from the largest set of its stance feet whose mutual distances changed by at most this in the step '
        '(>= 3 feet: their rigid fit; 2: the smallest rotation turning the line through them and their centroid\'s '
        'translation): a foot sliding on a step face or a stone falls out; 0 = off (the discarded increment keeps '

@@ -67,7 +67,7 @@ leg_odometry:
                                           # median (each foot's own translation against that rotation)
         lost_leg_vertical_from_bridge: true  # ... both with the vertical part of the bridging velocity (the body
                                           # tips over the remaining feet unseen, mostly up or down)
-        discarded_agreement_m: 1.0e-5     # no leg lost: a discarded fit is redone from the largest set of its feet
+        discarded_agreement_m: 5.0e-6     # no leg lost: a discarded fit is redone from the largest set of its feet
                                           # whose mutual distances changed by at most this in the step (>= 3: rigid
                                           # fit, 2: the two-foot increment); a foot sliding on a step face or a
                                           # stone falls out (0 = off)
