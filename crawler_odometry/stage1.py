@@ -391,9 +391,11 @@ def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet):
     leg or -1) with R (3, 3), t (3,) (identity when neglected) and w (6,) updated in place (the dropped leg's weight
     0). The current feet enter the fit shifted by ``shift`` (6, 3), written to the scratch ``fit_feet``, and are
     copied to ``kept_feet`` (the next step's previous feet).
-    ``limits``: (min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m, rotation_threshold_m): a
-    discarded increment whose residual is at most rotation_threshold_m keeps the fit's rotation (R); only its
-    translation is zero."""
+    ``limits``: (min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m, rotation_threshold_m,
+    rolling_from_residual): a discarded increment whose residual is at most rotation_threshold_m keeps the fit's
+    rotation (R); only its translation is zero. With rolling_from_residual (non-zero) each stance foot's shift is
+    kept only where it lowers the fit's residual (one foot after the other, before the slip handling): a foot
+    wedged between stones turns without rolling."""
     min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m = limits[0], limits[1], limits[2], limits[3]
     keep_rotation_m = limits[4]
     m = w.shape[0]
@@ -408,6 +410,20 @@ def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet):
         _identity(R, t)
         return _INSUFFICIENT, 0.0, n_w, -1
     rms, spread, n = rigid_fit_into(prev_feet, fit_feet, w, R, t)
+    if limits[5] != 0.0 and n >= min_contacts:
+        R1, t1 = np.empty((3, 3)), np.empty(3)
+        for i in range(m):
+            if not (w[i] > 0.0 and (shift[i, 0] != 0.0 or shift[i, 1] != 0.0 or shift[i, 2] != 0.0)):
+                continue
+            fit_feet[i, 0], fit_feet[i, 1], fit_feet[i, 2] = feet[i, 0], feet[i, 1], feet[i, 2]
+            rms1, spread1, n1 = rigid_fit_into(prev_feet, fit_feet, w, R1, t1)
+            if rms1 < rms:
+                rms, spread, n = rms1, spread1, n1
+                R[:, :] = R1
+                t[:] = t1
+            else:
+                fit_feet[i, 0], fit_feet[i, 1], fit_feet[i, 2] = (feet[i, 0] + shift[i, 0], feet[i, 1] + shift[i, 1],
+                                                                  feet[i, 2] + shift[i, 2])
     if not (n >= min_contacts and spread >= min_spread_m / 2.0):
         _identity(R, t)
         return _INSUFFICIENT, rms, n, -1
@@ -515,8 +531,10 @@ class Stage1:
         self.invalid_window_s = float(s['invalid_window_s'])
         self.invalid_after_discards = int(s['invalid_after_discards'])
         self.rotation_threshold_m = float(s.get('rotation_threshold_m', 0.0))
+        self.rolling_from_residual = bool(s.get('rolling_from_residual', False))
         self.limits = np.array((self.min_contacts, self.min_spread_m, self.slip_threshold_m,
-                                self.discard_threshold_m, self.rotation_threshold_m), float)
+                                self.discard_threshold_m, self.rotation_threshold_m, self.rolling_from_residual),
+                               float)
 
     @property
     def prev_feet(self):

@@ -67,6 +67,8 @@ leg_odometry:
                                           # median (each foot's own translation against that rotation)
         lost_leg_vertical_from_bridge: true  # ... both with the vertical part of the bridging velocity (the body
                                           # tips over the remaining feet unseen, mostly up or down)
+        rolling_from_residual: true       # a stance foot's rolling shift (foot_contact_point) is kept only where it
+                                          # lowers the fit's residual: a foot wedged between stones does not roll
         discarded_agreement_m: 5.0e-6     # no leg lost: a discarded fit is redone from the largest set of its feet
                                           # whose mutual distances changed by at most this in the step (>= 3: rigid
                                           # fit, 2: the two-foot increment); a foot sliding on a step face or a
