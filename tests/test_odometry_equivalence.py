@@ -239,11 +239,13 @@ def _compare(log, params=None):
 
 
 # the reference has one parameter set: the automatic switch (tested in test_odometry_core) stays off here, and
-# none of the later additions (fallback feet, ground normal from the feet, bridged increments, stage 2's support
-# forces at the contact point and without the drive inertia)
+# none of the later additions (fallback feet, ground normal from the feet, bridged increments, the rolling shift
+# kept by the residual, discarded fits redone from the agreeing feet, stage 2's support forces at the contact
+# point and without the drive inertia)
 _STAGE2_AS_REFERENCE = {'force_at_contact_point': False, 'drive_inertia_kgm2': 0.0}
 FIXED_SET = {'adaptation': {'rough_height_deviation_m': 0.0, 'rough_reflex_rate_per_s': 0.0},
-             'stage1': {'fallback_force_n': 0.0, 'contact_normal_from_feet': False, 'bridge_insufficient': False},
+             'stage1': {'fallback_force_n': 0.0, 'contact_normal_from_feet': False, 'bridge_insufficient': False,
+                        'rolling_from_residual': False, 'discarded_agreement_m': 0.0},
              'stage2': _STAGE2_AS_REFERENCE}
 
 

@@ -1,6 +1,7 @@
-"""Stage 1 with all legs walking: a discarded fit is redone from the stance feet that agree with each other
-(``stage1.discarded_agreement_m``), so the body's motion while a foot slides on a step face or a stone is measured
-instead of lost."""
+"""Stage 1 on rough ground with all legs walking: a discarded fit is redone from the stance feet that agree with
+each other (``stage1.discarded_agreement_m``), so the body's motion while a foot slides on a step face or a stone is
+measured instead of lost; a foot's rolling shift is kept only where it lowers the fit's residual
+(``stage1.rolling_from_residual``: a foot wedged between stones does not roll)."""
 import math
 
 import numpy as np
@@ -10,6 +11,7 @@ from scipy.spatial.transform import Rotation
 from crawler_description.model import default_model
 from crawler_msgs_py.layout import JointSample
 from crawler_odometry.estimator import LegOdometry
+from crawler_odometry.evaluation import run_estimator
 from crawler_odometry.stage1 import agreeing_subset_fit_into
 from crawler_odometry.synthetic import synth_walk
 
@@ -80,3 +82,19 @@ def test_a_foot_sliding_in_a_three_foot_stance_no_longer_loses_the_body_motion()
         f'refit: {math.degrees(yaw_on):.2f} deg over the slide, truth {math.degrees(gt_yaw):.2f}'
     assert xy_off < 0.7 * gt_xy and abs(yaw_off) < 0.7 * abs(gt_yaw), \
         f'without the refit the discarded steps should lose motion: {1e3 * xy_off:.2f} mm, {math.degrees(yaw_off):.2f} deg'
+
+
+def test_feet_that_do_not_roll_lose_their_rolling_shift():
+    """Synthetic walk at 40 mm/s whose feet are points fixed in the world (they turn without rolling): the rolling
+    shift of the spherical feet (``foot_contact_point``) is then a pure error, +6.5 mm over 112 mm here. Kept only
+    where it lowers the fit's residual, most of it goes."""
+    log = synth_walk(duration_s=3.0, stand_s=0.2, vx=0.04)
+    truth = log['gt_position'][-1] - log['gt_position'][0]
+    error = {}
+    for on in (True, False):
+        run = run_estimator(log, params={'stage1': {'rolling_from_residual': on}}, gait_state=False)
+        error[on] = float(np.linalg.norm(run['fused_position'][-1] - run['fused_position'][0] - truth))
+    assert error[False] > 0.03 * np.linalg.norm(truth), \
+        f'the rolling shift should be an error on this walk: {1e3 * error[False]:.2f} mm'
+    assert error[True] < 0.3 * error[False], \
+        f'with the residual test {1e3 * error[True]:.2f} mm, without {1e3 * error[False]:.2f} mm'
