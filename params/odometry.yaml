@@ -68,11 +68,14 @@ leg_odometry:
         lost_leg_vertical_from_bridge: true  # ... both with the vertical part of the bridging velocity (the body
                                           # tips over the remaining feet unseen, mostly up or down)
         rolling_from_residual: true       # a stance foot's rolling shift (foot_contact_point) is kept only where it
-                                          # lowers the fit's residual: a foot wedged between stones does not roll
+                                          # lowers the fit's residual: a foot wedged between stones does not roll.
+                                          # Tuning half, fused endpoint %: gravel_0 6.5 -> 5.4, sideways_0 1.2 ->
+                                          # 0.6, step_down_0 1.2 -> 0.6, but slope_down_0 1.5 -> 2.6
         discarded_agreement_m: 5.0e-6     # no leg lost: a discarded fit is redone from the largest set of its feet
                                           # whose mutual distances changed by at most this in the step (>= 3: rigid
                                           # fit, 2: the two-foot increment); a foot sliding on a step face or a
-                                          # stone falls out (0 = off)
+                                          # stone falls out (0 = off). Tuning half, off -> 5e-6: step_up_0 15.1 ->
+                                          # 14.3 %, slope_up_0 5.2 -> 4.4, gravel_0 6.4 -> 6.5 (1e-5: 7.3)
         bridge_discarded: false           # residual above the 2nd threshold: not bridged (feet sliding on a
                                           # slope carry the body back: bridging doubled slope_up_0's error)
         bridge_discarded_with_lost_leg: false  # with a leg lost (gait_state) bridge them too? limp_leg_0
