@@ -72,9 +72,11 @@ SPECS = (
           '(two_foot_increment_lost_leg, discarded_from_agreeing_feet_lost_leg) take their vertical part (along world '
           'up) from the bridging velocity: the body tips over the remaining feet unseen, which moves it mostly up or '
           'down'),
-    Param(PREFIX + 'stage1.rolling_from_residual', True, 'each stance foot\'s rolling shift (foot_contact_point) '
-          'is kept only where it lowers the rms residual of the fit (tried one foot after the other): a foot wedged '
-          'between stones turns without rolling'),
+    Param(PREFIX + 'stage1.rolling_from_residual', True, 'a stance foot\'s rolling shift (foot_contact_point) is '
+          'left out while the fit\'s rms residual is lower without it, low-passed over its stance '
+          '(rolling_evidence_steps): a foot wedged between stones turns without rolling'),
+    Param(PREFIX + 'stage1.rolling_evidence_steps', 200, 'time constant of that low-pass in fit steps (1 kHz: 0.2 s); '
+          '1 = each step decides alone', 1, 100000),
     _p('stage1.discarded_agreement_m', 5.0e-6, 'with no leg lost, an increment discarded at the 2nd threshold is '
        'redone from the largest set of its stance feet whose mutual distances changed by at most this in the step '
        '(>= 3 feet: their rigid fit; 2: the smallest rotation turning the line through them and their centroid\'s '

@@ -444,7 +444,8 @@ class LegOdometry:
                                qd, self._qd_previous, self._values, self._flags, self._vectors, self._scalars,
                                self._record, self._settings,
                                contact.thresholds, contact.state, s1.limits, s1.feet_buffers, s1.record,
-                               s1.prev_contact, s1.R_f, s1.t_f, s1.fit_feet, s1.weights, self.stage2.params,
+                               s1.prev_contact, s1.R_f, s1.t_f, s1.fit_feet, s1.weights, s1.rolling_evidence,
+                               self.stage2.params,
                                self._state, self.filter.P, self._fusion_coeffs, buf)
 
     def _start_frame(self):

@@ -282,7 +282,7 @@ def bridge_increment(code, t, dt, t_f, lost, settings, vectors, scalars, record)
 def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, qd, qd_previous, values, flags, vectors,
                   scalars, record,
                   settings, contact_thresholds, contact_state,
-                  s1_limits, s1_feet, s1_record, s1_prev_contact, R_f, t_f, s1_fit_feet, s1_weights,
+                  s1_limits, s1_feet, s1_record, s1_prev_contact, R_f, t_f, s1_fit_feet, s1_weights, s1_rolling,
                   s2_params, state, P, fusion, out):
     """One update of the leg odometry from ``from_stage`` (LEGS, STAGE1, STAGE3) to the end (DONE) or to where
     Python acts: REJECTED (a non-finite joint value: nothing changed), STOPPED_ADAPT (after the leg terms, when
@@ -345,7 +345,7 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, qd, qd
         # Stage 1 (sec. 6.2.1): the slip-handled fit of the stance feet at t-1 and t, then bridging.
         code, rms, n, dropped = stage1_step(feet, shift, fit, values[VALUE_LOAD], record[REC_LOAD_WEIGHTS] != 0,
                                             s1_prev_contact, s1_feet, s1_record, s1_limits, R_f, t_f, s1_fit_feet,
-                                            s1_weights)
+                                            s1_weights, s1_rolling)
         # While a leg is lost the gait carries the body on two or three feet around the gap, and the increments
         # the fit cannot take are measured from the feet that remain, not bridged: two stance feet give their
         # increment (yaw and sway included), a discarded fit the translation of its feet that agree. The status

@@ -386,16 +386,17 @@ def _identity(R, t):
 
 
 @njit
-def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet):
+def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet, rolling_evidence):
     """The slip-handled fit of one step (sec. 6.2.1, see the module docstring) -> (status code, rms, n, dropped
     leg or -1) with R (3, 3), t (3,) (identity when neglected) and w (6,) updated in place (the dropped leg's weight
     0). The current feet enter the fit shifted by ``shift`` (6, 3), written to the scratch ``fit_feet``, and are
     copied to ``kept_feet`` (the next step's previous feet).
     ``limits``: (min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m, rotation_threshold_m,
-    rolling_from_residual): a discarded increment whose residual is at most rotation_threshold_m keeps the fit's
-    rotation (R); only its translation is zero. With rolling_from_residual (non-zero) each stance foot's shift is
-    kept only where it lowers the fit's residual (one foot after the other, before the slip handling): a foot
-    wedged between stones turns without rolling."""
+    rolling_gain): a discarded increment whose residual is at most rotation_threshold_m keeps the fit's rotation
+    (R); only its translation is zero. With rolling_gain > 0 ``rolling_evidence`` (6,) low-passes, per stance foot
+    and with that gain per step, how much lower the fit's residual is without the foot's rolling shift; a foot whose
+    evidence is positive enters the fit without it (before the slip handling): a foot wedged between stones turns
+    without rolling. The evidence restarts with every stance."""
     min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m = limits[0], limits[1], limits[2], limits[3]
     keep_rotation_m = limits[4]
     m = w.shape[0]
@@ -410,20 +411,27 @@ def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet):
         _identity(R, t)
         return _INSUFFICIENT, 0.0, n_w, -1
     rms, spread, n = rigid_fit_into(prev_feet, fit_feet, w, R, t)
-    if limits[5] != 0.0 and n >= min_contacts:
+    gain = limits[5]
+    if gain > 0.0 and n >= min_contacts:
         R1, t1 = np.empty((3, 3)), np.empty(3)
+        unrolled = False
         for i in range(m):
-            if not (w[i] > 0.0 and (shift[i, 0] != 0.0 or shift[i, 1] != 0.0 or shift[i, 2] != 0.0)):
+            if not w[i] > 0.0:
+                rolling_evidence[i] = 0.0
+                continue
+            if shift[i, 0] == 0.0 and shift[i, 1] == 0.0 and shift[i, 2] == 0.0:
                 continue
             fit_feet[i, 0], fit_feet[i, 1], fit_feet[i, 2] = feet[i, 0], feet[i, 1], feet[i, 2]
-            rms1, spread1, n1 = rigid_fit_into(prev_feet, fit_feet, w, R1, t1)
-            if rms1 < rms:
-                rms, spread, n = rms1, spread1, n1
-                R[:, :] = R1
-                t[:] = t1
-            else:
-                fit_feet[i, 0], fit_feet[i, 1], fit_feet[i, 2] = (feet[i, 0] + shift[i, 0], feet[i, 1] + shift[i, 1],
-                                                                  feet[i, 2] + shift[i, 2])
+            rms1, _, _ = rigid_fit_into(prev_feet, fit_feet, w, R1, t1)
+            fit_feet[i, 0], fit_feet[i, 1], fit_feet[i, 2] = (feet[i, 0] + shift[i, 0], feet[i, 1] + shift[i, 1],
+                                                              feet[i, 2] + shift[i, 2])
+            rolling_evidence[i] += gain * ((rms - rms1) - rolling_evidence[i])
+        for i in range(m):
+            if w[i] > 0.0 and rolling_evidence[i] > 0.0:
+                fit_feet[i, 0], fit_feet[i, 1], fit_feet[i, 2] = feet[i, 0], feet[i, 1], feet[i, 2]
+                unrolled = True
+        if unrolled:
+            rms, spread, n = rigid_fit_into(prev_feet, fit_feet, w, R, t)
     if not (n >= min_contacts and spread >= min_spread_m / 2.0):
         _identity(R, t)
         return _INSUFFICIENT, rms, n, -1
@@ -463,11 +471,12 @@ def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet):
 
 @njit
 def stage1_step(feet, shift, contact, load, use_load, prev_contact, feet_buffers, record, limits, R, t, fit_feet,
-                w):
+                w, rolling_evidence):
     """One step of stage 1 on its own arrays -> (status code, rms, n, dropped leg or -1), R (3, 3), t (3,) and the
     weights w (6,) in place. The weight of a leg is 1 (or its ``load`` when ``use_load``) when it is in ``contact``
     at both steps, else 0 (eq. 6.1); ``prev_contact`` (6,) bool and the two ``feet_buffers`` (2, 6, 3) with
-    ``record`` (S1_*) carry the previous step; the first step after a reset only keeps the feet (``_INIT``)."""
+    ``record`` (S1_*) carry the previous step, ``rolling_evidence`` (6,) the rolling test's (``stage1_fit``); the
+    first step after a reset only keeps the feet (``_INIT``)."""
     m = w.shape[0]
     if record[S1_HAVE_PREVIOUS] == 0:
         for i in range(m):
@@ -482,7 +491,8 @@ def stage1_step(feet, shift, contact, load, use_load, prev_contact, feet_buffers
         prev_contact[i] = contact[i]
     previous = record[S1_PREVIOUS_BUFFER]
     # the current feet go into the other buffer: the next step's previous feet
-    result = stage1_fit(feet_buffers[previous], feet, shift, w, limits, R, t, fit_feet, feet_buffers[1 - previous])
+    result = stage1_fit(feet_buffers[previous], feet, shift, w, limits, R, t, fit_feet, feet_buffers[1 - previous],
+                        rolling_evidence)
     record[S1_PREVIOUS_BUFFER] = 1 - previous
     return result
 
@@ -518,6 +528,7 @@ class Stage1:
         self.prev_contact = np.zeros(6, np.bool_)
         self.fit_feet = np.zeros((6, 3))
         self.weights = np.zeros(6)
+        self.rolling_evidence = np.zeros(6)          # the rolling test's, per foot (stage1_fit)
         self._no_shift = np.zeros((6, 3))
         self._no_load = np.ones(6)
         self.R_f, self.t_f = np.eye(3), np.zeros(3)   # the fit of the latest step
@@ -532,9 +543,9 @@ class Stage1:
         self.invalid_after_discards = int(s['invalid_after_discards'])
         self.rotation_threshold_m = float(s.get('rotation_threshold_m', 0.0))
         self.rolling_from_residual = bool(s.get('rolling_from_residual', False))
+        rolling_gain = 1.0 / max(1, int(s.get('rolling_evidence_steps', 1))) if self.rolling_from_residual else 0.0
         self.limits = np.array((self.min_contacts, self.min_spread_m, self.slip_threshold_m,
-                                self.discard_threshold_m, self.rotation_threshold_m, self.rolling_from_residual),
-                               float)
+                                self.discard_threshold_m, self.rotation_threshold_m, rolling_gain), float)
 
     @property
     def prev_feet(self):
@@ -544,6 +555,7 @@ class Stage1:
     def reset(self):
         self.record[:] = 0
         self.prev_contact[:] = False
+        self.rolling_evidence[:] = 0.0
         self._discards.clear()
 
     def count_discard(self, stamp_s: float):
@@ -573,7 +585,7 @@ class Stage1:
         load = np.ascontiguousarray(load, float) if use_load else self._no_load
         code, rms, n, dropped = stage1_step(feet, shift, contact, load, use_load, self.prev_contact,
                                             self.feet_buffers, self.record, self.limits, self.R_f, self.t_f,
-                                            self.fit_feet, self.weights)
+                                            self.fit_feet, self.weights, self.rolling_evidence)
         if code == _INIT:
             return Stage1Step(np.eye(3), np.zeros(3), STATUS_INIT, 0.0, 0, np.zeros(len(contact)))
         if code >= _DISCARDED:

@@ -67,10 +67,14 @@ leg_odometry:
                                           # median (each foot's own translation against that rotation)
         lost_leg_vertical_from_bridge: true  # ... both with the vertical part of the bridging velocity (the body
                                           # tips over the remaining feet unseen, mostly up or down)
-        rolling_from_residual: true       # a stance foot's rolling shift (foot_contact_point) is kept only where it
-                                          # lowers the fit's residual: a foot wedged between stones does not roll.
-                                          # Tuning half, fused endpoint %: gravel_0 6.5 -> 5.4, sideways_0 1.2 ->
-                                          # 0.6, step_down_0 1.2 -> 0.6, but slope_down_0 1.5 -> 2.6
+        rolling_from_residual: true       # a stance foot's rolling shift (foot_contact_point) is left out while
+                                          # the fit's residual is lower without it (low-passed over its stance): a
+                                          # foot wedged between stones does not roll. Tuning half, fused endpoint
+                                          # %: gravel_0 6.5 -> 5.7, slope_up_0 4.4 -> 4.0, sideways_0 1.2 -> 1.0,
+                                          # omni_0 1.9 -> 1.5, step_down_0 1.2 -> 1.0
+        rolling_evidence_steps: 200       # time constant of that low-pass in fit steps (1 kHz: 0.2 s). Tuning half
+                                          # endpoint sum %: 1 (greedy, per step) 37.9, 20: 37.8, 200: 37.6, 1000:
+                                          # 38.4 (greedy: slope_down_0 1.5 -> 2.6)
         discarded_agreement_m: 5.0e-6     # no leg lost: a discarded fit is redone from the largest set of its feet
                                           # whose mutual distances changed by at most this in the step (>= 3: rigid
                                           # fit, 2: the two-foot increment); a foot sliding on a step face or a
