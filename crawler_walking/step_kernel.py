@@ -25,7 +25,7 @@ from crawler_msgs_py.layout import MAX_ABS_TORQUE_FF_NM, STANCE, SWING
 from . import gait_kernel as K
 from .contact import contact_step
 from .failure_detection import failure_step
-from .posture import posture_step
+from .posture import S_UP, posture_step
 from .reflexes import SEARCH_FAILED, reflex_step
 from .trajectory import stance_velocity_at, swing_progress_xy_at
 
@@ -94,29 +94,80 @@ def command_step(frame0_to_body, hips, lengths, limits, feet, offset, dt, rows, 
 
 
 @njit
-def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, support, prm, weights, taken, waited,
-                        dt, out):
+def balanced_forces(feet, weights, weight, forces):
+    """The foot forces ``forces`` (6,) along the up direction of least weighted norm, sum F_i^2 / w_i, that carry
+    ``weight`` and balance it about the body's centre of mass (the origin) over the feet ``feet`` (6, >= 2), their
+    coordinates in a plane across the up direction:
+    F = W A^T (A W A^T)^-1 b with rows (1, x_i, y_i) of A, over the legs of ``weights`` (6,) > 0. No foot can
+    pull, so a leg the balance would give a pulling force is left out and the rest solved again (the least-norm
+    forces over the remaining feet); clipping it to 0 instead left the others' forces, up to 1.4 x the weight in
+    total on the 8 cm step up, which lifted the body and pitched it up (15.8 deg against 12.7 without the
+    feed-forward). With fewer than three feet well off one line left, or the centre of mass outside the remaining
+    feet, the weight is shared in proportion to the weights: it sums to the weight but cannot balance it."""
+    active = np.empty(6)
+    total = 0.0
+    for i in range(6):
+        active[i] = weights[i]
+        total += weights[i]
+    A = np.zeros((3, 3))
+    for _ in range(6):
+        A[:, :] = 0.0
+        for i in range(6):
+            w, x, y = active[i], feet[i, 0], feet[i, 1]
+            A[0, 0] += w
+            A[0, 1] += w * x
+            A[0, 2] += w * y
+            A[1, 1] += w * x * x
+            A[1, 2] += w * x * y
+            A[2, 2] += w * y * y
+        A[1, 0], A[2, 0], A[2, 1] = A[0, 1], A[0, 2], A[1, 2]
+        # A lam = (weight, 0, 0)
+        det = (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
+               + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
+        if not (A[0, 0] > 0.0 and abs(det) > 1e-6 * A[0, 0] * A[1, 1] * A[2, 2]):
+            break
+        lam0 = weight * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) / det
+        lam1 = weight * (A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]) / det
+        lam2 = weight * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]) / det
+        pulling = False
+        for i in range(6):
+            forces[i] = active[i] * (lam0 + lam1 * feet[i, 0] + lam2 * feet[i, 1])
+            if active[i] > 0.0 and forces[i] < 0.0:
+                pulling = True
+        if not pulling:
+            return
+        for i in range(6):
+            if forces[i] < 0.0:
+                active[i] = 0.0
+    for i in range(6):
+        forces[i] = weight * weights[i] / total
+
+
+@njit
+def stance_load_torques(frame0_to_body, lengths, q, feet, up, phase, waiting, support, prm, weights, taken,
+                        waited, dt, out):
     """Feed-forward joint torques (6, 3) into ``out`` that carry the static body weight on the stance feet
-    (beyond the thesis): tau_ff = -J^T (0, 0, F_i) per leg, J the leg Jacobian (eq. 3.7) at the measured angles
-    ``q`` in base_link, F_i its share of ``prm[LOAD_SHARE]`` x the body weight. Without it the joint impedance
+    (beyond the thesis): tau_ff = -J^T (F_i u) per leg, J the leg Jacobian (eq. 3.7) at the measured angles
+    ``q`` in base_link, u the up direction ``up`` (3,) in base_link (posture control's filtered estimate from the
+    summed support forces; base_link z when it is not a direction), F_i its share of ``prm[LOAD_SHARE]`` x the
+    body weight. Without it the joint impedance
     carries the load by deflecting, deflection = K^-1 J^T F, and as J changes over the stance sweep so does the
     deflection: the stance feet move backwards relative to the body slower than commanded, more on the more loaded
     side (L3 lost, COG shift + stiffness x2, 30 mm/s: -28.1..-29.4 mm/s on the right against -29.2..-30.2 on the
     left, command -30, i.e. the whole -0.3 deg/s yaw drift, docs/leg_loss_study.md).
 
-    Distribution: the vertical forces of least weighted norm, sum F_i^2 / w_i, that balance the weight about the
-    body's centre of mass (the base_link origin) over the foot targets ``feet`` (6, 3): F = W A^T (A W A^T)^-1 b
-    with rows (1, x_i, y_i) of A. A leg's weight w_i (``weights`` (6,), state) is 0 in swing (a lifting foot is
-    not pressed down) and rises to 1 over ``prm[LOAD_RAMP_S]`` from the start of its stance, or from the end of
+    Distribution: ``balanced_forces`` over the foot targets ``feet`` (6, 3) in the plane across u, the weight
+    acting along u through the centre of mass (balanced over base_link x/y instead, the front legs of a body
+    pitched nose-up on the 8 cm step got too much: max pitch 14.1 against 13.1 deg, docs/leg_loss_study.md).
+    A leg's weight w_i (``weights`` (6,), state) is 0 in swing (a lifting foot is not pressed down) and rises to 1 over ``prm[LOAD_RAMP_S]`` from the start of its stance, or from the end of
     a swing that waits for support (``waiting`` (6,), safety value 1), so the load moves over smoothly at
     touch-down. The loaded legs no longer sag, so a swing ending on the stance plane meets the ground without
     the press that made its support detectable: the waiting leg's share presses it down (measured, L3 lost:
     without it the gait stalled with legs waiting, and in intact walking the stretch reflex fired 144 times in
     35 s instead of 8). Once taken up (``taken`` (6,), state) a weight falls at the same rate while its stance
     leg has no detected ``support`` (a foot in the air, e.g. a lifted robot) and rises again with it. The whole
-    weight is fed forward only once the weights add up to ``MIN_LOADED_WEIGHT``. A foot the balance would pull
-    (centre of mass outside its support) gets 0. While a leg waits for support (``waited`` (6,), state: how
-    long), the whole feed-forward fades out over the ramp time, so the body sags back as with the thesis'
+    weight is fed forward only once the weights add up to ``MIN_LOADED_WEIGHT``. While a leg waits for support
+    (``waited`` (6,), state: how long), the whole feed-forward fades out over the ramp time, so the body sags back as with the thesis'
     impedance until the foot finds the ground (L1 lost 3 s after the start, reflexes disabled: R3 waited in the
     air and mechanism 0 held its neighbours in a central stop until the recovery)."""
     share = prm[LOAD_SHARE]
@@ -128,7 +179,6 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, suppor
         return
     ramp = prm[LOAD_RAMP_S]
     rate = 1.0 if ramp <= dt else dt / ramp
-    A = np.zeros((3, 3))
     total = 0.0
     for i in range(6):
         if phase[i] != STANCE and not (phase[i] == SWING and waiting[i] != 0.0):
@@ -139,39 +189,34 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, suppor
                 taken[i] = 1.0
         else:
             weights[i] = max(0.0, weights[i] - rate)
-        w, x, y = weights[i], feet[i, 0], feet[i, 1]
-        total += w
-        A[0, 0] += w
-        A[0, 1] += w * x
-        A[0, 2] += w * y
-        A[1, 1] += w * x * x
-        A[1, 2] += w * x * y
-        A[2, 2] += w * y * y
-    A[1, 0], A[2, 0], A[2, 1] = A[0, 1], A[0, 2], A[1, 2]
+        total += weights[i]
     longest_wait = 0.0
     for i in range(6):
         waited[i] = waited[i] + dt if phase[i] == SWING and waiting[i] != 0.0 else 0.0
         longest_wait = max(longest_wait, waited[i])
     fade = 1.0 - min(1.0, longest_wait / ramp) if ramp > dt else (0.0 if longest_wait > 0.0 else 1.0)
     weight = share * prm[LOAD_WEIGHT_N] * min(1.0, total / MIN_LOADED_WEIGHT) * fade
-    # A lam = (weight, 0, 0); without three weighted feet well off one line: equal shares
-    det = (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
-           + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
-    solvable = total > 0.0 and abs(det) > 1e-6 * A[0, 0] * A[1, 1] * A[2, 2]
-    lam0 = lam1 = lam2 = 0.0
-    if solvable:
-        lam0 = weight * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]) / det
-        lam1 = weight * (A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]) / det
-        lam2 = weight * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]) / det
+    # the up direction in base_link (posture control's filtered estimate from the support forces; base_link z
+    # without one) and the feet in the plane across it: the weight acts along it through the centre of mass
+    ux, uy, uz = up[0], up[1], up[2]
+    norm = math.sqrt(ux * ux + uy * uy + uz * uz)
+    if not norm > 0.5:
+        ux, uy, uz, norm = 0.0, 0.0, 1.0, 1.0
+    ux, uy, uz = ux / norm, uy / norm, uz / norm
+    ax, ay, az = 1.0 - ux * ux, -ux * uy, -ux * uz      # base_link x across up
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    ax, ay, az = ax / norm, ay / norm, az / norm
+    bx, by, bz = uy * az - uz * ay, uz * ax - ux * az, ux * ay - uy * ax
+    across = np.empty((6, 2))
+    for i in range(6):
+        across[i, 0] = ax * feet[i, 0] + ay * feet[i, 1] + az * feet[i, 2]
+        across[i, 1] = bx * feet[i, 0] + by * feet[i, 1] + bz * feet[i, 2]
+    forces = np.zeros(6)
+    if total > 0.0:
+        balanced_forces(across, weights, weight, forces)
     J0 = np.empty((3, 3))
     for i in range(6):
-        w = weights[i]
-        if w <= 0.0:
-            force = 0.0
-        elif solvable:
-            force = min(max(0.0, w * (lam0 + lam1 * feet[i, 0] + lam2 * feet[i, 1])), weight)
-        else:
-            force = weight * w / total
+        force = forces[i]
         if force == 0.0 or not (np.isfinite(q[i, 0]) and np.isfinite(q[i, 1]) and np.isfinite(q[i, 2])):
             for k in range(3):
                 out[i, k] = 0.0
@@ -179,9 +224,11 @@ def stance_load_torques(frame0_to_body, lengths, q, feet, phase, waiting, suppor
         jacobian_frame0(lengths, q[i, 0], q[i, 1], q[i, 2], J0)
         M = frame0_to_body[i]
         for k in range(3):
-            # z row of the base_link Jacobian M J0
-            jz = M[2, 0] * J0[0, k] + M[2, 1] * J0[1, k] + M[2, 2] * J0[2, k]
-            out[i, k] = min(max(-force * jz, -MAX_ABS_TORQUE_FF_NM), MAX_ABS_TORQUE_FF_NM)
+            # up times the base_link Jacobian M J0
+            ju = 0.0
+            for r in range(3):
+                ju += (ux * M[0, r] + uy * M[1, r] + uz * M[2, r]) * J0[r, k]
+            out[i, k] = min(max(-force * ju, -MAX_ABS_TORQUE_FF_NM), MAX_ABS_TORQUE_FF_NM)
 
 
 @njit
@@ -309,7 +356,8 @@ def walking_step(from_stage, inputs, position, velocity, effort, answered,
             previous[i, PREV_PROGRESS] = g_legs[0, i, K.S] if phase[i] == SWING else 0.0
             previous[i, PREV_WAITING] = g_flags[0, i, K.WAITING]
         record[REC_HAVE_PREVIOUS] = 1
-    stance_load_torques(frame0_to_body, lengths, measured_q, g_feet[0], h_phase, previous[:, PREV_WAITING],
+    stance_load_torques(frame0_to_body, lengths, measured_q, g_feet[0], p_scalars[S_UP:S_UP + 3], h_phase,
+                        previous[:, PREV_WAITING],
                         support, load_prm,
                         previous[:, PREV_LOAD_WEIGHT], previous[:, PREV_LOAD_TAKEN], previous[:, PREV_LOAD_WAITED_S],
                         dt, command[4])
