@@ -296,6 +296,63 @@ def agreeing_feet_translation_into(p_prev, p_curr, w, R, t):
     return True
 
 
+@njit
+def agreeing_subset_fit_into(p_prev, p_curr, w, agreement_m, min_spread_m, R, t):
+    """The increment of a discarded step from the largest set of its weighted feet (w (m,)) that agree with each
+    other, into R (3, 3) and t (3,) in the fit's convention -> the number of feet used (0: no such set, R and t
+    untouched). Two feet agree when their distance changed by at most ``agreement_m`` in the step (a rigid pair:
+    neither slides relative to the other); the set is the largest in which every pair agrees, the more loaded one
+    of equal size. Three or more non-collinear feet give their rigid fit, two their ``two_foot_fit_into``
+    increment. A foot sliding on a step face or a stone changes its distances to all the others, so it falls out;
+    feet sliding together with the body (the whole stance set) cannot be told apart this way."""
+    m = w.shape[0]
+    agree = np.zeros((m, m), np.bool_)
+    for i in range(m):
+        if not w[i] > 0.0:
+            continue
+        for j in range(i + 1, m):
+            if not w[j] > 0.0:
+                continue
+            dx, dy, dz = p_prev[i, 0] - p_prev[j, 0], p_prev[i, 1] - p_prev[j, 1], p_prev[i, 2] - p_prev[j, 2]
+            ex, ey, ez = p_curr[i, 0] - p_curr[j, 0], p_curr[i, 1] - p_curr[j, 1], p_curr[i, 2] - p_curr[j, 2]
+            change = abs(math.sqrt(ex * ex + ey * ey + ez * ez) - math.sqrt(dx * dx + dy * dy + dz * dz))
+            agree[i, j] = agree[j, i] = change <= agreement_m        # False for NaN
+    best_mask, best_count, best_weight = 0, 0, 0.0
+    for mask in range(1, 1 << m):
+        count, weight, ok = 0, 0.0, True
+        for i in range(m):
+            if mask & (1 << i):
+                if not w[i] > 0.0:
+                    ok = False
+                    break
+                for j in range(i):
+                    if mask & (1 << j) and not agree[i, j]:
+                        ok = False
+                        break
+                if not ok:
+                    break
+                count += 1
+                weight += w[i]
+        if ok and count >= 2 and (count > best_count or (count == best_count and weight > best_weight)):
+            best_mask, best_count, best_weight = mask, count, weight
+    if best_count < 2:
+        return 0
+    ws = np.zeros(m)
+    for i in range(m):
+        if best_mask & (1 << i):
+            ws[i] = w[i]
+    R2, t2 = np.empty((3, 3)), np.empty(3)
+    if best_count >= 3:
+        rms, spread, n = rigid_fit_into(p_prev, p_curr, ws, R2, t2)
+        if not spread >= min_spread_m / 2.0:
+            return 0
+    elif not two_foot_fit_into(p_prev, p_curr, ws, min_spread_m, R2, t2):
+        return 0
+    R[:, :] = R2
+    t[:] = t2
+    return best_count
+
+
 def distance_change(p_prev: np.ndarray, p_curr: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Per leg: sum over the other weighted legs of |d_ij(t) - d_ij(t-1)|; legs with w = 0 get -inf."""
     w = np.ascontiguousarray(w, float)
@@ -329,14 +386,17 @@ def _identity(R, t):
 
 
 @njit
-def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet):
+def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet, rolling_evidence):
     """The slip-handled fit of one step (sec. 6.2.1, see the module docstring) -> (status code, rms, n, dropped
     leg or -1) with R (3, 3), t (3,) (identity when neglected) and w (6,) updated in place (the dropped leg's weight
     0). The current feet enter the fit shifted by ``shift`` (6, 3), written to the scratch ``fit_feet``, and are
     copied to ``kept_feet`` (the next step's previous feet).
-    ``limits``: (min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m, rotation_threshold_m): a
-    discarded increment whose residual is at most rotation_threshold_m keeps the fit's rotation (R); only its
-    translation is zero."""
+    ``limits``: (min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m, rotation_threshold_m,
+    rolling_gain): a discarded increment whose residual is at most rotation_threshold_m keeps the fit's rotation
+    (R); only its translation is zero. With rolling_gain > 0 ``rolling_evidence`` (6,) low-passes, per stance foot
+    and with that gain per step, how much lower the fit's residual is without the foot's rolling shift; a foot whose
+    evidence is positive enters the fit without it (before the slip handling): a foot wedged between stones turns
+    without rolling. The evidence restarts with every stance."""
     min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m = limits[0], limits[1], limits[2], limits[3]
     keep_rotation_m = limits[4]
     m = w.shape[0]
@@ -351,6 +411,27 @@ def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet):
         _identity(R, t)
         return _INSUFFICIENT, 0.0, n_w, -1
     rms, spread, n = rigid_fit_into(prev_feet, fit_feet, w, R, t)
+    gain = limits[5]
+    if gain > 0.0 and n >= min_contacts:
+        R1, t1 = np.empty((3, 3)), np.empty(3)
+        unrolled = False
+        for i in range(m):
+            if not w[i] > 0.0:
+                rolling_evidence[i] = 0.0
+                continue
+            if shift[i, 0] == 0.0 and shift[i, 1] == 0.0 and shift[i, 2] == 0.0:
+                continue
+            fit_feet[i, 0], fit_feet[i, 1], fit_feet[i, 2] = feet[i, 0], feet[i, 1], feet[i, 2]
+            rms1, _, _ = rigid_fit_into(prev_feet, fit_feet, w, R1, t1)
+            fit_feet[i, 0], fit_feet[i, 1], fit_feet[i, 2] = (feet[i, 0] + shift[i, 0], feet[i, 1] + shift[i, 1],
+                                                              feet[i, 2] + shift[i, 2])
+            rolling_evidence[i] += gain * ((rms - rms1) - rolling_evidence[i])
+        for i in range(m):
+            if w[i] > 0.0 and rolling_evidence[i] > 0.0:
+                fit_feet[i, 0], fit_feet[i, 1], fit_feet[i, 2] = feet[i, 0], feet[i, 1], feet[i, 2]
+                unrolled = True
+        if unrolled:
+            rms, spread, n = rigid_fit_into(prev_feet, fit_feet, w, R, t)
     if not (n >= min_contacts and spread >= min_spread_m / 2.0):
         _identity(R, t)
         return _INSUFFICIENT, rms, n, -1
@@ -390,11 +471,12 @@ def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet):
 
 @njit
 def stage1_step(feet, shift, contact, load, use_load, prev_contact, feet_buffers, record, limits, R, t, fit_feet,
-                w):
+                w, rolling_evidence):
     """One step of stage 1 on its own arrays -> (status code, rms, n, dropped leg or -1), R (3, 3), t (3,) and the
     weights w (6,) in place. The weight of a leg is 1 (or its ``load`` when ``use_load``) when it is in ``contact``
     at both steps, else 0 (eq. 6.1); ``prev_contact`` (6,) bool and the two ``feet_buffers`` (2, 6, 3) with
-    ``record`` (S1_*) carry the previous step; the first step after a reset only keeps the feet (``_INIT``)."""
+    ``record`` (S1_*) carry the previous step, ``rolling_evidence`` (6,) the rolling test's (``stage1_fit``); the
+    first step after a reset only keeps the feet (``_INIT``)."""
     m = w.shape[0]
     if record[S1_HAVE_PREVIOUS] == 0:
         for i in range(m):
@@ -409,7 +491,8 @@ def stage1_step(feet, shift, contact, load, use_load, prev_contact, feet_buffers
         prev_contact[i] = contact[i]
     previous = record[S1_PREVIOUS_BUFFER]
     # the current feet go into the other buffer: the next step's previous feet
-    result = stage1_fit(feet_buffers[previous], feet, shift, w, limits, R, t, fit_feet, feet_buffers[1 - previous])
+    result = stage1_fit(feet_buffers[previous], feet, shift, w, limits, R, t, fit_feet, feet_buffers[1 - previous],
+                        rolling_evidence)
     record[S1_PREVIOUS_BUFFER] = 1 - previous
     return result
 
@@ -445,6 +528,7 @@ class Stage1:
         self.prev_contact = np.zeros(6, np.bool_)
         self.fit_feet = np.zeros((6, 3))
         self.weights = np.zeros(6)
+        self.rolling_evidence = np.zeros(6)          # the rolling test's, per foot (stage1_fit)
         self._no_shift = np.zeros((6, 3))
         self._no_load = np.ones(6)
         self.R_f, self.t_f = np.eye(3), np.zeros(3)   # the fit of the latest step
@@ -458,8 +542,10 @@ class Stage1:
         self.invalid_window_s = float(s['invalid_window_s'])
         self.invalid_after_discards = int(s['invalid_after_discards'])
         self.rotation_threshold_m = float(s.get('rotation_threshold_m', 0.0))
+        self.rolling_from_residual = bool(s.get('rolling_from_residual', False))
+        rolling_gain = 1.0 / max(1, int(s.get('rolling_evidence_steps', 1))) if self.rolling_from_residual else 0.0
         self.limits = np.array((self.min_contacts, self.min_spread_m, self.slip_threshold_m,
-                                self.discard_threshold_m, self.rotation_threshold_m), float)
+                                self.discard_threshold_m, self.rotation_threshold_m, rolling_gain), float)
 
     @property
     def prev_feet(self):
@@ -469,6 +555,7 @@ class Stage1:
     def reset(self):
         self.record[:] = 0
         self.prev_contact[:] = False
+        self.rolling_evidence[:] = 0.0
         self._discards.clear()
 
     def count_discard(self, stamp_s: float):
@@ -498,7 +585,7 @@ class Stage1:
         load = np.ascontiguousarray(load, float) if use_load else self._no_load
         code, rms, n, dropped = stage1_step(feet, shift, contact, load, use_load, self.prev_contact,
                                             self.feet_buffers, self.record, self.limits, self.R_f, self.t_f,
-                                            self.fit_feet, self.weights)
+                                            self.fit_feet, self.weights, self.rolling_evidence)
         if code == _INIT:
             return Stage1Step(np.eye(3), np.zeros(3), STATUS_INIT, 0.0, 0, np.zeros(len(contact)))
         if code >= _DISCARDED:
