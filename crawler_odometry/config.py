@@ -81,6 +81,8 @@ SPECS = (
           '(rolling_evidence_steps): a foot wedged between stones turns without rolling'),
     Param(PREFIX + 'stage1.rolling_evidence_steps', 200, 'time constant of that low-pass in fit steps (1 kHz: 0.2 s); '
           '1 = each step decides alone', 1, 100000),
+    Param(PREFIX + 'stage1.rolling_test_period_steps', 4, 'the rolling test refits once per stance foot every this '
+          'many fit steps (its low-pass keeps the time constant rolling_evidence_steps): 1 = every step', 1, 1000),
     _p('stage1.discarded_agreement_m', 5.0e-6, 'with no leg lost, an increment discarded at the 2nd threshold is '
        'redone from the largest set of its stance feet whose mutual distances changed by at most this in the step '
        '(>= 3 feet: their rigid fit; 2: the smallest rotation turning the line through them and their centroid\'s '

@@ -363,8 +363,10 @@ def distance_change(p_prev: np.ndarray, p_curr: np.ndarray, w: np.ndarray) -> np
 
 _OK, _DROPPED, _ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT, _INIT = range(6)   # status codes of the kernels
 _STATUS = (STATUS_OK, STATUS_DROPPED, STATUS_ACCEPTED_SLIP, STATUS_DISCARDED, STATUS_INSUFFICIENT, STATUS_INIT)
-# Stage 1's record between steps (int): whether it has the previous step's feet, and which buffer holds them
-S1_HAVE_PREVIOUS, S1_PREVIOUS_BUFFER = range(2)
+# Stage 1's record between steps (int): whether it has the previous step's feet, which buffer holds them, and the
+# steps since the rolling test last ran
+S1_HAVE_PREVIOUS, S1_PREVIOUS_BUFFER, S1_ROLLING_STEPS = range(3)
+S1_RECORD_SIZE = 3
 
 
 def status_name(code: int) -> str:
@@ -386,17 +388,18 @@ def _identity(R, t):
 
 
 @njit
-def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet, rolling_evidence):
+def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet, rolling_evidence, rolling_test):
     """The slip-handled fit of one step (sec. 6.2.1, see the module docstring) -> (status code, rms, n, dropped
     leg or -1) with R (3, 3), t (3,) (identity when neglected) and w (6,) updated in place (the dropped leg's weight
     0). The current feet enter the fit shifted by ``shift`` (6, 3), written to the scratch ``fit_feet``, and are
     copied to ``kept_feet`` (the next step's previous feet).
     ``limits``: (min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m, rotation_threshold_m,
-    rolling_gain): a discarded increment whose residual is at most rotation_threshold_m keeps the fit's rotation
-    (R); only its translation is zero. With rolling_gain > 0 ``rolling_evidence`` (6,) low-passes, per stance foot
-    and with that gain per step, how much lower the fit's residual is without the foot's rolling shift; a foot whose
-    evidence is positive enters the fit without it (before the slip handling): a foot wedged between stones turns
-    without rolling. The evidence restarts with every stance."""
+    rolling_gain, rolling_test_period): a discarded increment whose residual is at most rotation_threshold_m keeps
+    the fit's rotation (R); only its translation is zero. With rolling_gain > 0 ``rolling_evidence`` (6,)
+    low-passes, per stance foot and with that gain per test (the steps with ``rolling_test``), how much lower the
+    fit's residual is without the foot's rolling shift; a foot whose evidence is positive enters the fit without it
+    (before the slip handling): a foot wedged between stones turns without rolling. The evidence restarts with
+    every stance."""
     min_contacts, min_spread_m, slip_threshold_m, discard_threshold_m = limits[0], limits[1], limits[2], limits[3]
     keep_rotation_m = limits[4]
     m = w.shape[0]
@@ -419,7 +422,7 @@ def stage1_fit(prev_feet, feet, shift, w, limits, R, t, fit_feet, kept_feet, rol
             if not w[i] > 0.0:
                 rolling_evidence[i] = 0.0
                 continue
-            if shift[i, 0] == 0.0 and shift[i, 1] == 0.0 and shift[i, 2] == 0.0:
+            if not rolling_test or (shift[i, 0] == 0.0 and shift[i, 1] == 0.0 and shift[i, 2] == 0.0):
                 continue
             fit_feet[i, 0], fit_feet[i, 1], fit_feet[i, 2] = feet[i, 0], feet[i, 1], feet[i, 2]
             rms1, _, _ = rigid_fit_into(prev_feet, fit_feet, w, R1, t1)
@@ -490,9 +493,12 @@ def stage1_step(feet, shift, contact, load, use_load, prev_contact, feet_buffers
         w[i] = (load[i] if use_load else 1.0) if (contact[i] and prev_contact[i]) else 0.0   # contact at both steps
         prev_contact[i] = contact[i]
     previous = record[S1_PREVIOUS_BUFFER]
+    # the rolling test refits once per stance foot: once per rolling_test_period steps, not at every 1 kHz step
+    rolling_test = record[S1_ROLLING_STEPS] == 0
+    record[S1_ROLLING_STEPS] = (record[S1_ROLLING_STEPS] + 1) % max(1, int(limits[6]))
     # the current feet go into the other buffer: the next step's previous feet
     result = stage1_fit(feet_buffers[previous], feet, shift, w, limits, R, t, fit_feet, feet_buffers[1 - previous],
-                        rolling_evidence)
+                        rolling_evidence, rolling_test)
     record[S1_PREVIOUS_BUFFER] = 1 - previous
     return result
 
@@ -524,7 +530,7 @@ class Stage1:
         self._discards = deque()
         self.discarded_total = 0
         self.feet_buffers = np.zeros((2, 6, 3))      # the feet at t-1 and t, alternately
-        self.record = np.zeros(2, np.int64)
+        self.record = np.zeros(S1_RECORD_SIZE, np.int64)
         self.prev_contact = np.zeros(6, np.bool_)
         self.fit_feet = np.zeros((6, 3))
         self.weights = np.zeros(6)
@@ -543,9 +549,11 @@ class Stage1:
         self.invalid_after_discards = int(s['invalid_after_discards'])
         self.rotation_threshold_m = float(s.get('rotation_threshold_m', 0.0))
         self.rolling_from_residual = bool(s.get('rolling_from_residual', False))
-        rolling_gain = 1.0 / max(1, int(s.get('rolling_evidence_steps', 1))) if self.rolling_from_residual else 0.0
+        period = int(s.get('rolling_test_period_steps', 1))
+        rolling_gain = (min(1.0, period / max(1, int(s.get('rolling_evidence_steps', 1))))
+                        if self.rolling_from_residual else 0.0)
         self.limits = np.array((self.min_contacts, self.min_spread_m, self.slip_threshold_m,
-                                self.discard_threshold_m, self.rotation_threshold_m, rolling_gain), float)
+                                self.discard_threshold_m, self.rotation_threshold_m, rolling_gain, period), float)
 
     @property
     def prev_feet(self):

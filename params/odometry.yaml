@@ -78,6 +78,8 @@ leg_odometry:
         rolling_evidence_steps: 200       # time constant of that low-pass in fit steps (1 kHz: 0.2 s). Tuning half
                                           # endpoint sum %: 1 (greedy, per step) 37.9, 20: 37.8, 200: 37.6, 1000:
                                           # 38.4 (greedy: slope_down_0 1.5 -> 2.6)
+        rolling_test_period_steps: 4      # the rolling test (one refit per stance foot) every 4th step: its cost
+                                          # 4.4 / 7.7 us per update on flat_fast_0 / gravel_0 at every step
         discarded_agreement_m: 5.0e-6     # no leg lost: a discarded fit is redone from the largest set of its feet
                                           # whose mutual distances changed by at most this in the step (>= 3: rigid
                                           # fit, 2: the two-foot increment); a foot sliding on a step face or a

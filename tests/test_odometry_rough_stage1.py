@@ -98,3 +98,15 @@ def test_feet_that_do_not_roll_lose_their_rolling_shift():
         f'the rolling shift should be an error on this walk: {1e3 * error[False]:.2f} mm'
     assert error[True] < 0.3 * error[False], \
         f'with the residual test {1e3 * error[True]:.2f} mm, without {1e3 * error[False]:.2f} mm'
+
+
+def test_the_rolling_test_every_fourth_step_decides_as_every_step():
+    """The rolling test (one refit per stance foot) runs every ``rolling_test_period_steps`` steps to save its cost;
+    on the walk above its result stays that of testing every step (within 0.5 mm over 112 mm)."""
+    log = synth_walk(duration_s=3.0, stand_s=0.2, vx=0.04)
+    end = {}
+    for period in (1, 4):
+        run = run_estimator(log, params={'stage1': {'rolling_test_period_steps': period}}, gait_state=False)
+        end[period] = run['fused_position'][-1] - run['fused_position'][0]
+    gap = float(np.linalg.norm(end[4] - end[1]))
+    assert gap < 5e-4, f'testing every 4th step moved the endpoint by {1e3 * gap:.2f} mm against every step'
