@@ -27,7 +27,7 @@ ROBOT_SCHEMA = Schema((
     _r('l2_m', 0.04, 'medial link length', 1e-3, 2.0),
     _r('l3_m', 0.04, 'distal link length', 1e-3, 2.0),
     _r('leg_link_masses_kg', [0.04, 0.02, 0.02], 'proximal, medial, distal link masses', 0.0, 10.0, 3),
-    _r('link_radius_m', 0.008, 'collision capsule radius of the leg links', 1e-4, 0.1),
+    _r('link_radius_m', 0.008, 'collision cylinder radius of the leg links', 1e-4, 0.1),
     _r('foot_radius_m', 0.008, 'collision sphere at the foot tip (the FK point is its centre)', 1e-4, 0.1),
     _r('joint_min_deg', [-37.0, -55.0, -20.0], 'lower joint limits (proximal, medial, distal)', -180.0, 180.0, 3),
     _r('joint_max_deg', [37.0, 75.0, 105.0], 'upper joint limits (proximal, medial, distal)', -180.0, 180.0, 3),

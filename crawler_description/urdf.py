@@ -3,7 +3,10 @@
 Per leg: fixed ``<leg>_B`` (leg base frame), fixed ``<leg>_0`` (DH row B->0), revolute ``<leg>_j1`` (protraction),
 ``<leg>_j2`` (elevation), ``<leg>_j3`` (medial flexion), ``<leg>_j4`` (distal, to be coupled 1:1 to j3 by the
 simulator, e.g. a PyBullet JOINT_GEAR constraint), fixed ``<leg>_foot`` at the FK point. Every leg link has a
-collision capsule so leg-obstacle collisions happen, and the foot a sphere.
+collision cylinder so leg-obstacle collisions happen, and the foot a sphere. The distal link's cylinder ends at
+the foot centre with the foot's radius, so its rim reaches below the foot sphere once the link lies flatter than
+about 27 deg (PyBullet's 1 mm hull margin): then the link, not the foot, stands on the ground
+(bench/distal_link_contact.py, docs/odometry_misses.md, docs/leg_loss_study.md).
 """
 import warnings
 
@@ -28,7 +31,7 @@ def _dh_fixed(phi, a, theta_off, d):
     return _dh(phi, a, theta_off, d)
 
 
-def _capsule_between(p0, p1, radius):
+def _cylinder_between(p0, p1, radius):
     """Visual+collision cylinder from p0 to p1 in the link frame."""
     p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
     v = p1 - p0
@@ -102,7 +105,7 @@ def urdf_string(model: RobotModel) -> str:
         seg = {'link2': ([0, 0, 0], [l1, 0, 0], m1), 'link3': ([0, 0, 0], [l2, 0, 0], m2),
                'link4': ([0, 0, 0], list(foot_in_4), m3)}
         for name, (a, b, m) in seg.items():
-            geom, com, length = _capsule_between(a, b, r_link)
+            geom, com, length = _cylinder_between(a, b, r_link)
             out.append(f'<link name="{leg}_{name}">{_rod_inertial(m, com, length, r_link)}{geom}</link>')
         parents = {'j1': ('0', 'link1'), 'j2': ('link1', 'link2'), 'j3': ('link2', 'link3'),
                    'j4': ('link3', 'link4')}

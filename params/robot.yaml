@@ -17,7 +17,7 @@
       l2_m: 0.04
       l3_m: 0.04
       leg_link_masses_kg: [0.04, 0.02, 0.02]        # proximal, medial, distal (sim; thesis model: massless legs)
-      link_radius_m: 0.008          # collision capsule radius of the leg links
+      link_radius_m: 0.008          # collision cylinder radius of the leg links (see crawler_description/urdf.py)
       foot_radius_m: 0.008          # collision sphere at the foot tip (the FK point is its centre)
       joint_min_deg: [-37.0, -55.0, -20.0]
       joint_max_deg: [37.0, 75.0, 105.0]
