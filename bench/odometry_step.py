@@ -1,6 +1,7 @@
 """Time per leg-odometry update (must fit the 1 kHz joint_states stream with margin).
 
     .venv/bin/python bench/odometry_step.py [--seconds 5] [--log path/to/log.npz] [--node] [--repeat 3]
+    .venv/bin/python bench/odometry_step.py --log LOG --compare '{"stage1": {"rolling_from_residual": false}}'
 
 Prints mean / median / 99th percentile / max of LegOdometry.update over a synthetic tripod walk (or a recorded
 log), and the share of the 1 ms budget. ``--node`` also times the node callback (``LegOdometryNode._on_joint_state``:
@@ -8,10 +9,13 @@ decode + update + publish ``odom``, with and without a subscriber on ``odom/stag
 ``--repeat N`` runs the core timing N times and reports each (the machine is shared: note its load, printed
 first; ``--cpu`` adds a run timed in thread CPU time, ``--stages`` the time of each stage). Each run stands beside the raw PyBullet step of the Crawler model (``pybullet.stepSimulation``) measured
 in the same process right before and after it (``--no-raw``: skip), so that a loaded machine can be read off. The package is imported from the environment if it is importable there (so that
-``PYTHONPATH=/some/other/checkout`` times that one), else from this checkout.
+``PYTHONPATH=/some/other/checkout`` times that one), else from this checkout. ``--compare JSON`` (repeatable) times
+the estimator with those parameters on top of the defaults beside the defaults, alternating in the same process
+``--repeat`` times: the cost of an option as a ratio a loaded machine cannot skew much.
 """
 import argparse
 import importlib.util
+import json
 import os
 import sys
 import time
@@ -25,8 +29,8 @@ def _stats(us):
             f'max {us.max():.0f} us')
 
 
-def _time_core(samples, LegOdometry, clock=time.perf_counter):
-    odo = LegOdometry()
+def _time_core(samples, LegOdometry, clock=time.perf_counter, params=None):
+    odo = LegOdometry(params=params)
     for s in samples[:200]:        # warm-up (imports, caches)
         odo.update(s)
     odo.reset()
@@ -150,7 +154,10 @@ def main(argv=None):
     ap.add_argument('--cpu', action='store_true', help='also time in thread CPU time (update and raw step)')
     ap.add_argument('--no-raw', action='store_true', help='skip the raw PyBullet step beside each run')
     ap.add_argument('--node', action='store_true', help='also time the node callback (rclpy, private domain)')
+    ap.add_argument('--compare', action='append', default=[], metavar='JSON',
+                    help='odometry parameters on top of the defaults, timed beside the defaults (repeatable)')
     args = ap.parse_args(argv)
+    compare = [json.loads(text) for text in args.compare]
     log = dict(np.load(args.log)) if args.log else synth_walk(duration_s=args.seconds, vx=0.06,
                                                               pitch_drift_rad_s=0.005)
     n = len(log['t'])
@@ -161,6 +168,17 @@ def main(argv=None):
           f'{load[2]:.2f} on {os.cpu_count()} cores')
     print(f'LegOdometry.update over {n} samples ({"log " + args.log if args.log else "synthetic tripod walk"}):')
     raw = None if args.no_raw else _raw_step_us
+    if compare:
+        variants = [('defaults', None)] + [(text, params) for text, params in zip(args.compare, compare)]
+        medians = {label: [] for label, _ in variants}
+        for _ in range(max(1, args.repeat)):
+            for label, params in variants:
+                medians[label].append(float(np.median(_time_core(samples, LegOdometry, params=params))))
+        base = np.median(medians['defaults'])
+        for label, values in medians.items():
+            print(f'  {label}: median update {np.median(values):.1f} us ({np.median(values) / base:.2f} x the '
+                  f'defaults; runs {", ".join(f"{v:.1f}" for v in values)})')
+        return 0
     for _ in range(max(1, args.repeat)):
         before = raw() if raw else None
         us = _time_core(samples, LegOdometry)
