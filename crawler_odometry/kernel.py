@@ -29,7 +29,7 @@ from crawler_description.jit import njit
 from .contact import contact_hysteresis, flat_distal_links
 from .stage1 import (_ACCEPTED_SLIP, _DISCARDED, _INSUFFICIENT, S1_HAVE_PREVIOUS, S1_PREVIOUS_BUFFER,
                      agreeing_feet_translation_into, agreeing_subset_fit_into, stage1_step, two_foot_fit_into)
-from .stage2 import SUPPORT_FORCE_N, WEIGHT_N, support_tilt
+from .stage2 import SUPPORT_FORCE_N, WEIGHT_N, force_ratio, support_tilt
 from .stage3 import ESTIMATE_SIZE, fuse_increment
 
 
@@ -406,10 +406,10 @@ def odometry_step(from_stage, inputs, q, tau, geometry, legs, q_previous, qd, qd
         tilt_unseen = _any(lost)
     # the measurement's support force against the weight: it weighs the measurement (stage3.measurement_noise)
     force = vectors[VECTOR_FORCE]
-    force_ratio = math.sqrt(force[0] * force[0] + force[1] * force[1] + force[2] * force[2]) / s2_params[WEIGHT_N]
+    ratio = force_ratio(force[0], force[1], force[2], s2_params[WEIGHT_N])
     fuse_increment(state, P, fusion, R_f, t_f, has_meas, record[REC_INITIALISED] != 0, scalars[SCALAR_BETA],
                    scalars[SCALAR_GAMMA], applied, record[REC_STAGE1_N], scalars[SCALAR_RMS], dt,
-                   out[:ESTIMATE_SIZE], tilt_unseen, force_ratio)
+                   out[:ESTIMATE_SIZE], tilt_unseen, ratio)
     for i in range(6):
         out[ESTIMATE_CONTACT + i] = 1.0 if fit[i] else 0.0
     out[ESTIMATE_STAGE1_CODE], out[ESTIMATE_STAGE1_RMS] = code, scalars[SCALAR_RMS]

@@ -68,6 +68,13 @@ SUPPORT_FORCE_N, MIN_CONTACTS, WEIGHT_N, MIN_FORCE_RATIO, MAX_FORCE_RATIO = rang
 
 
 @njit
+def force_ratio(fx, fy, fz, weight_n):
+    """|f| / weight of a total support force: the gate of ``support_tilt`` and the weight of its measurement in
+    stage 3 (``stage3.measurement_noise``)."""
+    return math.sqrt(fx * fx + fy * fy + fz * fz) / weight_n
+
+
+@njit
 def support_tilt(forces, contact, exclude, use_exclude, params):
     """``Stage2.measure`` as a kernel -> (ok, pitch, roll, fx, fy, fz): the sum of the forces (6, 3) of the legs in
     ``contact`` (or, with ``support_force_n`` > 0, of those whose f_z exceeds it) not in ``exclude`` (when
@@ -91,7 +98,7 @@ def support_tilt(forces, contact, exclude, use_exclude, params):
             fz += z
     if n < min_contacts:
         return False, 0.0, 0.0, fx, fy, fz
-    ratio = math.sqrt(fx * fx + fy * fy + fz * fz) / weight_n
+    ratio = force_ratio(fx, fy, fz, weight_n)
     if not (min_force_ratio <= ratio <= max_force_ratio):
         return False, 0.0, 0.0, fx, fy, fz
     beta, gamma = _tilt_of(fx, fy, fz)
